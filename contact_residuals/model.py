@@ -1,0 +1,659 @@
+"""RobotModel: the kinematic tree of a (floating-base) robot as packed arrays.
+
+Pinocchio parses the URDF; the project keeps its own copy of the tree (paper §II-A):
+
+* bodies are numbered ``0..n``: body 0 is the floating base (frame F0 = the URDF's root
+  link), body ``i ≥ 1`` is moved by joint ``i`` whose coordinate is ``q[i-1]``;
+* ``parent[i] = λ(i) < i`` (``parent[0] = -1``);
+* ``X_T(i) = i0_X_λ(i)`` is stored as ``(X_T_E[i], X_T_r[i])`` (see :mod:`spatial`): the
+  placement of joint i's frame in the parent body's frame before the joint moves;
+* ``S[i]`` is the joint's motion subspace in body i's frame, [angular; linear];
+* ``inertia[i]`` is body i's spatial inertia about its origin, [angular; linear] (fixed
+  URDF links are merged into the moving body they hang from, as Pinocchio does).
+
+Every URDF link and fixed frame is kept in :attr:`RobotModel.frames` with its placement on
+its moving body, and each link's collision geometry (from the URDF's ``<collision>``
+elements, placed relative to the *link* frame and then to its body).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import sysconfig
+import warnings
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ContactResidualsError
+from .spatial import spatial_inertia
+
+__all__ = [
+    "RobotModel",
+    "Frame",
+    "CollisionGeometry",
+    "load_robot",
+    "list_robots",
+    "robot_urdf_path",
+    "robot_info",
+    "example_robot_data_dir",
+    "JOINT_REVOLUTE",
+    "JOINT_PRISMATIC",
+]
+
+Array = NDArray[np.float64]
+
+JOINT_BASE = 0
+JOINT_REVOLUTE = 1
+JOINT_PRISMATIC = 2
+
+
+@dataclass(frozen=True)
+class RobotEntry:
+    """A bundled robot from example-robot-data."""
+
+    urdf: str
+    srdf: str | None = None
+    posture: str | None = None
+    feet: tuple[str, str] = ("", "")
+    description: str = ""
+
+
+ROBOTS: dict[str, RobotEntry] = {
+    "talos": RobotEntry(
+        "talos_data/robots/talos_reduced.urdf",
+        "talos_data/srdf/talos.srdf",
+        "half_sitting",
+        ("left_sole_link", "right_sole_link"),
+        "PAL Robotics TALOS, reduced model (32 joints, 90 kg)",
+    ),
+    "icub": RobotEntry(
+        "icub_description/robots/icub_reduced.urdf",
+        "icub_description/srdf/icub.srdf",
+        "half_sitting",
+        ("l_sole", "r_sole"),
+        "IIT iCub, reduced model (29 joints, 28 kg)",
+    ),
+    "g1": RobotEntry(
+        "g1_description/urdf/g1_29dof_rev_1_0.urdf",
+        None,
+        None,
+        ("left_ankle_roll_link", "right_ankle_roll_link"),
+        "Unitree G1, 29 DoF (33 kg)",
+    ),
+    "romeo": RobotEntry(
+        "romeo_description/urdf/romeo.urdf",
+        "romeo_description/srdf/romeo.srdf",
+        "half_sitting",
+        ("l_sole", "r_sole"),
+        "Aldebaran Romeo (55 joints, massless fingers)",
+    ),
+}
+
+
+def example_robot_data_dir() -> Path:
+    """The ``robots/`` folder installed by the example-robot-data wheel (cmeel prefix)."""
+    candidates = [Path(p) for p in sys.path if p] + [Path(sysconfig.get_paths()["purelib"])]
+    for c in candidates:
+        d = c / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+        if d.is_dir():
+            return d
+    raise ContactResidualsError(
+        "example-robot-data is not installed (pip install example-robot-data)"
+    )
+
+
+def list_robots() -> list[str]:
+    """Names accepted by :func:`load_robot`."""
+    return sorted(ROBOTS)
+
+
+def robot_info(name: str) -> RobotEntry:
+    """The registry entry of a bundled robot (URDF, SRDF, standing posture, feet)."""
+    key = name.lower()
+    if key not in ROBOTS:
+        raise ContactResidualsError(
+            f"unknown robot {name!r}; bundled robots: {', '.join(list_robots())}"
+        )
+    return ROBOTS[key]
+
+
+def robot_urdf_path(name: str) -> Path:
+    """Absolute path of a bundled robot's URDF."""
+    return example_robot_data_dir() / robot_info(name).urdf
+
+
+def load_robot(name: str) -> RobotModel:
+    """Load a bundled robot by name (see :func:`list_robots`), or a URDF given by path."""
+    if name.lower() not in ROBOTS and (name.endswith(".urdf") or os.sep in name):
+        return RobotModel.from_urdf(name)
+    entry = robot_info(name)
+    root = example_robot_data_dir()
+    return RobotModel.from_urdf(
+        root / entry.urdf,
+        name=name.lower(),
+        srdf=root / entry.srdf if entry.srdf else None,
+        feet=entry.feet,
+    )
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A URDF link or fixed frame, placed on its moving body.
+
+    Attributes:
+        name: URDF link or joint name.
+        body: index of the moving body it is rigidly attached to (0 = base).
+        body_R_frame: orientation of the frame in the body frame (3, 3).
+        body_p_frame: origin of the frame in the body frame (3,).
+        kind: ``"link"``, ``"fixed_joint"`` or ``"joint"``.
+    """
+
+    name: str
+    body: int
+    body_R_frame: Array
+    body_p_frame: Array
+    kind: str
+
+
+@dataclass(frozen=True)
+class CollisionGeometry:
+    """One ``<collision>`` element of a URDF link.
+
+    Attributes:
+        link: URDF link name.
+        body: moving body the link is attached to.
+        kind: ``"mesh"``, ``"box"``, ``"cylinder"``, ``"sphere"`` or ``"capsule"``.
+        link_R_geom, link_p_geom: placement of the geometry in the *link* frame (URDF origin).
+        body_R_geom, body_p_geom: the same placement in the moving body's frame.
+        size: box (x, y, z); cylinder/capsule (radius, length); sphere (radius,).
+        mesh_path: resolved absolute mesh path ('' for primitives).
+        mesh_scale: mesh scale (3,).
+    """
+
+    link: str
+    body: int
+    kind: str
+    link_R_geom: Array
+    link_p_geom: Array
+    body_R_geom: Array
+    body_p_geom: Array
+    size: Array
+    mesh_path: str
+    mesh_scale: Array
+
+
+def _rpy_to_matrix(rpy: Array) -> Array:
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def _floats(text: str | None, default: list[float]) -> Array:
+    if text is None:
+        return np.array(default, dtype=float)
+    return np.array([float(t) for t in text.split()], dtype=float)
+
+
+def resolve_package_uri(uri: str, urdf_path: Path) -> str:
+    """Resolve ``package://NAME/rest`` (or ``file://``/relative) to an absolute path.
+
+    ``NAME`` is looked for in the URDF's ancestor folders, ``ROS_PACKAGE_PATH`` and the
+    example-robot-data install.
+    """
+    if uri.startswith("file://"):
+        return uri[len("file://") :]
+    if not uri.startswith("package://"):
+        p = Path(uri)
+        return str(p if p.is_absolute() else (urdf_path.parent / p).resolve())
+    rest = uri[len("package://") :]
+    pkg, _, rel = rest.partition("/")
+    roots: list[Path] = list(urdf_path.resolve().parents)
+    roots += [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    try:
+        roots.append(example_robot_data_dir())
+    except ContactResidualsError:
+        pass
+    for root in roots:
+        if root.name == pkg and (root / rel).exists():
+            return str(root / rel)
+        cand = root / pkg / rel
+        if cand.exists():
+            return str(cand)
+    return str(roots[0] / pkg / rel) if roots else rest
+
+
+def _parse_urdf_xml(path: Path) -> ET.Element:
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ContactResidualsError(f"URDF {path} does not parse: {exc}") from None
+
+
+def _urdf_root_link(root: ET.Element, path: Path) -> str:
+    links = [lk.get("name", "") for lk in root.findall("link")]
+    if root.tag != "robot" or not links:
+        raise ContactResidualsError(f"URDF {path} has no <robot> with links")
+    children = {j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None}  # type: ignore[union-attr]
+    roots = [lk for lk in links if lk not in children]
+    if len(roots) != 1:
+        raise ContactResidualsError(f"URDF {path} must have exactly one root link, found {roots}")
+    return roots[0]
+
+
+def _pinocchio() -> Any:
+    import pinocchio as pin
+
+    return pin
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """An immutable kinematic tree with packed arrays (see module docstring).
+
+    Build one with :meth:`from_urdf` or :func:`load_robot`.
+    """
+
+    name: str
+    urdf_path: str
+    floating: bool
+    joint_names: tuple[str, ...]
+    parent: NDArray[np.int64]
+    joint_type: NDArray[np.int64]
+    continuous: NDArray[np.bool_]
+    S: Array
+    X_T_E: Array
+    X_T_r: Array
+    inertia: Array
+    mass: Array
+    com: Array
+    inertia_com: Array
+    lower_limit: Array
+    upper_limit: Array
+    effort_limit: Array
+    velocity_limit: Array
+    frames: dict[str, Frame]
+    link_names: tuple[str, ...]
+    collision: tuple[CollisionGeometry, ...]
+    root_link: str
+    srdf_path: str | None = None
+    feet: tuple[str, str] = ("", "")
+    _pin_model: Any = field(default=None, repr=False)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | os.PathLike[str],
+        *,
+        floating: bool = True,
+        name: str | None = None,
+        srdf: str | os.PathLike[str] | None = None,
+        feet: tuple[str, str] = ("", ""),
+    ) -> RobotModel:
+        """Build the tree of a URDF.
+
+        Args:
+            path: URDF file. ``package://`` mesh paths are resolved (see
+                :func:`resolve_package_uri`).
+            floating: if True (default) the root link is the floating base F0. A URDF that is
+                fixed to the world (root link ``world``) is refused. If False, the root link is
+                fixed and ``S``/``X_T`` describe a fixed-base manipulator.
+            name: model name (default: the URDF's robot name).
+            srdf: optional SRDF with named postures (``group_state``).
+            feet: names of the two sole frames, for simulation and F/T defaults.
+
+        Raises:
+            ContactResidualsError: missing/unparsable file, fixed-base URDF where a floating
+                one is required, or an unsupported joint type.
+        """
+        urdf = Path(path)
+        if not urdf.is_file():
+            raise ContactResidualsError(f"URDF file not found: {urdf}")
+        xml = _parse_urdf_xml(urdf)
+        root_link = _urdf_root_link(xml, urdf)
+        for j in xml.findall("joint"):
+            jt = j.get("type", "")
+            if jt not in ("revolute", "continuous", "prismatic", "fixed"):
+                raise ContactResidualsError(
+                    f"URDF {urdf}: joint {j.get('name')!r} has unsupported type {jt!r} "
+                    "(supported: revolute, continuous, prismatic, fixed)"
+                )
+        if floating and root_link == "world":
+            raise ContactResidualsError(
+                f"URDF {urdf} is fixed to the world (root link 'world'); a floating-base robot "
+                "is required here (use RobotModel.from_urdf(path, floating=False) for a "
+                "fixed-base arm)"
+            )
+        pin = _pinocchio()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                if floating:
+                    pm = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+                else:
+                    pm = pin.buildModelFromUrdf(str(urdf))
+        except (RuntimeError, ValueError) as exc:
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ContactResidualsError(f"URDF {urdf} could not be parsed: {msg}") from None
+        return cls._from_pinocchio(
+            pm, urdf, xml, root_link, floating, name or xml.get("name", urdf.stem), srdf, feet
+        )
+
+    @classmethod
+    def _from_pinocchio(
+        cls,
+        pm: Any,
+        urdf: Path,
+        xml: ET.Element,
+        root_link: str,
+        floating: bool,
+        name: str,
+        srdf: str | os.PathLike[str] | None,
+        feet: tuple[str, str],
+    ) -> RobotModel:
+        pin = _pinocchio()
+        first = 2 if floating else 1  # first Pinocchio joint that is an actuated joint
+        pin_joints = list(range(first, pm.njoints))
+        n = len(pin_joints)
+        data = pm.createData()
+        pin.forwardKinematics(pm, data, pin.neutral(pm))
+
+        parent = np.full(n + 1, -1, dtype=np.int64)
+        jtype = np.zeros(n + 1, dtype=np.int64)
+        cont = np.zeros(n + 1, dtype=bool)
+        S = np.zeros((n + 1, 6))
+        E = np.tile(np.eye(3), (n + 1, 1, 1))
+        r = np.zeros((n + 1, 3))
+        inertia = np.zeros((n + 1, 6, 6))
+        mass = np.zeros(n + 1)
+        com = np.zeros((n + 1, 3))
+        icom = np.zeros((n + 1, 3, 3))
+        lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        eff, vel = np.full(n, np.inf), np.full(n, np.inf)
+
+        def body_of_pin_joint(j: int) -> int:
+            return j - first + 1 if j >= first else 0
+
+        base_pin = 1 if floating else 0
+        for b, j in enumerate([base_pin, *pin_joints]):
+            Y = pm.inertias[j]
+            mass[b] = Y.mass
+            com[b] = Y.lever
+            icom[b] = Y.inertia
+            inertia[b] = spatial_inertia(float(Y.mass), np.array(Y.lever), np.array(Y.inertia))
+        for b, j in enumerate(pin_joints, start=1):
+            jm = pm.joints[j]
+            short = jm.shortname()
+            if jm.nv != 1:
+                raise ContactResidualsError(
+                    f"joint {pm.names[j]!r}: unsupported Pinocchio joint {short} (nv={jm.nv})"
+                )
+            parent[b] = body_of_pin_joint(pm.parents[j])
+            S_pin = np.array(data.joints[j].S).reshape(6)  # [linear; angular], joint frame
+            lin, ang = S_pin[:3], S_pin[3:]
+            if np.linalg.norm(ang) > 0.5 and np.linalg.norm(lin) < 1e-12:
+                jtype[b] = JOINT_REVOLUTE
+            elif np.linalg.norm(lin) > 0.5 and np.linalg.norm(ang) < 1e-12:
+                jtype[b] = JOINT_PRISMATIC
+            else:
+                raise ContactResidualsError(f"joint {pm.names[j]!r}: unsupported motion {short}")
+            S[b, :3], S[b, 3:] = ang, lin
+            cont[b] = jm.nq == 2
+            M = pm.jointPlacements[j]  # λ_M_i0: pose of joint frame in parent body frame
+            E[b] = np.array(M.rotation).T
+            r[b] = np.array(M.translation)
+            iq, iv = jm.idx_q, jm.idx_v
+            if not cont[b]:
+                lo[b - 1] = pm.lowerPositionLimit[iq]
+                hi[b - 1] = pm.upperPositionLimit[iq]
+            eff[b - 1] = pm.effortLimit[iv]
+            vel[b - 1] = pm.velocityLimit[iv]
+        # Pinocchio reports +-max float for unbounded limits
+        lo[lo < -1e30] = -np.inf
+        hi[hi > 1e30] = np.inf
+
+        frames: dict[str, Frame] = {}
+        link_names: list[str] = []
+        for f in pm.frames:
+            if f.name == "universe" or (floating and f.name == "root_joint"):
+                continue
+            if f.type == pin.FrameType.BODY:
+                kind = "link"
+                link_names.append(f.name)
+            elif f.type == pin.FrameType.FIXED_JOINT:
+                kind = "fixed_joint"
+            elif f.type == pin.FrameType.JOINT:
+                kind = "joint"
+            else:
+                continue
+            body = body_of_pin_joint(f.parentJoint)
+            frames[f.name] = Frame(
+                f.name,
+                body,
+                np.array(f.placement.rotation),
+                np.array(f.placement.translation),
+                kind,
+            )
+        if root_link not in frames:
+            frames[root_link] = Frame(root_link, 0, np.eye(3), np.zeros(3), "link")
+            link_names.insert(0, root_link)
+
+        collision = tuple(_collision_geometry(xml, urdf, frames))
+        return cls(
+            name=name,
+            urdf_path=str(urdf.resolve()),
+            floating=floating,
+            joint_names=tuple(pm.names[j] for j in pin_joints),
+            parent=parent,
+            joint_type=jtype,
+            continuous=cont,
+            S=S,
+            X_T_E=E,
+            X_T_r=r,
+            inertia=inertia,
+            mass=mass,
+            com=com,
+            inertia_com=icom,
+            lower_limit=lo,
+            upper_limit=hi,
+            effort_limit=eff,
+            velocity_limit=vel,
+            frames=frames,
+            link_names=tuple(link_names),
+            collision=collision,
+            root_link=root_link,
+            srdf_path=str(srdf) if srdf else None,
+            feet=feet,
+            _pin_model=pm,
+        )
+
+    # ------------------------------------------------------------------ basic queries
+    @property
+    def n(self) -> int:
+        """Number of actuated joints."""
+        return len(self.joint_names)
+
+    @property
+    def nbodies(self) -> int:
+        """Number of moving bodies including the base (n + 1)."""
+        return self.n + 1
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.mass.sum())
+
+    @property
+    def pinocchio_model(self) -> Any:
+        """The Pinocchio model parsed from the same URDF (free-flyer root if floating)."""
+        return self._pin_model
+
+    def frame(self, name: str) -> Frame:
+        """A link or fixed frame by URDF name (clear error when unknown)."""
+        try:
+            return self.frames[name]
+        except KeyError:
+            raise ContactResidualsError(
+                f"unknown frame {name!r} for robot {self.name!r} (links: "
+                f"{', '.join(self.link_names[:6])}, ...)"
+            ) from None
+
+    def joint_index(self, name: str) -> int:
+        """Index of a joint in ``q`` by URDF name."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise ContactResidualsError(
+                f"unknown joint {name!r} for robot {self.name!r}"
+            ) from None
+
+    def body_of(self, frame_name: str) -> int:
+        return self.frame(frame_name).body
+
+    @cached_property
+    def ancestors(self) -> NDArray[np.bool_]:
+        """(n+1, n) mask: ``ancestors[b, j]`` is True when joint j moves body b."""
+        A = np.zeros((self.n + 1, self.n), dtype=bool)
+        for b in range(1, self.n + 1):
+            A[b] = A[self.parent[b]]
+            A[b, b - 1] = True
+        return A
+
+    @cached_property
+    def tree_int(self) -> NDArray[np.int64]:
+        """Packed integer tree for the kernels: columns (parent, joint_type)."""
+        return np.ascontiguousarray(np.stack([self.parent, self.joint_type], axis=1))
+
+    @cached_property
+    def tree_float(self) -> Array:
+        """Packed float tree for the kernels: columns S(6), E_T(9), r_T(3), I(36)."""
+        nb = self.n + 1
+        return np.ascontiguousarray(
+            np.concatenate(
+                [
+                    self.S,
+                    self.X_T_E.reshape(nb, 9),
+                    self.X_T_r,
+                    self.inertia.reshape(nb, 36),
+                ],
+                axis=1,
+            )
+        )
+
+    def reference_posture(self, name: str | None = None) -> Array:
+        """A named joint posture from the SRDF (``group_state``), zeros if none is known.
+
+        Args:
+            name: posture name (default: the registry's standing posture, e.g. Talos's
+                ``half_sitting``).
+        """
+        q = np.zeros(self.n)
+        if not self.srdf_path:
+            return q
+        if name is None:
+            entry = ROBOTS.get(self.name)
+            name = entry.posture if entry else None
+        if name is None:
+            return q
+        root = ET.parse(self.srdf_path).getroot()
+        found = False
+        for gs in root.findall("group_state"):
+            if gs.get("name") != name:
+                continue
+            found = True
+            for j in gs.findall("joint"):
+                jn = j.get("name", "")
+                if jn in self.joint_names:
+                    vals = _floats(j.get("value"), [0.0])
+                    q[self.joint_names.index(jn)] = vals[0]
+        if not found:
+            raise ContactResidualsError(f"posture {name!r} not in {self.srdf_path}")
+        return q
+
+    # ------------------------------------------------------------------ Pinocchio bridge
+    def pinocchio_configuration(self, state: Any) -> tuple[Array, Array]:
+        """Pinocchio (q, v) of a :class:`RobotState` (tests and benchmarks only).
+
+        Pinocchio's free-flyer velocity is [linear; angular] in the base frame; continuous
+        joints take (cos, sin).
+        """
+        pm = self._pin_model
+        q = np.zeros(pm.nq)
+        v = np.zeros(pm.nv)
+        first = 2 if self.floating else 1
+        if self.floating:
+            p = state.base_position if state.base_position is not None else np.zeros(3)
+            q[:3] = p
+            q[3:7] = state.base_quaternion
+            v[:3] = state.base_linear_velocity
+            v[3:6] = state.base_angular_velocity
+        for b in range(1, self.n + 1):
+            jm = pm.joints[first + b - 1]
+            qi = state.q[b - 1]
+            if self.continuous[b]:
+                q[jm.idx_q], q[jm.idx_q + 1] = np.cos(qi), np.sin(qi)
+            else:
+                q[jm.idx_q] = qi
+            v[jm.idx_v] = state.dq[b - 1]
+        return q, v
+
+
+def _collision_geometry(
+    xml: ET.Element, urdf: Path, frames: dict[str, Frame]
+) -> list[CollisionGeometry]:
+    out: list[CollisionGeometry] = []
+    for link in xml.findall("link"):
+        lname = link.get("name", "")
+        fr = frames.get(lname)
+        if fr is None:
+            continue
+        for col in link.findall("collision"):
+            org = col.find("origin")
+            xyz = _floats(org.get("xyz") if org is not None else None, [0, 0, 0])
+            rpy = _floats(org.get("rpy") if org is not None else None, [0, 0, 0])
+            R_lg = _rpy_to_matrix(rpy)
+            geom = col.find("geometry")
+            if geom is None or len(geom) == 0:
+                continue
+            g = geom[0]
+            kind = g.tag
+            size = np.zeros(0)
+            mesh_path = ""
+            scale = np.ones(3)
+            if kind == "box":
+                size = _floats(g.get("size"), [0, 0, 0])
+            elif kind in ("cylinder", "capsule"):
+                size = np.array([float(g.get("radius", 0)), float(g.get("length", 0))])
+            elif kind == "sphere":
+                size = np.array([float(g.get("radius", 0))])
+            elif kind == "mesh":
+                mesh_path = resolve_package_uri(g.get("filename", ""), urdf)
+                scale = _floats(g.get("scale"), [1, 1, 1])
+                if scale.size == 1:
+                    scale = np.repeat(scale, 3)
+            else:
+                continue
+            out.append(
+                CollisionGeometry(
+                    link=lname,
+                    body=fr.body,
+                    kind=kind,
+                    link_R_geom=R_lg,
+                    link_p_geom=xyz,
+                    body_R_geom=fr.body_R_frame @ R_lg,
+                    body_p_geom=fr.body_p_frame + fr.body_R_frame @ xyz,
+                    size=size,
+                    mesh_path=mesh_path,
+                    mesh_scale=scale,
+                )
+            )
+    return out
