@@ -1,0 +1,749 @@
+"""Residual observers: classical (eq. 7, on model (8) or a fixed base), internal (eq. 11) and
+external (eq. 16).
+
+Each residual is a momentum observer ``r = K [p − ∫ (β + r) ds]`` whose rate is
+``ṙ = K (τ_ext − r)``: a first-order filter of the unknown generalized force, because
+``ṗ = β + τ_ext``. The discrete form used here (one step per sample, dt from the sample's
+own timestamp) treats τ_ext as constant over a step, which gives the exact update
+
+    τ̄_k = (p_k − p_{k−1}) / dt_k − ½ (β_k + β_{k−1}),     r_k = a r_{k−1} + (1 − a) τ̄_k,
+    a = exp(−K dt_k)
+
+stable for any gain and any dt (jitter and dropped samples only change dt_k). The first
+sample is a warm start: it sets p and β and leaves r = 0.
+
+Internal residual (eq. 11): ``p = H_fb q̇``, ``β = τ_m + Ḣ_fb q̇ − C_fb`` with
+``τ_m = τ − τ_μ + τ̄_c`` (τ̄_c of the F/T wrenches, eq. 10); r_int → Σ J_fbᵀ f (eq. 12).
+External residual (eq. 16): ``p = I0c v0 + F q̇``, ``β = İ0c v0 + Ḟ q̇ − p̂0c + f̄_sum``;
+r_ext → the total unknown wrench in F0, [moment; force] about F0's origin (eq. 17).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from .dynamics import GRAVITY
+from .errors import ContactResidualsError
+from .model import RobotModel
+from .momentum import WORK_COLUMNS, momentum_terms_kernel
+from .spatial import force_transform
+from .state import RobotState
+from .virtual_model import (
+    CLASSICAL_WORK_COLUMNS,
+    add_path_wrench,
+    classical_terms_kernel,
+    virtual_coordinates_kernel,
+    virtual_joint_model,
+)
+
+__all__ = [
+    "JointFriction",
+    "ResidualObserver",
+    "ResidualOutput",
+    "ClassicalResidualObserver",
+    "FTSensors",
+    "run_observers",
+]
+
+Array = NDArray[np.float64]
+
+# rows of the observer state array: momentum, β without τ_m, residual, exp(−K dt), gain,
+# misc (initialised flag, last dt, torque-hold mode), τ_m of the previous sample
+S_P, S_B, S_R, S_A, S_K, S_MISC, S_T = 0, 1, 2, 3, 4, 5, 6
+STATE_ROWS = 7
+TORQUE_HOLDS = ("trapezoid", "previous")
+
+
+@dataclass(frozen=True)
+class JointFriction:
+    """Joint friction τ_μ = viscous ⊙ q̇ + coulomb ⊙ tanh(q̇ / velocity_scale), per joint.
+
+    Attributes:
+        viscous: N·m·s/rad per joint (n,).
+        coulomb: N·m per joint (n,).
+        velocity_scale: rad/s, smoothing of the Coulomb sign (> 0).
+    """
+
+    viscous: Array
+    coulomb: Array
+    velocity_scale: float = 1e-3
+
+    @classmethod
+    def from_mapping(
+        cls,
+        robot: RobotModel,
+        config: Mapping[str, Mapping[str, float]],
+        velocity_scale: float = 1e-3,
+    ) -> JointFriction:
+        """Build from ``{joint_name: {"viscous": b, "coulomb": c}}`` (missing joints: 0)."""
+        visc = np.zeros(robot.n)
+        coul = np.zeros(robot.n)
+        for name, params in config.items():
+            j = robot.joint_index(name)
+            unknown = set(params) - {"viscous", "coulomb"}
+            if unknown:
+                raise ContactResidualsError(
+                    f"friction of joint {name!r}: unknown parameter {sorted(unknown)[0]!r}"
+                )
+            visc[j] = float(params.get("viscous", 0.0))
+            coul[j] = float(params.get("coulomb", 0.0))
+        if np.any(visc < 0) or np.any(coul < 0):
+            raise ContactResidualsError("friction coefficients must be non-negative")
+        if velocity_scale <= 0:
+            raise ContactResidualsError("friction velocity_scale must be positive")
+        return cls(visc, coul, float(velocity_scale))
+
+    def torque(self, dq: Array) -> Array:
+        """τ_μ(q̇) (n,)."""
+        return self.viscous * dq + self.coulomb * np.tanh(dq / self.velocity_scale)
+
+
+@dataclass(frozen=True)
+class FTSensors:
+    """Force/torque sensors at URDF frames, as packed arrays for the kernels.
+
+    Attributes:
+        frames: URDF frame of each sensor (k,).
+        bodies: moving body of each sensor (k,).
+        body_X_sensor: force transforms body_X*_sensor, row-major (k, 36).
+    """
+
+    frames: tuple[str, ...]
+    bodies: NDArray[np.int64]
+    body_X_sensor: Array
+
+    @classmethod
+    def at(cls, robot: RobotModel, frames: Sequence[str]) -> FTSensors:
+        bodies = np.zeros(len(frames), dtype=np.int64)
+        X = np.zeros((len(frames), 36))
+        for s, name in enumerate(frames):
+            fr = robot.frame(name)
+            bodies[s] = fr.body
+            # body_X*_sensor: E = sensor→body rotation = body_R_sensor, r = body origin in sensor
+            E = fr.body_R_frame
+            r_sensor_to_body = -fr.body_R_frame.T @ fr.body_p_frame
+            X[s] = force_transform(E, r_sensor_to_body).reshape(36)
+        return cls(tuple(frames), bodies, X)
+
+    @property
+    def k(self) -> int:
+        return len(self.frames)
+
+
+def _gain_vector(name: str, gain: float | ArrayLike, size: int) -> Array:
+    g = np.asarray(gain, dtype=float)
+    if g.ndim == 0:
+        g = np.full(size, float(g))
+    if g.shape != (size,):
+        raise ContactResidualsError(
+            f"{name} must be a scalar or have {size} entries, got {g.shape}"
+        )
+    if not np.all(np.isfinite(g)) or np.any(g <= 0):
+        raise ContactResidualsError(f"{name} must be positive and finite")
+    return g
+
+
+@njit(cache=True)
+def _residual_update(st, p, beta, tau_m, dt):  # type: ignore[no-untyped-def]
+    """One exact first-order-filter step of the momentum observer (module docstring).
+
+    ``beta`` is the integrand without the torques ``tau_m`` (which cover the first
+    ``tau_m.shape[0]`` channels). The torque over the step is ½(τ_k + τ_{k−1}) in the
+    "trapezoid" mode (measured torques) or τ_{k−1} in the "previous" mode (a command held
+    constant from one sample to the next, as a simulator applies it).
+    """
+    m = p.shape[0]
+    nt = tau_m.shape[0]
+    if st[S_MISC, 0] == 0.0:  # warm start
+        for c in range(m):
+            st[S_P, c] = p[c]
+            st[S_B, c] = beta[c]
+            st[S_R, c] = 0.0
+        for c in range(nt):
+            st[S_T, c] = tau_m[c]
+        st[S_MISC, 0] = 1.0
+        st[S_MISC, 1] = -1.0
+        return
+    if dt != st[S_MISC, 1]:
+        for c in range(m):
+            st[S_A, c] = np.exp(-st[S_K, c] * dt)
+        st[S_MISC, 1] = dt
+    w_new = 0.0 if st[S_MISC, 2] == 1.0 else 0.5
+    for c in range(m):
+        tau_bar = (p[c] - st[S_P, c]) / dt - 0.5 * (beta[c] + st[S_B, c])
+        if c < nt:
+            tau_bar -= w_new * tau_m[c] + (1.0 - w_new) * st[S_T, c]
+            st[S_T, c] = tau_m[c]
+        a = st[S_A, c]
+        st[S_R, c] = a * st[S_R, c] + (1.0 - a) * tau_bar
+        st[S_P, c] = p[c]
+        st[S_B, c] = beta[c]
+
+
+@njit(cache=True)
+def _observer_step(ti, tf, ftb, ftX, fric, q, dq, w0, vl0, quat, tau, ftf, ftm, dt, st, work, pb):  # type: ignore[no-untyped-def]
+    """Internal + external residual update. Returns 0, or 1 if an input is not finite."""
+    for a in (q, dq, w0, vl0, quat, tau):
+        for x in a:
+            if not np.isfinite(x):
+                return 1
+    for s in range(ftf.shape[0]):
+        for c in range(3):
+            if not (np.isfinite(ftf[s, c]) and np.isfinite(ftm[s, c])):
+                return 1
+    n = q.shape[0]
+    momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work, pb)
+    # pb = [p_int (n) | β_int − τ_m (n) | h0 (6) | β_ext (6)] → p (n+6) and β (n+6)
+    p = work[0, WORK_COLUMNS : WORK_COLUMNS + n + 6]
+    beta = work[1, WORK_COLUMNS : WORK_COLUMNS + n + 6]
+    tau_m = work[2, WORK_COLUMNS : WORK_COLUMNS + n]
+    for j in range(n):
+        tau_m[j] = tau[j] - (fric[0, j] * dq[j] + fric[1, j] * np.tanh(dq[j] / fric[2, j]))
+        p[j] = pb[j]
+        beta[j] = pb[n + j]
+    for c in range(6):
+        p[n + c] = pb[2 * n + c]
+        beta[n + c] = pb[2 * n + 6 + c]
+    _residual_update(st, p, beta, tau_m, dt)
+    return 0
+
+
+@njit(cache=True)
+def _classical_step(ti, tf, ftb, ftX, fric, offset, qv, dqv, tau, ftf, ftm, dt, st, work, out):  # type: ignore[no-untyped-def]
+    """Classical residual (eq. 7) update on a fixed-base tree. Returns 0, or 1 on bad input.
+
+    ``offset`` is 6 for the virtual-joint model (8) (robot body b is tree body b + 6, the
+    virtual joints get zero motor torque) and 0 for a fixed-base robot.
+    """
+    for a in (qv, dqv, tau):
+        for x in a:
+            if not np.isfinite(x):
+                return 1
+    for s in range(ftf.shape[0]):
+        for c in range(3):
+            if not (np.isfinite(ftf[s, c]) and np.isfinite(ftm[s, c])):
+                return 1
+    nv = qv.shape[0]
+    n = nv - offset
+    ag = np.zeros(3)
+    ag[2] = -GRAVITY
+    classical_terms_kernel(ti, tf, qv, dqv, ag, work, out)
+    p = out[:nv]
+    beta = out[nv : 2 * nv]  # Cᵀ q̇ − g + τ̄_c
+    for c in range(nv):
+        beta[c] -= out[2 * nv + c]
+    wr = np.empty(6)
+    for s in range(ftb.shape[0]):
+        X = ftX[s]
+        for a in range(6):
+            acc = 0.0
+            for c in range(3):
+                acc += X[6 * a + c] * ftm[s, c] + X[6 * a + 3 + c] * ftf[s, c]
+            wr[a] = acc
+        add_path_wrench(ti, tf, work, ftb[s] + offset, wr, beta)
+    tau_m = np.zeros(nv)
+    for j in range(n):
+        tau_m[offset + j] = tau[j] - (
+            fric[0, j] * dqv[offset + j] + fric[1, j] * np.tanh(dqv[offset + j] / fric[2, j])
+        )
+    _residual_update(st, p, beta, tau_m, dt)
+    return 0
+
+
+def _check_dt(t: float | None, t_prev: float, dt_nominal: float) -> tuple[float, float]:
+    if t is None:
+        return dt_nominal, (0.0 if np.isnan(t_prev) else t_prev) + dt_nominal
+    if np.isnan(t_prev):
+        return dt_nominal, float(t)
+    dt = float(t) - t_prev
+    if not dt > 0:
+        raise ContactResidualsError(f"timestamps must increase strictly: {t} after {t_prev}")
+    return dt, float(t)
+
+
+def _check_ft(
+    sensors: FTSensors, ft_wrenches: tuple[Array, Array] | None, empty: Array
+) -> tuple[Array, Array]:
+    if ft_wrenches is None:
+        if sensors.k:
+            raise ContactResidualsError(f"ft_wrenches required for the {sensors.k} F/T frames")
+        return empty, empty
+    ftf, ftm = ft_wrenches
+    if np.shape(ftf) != (sensors.k, 3) or np.shape(ftm) != (sensors.k, 3):
+        raise ContactResidualsError(
+            f"ft_wrenches must be two ({sensors.k}, 3) arrays (forces, moments), "
+            f"got {np.shape(ftf)} and {np.shape(ftm)}"
+        )
+    return np.asarray(ftf, dtype=float), np.asarray(ftm, dtype=float)
+
+
+def _friction_array(n: int, friction: JointFriction | None) -> Array:
+    fric = np.zeros((3, n))
+    fric[2] = 1.0
+    if friction is not None:
+        fric[0] = friction.viscous
+        fric[1] = friction.coulomb
+        fric[2] = friction.velocity_scale
+    return fric
+
+
+def _torque_hold_code(torque_hold: str) -> float:
+    if torque_hold not in TORQUE_HOLDS:
+        raise ContactResidualsError(
+            f"torque_hold must be one of {', '.join(TORQUE_HOLDS)}, got {torque_hold!r}"
+        )
+    return float(TORQUE_HOLDS.index(torque_hold))
+
+
+@dataclass
+class ResidualOutput:
+    """Residuals after one update; the arrays are views overwritten by the next update.
+
+    Attributes:
+        r_int: internal residual (n,), N·m or N, ≈ Σ J_fbᵀ f of the unknown contacts (eq. 12).
+        r_ext: external residual in F0, [moment; force] about F0's origin (6,) (eq. 17).
+        ext_force: r_ext[3:], the total unknown force in F0 (3,), N.
+        ext_moment: r_ext[:3], its moment about F0's origin in F0 (3,), N·m.
+        time: timestamp of the sample (s).
+    """
+
+    r_int: Array
+    r_ext: Array
+    ext_force: Array
+    ext_moment: Array
+    time: float = 0.0
+
+
+class ResidualObserver:
+    """Internal (eq. 11) and external (eq. 16) residuals of a floating-base robot.
+
+    Example:
+        >>> obs = ResidualObserver(robot, dt=1e-3, gain_internal=50.0, gain_external=50.0,
+        ...                        ft_frames=robot.feet)
+        >>> out = obs.update(state, tau_motor, (ft_forces, ft_moments), t=0.001)
+        >>> out.r_int, out.ext_force
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        dt: float,
+        gain_internal: float | ArrayLike = 50.0,
+        gain_external: float | ArrayLike = 50.0,
+        ft_frames: Sequence[str] = (),
+        friction: JointFriction | None = None,
+        torque_hold: str = "trapezoid",
+    ) -> None:
+        """Create the observer.
+
+        Args:
+            robot: floating-base robot.
+            dt: nominal sample period (s), used when ``update`` gets no timestamp.
+            gain_internal: K_int, scalar or per joint (n,), 1/s.
+            gain_external: K_ext, scalar or per channel (6,) [moment; force], 1/s.
+            ft_frames: URDF frames of the F/T sensors whose wrenches ``update`` receives.
+            friction: optional joint friction model τ_μ.
+            torque_hold: how the motor torque acts between samples: "trapezoid" (measured
+                torques, linear in between) or "previous" (a command held from sample k−1
+                to sample k, as simulators apply it).
+        """
+        if not robot.floating:
+            raise ContactResidualsError(
+                f"robot {robot.name!r} is fixed-base; use ClassicalResidualObserver"
+            )
+        if not (np.isfinite(dt) and dt > 0):
+            raise ContactResidualsError(f"dt must be positive, got {dt}")
+        self.robot = robot
+        self.dt = float(dt)
+        n = robot.n
+        self.n = n
+        self.gain_internal = _gain_vector("gain_internal", gain_internal, n)
+        self.gain_external = _gain_vector("gain_external", gain_external, 6)
+        self.sensors = FTSensors.at(robot, list(ft_frames))
+        self.friction = friction
+        self.torque_hold = torque_hold
+        self._hold = _torque_hold_code(torque_hold)
+        self._fric = _friction_array(n, friction)
+        self._ti = robot.tree_int
+        self._tf = robot.tree_float
+        self._work = np.zeros((n + 1, WORK_COLUMNS + n + 6))
+        self._pb = np.zeros(2 * n + 12)
+        self._st = np.zeros((STATE_ROWS, n + 6))
+        self._st[S_K, :n] = self.gain_internal
+        self._st[S_K, n:] = self.gain_external
+        self._st[S_MISC, 2] = self._hold
+        r = self._st[S_R]
+        self._out = ResidualOutput(r[:n], r[n:], r[n + 3 :], r[n : n + 3])
+        self._no_ft = np.zeros((0, 3))
+        self._t_prev = np.nan
+
+    def reset(self) -> None:
+        """Forget the history: the next update is a warm start with r = 0."""
+        self._st[[S_P, S_B, S_R, S_A, S_T]] = 0.0
+        self._st[S_MISC] = 0.0
+        self._st[S_MISC, 2] = self._hold
+        self._t_prev = np.nan
+
+    @property
+    def r_int(self) -> Array:
+        return self._out.r_int
+
+    @property
+    def r_ext(self) -> Array:
+        return self._out.r_ext
+
+    def update(
+        self,
+        state: RobotState,
+        tau_motor: Array,
+        ft_wrenches: tuple[Array, Array] | None = None,
+        t: float | None = None,
+    ) -> ResidualOutput:
+        """Process one sample.
+
+        Args:
+            state: the robot state at this sample.
+            tau_motor: joint torques applied by the actuators (n,).
+            ft_wrenches: ``(forces, moments)``, each (k, 3), the wrench the environment
+                applies at each F/T frame, in the sensor frame, moment about its origin.
+            t: timestamp (s); dt is taken from consecutive timestamps. Without it the
+                nominal dt is used.
+
+        Returns:
+            The updated residuals (views, overwritten by the next update).
+        """
+        dt, t = _check_dt(t, self._t_prev, self.dt)
+        ftf, ftm = _check_ft(self.sensors, ft_wrenches, self._no_ft)
+        if state.q.shape[0] != self.n or np.shape(tau_motor) != (self.n,):
+            raise ContactResidualsError(
+                f"state and tau_motor must have {self.n} joints, got {state.q.shape[0]} and "
+                f"{np.shape(tau_motor)}"
+            )
+        status = _observer_step(
+            self._ti,
+            self._tf,
+            self.sensors.bodies,
+            self.sensors.body_X_sensor,
+            self._fric,
+            state.q,
+            state.dq,
+            state.base_angular_velocity,
+            state.base_linear_velocity,
+            state.base_quaternion,
+            np.asarray(tau_motor, dtype=float),
+            ftf,
+            ftm,
+            dt,
+            self._st,
+            self._work,
+            self._pb,
+        )
+        if status:
+            raise ContactResidualsError(f"non-finite input (NaN or Inf) at t={t}")
+        self._t_prev = t
+        self._out.time = t
+        return self._out
+
+
+class ClassicalResidualObserver:
+    """Classical residual (eq. 7) on the virtual-joint model (8) or on a fixed-base robot.
+
+    For a floating robot ``r`` has ``n + 6`` entries, the 6 virtual joints first
+    ([x, y, z, yaw, pitch, roll], see :mod:`virtual_model`); ``C_v`` comes from n + 6
+    modified Newton-Euler calls (the paper's O(n²) route). For a fixed-base robot r has n
+    entries.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        dt: float,
+        gain: float | ArrayLike = 50.0,
+        ft_frames: Sequence[str] = (),
+        friction: JointFriction | None = None,
+        torque_hold: str = "trapezoid",
+    ) -> None:
+        """Create the observer (arguments as :class:`ResidualObserver`, one gain K_i)."""
+        if not (np.isfinite(dt) and dt > 0):
+            raise ContactResidualsError(f"dt must be positive, got {dt}")
+        self.robot = robot
+        self.dt = float(dt)
+        self.floating = robot.floating
+        if robot.floating:
+            vm = virtual_joint_model(robot)
+            self._ti, self._tf = vm.tree_int, vm.tree_float
+        else:
+            self._ti, self._tf = robot.tree_int, robot.tree_float
+        self.offset = 6 if robot.floating else 0
+        self.nv = robot.n + self.offset
+        self.gain = _gain_vector("gain", gain, self.nv)
+        self.sensors = FTSensors.at(robot, list(ft_frames))
+        self.friction = friction
+        self._hold = _torque_hold_code(torque_hold)
+        self._fric = _friction_array(robot.n, friction)
+        self._st = np.zeros((STATE_ROWS, self.nv))
+        self._st[S_K] = self.gain
+        self._st[S_MISC, 2] = self._hold
+        self._work = np.zeros((self.nv + 1, CLASSICAL_WORK_COLUMNS))
+        self._out = np.zeros(3 * self.nv)
+        self._qv = np.zeros(self.nv)
+        self._dqv = np.zeros(self.nv)
+        self._no_ft = np.zeros((0, 3))
+        self._t_prev = np.nan
+
+    def reset(self) -> None:
+        self._st[[S_P, S_B, S_R, S_A, S_T]] = 0.0
+        self._st[S_MISC] = 0.0
+        self._st[S_MISC, 2] = self._hold
+        self._t_prev = np.nan
+
+    @property
+    def r(self) -> Array:
+        """The residual (n + 6,) for a floating robot (virtual joints first), else (n,)."""
+        return self._st[S_R]
+
+    def update(
+        self,
+        state: RobotState,
+        tau_motor: Array,
+        ft_wrenches: tuple[Array, Array] | None = None,
+        t: float | None = None,
+    ) -> Array:
+        """Process one sample (arguments as :meth:`ResidualObserver.update`); returns r."""
+        dt, t = _check_dt(t, self._t_prev, self.dt)
+        ftf, ftm = _check_ft(self.sensors, ft_wrenches, self._no_ft)
+        n = self.robot.n
+        if state.q.shape[0] != n or np.shape(tau_motor) != (n,):
+            raise ContactResidualsError(f"state and tau_motor must have {n} joints")
+        if self.floating:
+            pos = state.base_position if state.base_position is not None else np.zeros(3)
+            virtual_coordinates_kernel(
+                state.base_quaternion,
+                pos,
+                state.base_angular_velocity,
+                state.base_linear_velocity,
+                state.q,
+                state.dq,
+                self._qv,
+                self._dqv,
+            )
+        else:
+            self._qv[:] = state.q
+            self._dqv[:] = state.dq
+        status = _classical_step(
+            self._ti,
+            self._tf,
+            self.sensors.bodies,
+            self.sensors.body_X_sensor,
+            self._fric,
+            self.offset,
+            self._qv,
+            self._dqv,
+            np.asarray(tau_motor, dtype=float),
+            ftf,
+            ftm,
+            dt,
+            self._st,
+            self._work,
+            self._out,
+        )
+        if status:
+            raise ContactResidualsError(f"non-finite input (NaN or Inf) at t={t}")
+        self._t_prev = t
+        return self._st[S_R]
+
+
+@njit(cache=True)
+def _run_batch(  # type: ignore[no-untyped-def]
+    ti, tf, ftb, ftX, fric, time, q, dq, quat, w0, vl0, tau, ftf, ftm, st, work, pb, r_out, k0, k1
+):
+    """Internal + external residuals for samples k0..k1−1; returns the first bad sample or −1."""
+    for k in range(k0, k1):
+        dt = time[k] - time[k - 1] if k > 0 else 1.0
+        status = _observer_step(
+            ti,
+            tf,
+            ftb,
+            ftX,
+            fric,
+            q[k],
+            dq[k],
+            w0[k],
+            vl0[k],
+            quat[k],
+            tau[k],
+            ftf[k],
+            ftm[k],
+            dt,
+            st,
+            work,
+            pb,
+        )
+        if status:
+            return k
+        r_out[k] = st[S_R]
+    return -1
+
+
+@njit(cache=True)
+def _run_classical_batch(  # type: ignore[no-untyped-def]
+    ti,
+    tf,
+    ftb,
+    ftX,
+    fric,
+    offset,
+    time,
+    q,
+    dq,
+    quat,
+    w0,
+    vl0,
+    pos,
+    tau,
+    ftf,
+    ftm,
+    st,
+    work,
+    out,
+    qv,
+    dqv,
+    r_out,
+    k0,
+    k1,
+):
+    """Classical residual for samples k0..k1−1; returns the first bad sample or −1."""
+    for k in range(k0, k1):
+        dt = time[k] - time[k - 1] if k > 0 else 1.0
+        if offset == 6:
+            virtual_coordinates_kernel(quat[k], pos[k], w0[k], vl0[k], q[k], dq[k], qv, dqv)
+        else:
+            qv[:] = q[k]
+            dqv[:] = dq[k]
+        status = _classical_step(
+            ti, tf, ftb, ftX, fric, offset, qv, dqv, tau[k], ftf[k], ftm[k], dt, st, work, out
+        )
+        if status:
+            return k
+        r_out[k] = st[S_R]
+    return -1
+
+
+def run_observers(
+    observer: ResidualObserver | ClassicalResidualObserver,
+    time: Array,
+    q: Array,
+    dq: Array,
+    base_quaternion: Array,
+    base_angular_velocity: Array,
+    base_linear_velocity: Array,
+    tau_motor: Array,
+    ft_force: Array,
+    ft_moment: Array,
+    base_position: Array | None = None,
+    chunk: int = 0,
+    progress: Callable[[int], object] | None = None,
+) -> Array:
+    """Run an observer over arrays of T samples in compiled code (batch mode).
+
+    The observer is reset first; the first sample is its warm start. Arrays are in the
+    robot's joint order; F/T arrays are (T, k, 3) in the observer's ``ft_frames`` order;
+    times must increase strictly (the log reader checks it).
+
+    Args:
+        observer: the observer to run.
+        time: timestamps (T,), s.
+        q, dq, tau_motor: (T, n).
+        base_quaternion: (T, 4) (x, y, z, w).
+        base_angular_velocity, base_linear_velocity: (T, 3) in F0.
+        ft_force, ft_moment: (T, k, 3) in the sensor frames.
+        base_position: (T, 3) world, optional (the classical virtual coordinates use it).
+        chunk: samples per compiled call (0: all), for progress reporting.
+        progress: called with the number of samples done after each chunk.
+
+    Returns:
+        (T, n + 6) ``[r_int | r_ext]`` for a :class:`ResidualObserver` (r_ext as
+        [moment; force] in F0), or (T, nv) for a :class:`ClassicalResidualObserver`.
+    """
+    observer.reset()
+    T = int(np.shape(time)[0])
+
+    def c(a: ArrayLike) -> Array:
+        return np.ascontiguousarray(a, dtype=float)
+
+    time_, q_, dq_, tau_ = c(time), c(q), c(dq), c(tau_motor)
+    quat, w0, vl0 = c(base_quaternion), c(base_angular_velocity), c(base_linear_velocity)
+    ftf, ftm = c(ft_force), c(ft_moment)
+    pos = c(base_position) if base_position is not None else np.zeros((T, 3))
+    k_ft = observer.sensors.k
+    if ftf.shape != (T, k_ft, 3) or ftm.shape != (T, k_ft, 3):
+        raise ContactResidualsError(f"ft_force and ft_moment must have shape ({T}, {k_ft}, 3)")
+    step = chunk if chunk > 0 else max(T, 1)
+    if isinstance(observer, ResidualObserver):
+        r_out = np.zeros((T, observer.n + 6))
+    else:
+        r_out = np.zeros((T, observer.nv))
+    for k0 in range(0, T, step):
+        k1 = min(T, k0 + step)
+        if isinstance(observer, ResidualObserver):
+            bad = _run_batch(
+                observer._ti,
+                observer._tf,
+                observer.sensors.bodies,
+                observer.sensors.body_X_sensor,
+                observer._fric,
+                time_,
+                q_,
+                dq_,
+                quat,
+                w0,
+                vl0,
+                tau_,
+                ftf,
+                ftm,
+                observer._st,
+                observer._work,
+                observer._pb,
+                r_out,
+                k0,
+                k1,
+            )
+        else:
+            bad = _run_classical_batch(
+                observer._ti,
+                observer._tf,
+                observer.sensors.bodies,
+                observer.sensors.body_X_sensor,
+                observer._fric,
+                observer.offset,
+                time_,
+                q_,
+                dq_,
+                quat,
+                w0,
+                vl0,
+                pos,
+                tau_,
+                ftf,
+                ftm,
+                observer._st,
+                observer._work,
+                observer._out,
+                observer._qv,
+                observer._dqv,
+                r_out,
+                k0,
+                k1,
+            )
+        if bad >= 0:
+            raise ContactResidualsError(f"non-finite input (NaN or Inf) at sample {bad}")
+        if progress is not None:
+            progress(k1 - k0)
+    if T:
+        observer._t_prev = float(time_[-1])
+    return r_out
