@@ -1,0 +1,488 @@
+"""Simulation scenarios: TOML files, strictly validated.
+
+A scenario file::
+
+    robot = "talos"            # bundled name or URDF path
+    duration = 10.0            # s
+    dt = 0.001                 # control and log period, s
+    seed = 0                   # noise seed
+    posture = "half_sitting"   # optional: SRDF posture name, or a table joint -> rad
+    description = "..."        # optional
+
+    [controller]               # optional, see ControllerSpec
+    frequency = 10.0
+    damping_ratio = 1.0
+    kp = { leg_left_4_joint = 2000.0 }    # optional overrides
+
+    [[forces]]                 # any number
+    link = "arm_right_1_link"  # URDF link
+    point = [0.0, 0.0, 0.0]    # in the link frame, m
+    profile = "sine"           # sine | poly | step | constant
+    amplitude = [0.0, 40.0, 0.0]   # or magnitude = 40.0 with direction = [0, 1, 0]
+    frequency = 0.5
+    phase = 0.0                # optional; offset = [..], start, stop optional
+
+    [noise]                    # optional
+    profile = "standard"       # "none" (default) or "standard" (DESIGN.md), then overrides:
+    q = 1e-4
+
+    [sim]                      # optional simulator options
+    substeps = 1
+    armature = 0.0             # or a table joint -> kg m²
+    ground_stiffness = 2e4
+
+Every user error raises :class:`~contact_residuals.errors.ContactResidualsError` with a
+one-line message naming the problem.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ContactResidualsError
+from .controller import ControllerSpec
+from .profiles import PROFILE_KINDS, ForceProfile
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "Scenario",
+    "ForceSpec",
+    "NoiseSpec",
+    "SimOptions",
+    "load_scenario",
+    "parse_scenario",
+    "list_scenarios",
+    "STANDARD_NOISE",
+]
+
+#: The standard noise profile of DESIGN.md (Gaussian standard deviations per sample).
+STANDARD_NOISE: dict[str, float] = {
+    "q": 1e-4,
+    "dq": 1e-3,
+    "tau_motor": 0.05,
+    "ft_force": 0.5,
+    "ft_moment": 0.05,
+    "base_angular_velocity": 1e-3,
+    "base_linear_velocity": 1e-3,
+}
+
+
+@dataclass(frozen=True)
+class ForceSpec:
+    """One unknown external force: a point fixed in a link, a world-frame profile.
+
+    Attributes:
+        link: URDF link name.
+        point: the point in the link frame (3,), m.
+        profile: the force f(t), world frame.
+    """
+
+    link: str
+    point: np.ndarray
+    profile: ForceProfile
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """Gaussian noise standard deviations per channel (0 = noise free)."""
+
+    q: float = 0.0
+    dq: float = 0.0
+    tau_motor: float = 0.0
+    ft_force: float = 0.0
+    ft_moment: float = 0.0
+    base_angular_velocity: float = 0.0
+    base_linear_velocity: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(getattr(self, k)) for k in STANDARD_NOISE}
+
+    @classmethod
+    def standard(cls) -> NoiseSpec:
+        return cls(**STANDARD_NOISE)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Simulator options (the scenario's ``[sim]`` table).
+
+    Attributes:
+        substeps: simulator steps per control period (the torque is held over the period).
+        armature, damping, frictionloss: per joint (name -> value) or one value for all.
+        ground_stiffness, ground_damping: spring-damper floor (MuJoCo negative ``solref``).
+        friction: floor friction coefficient.
+        integrator: ``"euler"`` (semi-implicit) or ``"implicitfast"``.
+    """
+
+    substeps: int = 1
+    armature: dict[str, float] | float | None = None
+    damping: dict[str, float] | float | None = None
+    frictionloss: dict[str, float] | float | None = None
+    ground_stiffness: float = 2.0e4
+    ground_damping: float = 300.0
+    friction: float = 1.0
+    integrator: str = "euler"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated simulation scenario (see the module docstring for the file format)."""
+
+    robot: str
+    duration: float
+    dt: float = 1e-3
+    seed: int = 0
+    posture: str | dict[str, float] | None = None
+    description: str = ""
+    name: str = ""
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    forces: tuple[ForceSpec, ...] = ()
+    noise: NoiseSpec = field(default_factory=NoiseSpec)
+    sim: SimOptions = field(default_factory=SimOptions)
+    source: str = ""
+
+    @property
+    def n_samples(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    def with_(self, **changes: Any) -> Scenario:
+        """A copy with some fields changed (e.g. a shorter ``duration`` for tests)."""
+        return replace(self, **changes)
+
+
+# ---------------------------------------------------------------------------- validation
+TOP_KEYS = {
+    "robot",
+    "duration",
+    "dt",
+    "seed",
+    "posture",
+    "description",
+    "name",
+    "controller",
+    "forces",
+    "noise",
+    "sim",
+}
+CONTROLLER_KEYS = {
+    "frequency",
+    "damping_ratio",
+    "kp_bound",
+    "kd_bound",
+    "kp",
+    "kd",
+    "gravity_compensation",
+    "torque_limit",
+}
+SIM_KEYS = {
+    "substeps",
+    "armature",
+    "damping",
+    "frictionloss",
+    "ground_stiffness",
+    "ground_damping",
+    "friction",
+    "integrator",
+}
+PROFILE_KEYS = {
+    "sine": {
+        "amplitude",
+        "magnitude",
+        "direction",
+        "frequency",
+        "phase",
+        "offset",
+        "start",
+        "stop",
+    },
+    "poly": {"peak", "magnitude", "direction", "t0", "t1", "t2"},
+    "step": {"value", "magnitude", "direction", "t0", "stop"},
+    "constant": {"value", "magnitude", "direction", "start", "stop"},
+}
+
+
+def _err(where: str, msg: str) -> ContactResidualsError:
+    return ContactResidualsError(f"{where}: {msg}")
+
+
+def _check_keys(table: Any, allowed: set[str], where: str) -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise _err(where, f"must be a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise _err(where, f"unknown key {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
+    return table
+
+
+def _number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _err(where, f"must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise _err(where, f"must be finite, got {value!r}")
+    if positive and v <= 0:
+        raise _err(where, f"must be > 0, got {value!r}")
+    if nonneg and v < 0:
+        raise _err(where, f"must be >= 0, got {value!r}")
+    return v
+
+
+def _vector(value: Any, where: str, size: int = 3) -> np.ndarray:
+    if not isinstance(value, (list, tuple)) or len(value) != size:
+        got = f"length {len(value)}" if isinstance(value, (list, tuple)) else repr(value)
+        raise _err(where, f"must be a list of {size} numbers, got {got}")
+    return np.array([_number(v, where) for v in value], dtype=float)
+
+
+def _joint_table(
+    value: Any, where: str, joints: tuple[str, ...] | None, *, nonneg: bool = False
+) -> dict[str, float]:
+    if not isinstance(value, dict):
+        raise _err(where, f"must be a table joint -> value, got {value!r}")
+    out = {}
+    for k, v in value.items():
+        if joints is not None and k not in joints:
+            raise _err(where, f"unknown joint {k!r}")
+        out[k] = _number(v, f"{where}.{k}", nonneg=nonneg)
+    return out
+
+
+def _profile_vector(f: dict[str, Any], key: str, where: str) -> np.ndarray:
+    if key in f:
+        if "magnitude" in f or "direction" in f:
+            raise _err(where, f"give either {key!r} or magnitude+direction, not both")
+        return _vector(f[key], f"{where}.{key}")
+    if "magnitude" in f and "direction" in f:
+        mag = _number(f["magnitude"], f"{where}.magnitude")
+        d = _vector(f["direction"], f"{where}.direction")
+        n = float(np.linalg.norm(d))
+        if n == 0.0:
+            raise _err(where, "direction must be non-zero")
+        return mag * d / n
+    raise _err(where, f"missing {key!r} (or magnitude and direction)")
+
+
+def _parse_profile(f: dict[str, Any], where: str, duration: float) -> ForceProfile:
+    kind = f.get("profile")
+    if kind not in PROFILE_KINDS:
+        raise _err(where, f"profile must be one of {', '.join(PROFILE_KINDS)}, got {kind!r}")
+    params = {k: v for k, v in f.items() if k not in ("link", "point", "profile")}
+    _check_keys(params, PROFILE_KEYS[kind], f"{where} ({kind})")
+    start = _number(params.get("start", 0.0), f"{where}.start", nonneg=True)
+    stop = _number(params.get("stop", math.inf), f"{where}.stop") if "stop" in params else math.inf
+    if stop <= start:
+        raise _err(where, f"stop ({stop}) must be after start ({start})")
+    zero = np.zeros(3)
+    if kind == "sine":
+        vec = _profile_vector(params, "amplitude", where)
+        freq = _number(params.get("frequency"), f"{where}.frequency", positive=True)
+        phase = _number(params.get("phase", 0.0), f"{where}.phase")
+        offset = _vector(params["offset"], f"{where}.offset") if "offset" in params else zero
+        return ForceProfile(
+            "sine", vec, offset, frequency=freq, phase=phase, start=start, stop=stop
+        )
+    if kind == "poly":
+        vec = _profile_vector(params, "peak", where)
+        t0, t1, t2 = (
+            _number(params.get(k), f"{where}.{k}", nonneg=True) for k in ("t0", "t1", "t2")
+        )
+        if not t0 < t1 < t2:
+            raise _err(where, f"poly needs t0 < t1 < t2, got {t0}, {t1}, {t2}")
+        return ForceProfile("poly", vec, zero, t0=t0, t1=t1, t2=t2)
+    vec = _profile_vector(params, "value", where)
+    if kind == "step":
+        t0 = _number(params.get("t0", 0.0), f"{where}.t0", nonneg=True)
+        if stop <= t0:
+            raise _err(where, f"stop ({stop}) must be after t0 ({t0})")
+        return ForceProfile("step", vec, zero, t0=t0, stop=stop)
+    return ForceProfile("constant", vec, zero, start=start, stop=stop)
+
+
+def parse_scenario(
+    data: dict[str, Any], *, name: str = "", source: str = "", check_robot: bool = True
+) -> Scenario:
+    """Validate a scenario mapping (a parsed TOML document).
+
+    Args:
+        data: the parsed document.
+        name: scenario name (default: the file stem).
+        source: where it came from (for metadata).
+        check_robot: load the robot to check link and joint names.
+
+    Raises:
+        ContactResidualsError: unknown key, bad value, unknown robot/link/joint.
+    """
+    _check_keys(data, TOP_KEYS, "scenario")
+    if "robot" not in data or not isinstance(data["robot"], str) or not data["robot"]:
+        raise _err("scenario", "'robot' must be a robot name or URDF path")
+    if "duration" not in data:
+        raise _err("scenario", "missing 'duration' (s)")
+    duration = _number(data["duration"], "duration", positive=True)
+    dt = _number(data.get("dt", 1e-3), "dt", positive=True)
+    if dt > duration:
+        raise _err("dt", f"must not exceed the duration ({duration} s), got {dt}")
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise _err("seed", f"must be a non-negative integer, got {seed!r}")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise _err("description", "must be a string")
+
+    robot = None
+    joints: tuple[str, ...] | None = None
+    if check_robot:
+        from ..model import load_robot
+
+        robot = load_robot(data["robot"])
+        joints = robot.joint_names
+
+    posture = data.get("posture")
+    if posture is not None and not isinstance(posture, str):
+        posture = _joint_table(posture, "posture", joints)
+    if isinstance(posture, str) and robot is not None:
+        robot.reference_posture(posture)  # raises when unknown
+
+    c = _check_keys(data.get("controller", {}), CONTROLLER_KEYS, "controller")
+    gc = c.get("gravity_compensation", "contact")
+    if gc not in ("contact", "fixed", "none"):
+        raise _err(
+            "controller.gravity_compensation", f"must be 'contact', 'fixed' or 'none', got {gc!r}"
+        )
+    tl = c.get("torque_limit", True)
+    if not isinstance(tl, bool):
+        raise _err("controller.torque_limit", f"must be true or false, got {tl!r}")
+    controller = ControllerSpec(
+        frequency=_number(c.get("frequency", 10.0), "controller.frequency", positive=True),
+        damping_ratio=_number(c.get("damping_ratio", 1.0), "controller.damping_ratio", nonneg=True),
+        kp_bound=_number(c.get("kp_bound", 0.5), "controller.kp_bound", positive=True),
+        kd_bound=_number(c.get("kd_bound", 0.5), "controller.kd_bound", positive=True),
+        kp=_joint_table(c.get("kp", {}), "controller.kp", joints, nonneg=True),
+        kd=_joint_table(c.get("kd", {}), "controller.kd", joints, nonneg=True),
+        gravity_compensation=gc,
+        torque_limit=tl,
+    )
+
+    forces_raw = data.get("forces", [])
+    if not isinstance(forces_raw, list):
+        raise _err("forces", "must be an array of tables ([[forces]])")
+    forces = []
+    for i, f in enumerate(forces_raw):
+        where = f"forces[{i}]"
+        if not isinstance(f, dict):
+            raise _err(where, "must be a table")
+        link = f.get("link")
+        if not isinstance(link, str) or not link:
+            raise _err(where, "missing 'link' (URDF link name)")
+        if robot is not None and link not in robot.link_names:
+            raise _err(where, f"unknown link {link!r} for robot {robot.name!r}")
+        point = _vector(f.get("point", [0.0, 0.0, 0.0]), f"{where}.point")
+        forces.append(ForceSpec(link, point, _parse_profile(f, where, duration)))
+
+    nz = dict(data.get("noise", {}))
+    _check_keys(nz, {"profile", *STANDARD_NOISE}, "noise")
+    prof = nz.pop("profile", "none")
+    if prof not in ("none", "standard"):
+        raise _err("noise.profile", f"must be 'none' or 'standard', got {prof!r}")
+    base = dict(STANDARD_NOISE) if prof == "standard" else dict.fromkeys(STANDARD_NOISE, 0.0)
+    for k, v in nz.items():
+        base[k] = _number(v, f"noise.{k}", nonneg=True)
+    noise = NoiseSpec(**base)
+
+    s = _check_keys(data.get("sim", {}), SIM_KEYS, "sim")
+    substeps = s.get("substeps", 1)
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise _err("sim.substeps", f"must be a positive integer, got {substeps!r}")
+
+    def joint_param(key: str) -> dict[str, float] | float | None:
+        if key not in s:
+            return None
+        v = s[key]
+        if isinstance(v, dict):
+            return _joint_table(v, f"sim.{key}", joints, nonneg=True)
+        return _number(v, f"sim.{key}", nonneg=True)
+
+    integ = s.get("integrator", "euler")
+    if integ not in ("euler", "implicitfast"):
+        raise _err("sim.integrator", f"must be 'euler' or 'implicitfast', got {integ!r}")
+    sim = SimOptions(
+        substeps=substeps,
+        armature=joint_param("armature"),
+        damping=joint_param("damping"),
+        frictionloss=joint_param("frictionloss"),
+        ground_stiffness=_number(
+            s.get("ground_stiffness", 2.0e4), "sim.ground_stiffness", positive=True
+        ),
+        ground_damping=_number(s.get("ground_damping", 300.0), "sim.ground_damping", nonneg=True),
+        friction=_number(s.get("friction", 1.0), "sim.friction", positive=True),
+        integrator=integ,
+    )
+    nm = data.get("name", name)
+    if not isinstance(nm, str):
+        raise _err("name", "must be a string")
+    return Scenario(
+        robot=data["robot"],
+        duration=duration,
+        dt=dt,
+        seed=seed,
+        posture=posture,
+        description=desc,
+        name=nm,
+        controller=controller,
+        forces=tuple(forces),
+        noise=noise,
+        sim=sim,
+        source=source,
+    )
+
+
+def _bundled_dir() -> Path:
+    return Path(str(resources.files("contact_residuals") / "scenarios"))
+
+
+def list_scenarios() -> list[str]:
+    """Names of the bundled scenarios (``contact_residuals/scenarios/*.toml``)."""
+    return sorted(p.stem for p in _bundled_dir().glob("*.toml"))
+
+
+def load_scenario(path_or_name: str | os.PathLike[str], *, check_robot: bool = True) -> Scenario:
+    """Load and validate a scenario file, or a bundled scenario by name.
+
+    Args:
+        path_or_name: a ``.toml`` path, or a bundled name such as ``"shoulder-sine"``.
+        check_robot: load the robot to validate link and joint names.
+
+    Raises:
+        ContactResidualsError: missing file, TOML syntax error, or invalid content.
+    """
+    p = Path(path_or_name)
+    if not p.is_file():
+        bundled = _bundled_dir() / f"{p.name}.toml" if p.suffix != ".toml" else None
+        if bundled is not None and bundled.is_file() and len(p.parts) == 1:
+            p = bundled
+        else:
+            raise ContactResidualsError(
+                f"scenario not found: {path_or_name} (bundled: {', '.join(list_scenarios())})"
+            )
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        msg = " ".join(str(exc).split())
+        raise ContactResidualsError(f"scenario {p.name}: invalid TOML: {msg}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ContactResidualsError(f"scenario {p}: cannot read: {exc}") from None
+    try:
+        return parse_scenario(data, name=p.stem, source=str(p), check_robot=check_robot)
+    except ContactResidualsError as exc:
+        raise ContactResidualsError(f"scenario {p.name}: {exc}") from None
