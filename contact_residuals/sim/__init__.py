@@ -13,6 +13,12 @@ Typical use::
 See :mod:`.simulator` for the sample conventions and :mod:`.scenario` for the file format.
 """
 
+import os
+
+# Headless default for offscreen rendering; MuJoCo reads this when it is first imported.
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+
 from .controller import ControllerSpec, Gains, standing_posture
 from .mjmodel import GroundParams, MujocoRobot, build_mujoco_model
 from .profiles import ForceProfile

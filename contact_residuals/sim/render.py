@@ -7,7 +7,6 @@ only.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -85,7 +84,6 @@ def render_snapshot(
         np.asarray(base_position, dtype=float),
         np.asarray(base_quaternion, dtype=float),
     )
-    os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as exc:  # no GL backend
