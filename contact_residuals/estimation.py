@@ -1,0 +1,117 @@
+"""Batch estimation over a robot log: the residuals of every sample (``estimate`` command).
+
+Produces the DESIGN.md estimate keys: ``time``, ``joint_names``, ``r_int`` (T, n),
+``r_ext_force``, ``r_ext_moment`` (T, 3, in F0), ``r_classical`` (T, n + 6) and, with
+localization, ``contact_detected``, ``contact_link``, ``contact_point_world``,
+``contact_force_world``.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .io import RobotLog
+from .model import RobotModel
+from .observers import ClassicalResidualObserver, JointFriction, ResidualObserver, run_observers
+
+__all__ = ["estimate_log", "torque_hold_of"]
+
+CHUNK = 2000
+
+
+def torque_hold_of(log: RobotLog) -> str:
+    """How a log's ``tau_motor`` acts between samples, from its metadata.
+
+    A simulator applies each torque over [t_k, t_k+1) ("previous"); a measured torque is
+    best interpolated ("trapezoid", the default when the log says nothing).
+    """
+    meta = log.metadata
+    hold = meta.get("tau_motor_hold")
+    if isinstance(hold, str) and hold in ("previous", "trapezoid"):
+        return hold
+    conv = meta.get("conventions", {})
+    text = conv.get("tau_motor", "") if isinstance(conv, dict) else ""
+    return "previous" if "zero-order hold" in str(text) else "trapezoid"
+
+
+def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="sample", file=sys.stderr, disable=not enabled,
+                leave=False)
+
+
+def estimate_log(
+    robot: RobotModel,
+    log: RobotLog,
+    gain_internal: float | ArrayLike = 50.0,
+    gain_external: float | ArrayLike = 50.0,
+    classical: bool = True,
+    localize: bool = False,
+    progress: bool = False,
+    friction: JointFriction | None = None,
+    torque_hold: str | None = None,
+    gain_classical: float | ArrayLike | None = None,
+) -> dict[str, NDArray[Any]]:
+    """Internal, external (and classical) residuals of every sample of a log.
+
+    Args:
+        robot: the robot of the log (joints already in robot order, see ``io.read_log``).
+        log: the validated log.
+        gain_internal: K_int, scalar or (n,).
+        gain_external: K_ext, scalar or (6,) ([moment; force] channels).
+        classical: also compute the classical residual on the virtual-joint model (8)
+            (O(n²) per sample).
+        localize: detect and localize a single unknown contact (§VI).
+        progress: show a progress bar on stderr.
+        friction: optional joint friction model.
+        torque_hold: "previous" or "trapezoid"; default from the log's metadata.
+        gain_classical: gain of the classical residual (default: gain_internal when it is a
+            scalar, else 50).
+
+    Returns:
+        The estimate dictionary (DESIGN.md keys).
+    """
+    hold = torque_hold or torque_hold_of(log)
+    dt = log.dt
+    T, n = len(log), robot.n
+    obs = ResidualObserver(
+        robot, dt, gain_internal, gain_external, ft_frames=log.ft_frames, friction=friction,
+        torque_hold=hold,
+    )
+    work = T * (2 if classical else 1)
+    with _progress_bar(work, progress, "residuals") as bar:
+        R = run_observers(
+            obs, log.time, log.q, log.dq, log.base_quaternion, log.base_angular_velocity,
+            log.base_linear_velocity, log.tau_motor, log.ft_force, log.ft_moment,
+            base_position=log.base_position, chunk=CHUNK, progress=bar.update,
+        )
+        out: dict[str, NDArray[Any]] = {
+            "time": log.time.copy(),
+            "joint_names": np.array(robot.joint_names),
+            "r_int": R[:, :n],
+            "r_ext_moment": R[:, n : n + 3],
+            "r_ext_force": R[:, n + 3 :],
+        }
+        if classical:
+            if gain_classical is None:
+                g = np.asarray(gain_internal, dtype=float)
+                gain_classical = float(g) if g.ndim == 0 else 50.0
+            obs_c = ClassicalResidualObserver(
+                robot, dt, gain_classical, ft_frames=log.ft_frames, friction=friction,
+                torque_hold=hold,
+            )
+            out["r_classical"] = run_observers(
+                obs_c, log.time, log.q, log.dq, log.base_quaternion, log.base_angular_velocity,
+                log.base_linear_velocity, log.tau_motor, log.ft_force, log.ft_moment,
+                base_position=log.base_position, chunk=CHUNK // 10, progress=bar.update,
+            )
+    if localize:
+        from . import localization
+
+        out.update(localization.localize_log(robot, log, out, progress=progress))
+    return out
