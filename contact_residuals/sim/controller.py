@@ -155,7 +155,7 @@ def _inertia_6x6(c: Array) -> Array:
 
 
 def joint_inertias(
-    model: Any, data: Any, robot: RobotModel, dof_adr: Array, root_body: int
+    model: Any, data: Any, robot: RobotModel, dof_adr: NDArray[np.int64], root_body: int
 ) -> tuple[Array, Array, Array]:
     """(M_ii, stance, articulated) inertia per joint at the current configuration.
 
@@ -226,7 +226,7 @@ class GravityCompensation:
         model: Any,
         root_body: int,
         foot_bodies: tuple[int, ...],
-        dof_adr: Array,
+        dof_adr: NDArray[np.int64],
         mode: str = "contact",
     ) -> None:
         if mode not in ("contact", "fixed", "none"):

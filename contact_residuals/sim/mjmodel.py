@@ -215,7 +215,8 @@ def mesh_vertices(path: str, scale: Array | None = None) -> Array:
     else:
         import trimesh
 
-        V = np.asarray(trimesh.load(path, force="mesh").vertices, dtype=float)
+        mesh: Any = trimesh.load(path, force="mesh")
+        V = np.asarray(mesh.vertices, dtype=np.float64)
     return V * (np.ones(3) if scale is None else np.asarray(scale, dtype=float))
 
 

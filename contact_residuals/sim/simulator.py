@@ -428,7 +428,7 @@ class Simulator:
                 raise ContactResidualsError(
                     f"simulation diverged at t = {row['time']:.3f} s (non-finite state)"
                 )
-        log = {k: np.asarray(v) for k, v in rows.items()}
+        log: dict[str, np.ndarray] = {k: np.asarray(v) for k, v in rows.items()}
         qacc = log.pop("_qacc")
         log.pop("_tau_true")
         log["joint_names"] = np.array(self.robot.joint_names, dtype=np.str_)
