@@ -1,0 +1,231 @@
+"""Collision geometry of a robot as triangles in its moving bodies' frames (paper §VI).
+
+Every ``<collision>`` element of :attr:`RobotModel.collision` becomes a triangle set in the
+frame of the moving body it hangs from (placements from the URDF, relative to the link frame,
+converted to the body frame by :mod:`model`). Meshes are read with trimesh; COLLADA files
+declare an ``up_axis`` that trimesh ignores: a ``Y_UP`` (or ``X_UP``) file is rotated into
+the URDF's Z-up convention here (iCub's and Romeo's meshes are ``Y_UP``), as ROS tools do.
+Primitives (box, cylinder, sphere, capsule) are triangulated finely (sagitta < 0.5 mm for
+10 cm radii).
+
+The packed arrays feed the line-casting kernel of :mod:`localization`: the geometry never
+moves; a query transforms the line into each body's frame instead.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ContactResidualsError
+from .model import CollisionGeometry, RobotModel
+
+__all__ = [
+    "RobotGeometry",
+    "robot_geometry",
+    "geometry_mesh",
+    "collada_up_axis",
+    "UP_AXIS_TO_Z",
+]
+
+Array = NDArray[np.float64]
+
+#: Rotation taking a COLLADA file's coordinates to Z-up coordinates, by ``up_axis``.
+UP_AXIS_TO_Z: dict[str, Array] = {
+    "Z_UP": np.eye(3),
+    "Y_UP": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),  # +90° about x
+    "X_UP": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),  # −90° about y
+}
+
+_UP_RE = re.compile(rb"<up_axis>\s*([XYZ]_UP)\s*</up_axis>")
+
+
+def collada_up_axis(path: str | Path) -> str:
+    """The ``<up_axis>`` of a COLLADA file (``"Y_UP"`` is the COLLADA default)."""
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+    m = _UP_RE.search(head)
+    return m.group(1).decode() if m else "Y_UP"
+
+
+def _trimesh():  # type: ignore[no-untyped-def]
+    import trimesh
+
+    return trimesh
+
+
+def _load_mesh_file(path: str) -> tuple[Array, NDArray[np.int64]]:
+    trimesh = _trimesh()
+    if not Path(path).is_file():
+        raise ContactResidualsError(f"collision mesh not found: {path}")
+    suffix = Path(path).suffix.lower()
+    if suffix == ".dae":
+        try:
+            import collada  # noqa: F401
+        except ImportError:
+            raise ContactResidualsError(
+                f"reading COLLADA mesh {Path(path).name} needs pycollada (pip install pycollada)"
+            ) from None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mesh = trimesh.load(path, force="mesh", process=True)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types
+        raise ContactResidualsError(f"collision mesh {path} could not be read: {exc}") from None
+    V = np.asarray(mesh.vertices, dtype=float)
+    Fc = np.asarray(mesh.faces, dtype=np.int64)
+    if Fc.size == 0:
+        raise ContactResidualsError(f"collision mesh {path} has no triangles")
+    if suffix == ".dae":
+        V = V @ UP_AXIS_TO_Z[collada_up_axis(path)].T
+    # outward normals: a mesh with consistent winding and negative volume is inside out
+    try:
+        if mesh.is_winding_consistent and float(mesh.volume) < 0:
+            Fc = Fc[:, ::-1].copy()
+    except Exception:  # noqa: BLE001
+        pass
+    return V, Fc
+
+
+@lru_cache(maxsize=256)
+def _cached_mesh_file(path: str) -> tuple[Array, NDArray[np.int64]]:
+    return _load_mesh_file(path)
+
+
+def _primitive(kind: str, size: Array) -> tuple[Array, NDArray[np.int64]]:
+    trimesh = _trimesh()
+    if kind == "box":
+        m = trimesh.creation.box(extents=size)
+    elif kind == "cylinder":
+        m = trimesh.creation.cylinder(radius=size[0], height=size[1], sections=48)
+    elif kind == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=3, radius=size[0])
+    elif kind == "capsule":
+        m = trimesh.creation.capsule(height=size[1], radius=size[0], count=[48, 24])
+    else:
+        raise ContactResidualsError(f"unsupported collision geometry kind {kind!r}")
+    return np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64)
+
+
+def geometry_mesh(geom: CollisionGeometry) -> tuple[Array, NDArray[np.int64]]:
+    """Vertices (in the geometry's own frame, scale and up_axis applied) and faces."""
+    if geom.kind == "mesh":
+        V, Fc = _cached_mesh_file(geom.mesh_path)
+        return V * geom.mesh_scale, Fc
+    return _primitive(geom.kind, np.asarray(geom.size, dtype=float))
+
+
+@dataclass(frozen=True, eq=False)
+class RobotGeometry:
+    """All collision triangles of a robot, in the frames of their moving bodies.
+
+    Attributes:
+        links: URDF link of each geometry (G,).
+        geom_body: moving body of each geometry (G,).
+        geom_kind: kind of each geometry (G,).
+        tri_start: triangles of geometry g are ``tri_start[g]:tri_start[g+1]`` (G+1,).
+        v0, e1, e2: first vertex and the two edge vectors of each triangle, body frame (T,3).
+        normal: unit outward normal of each triangle, body frame (T, 3).
+        area: triangle areas (T,).
+        aabb_min, aabb_max: bounding box of each geometry in its body frame (G, 3).
+        body_has_geometry: (n+1,) mask of the bodies with collision geometry.
+    """
+
+    links: tuple[str, ...]
+    geom_body: NDArray[np.int64]
+    geom_kind: tuple[str, ...]
+    tri_start: NDArray[np.int64]
+    v0: Array
+    e1: Array
+    e2: Array
+    normal: Array
+    area: Array
+    aabb_min: Array
+    aabb_max: Array
+    body_has_geometry: NDArray[np.bool_]
+
+    @property
+    def n_geometries(self) -> int:
+        return len(self.links)
+
+    @property
+    def n_triangles(self) -> int:
+        return int(self.v0.shape[0])
+
+    def vertices_body(self, g: int) -> Array:
+        """(3·t, 3) triangle corners of geometry g in its body frame."""
+        s, e = self.tri_start[g], self.tri_start[g + 1]
+        a = self.v0[s:e]
+        return np.concatenate([a, a + self.e1[s:e], a + self.e2[s:e]])
+
+    def link_geometries(self, link: str) -> list[int]:
+        return [g for g, lk in enumerate(self.links) if lk == link]
+
+
+def _build(robot: RobotModel) -> RobotGeometry:
+    links, bodies, kinds = [], [], []
+    starts = [0]
+    v0s, e1s, e2s = [], [], []
+    amin, amax = [], []
+    for geom in robot.collision:
+        V, Fc = geometry_mesh(geom)
+        Vb = V @ geom.body_R_geom.T + geom.body_p_geom
+        tri = Vb[Fc]  # (t, 3, 3)
+        e1 = tri[:, 1] - tri[:, 0]
+        e2 = tri[:, 2] - tri[:, 0]
+        keep = np.linalg.norm(np.cross(e1, e2), axis=1) > 1e-14
+        if not keep.any():
+            continue
+        tri, e1, e2 = tri[keep], e1[keep], e2[keep]
+        links.append(geom.link)
+        bodies.append(geom.body)
+        kinds.append(geom.kind)
+        v0s.append(tri[:, 0])
+        e1s.append(e1)
+        e2s.append(e2)
+        starts.append(starts[-1] + tri.shape[0])
+        amin.append(Vb.min(axis=0))
+        amax.append(Vb.max(axis=0))
+    if not links:
+        raise ContactResidualsError(f"robot {robot.name!r} has no collision geometry")
+    v0 = np.ascontiguousarray(np.concatenate(v0s))
+    e1 = np.ascontiguousarray(np.concatenate(e1s))
+    e2 = np.ascontiguousarray(np.concatenate(e2s))
+    cr = np.cross(e1, e2)
+    area2 = np.linalg.norm(cr, axis=1)
+    has = np.zeros(robot.n + 1, dtype=bool)
+    has[np.array(bodies)] = True
+    pad = 1e-6
+    return RobotGeometry(
+        links=tuple(links),
+        geom_body=np.array(bodies, dtype=np.int64),
+        geom_kind=tuple(kinds),
+        tri_start=np.array(starts, dtype=np.int64),
+        v0=v0,
+        e1=e1,
+        e2=e2,
+        normal=np.ascontiguousarray(cr / area2[:, None]),
+        area=0.5 * area2,
+        aabb_min=np.array(amin) - pad,
+        aabb_max=np.array(amax) + pad,
+        body_has_geometry=has,
+    )
+
+
+_CACHE: dict[int, tuple[RobotModel, RobotGeometry]] = {}
+
+
+def robot_geometry(robot: RobotModel) -> RobotGeometry:
+    """The robot's collision triangles in body frames (built once per robot, then cached)."""
+    hit = _CACHE.get(id(robot))
+    if hit is not None and hit[0] is robot:
+        return hit[1]
+    geo = _build(robot)
+    _CACHE[id(robot)] = (robot, geo)
+    return geo

@@ -1,0 +1,1160 @@
+"""Contact point localization from the two residuals (paper §VI, eq. 21-22, Fig. 9).
+
+One unknown contact force f at an unknown point p gives ``r_ext ≈ [p × f; f]`` (eq. 18, in F0
+about F0's origin), so the contact lies on the line of action (eq. 22)
+
+    l(s) = (f × m) / |f|² + s f,     f = r_ext,f,  m = r_ext,m.
+
+The procedure (Fig. 9):
+
+1. cast the line against the robot's collision geometry (:mod:`geometry`, triangles stored in
+   the moving bodies' frames: the line is transformed into each body frame, the geometry never
+   moves) and keep the *entry* points of a pushing force: the force points into the surface,
+   ``dot(outward normal, f) < 0``, and lies in a friction cone about the inward normal;
+2. for every rigid body with an entry point, predict the internal residual the force would
+   cause there, ``J_fb(p)ᵀ f = A_b w`` with ``A_b = mask_b ⊙ J_0ᵀ − Fᵀ I0c⁻¹`` (eq. 9, 12) and
+   ``w = r_ext``, and compare it with the measured ``r_int`` (mismatch ``‖r_int − α A_b w‖``,
+   α = 1 or fitted by least squares, α ≥ 0);
+3. the best body wins. Points of one rigid body on the same line give the *same* ``J_fbᵀ f``
+   (``w`` is the same wrench), so residuals cannot separate them: the tie is broken with
+   geometry — the first entry along the line into that body (a pusher comes from outside) —
+   and the body is reported separately from the point;
+4. (``refine``) with the body known, the wrench is re-estimated from both residuals,
+   ``min ‖W_e(r_ext − w)‖² + ‖W_i(r_int − A_b w)‖²``: the joints of the body's chain measure
+   moments of f about their axes with less noise than r_ext,m, so the refined line tilts less;
+   the refined line is cast against the body again.
+
+Degenerate cases return ``localized = False`` with a reason: force below ``min_force``, a
+line that hits no surface, no entry inside the friction cone. Nothing is guessed.
+
+Noise: per-sample lines from a K_ext = 50 s⁻¹ residual scatter by several degrees under the
+standard noise profile; :func:`localize_log` therefore localizes from residuals averaged over
+the last ``window`` seconds of samples flagged as in contact (see its docstring).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from . import _kernels as K
+from .detection import ContactDetector, DetectorConfig
+from .errors import ContactResidualsError
+from .geometry import RobotGeometry, robot_geometry
+from .model import RobotModel
+from .spatial import quaternion_to_rotation
+from .state import RobotState
+
+__all__ = [
+    "Localization",
+    "PairLocalization",
+    "PosedRobot",
+    "LineHits",
+    "ContactLocalizer",
+    "localize_contact",
+    "localize_log",
+    "line_of_action",
+    "contact_localizer",
+    "SampledContact",
+    "sample_surface_contacts",
+]
+
+Array = NDArray[np.float64]
+
+
+# ---------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def _pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-untyped-def]
+    """Body poses in F0, joint axes in F0 (6, n) and G = Fᵀ I0c⁻¹ (n, 6) (Alg. 2, in F0).
+
+    Composite inertias are accumulated directly in F0 as (m, m·c, Ī about F0's origin), so
+    that ``F_i = Ic_i S0_i`` needs no transforms. Allocation-light scalar loops.
+    """
+    nb = ti.shape[0]
+    n = nb - 1
+    E = np.empty(9)
+    r = np.empty(3)
+    for a in range(3):
+        for b in range(3):
+            R0[0, a, b] = 1.0 if a == b else 0.0
+        p0[0, a] = 0.0
+    for i in range(1, nb):
+        K.jcalc(ti, tf, i, q[i - 1], E, r)
+        lam = ti[i, 0]
+        for a in range(3):
+            acc = 0.0
+            for b in range(3):
+                acc += R0[lam, a, b] * r[b]
+            p0[i, a] = p0[lam, a] + acc
+            for b in range(3):  # R0[i] = R0[lam] @ Eᵀ
+                sacc = 0.0
+                for c in range(3):
+                    sacc += R0[lam, a, c] * E[3 * b + c]
+                R0[i, a, b] = sacc
+        w0 = R0[i, 0, 0] * tf[i, 0] + R0[i, 0, 1] * tf[i, 1] + R0[i, 0, 2] * tf[i, 2]
+        w1 = R0[i, 1, 0] * tf[i, 0] + R0[i, 1, 1] * tf[i, 1] + R0[i, 1, 2] * tf[i, 2]
+        w2 = R0[i, 2, 0] * tf[i, 0] + R0[i, 2, 1] * tf[i, 1] + R0[i, 2, 2] * tf[i, 2]
+        l0 = R0[i, 0, 0] * tf[i, 3] + R0[i, 0, 1] * tf[i, 4] + R0[i, 0, 2] * tf[i, 5]
+        l1 = R0[i, 1, 0] * tf[i, 3] + R0[i, 1, 1] * tf[i, 4] + R0[i, 1, 2] * tf[i, 5]
+        l2 = R0[i, 2, 0] * tf[i, 3] + R0[i, 2, 1] * tf[i, 4] + R0[i, 2, 2] * tf[i, 5]
+        c0, c1, c2 = K.cross(p0[i, 0], p0[i, 1], p0[i, 2], w0, w1, w2)
+        S0[0, i - 1] = w0
+        S0[1, i - 1] = w1
+        S0[2, i - 1] = w2
+        S0[3, i - 1] = l0 + c0
+        S0[4, i - 1] = l1 + c1
+        S0[5, i - 1] = l2 + c2
+    m = np.empty(nb)
+    mc = np.empty((nb, 3))
+    Ib = np.zeros((nb, 3, 3))
+    for i in range(nb):
+        c = np.empty(3)
+        for a in range(3):
+            c[a] = (
+                R0[i, a, 0] * com[i, 0]
+                + R0[i, a, 1] * com[i, 1]
+                + R0[i, a, 2] * com[i, 2]
+                + p0[i, a]
+            )
+        m[i] = mass[i]
+        cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+        for a in range(3):
+            mc[i, a] = mass[i] * c[a]
+            for b in range(3):
+                sacc = 0.0
+                for u in range(3):
+                    t = R0[i, a, u]
+                    if t != 0.0:
+                        for v in range(3):
+                            sacc += t * icom[i, u, v] * R0[i, b, v]
+                Ib[i, a, b] = sacc + mass[i] * ((cc if a == b else 0.0) - c[a] * c[b])
+    F = np.empty((6, n))
+    for i in range(nb - 1, 0, -1):
+        w0, w1, w2 = S0[0, i - 1], S0[1, i - 1], S0[2, i - 1]
+        v0, v1, v2 = S0[3, i - 1], S0[4, i - 1], S0[5, i - 1]
+        x0, x1, x2 = K.cross(mc[i, 0], mc[i, 1], mc[i, 2], v0, v1, v2)
+        y0, y1, y2 = K.cross(mc[i, 0], mc[i, 1], mc[i, 2], w0, w1, w2)
+        for a in range(3):
+            F[a, i - 1] = Ib[i, a, 0] * w0 + Ib[i, a, 1] * w1 + Ib[i, a, 2] * w2
+        F[0, i - 1] += x0
+        F[1, i - 1] += x1
+        F[2, i - 1] += x2
+        F[3, i - 1] = m[i] * v0 - y0
+        F[4, i - 1] = m[i] * v1 - y1
+        F[5, i - 1] = m[i] * v2 - y2
+        lam = ti[i, 0]
+        m[lam] += m[i]
+        for a in range(3):
+            mc[lam, a] += mc[i, a]
+            for b in range(3):
+                Ib[lam, a, b] += Ib[i, a, b]
+    I0c = np.zeros((6, 6))
+    for a in range(3):
+        for b in range(3):
+            I0c[a, b] = Ib[0, a, b]
+        I0c[3 + a, 3 + a] = m[0]
+    x, y, z = mc[0, 0], mc[0, 1], mc[0, 2]
+    I0c[0, 4], I0c[0, 5], I0c[1, 3], I0c[1, 5], I0c[2, 3], I0c[2, 4] = -z, y, z, -x, -y, x
+    for a in range(3):
+        for b in range(3):
+            I0c[3 + b, a] = I0c[a, 3 + b]
+    X = np.linalg.solve(I0c, F)  # I0c⁻¹ F, so Fᵀ I0c⁻¹ = Xᵀ (I0c symmetric)
+    for j in range(n):
+        for a in range(6):
+            G[j, a] = X[a, j]
+
+
+@njit(cache=True)
+def _cast_kernel(  # type: ignore[no-untyped-def]
+    R0,
+    p0,
+    point,
+    direction,
+    body_ok,
+    geom_body,
+    amin,
+    amax,
+    tri_start,
+    v0,
+    e1,
+    e2,
+    normal,
+    out_t,
+    out_g,
+    out_cos,
+):
+    """All intersections of the line ``point + t·direction`` (F0, |direction| = 1) with the
+    triangles of the geometries whose body is allowed; returns the hit count.
+
+    The line is moved into each body's frame; an infinite-line slab test on each geometry's
+    bounding box culls most of them; Möller-Trumbore on the rest. ``out_cos`` is
+    ``dot(outward normal, direction)`` (negative: the line enters the surface there).
+    """
+    G = geom_body.shape[0]
+    cap = out_t.shape[0]
+    count = 0
+    last_body = -1
+    o = np.empty(3)
+    d = np.empty(3)
+    for g in range(G):
+        b = geom_body[g]
+        if not body_ok[b]:
+            continue
+        if b != last_body:
+            for a in range(3):
+                so = 0.0
+                sd = 0.0
+                for c in range(3):
+                    so += R0[b, c, a] * (point[c] - p0[b, c])
+                    sd += R0[b, c, a] * direction[c]
+                o[a] = so
+                d[a] = sd
+            last_body = b
+        tmin = -1e30
+        tmax = 1e30
+        miss = False
+        for a in range(3):
+            if abs(d[a]) < 1e-12:
+                if o[a] < amin[g, a] or o[a] > amax[g, a]:
+                    miss = True
+                    break
+            else:
+                t1 = (amin[g, a] - o[a]) / d[a]
+                t2 = (amax[g, a] - o[a]) / d[a]
+                if t1 > t2:
+                    t1, t2 = t2, t1
+                if t1 > tmin:
+                    tmin = t1
+                if t2 < tmax:
+                    tmax = t2
+        if miss or tmin > tmax:
+            continue
+        for k in range(tri_start[g], tri_start[g + 1]):
+            # Möller-Trumbore
+            p_0 = d[1] * e2[k, 2] - d[2] * e2[k, 1]
+            p_1 = d[2] * e2[k, 0] - d[0] * e2[k, 2]
+            p_2 = d[0] * e2[k, 1] - d[1] * e2[k, 0]
+            det = e1[k, 0] * p_0 + e1[k, 1] * p_1 + e1[k, 2] * p_2
+            if abs(det) < 1e-18:
+                continue
+            inv = 1.0 / det
+            s0 = o[0] - v0[k, 0]
+            s1 = o[1] - v0[k, 1]
+            s2 = o[2] - v0[k, 2]
+            u = (s0 * p_0 + s1 * p_1 + s2 * p_2) * inv
+            if u < 0.0 or u > 1.0:
+                continue
+            q0 = s1 * e1[k, 2] - s2 * e1[k, 1]
+            q1 = s2 * e1[k, 0] - s0 * e1[k, 2]
+            q2 = s0 * e1[k, 1] - s1 * e1[k, 0]
+            v = (d[0] * q0 + d[1] * q1 + d[2] * q2) * inv
+            if v < 0.0 or u + v > 1.0:
+                continue
+            t = (e2[k, 0] * q0 + e2[k, 1] * q1 + e2[k, 2] * q2) * inv
+            if count < cap:
+                out_t[count] = t
+                out_g[count] = g
+                out_cos[count] = normal[k, 0] * d[0] + normal[k, 1] * d[1] + normal[k, 2] * d[2]
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def _select_score_kernel(  # type: ignore[no-untyped-def]
+    count,
+    hit_t,
+    hit_g,
+    hit_cos,
+    geom_body,
+    cos_cone,
+    anc,
+    S0,
+    G,
+    w,
+    r_int,
+    wi,
+    fit,
+    first_t,
+    first_g,
+    cand,
+    cand_e,
+    cand_a,
+):
+    """Per body: the first entry along the line (inside the friction cone) and the mismatch
+    ``‖W(r_int − α A_b w)‖`` of the predicted internal residual (eq. 12). Returns
+    ``(number of entries, number of candidate bodies)``; candidates are written unsorted."""
+    nb = anc.shape[0]
+    n = anc.shape[1]
+    for b in range(nb):
+        first_t[b] = np.inf
+        first_g[b] = -1
+    n_ent = 0
+    for h in range(count):
+        if hit_cos[h] <= -cos_cone:
+            n_ent += 1
+            b = geom_body[hit_g[h]]
+            if hit_t[h] < first_t[b]:
+                first_t[b] = hit_t[h]
+                first_g[b] = hit_g[h]
+    nc = 0
+    jw = np.empty(n)
+    gw = np.empty(n)
+    for j in range(n):
+        a = 0.0
+        c = 0.0
+        for k in range(6):
+            a += S0[k, j] * w[k]
+            c += G[j, k] * w[k]
+        jw[j] = a
+        gw[j] = c
+    for b in range(nb):
+        if first_g[b] < 0:
+            continue
+        tt = 0.0
+        tr = 0.0
+        rr = 0.0
+        for j in range(n):
+            tau = (anc[b, j] * jw[j] - gw[j]) * wi[j]
+            rj = r_int[j] * wi[j]
+            tt += tau * tau
+            tr += tau * rj
+            rr += rj * rj
+        alpha = 1.0
+        if fit:
+            alpha = max(tr, 0.0) / tt if tt > 0 else 1.0
+        e2 = rr - 2.0 * alpha * tr + alpha * alpha * tt
+        cand[nc] = b
+        cand_e[nc] = np.sqrt(max(e2, 0.0))
+        cand_a[nc] = alpha
+        nc += 1
+    return n_ent, nc
+
+
+# ---------------------------------------------------------------------------- data types
+@dataclass(frozen=True)
+class PosedRobot:
+    """What a localization query needs of one state (cheap to build: one O(n) kernel).
+
+    Attributes:
+        body_R: 0_R_i (n+1, 3, 3); body_p: body origins in F0 (n+1, 3).
+        joint_axes: joint motion axes in F0, the columns of J_0 (6, n).
+        G: Fᵀ I0c⁻¹ (n, 6), so that ``J_fbᵀ w = mask_b ⊙ (J_0ᵀ w) − G w`` (eq. 9).
+        world_R_base: base orientation (3, 3); base_position: F0's origin in the world (3,).
+    """
+
+    body_R: Array
+    body_p: Array
+    joint_axes: Array
+    G: Array
+    world_R_base: Array
+    base_position: Array
+
+    def to_world(self, point_F0: Array) -> Array:
+        return self.world_R_base @ point_F0 + self.base_position
+
+
+@dataclass(frozen=True)
+class LineHits:
+    """Intersections of a line with the collision geometry, sorted along the line.
+
+    Attributes:
+        t: line parameter of each hit (m, along the unit direction) (h,).
+        geometry: index into :class:`RobotGeometry` (h,).
+        body: moving body (h,).
+        cos: dot(outward normal, direction) (h,); < 0 where the line enters the surface.
+        points_F0: hit points in F0 (h, 3).
+    """
+
+    t: Array
+    geometry: NDArray[np.int64]
+    body: NDArray[np.int64]
+    cos: Array
+    points_F0: Array
+
+
+@dataclass(frozen=True)
+class Localization:
+    """Result of one single-contact localization query.
+
+    Attributes:
+        localized: True when a contact point was found.
+        reason: why not, when ``localized`` is False ('' otherwise).
+        link: URDF link of the chosen collision geometry ('' when none).
+        body: moving body (rigid body) of the contact, -1 when none. The residuals identify
+            the body; the point on it is chosen by geometry (see module docstring).
+        point_world, point_base: contact point in the world and in F0 (NaN when none).
+        force_world, force_base: contact force (eq. 19 or refined), NaN when none... except
+            ``force_*`` is also given when the line hits nothing but the force is large enough.
+        mismatch: ‖r_int − α J_fb(p)ᵀ f‖ of the chosen body (weighted if weights are given).
+        second_mismatch: the same for the best *other* body (inf when there is none).
+        ambiguity: mismatch / second_mismatch (0: unambiguous, near 1: ambiguous).
+        scale: fitted α (1 when the scale is not fitted).
+        n_candidates: number of entry points considered; n_bodies: distinct bodies.
+        line_point_base, line_direction_base: the line of eq. 22 in F0 (point closest to F0's
+            origin, unit direction along f).
+        candidate_bodies, candidate_mismatches: all bodies tried and their mismatches.
+    """
+
+    localized: bool
+    reason: str
+    link: str
+    body: int
+    point_world: Array
+    point_base: Array
+    force_world: Array
+    force_base: Array
+    mismatch: float
+    second_mismatch: float
+    ambiguity: float
+    scale: float
+    n_candidates: int
+    n_bodies: int
+    line_point_base: Array
+    line_direction_base: Array
+    candidate_bodies: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    candidate_mismatches: Array = field(default_factory=lambda: np.zeros(0))
+
+
+@dataclass(frozen=True)
+class PairLocalization:
+    """Two simultaneous unknown contacts (beyond the paper).
+
+    Attributes:
+        localized: True when a consistent pair was found.
+        reason: why not.
+        links, bodies: per contact (2,).
+        points_world, points_base, forces_world, forces_base: (2, 3).
+        mismatch: weighted residual of eq. 20 at the two points.
+        second_mismatch: best mismatch of a different body pair.
+    """
+
+    localized: bool
+    reason: str
+    links: tuple[str, str]
+    bodies: NDArray[np.int64]
+    points_world: Array
+    points_base: Array
+    forces_world: Array
+    forces_base: Array
+    mismatch: float
+    second_mismatch: float
+
+
+_NAN3 = np.full(3, np.nan)
+
+
+def line_of_action(r_ext: ArrayLike) -> tuple[Array, Array, float]:
+    """Eq. 22 in F0: ``(point closest to F0's origin, unit direction, |f|)`` of r_ext."""
+    w = np.asarray(r_ext, dtype=float).reshape(6)
+    m, f = w[:3], w[3:]
+    ff = float(f @ f)
+    if ff == 0.0:
+        return np.full(3, np.nan), np.full(3, np.nan), 0.0
+    norm = float(np.sqrt(ff))
+    fxm = np.array(
+        [f[1] * m[2] - f[2] * m[1], f[2] * m[0] - f[0] * m[2], f[0] * m[1] - f[1] * m[0]]
+    )
+    return fxm / ff, f / norm, norm
+
+
+# ---------------------------------------------------------------------------- localizer
+class ContactLocalizer:
+    """Single (and paired) contact localization for one robot; geometry built once.
+
+    Args:
+        robot: floating-base robot model.
+        min_force: forces below this (N) are not localized.
+        friction_cone_deg: half-angle of the cone about the inward normal in which a pushing
+            contact force must lie (entries outside it are discarded); 90 keeps every entry.
+        fit_scale: fit α ≥ 0 per candidate body in ``‖r_int − α J_fbᵀ f‖`` (robust to a gain
+            difference between the two residuals and to a filtered transient).
+        refine: re-estimate the wrench of the chosen body from both residuals (see module
+            docstring) when noise levels are known.
+        exclude_bodies: bodies never considered (e.g. bodies whose contacts F/T sensors see).
+        max_hits: capacity of the hit buffer.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        *,
+        min_force: float = 2.0,
+        friction_cone_deg: float = 60.0,
+        fit_scale: bool = True,
+        refine: bool = True,
+        exclude_bodies: Sequence[int] = (),
+        max_hits: int = 4096,
+    ) -> None:
+        if not robot.floating:
+            raise ContactResidualsError(f"robot {robot.name!r} is fixed-base; floating required")
+        if not 0 < friction_cone_deg <= 90:
+            raise ContactResidualsError("friction_cone_deg must be in (0, 90]")
+        self.robot = robot
+        self.geometry: RobotGeometry = robot_geometry(robot)
+        self.min_force = float(min_force)
+        self.cos_cone = float(np.cos(np.radians(friction_cone_deg)))
+        self.fit_scale = bool(fit_scale)
+        self.refine = bool(refine)
+        self.body_ok = self.geometry.body_has_geometry.copy()
+        for b in exclude_bodies:
+            self.body_ok[int(b)] = False
+        self.ancestors = robot.ancestors.astype(float)
+        self._ti, self._tf = robot.tree_int, robot.tree_float
+        self._mass = np.ascontiguousarray(robot.mass)
+        self._com = np.ascontiguousarray(robot.com)
+        self._icom = np.ascontiguousarray(robot.inertia_com)
+        self._t = np.zeros(max_hits)
+        self._g = np.zeros(max_hits, dtype=np.int64)
+        self._c = np.zeros(max_hits)
+        self._link_of_geom = np.array(self.geometry.links)
+        nb = robot.n + 1
+        self._ones = np.ones(robot.n)
+        self._first_t = np.zeros(nb)
+        self._first_g = np.zeros(nb, dtype=np.int64)
+        self._cand = np.zeros(nb, dtype=np.int64)
+        self._cand_e = np.zeros(nb)
+        self._cand_a = np.zeros(nb)
+
+    # ------------------------------------------------------------------ kinematics
+    def pose(self, state: RobotState) -> PosedRobot:
+        """Body poses, joint axes and Fᵀ I0c⁻¹ at a state (one O(n) kernel, ≈ 10 µs)."""
+        state.check_robot(self.robot.n)
+        return self.pose_arrays(state.q, state.base_quaternion, state.base_position)
+
+    def pose_arrays(
+        self, q: Array, base_quaternion: Array, base_position: Array | None = None
+    ) -> PosedRobot:
+        """:meth:`pose` from raw arrays (no validation; the batch path)."""
+        nb = self.robot.n + 1
+        R0 = np.empty((nb, 3, 3))
+        p0 = np.empty((nb, 3))
+        S0 = np.empty((6, nb - 1))
+        G = np.empty((nb - 1, 6))
+        _pose_kernel(
+            self._ti,
+            self._tf,
+            np.ascontiguousarray(q, dtype=float),
+            self._mass,
+            self._com,
+            self._icom,
+            R0,
+            p0,
+            S0,
+            G,
+        )
+        return PosedRobot(
+            body_R=R0,
+            body_p=p0,
+            joint_axes=S0,
+            G=G,
+            world_R_base=quaternion_to_rotation(np.asarray(base_quaternion, dtype=float)),
+            base_position=np.zeros(3) if base_position is None else np.asarray(base_position),
+        )
+
+    # ------------------------------------------------------------------ geometry
+    def cast_line(
+        self,
+        posed: PosedRobot,
+        point_F0: Array,
+        direction_F0: Array,
+        bodies: NDArray[np.bool_] | None = None,
+    ) -> LineHits:
+        """All intersections of a line (F0) with the collision geometry, sorted along it."""
+        d = np.asarray(direction_F0, dtype=float)
+        d = d / np.linalg.norm(d)
+        p = np.asarray(point_F0, dtype=float)
+        ok = self.body_ok if bodies is None else bodies
+        cnt = _cast_kernel(
+            posed.body_R,
+            posed.body_p,
+            p,
+            d,
+            ok,
+            self.geometry.geom_body,
+            self.geometry.aabb_min,
+            self.geometry.aabb_max,
+            self.geometry.tri_start,
+            self.geometry.v0,
+            self.geometry.e1,
+            self.geometry.e2,
+            self.geometry.normal,
+            self._t,
+            self._g,
+            self._c,
+        )
+        cnt = min(cnt, self._t.shape[0])
+        order = np.argsort(self._t[:cnt])
+        t = self._t[:cnt][order]
+        g = self._g[:cnt][order]
+        return LineHits(
+            t=t,
+            geometry=g,
+            body=self.geometry.geom_body[g],
+            cos=self._c[:cnt][order],
+            points_F0=p[None, :] + t[:, None] * d[None, :],
+        )
+
+    # ------------------------------------------------------------------ scoring
+    def predicted_internal(self, posed: PosedRobot, wrench_F0: Array) -> Array:
+        """``J_fb,bᵀ`` applied to a wrench for every body: (n+1, n) = mask ⊙ J_0ᵀw − G w."""
+        jw = posed.joint_axes.T @ wrench_F0
+        return self.ancestors * jw[None, :] - (posed.G @ wrench_F0)[None, :]
+
+    def _mismatch(self, r_int: Array, tau: Array, wi: Array | None) -> tuple[Array, Array]:
+        """Mismatch and scale for each row of tau (bodies, n)."""
+        if wi is not None:
+            r_int = r_int * wi
+            tau = tau * wi[None, :]
+        if self.fit_scale:
+            tt = np.einsum("bj,bj->b", tau, tau)
+            alpha = np.where(tt > 0, np.maximum(tau @ r_int, 0.0) / np.maximum(tt, 1e-300), 1.0)
+        else:
+            alpha = np.ones(tau.shape[0])
+        e = np.linalg.norm(r_int[None, :] - alpha[:, None] * tau, axis=1)
+        return e, alpha
+
+    def _entries(self, hits: LineHits) -> NDArray[np.bool_]:
+        return hits.cos <= -self.cos_cone
+
+    def _refined_wrench(
+        self, posed: PosedRobot, body: int, r_int: Array, r_ext: Array, noise_std: Array
+    ) -> Array:
+        """Wrench of eq. 18 fitted to both residuals for a contact on ``body`` (weighted LS)."""
+        n = self.robot.n
+        A = posed.joint_axes.T * self.ancestors[body][:, None] - posed.G  # (n, 6)
+        wi = 1.0 / noise_std[:n]
+        we = 1.0 / noise_std[n:]
+        M = np.vstack([np.diag(we), A * wi[:, None]])
+        y = np.concatenate([r_ext * we, r_int * wi])
+        w, *_ = np.linalg.lstsq(M, y, rcond=None)
+        return w
+
+    def localize_posed(
+        self,
+        posed: PosedRobot,
+        r_int: Array,
+        r_ext: Array,
+        noise_std: Array | None = None,
+    ) -> Localization:
+        """Localize one contact at a posed state (see :meth:`localize`)."""
+        n = self.robot.n
+        r_int = np.asarray(r_int, dtype=float)
+        r_ext = np.asarray(r_ext, dtype=float)
+        p_line, d_line, fnorm = line_of_action(r_ext)
+        force_base = r_ext[3:].copy()
+        force_world = posed.world_R_base @ force_base
+        if not fnorm >= self.min_force:
+            return self._fail(
+                f"force {fnorm:.3g} N below min_force {self.min_force:g} N",
+                p_line,
+                d_line,
+                _NAN3,
+                _NAN3,
+            )
+        geo = self.geometry
+        cnt = _cast_kernel(
+            posed.body_R,
+            posed.body_p,
+            p_line,
+            d_line,
+            self.body_ok,
+            geo.geom_body,
+            geo.aabb_min,
+            geo.aabb_max,
+            geo.tri_start,
+            geo.v0,
+            geo.e1,
+            geo.e2,
+            geo.normal,
+            self._t,
+            self._g,
+            self._c,
+        )
+        cnt = min(cnt, self._t.shape[0])
+        wi = self._ones if noise_std is None else 1.0 / np.asarray(noise_std, dtype=float)[:n]
+        n_ent, nc = _select_score_kernel(
+            cnt,
+            self._t,
+            self._g,
+            self._c,
+            geo.geom_body,
+            self.cos_cone,
+            self.ancestors,
+            posed.joint_axes,
+            posed.G,
+            r_ext,
+            r_int,
+            wi,
+            self.fit_scale,
+            self._first_t,
+            self._first_g,
+            self._cand,
+            self._cand_e,
+            self._cand_a,
+        )
+        if nc == 0:
+            why = (
+                "line of action hits no collision geometry"
+                if cnt == 0
+                else ("no entry point of a pushing force within the friction cone")
+            )
+            return self._fail(why, p_line, d_line, force_base, force_world)
+        e = self._cand_e[:nc]
+        order = np.argsort(e)
+        bodies = self._cand[:nc][order]
+        e = e[order]
+        best = int(bodies[0])
+        e_best = float(e[0])
+        e_second = float(e[1]) if nc > 1 else float("inf")
+        scale = float(self._cand_a[:nc][order[0]])
+        geom = int(self._first_g[best])
+        point_F0 = p_line + self._first_t[best] * d_line
+        if self.refine and noise_std is not None:
+            w = self._refined_wrench(posed, best, r_int, r_ext, np.asarray(noise_std, float))
+            p2, d2, f2 = line_of_action(w)
+            if f2 >= self.min_force:
+                mask = np.zeros_like(self.body_ok)
+                mask[best] = True
+                h2 = self.cast_line(posed, p2, d2, mask)
+                ent2 = np.flatnonzero(self._entries(h2))
+                if ent2.size:
+                    k2 = int(ent2[0])
+                    point_F0 = h2.points_F0[k2]
+                    geom = int(h2.geometry[k2])
+                    force_base = w[3:].copy()
+                    force_world = posed.world_R_base @ force_base
+                    p_line, d_line = p2, d2
+        return Localization(
+            localized=True,
+            reason="",
+            link=str(self._link_of_geom[geom]),
+            body=best,
+            point_world=posed.to_world(point_F0),
+            point_base=point_F0.copy(),
+            force_world=force_world,
+            force_base=force_base,
+            mismatch=e_best,
+            second_mismatch=e_second,
+            ambiguity=e_best / e_second if np.isfinite(e_second) and e_second > 0 else 0.0,
+            scale=scale,
+            n_candidates=int(n_ent),
+            n_bodies=int(nc),
+            line_point_base=p_line,
+            line_direction_base=d_line,
+            candidate_bodies=bodies.copy(),
+            candidate_mismatches=e.copy(),
+        )
+
+    def _fail(
+        self, reason: str, p_line: Array, d_line: Array, force_base: Array, force_world: Array
+    ) -> Localization:
+        return Localization(
+            localized=False,
+            reason=reason,
+            link="",
+            body=-1,
+            point_world=_NAN3.copy(),
+            point_base=_NAN3.copy(),
+            force_world=np.asarray(force_world, dtype=float).copy(),
+            force_base=np.asarray(force_base, dtype=float).copy(),
+            mismatch=float("nan"),
+            second_mismatch=float("nan"),
+            ambiguity=float("nan"),
+            scale=float("nan"),
+            n_candidates=0,
+            n_bodies=0,
+            line_point_base=p_line,
+            line_direction_base=d_line,
+        )
+
+    def localize(
+        self,
+        state: RobotState,
+        r_int: ArrayLike,
+        r_ext: ArrayLike,
+        noise_std: ArrayLike | None = None,
+    ) -> Localization:
+        """Localize a single unknown contact (§VI).
+
+        Args:
+            state: the robot state of the sample.
+            r_int: internal residual (n,) (eq. 11-12), ≈ J_fbᵀ f.
+            r_ext: external residual (6,), [moment; force] in F0 about F0's origin (eq. 17).
+            noise_std: optional per-channel noise levels of ``[r_int; r_ext]`` (n + 6,), used
+                to weight the mismatch and to refine the wrench from both residuals.
+
+        Returns:
+            The :class:`Localization` (``localized`` False with a reason when degenerate).
+        """
+        n = self.robot.n
+        ri = _check("r_int", r_int, n)
+        re = _check("r_ext", r_ext, 6)
+        ns = None if noise_std is None else _check_positive("noise_std", noise_std, n + 6)
+        return self.localize_posed(self.pose(state), ri, re, ns)
+
+    # ------------------------------------------------------------------ two contacts
+    def localize_pair(
+        self,
+        state: RobotState | PosedRobot,
+        r_int: ArrayLike,
+        r_ext: ArrayLike,
+        noise_std: ArrayLike | None = None,
+        min_independent: int = 6,
+    ) -> PairLocalization:
+        """Two simultaneous unknown contacts (beyond the paper).
+
+        For every pair of bodies (b1, b2) whose chains differ by at least ``min_independent``
+        joints, the two wrenches are solved from ``[r_ext; r_int] = [[1, 1]; [A_b1, A_b2]]
+        [w1; w2]`` (12 unknowns, weighted LS); each wrench's line of action (eq. 22) is cast
+        against its own body, and the two first entry points then give eq. 20 with 3-D point
+        forces; the pair with the smallest eq. 20 mismatch wins.
+
+        Args:
+            state: state (or a :meth:`pose` result).
+            r_int, r_ext, noise_std: as in :meth:`localize`.
+            min_independent: joints in the symmetric difference of the two chains needed for
+                the 12-unknown solve to be determined.
+        """
+        n = self.robot.n
+        ri = _check("r_int", r_int, n)
+        re = _check("r_ext", r_ext, 6)
+        ns = np.ones(n + 6) if noise_std is None else _check_positive("noise_std", noise_std, n + 6)
+        posed = state if isinstance(state, PosedRobot) else self.pose(state)
+        wi, we = 1.0 / ns[:n], 1.0 / ns[n:]
+        y = np.concatenate([re * we, ri * wi])
+        bodies = np.flatnonzero(self.body_ok)
+        anc = self.robot.ancestors
+        JT = posed.joint_axes.T
+        A = {int(b): JT * self.ancestors[b][:, None] - posed.G for b in bodies}
+        best: tuple[float, Any] | None = None
+        scores: list[tuple[float, int, int]] = []
+        for i1, b1 in enumerate(bodies):
+            for b2 in bodies[i1 + 1 :]:
+                if int(np.sum(anc[b1] ^ anc[b2])) < min_independent:
+                    continue
+                M = np.zeros((6 + n, 12))
+                M[:6, :6] = np.diag(we)
+                M[:6, 6:] = np.diag(we)
+                M[6:, :6] = A[int(b1)] * wi[:, None]
+                M[6:, 6:] = A[int(b2)] * wi[:, None]
+                x, *_ = np.linalg.lstsq(M, y, rcond=None)
+                pts = []
+                for w, b in ((x[:6], b1), (x[6:], b2)):
+                    p, d, fn = line_of_action(w)
+                    if not fn >= self.min_force:
+                        break
+                    mask = np.zeros_like(self.body_ok)
+                    mask[b] = True
+                    h = self.cast_line(posed, p, d, mask)
+                    e = np.flatnonzero(self._entries(h))
+                    if not e.size:
+                        break
+                    pts.append((h.points_F0[e[0]], int(h.geometry[e[0]])))
+                if len(pts) < 2:
+                    continue
+                # eq. 20 with the two points: 6 unknowns
+                X = np.zeros((6 + n, 6))
+                for c, ((p, _), b) in enumerate(zip(pts, (b1, b2), strict=True)):
+                    P = np.vstack([_skew(p), np.eye(3)])
+                    X[:6, 3 * c : 3 * c + 3] = P * we[:, None]
+                    X[6:, 3 * c : 3 * c + 3] = (A[int(b)] @ P) * wi[:, None]
+                f, *_ = np.linalg.lstsq(X, y, rcond=None)
+                err = float(np.linalg.norm(y - X @ f))
+                scores.append((err, int(b1), int(b2)))
+                if best is None or err < best[0]:
+                    best = (err, (b1, b2, pts, f))
+        if best is None:
+            return PairLocalization(
+                False,
+                "no body pair gives two lines that enter their bodies",
+                ("", ""),
+                np.array([-1, -1]),
+                np.full((2, 3), np.nan),
+                np.full((2, 3), np.nan),
+                np.full((2, 3), np.nan),
+                np.full((2, 3), np.nan),
+                float("nan"),
+                float("nan"),
+            )
+        err, (b1, b2, pts, f) = best
+        others = [s for s, c1, c2 in scores if {c1, c2} != {b1, b2}]
+        P = np.array([pts[0][0], pts[1][0]])
+        Fb = f.reshape(2, 3)
+        return PairLocalization(
+            localized=True,
+            reason="",
+            links=(str(self._link_of_geom[pts[0][1]]), str(self._link_of_geom[pts[1][1]])),
+            bodies=np.array([b1, b2], dtype=np.int64),
+            points_world=P @ posed.world_R_base.T + posed.base_position,
+            points_base=P,
+            forces_world=Fb @ posed.world_R_base.T,
+            forces_base=Fb,
+            mismatch=err,
+            second_mismatch=min(others) if others else float("inf"),
+        )
+
+
+def _skew(p: Array) -> Array:
+    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+
+
+def _check(name: str, value: ArrayLike, size: int) -> Array:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ContactResidualsError(f"{name} must be numeric") from None
+    if a.shape != (size,):
+        raise ContactResidualsError(f"{name} must have shape ({size},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ContactResidualsError(f"{name} contains NaN or Inf")
+    return a
+
+
+def _check_positive(name: str, value: ArrayLike, size: int) -> Array:
+    a = _check(name, value, size)
+    if np.any(a <= 0):
+        raise ContactResidualsError(f"{name} must be positive")
+    return a
+
+
+_LOCALIZERS: dict[int, tuple[RobotModel, ContactLocalizer]] = {}
+
+
+def contact_localizer(robot: RobotModel) -> ContactLocalizer:
+    """A default :class:`ContactLocalizer` for the robot, cached."""
+    hit = _LOCALIZERS.get(id(robot))
+    if hit is not None and hit[0] is robot:
+        return hit[1]
+    loc = ContactLocalizer(robot)
+    _LOCALIZERS[id(robot)] = (robot, loc)
+    return loc
+
+
+def localize_contact(
+    robot: RobotModel,
+    state: RobotState,
+    r_int: ArrayLike,
+    r_ext: ArrayLike,
+    noise_std: ArrayLike | None = None,
+    **options: Any,
+) -> Localization:
+    """Localize one unknown contact from one sample of the residuals (§VI, eq. 21-22).
+
+    Args:
+        robot: floating-base robot.
+        state: the sample's state.
+        r_int: internal residual (n,).
+        r_ext: external residual (6,), [moment; force] in F0 about F0's origin.
+        noise_std: optional noise levels of [r_int; r_ext] (n + 6,).
+        **options: :class:`ContactLocalizer` options (a new localizer is built when given).
+    """
+    loc = ContactLocalizer(robot, **options) if options else contact_localizer(robot)
+    return loc.localize(state, r_int, r_ext, noise_std)
+
+
+def _log_arrays(log: Any) -> dict[str, Any]:
+    if isinstance(log, Mapping):
+        return dict(log)
+    keys = ("time", "q", "base_quaternion", "base_position")
+    return {k: getattr(log, k) for k in keys}
+
+
+def localize_log(
+    robot: RobotModel,
+    log: Any,
+    r_int: ArrayLike,
+    r_ext: ArrayLike,
+    *,
+    contact_detected: ArrayLike | None = None,
+    detector: ContactDetector | None = None,
+    detector_config: DetectorConfig | None = None,
+    window: float = 0.08,
+    subtract_bias: bool = True,
+    use_noise_weights: bool = True,
+    localizer: ContactLocalizer | None = None,
+    progress: Callable[[int], object] | None = None,
+) -> dict[str, NDArray[Any]]:
+    """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
+
+    Detection (:mod:`detection`) runs on ``[r_int, r_ext]`` calibrated on the log's first
+    ``calibration_time`` (contact-free). At each flagged sample the residuals are averaged
+    over the flagged samples of the last ``window`` seconds (at most back to the onset) and,
+    with ``subtract_bias``, the calibration mean (model error) is removed; the detector's
+    calibration standard deviations weight the mismatch and the refinement
+    (``use_noise_weights``). Averaging 80 samples divides white residual noise by ≈ 9, which
+    is what keeps the line of action within a few millimetres on small links under the
+    standard noise profile; the price is a lag of ``window/2`` on moving contacts.
+
+    Args:
+        robot: the robot.
+        log: a :class:`~contact_residuals.io.RobotLog` or a mapping with ``time``, ``q``,
+            ``base_quaternion`` and optionally ``base_position``.
+        r_int: (T, n) internal residual; r_ext: (T, 6) [moment; force] in F0.
+        contact_detected: precomputed flags (T,); default: detect.
+        detector, detector_config: a calibrated detector, or the config to calibrate one.
+        window: averaging window, s (0: per-sample residuals).
+        subtract_bias: remove the detector's calibration bias before localizing.
+        use_noise_weights: weight by the calibration noise levels.
+        localizer: a configured :class:`ContactLocalizer` (default: cached one).
+        progress: called with the number of samples processed, every 1000 samples.
+
+    Returns:
+        ``contact_detected`` (T,) bool, ``contact_link`` (T,) str, ``contact_point_world``,
+        ``contact_force_world`` (T, 3) (NaN when none), plus ``contact_body`` (T,) int
+        (−1 when none) and ``contact_ambiguity`` (T,).
+    """
+    a = _log_arrays(log)
+    time = np.asarray(a["time"], dtype=float)
+    T = time.shape[0]
+    n = robot.n
+    ri = np.asarray(r_int, dtype=float)
+    re = np.asarray(r_ext, dtype=float)
+    if ri.shape != (T, n) or re.shape != (T, 6):
+        raise ContactResidualsError(f"r_int and r_ext must be ({T}, {n}) and ({T}, 6)")
+    X = np.hstack([ri, re])
+    if detector is None and (contact_detected is None or subtract_bias or use_noise_weights):
+        detector = ContactDetector.calibrate(X, time, detector_config)
+    flags = detector.run(X) if contact_detected is None else np.asarray(contact_detected, bool)
+    if flags.shape != (T,):
+        raise ContactResidualsError(f"contact_detected must have shape ({T},)")
+    loc = localizer or contact_localizer(robot)
+    bias = detector.bias if (subtract_bias and detector is not None) else np.zeros(n + 6)
+    noise = None
+    if use_noise_weights and detector is not None:
+        dt = float(np.median(np.diff(time))) if T > 1 else 1e-3
+        m_avg = max(1, int(round(window / dt)))
+        # the detector's σ is of its own moving average; scale to this window's average
+        s = detector.sigma * np.sqrt(detector.config.smoothing / m_avg)
+        noise = np.maximum(s, 1e-6 * np.maximum(np.abs(detector.on), 1e-3))
+    link = np.full(T, "", dtype=object)
+    body = np.full(T, -1, dtype=np.int64)
+    point = np.full((T, 3), np.nan)
+    force = np.full((T, 3), np.nan)
+    amb = np.full(T, np.nan)
+    q = np.asarray(a["q"], dtype=float)
+    quat = np.asarray(a["base_quaternion"], dtype=float)
+    pos = a.get("base_position")
+    pos = None if pos is None else np.asarray(pos, dtype=float)
+    c = np.cumsum(np.vstack([np.zeros((1, n + 6)), X]), axis=0)
+    onset = -1
+    done = 0
+    for k in range(T):
+        if not flags[k]:
+            onset = -1
+            continue
+        if onset < 0:
+            onset = k
+        k0 = max(onset, int(np.searchsorted(time, time[k] - window, side="right")))
+        xm = (c[k + 1] - c[k0]) / (k + 1 - k0) - bias
+        posed = loc.pose_arrays(q[k], quat[k], None if pos is None else pos[k])
+        res = loc.localize_posed(posed, xm[:n], xm[n:], noise)
+        force[k] = res.force_world
+        if res.localized:
+            link[k] = res.link
+            body[k] = res.body
+            point[k] = res.point_world
+            amb[k] = res.ambiguity
+        done += 1
+        if progress is not None and done % 1000 == 0:
+            progress(1000)
+    return {
+        "contact_detected": flags,
+        "contact_link": link.astype(str),
+        "contact_point_world": point,
+        "contact_force_world": force,
+        "contact_body": body,
+        "contact_ambiguity": amb,
+    }
+
+
+@dataclass(frozen=True)
+class SampledContact:
+    """A random reachable contact on the collision surface (tests and benchmarks).
+
+    Attributes:
+        link: URDF link of the geometry; body: its moving body.
+        point_link: the point in the link frame (3,); point_base: in F0 (3,).
+        normal_base: outward unit normal in F0 (3,).
+        force_base: pushing force in F0 (3,).
+    """
+
+    link: str
+    body: int
+    point_link: Array
+    point_base: Array
+    normal_base: Array
+    force_base: Array
+
+
+def sample_surface_contacts(
+    localizer: ContactLocalizer,
+    posed: PosedRobot,
+    rng: np.random.Generator,
+    count: int,
+    *,
+    force_range: tuple[float, float] = (10.0, 50.0),
+    cone_deg: float = 30.0,
+    probe: float = 0.05,
+    bodies: Sequence[int] | None = None,
+    max_tries: int = 200,
+) -> list[SampledContact]:
+    """Random contacts: a uniformly drawn link (among ``bodies``' links), a point uniform on
+    its collision surface, a force of random magnitude within ``cone_deg`` of the inward
+    normal.
+
+    A point is kept only when a pusher can reach it along the force's line of action: the
+    segment of length ``probe`` upstream of the point (where the pushing object is) crosses
+    no robot geometry. This rejects points buried inside overlapping meshes of the same body
+    (Talos's gripper and wrist) or of neighbouring links.
+    """
+    geo = localizer.geometry
+    allowed = localizer.body_ok.copy()
+    if bodies is not None:
+        allowed[:] = False
+        allowed[np.asarray(bodies, dtype=np.int64)] = True
+    links = sorted({lk for g, lk in enumerate(geo.links) if allowed[geo.geom_body[g]]})
+    if not links:
+        raise ContactResidualsError("no link with collision geometry to sample from")
+    robot = localizer.robot
+    out: list[SampledContact] = []
+    cos_max = np.cos(np.radians(cone_deg))
+    while len(out) < count:
+        link = links[int(rng.integers(len(links)))]
+        gs = geo.link_geometries(link)
+        for _ in range(max_tries):
+            tri_ranges = [np.arange(geo.tri_start[g], geo.tri_start[g + 1]) for g in gs]
+            idx = np.concatenate(tri_ranges)
+            gi = np.concatenate([np.full(r.size, g) for r, g in zip(tri_ranges, gs, strict=True)])
+            a = geo.area[idx]
+            j = int(rng.choice(idx.size, p=a / a.sum()))
+            k, g = int(idx[j]), int(gi[j])
+            u, v = rng.random(2)
+            if u + v > 1:
+                u, v = 1 - u, 1 - v
+            b = int(geo.geom_body[g])
+            pb = geo.v0[k] + u * geo.e1[k] + v * geo.e2[k]
+            p = posed.body_R[b] @ pb + posed.body_p[b]
+            nrm = posed.body_R[b] @ geo.normal[k]
+            # direction within the cone about the inward normal, uniform in solid angle
+            cz = 1 - rng.random() * (1 - cos_max)
+            phi = rng.random() * 2 * np.pi
+            t1 = np.cross(nrm, [1.0, 0, 0] if abs(nrm[0]) < 0.9 else [0, 1.0, 0])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(nrm, t1)
+            sz = np.sqrt(max(0.0, 1 - cz * cz))
+            d = -cz * nrm + sz * (np.cos(phi) * t1 + np.sin(phi) * t2)
+            hits = localizer.cast_line(posed, p, d)
+            block = (hits.t > -probe) & (hits.t < -1e-7)
+            if block.any():
+                continue
+            fr = robot.frame(link)
+            point_link = fr.body_R_frame.T @ (pb - fr.body_p_frame)
+            mag = rng.uniform(*force_range)
+            out.append(SampledContact(link, b, point_link, p, nrm, mag * d))
+            break
+    return out
