@@ -13,6 +13,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# IEEE-safe fast-math subset: fused multiply-add and reassociation, but NaN/Inf stay
+# meaningful (the observers test their inputs for non-finite values).
+FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
+
 REVOLUTE = 1
 PRISMATIC = 2
 
@@ -22,12 +26,12 @@ OFF_RT = 15
 OFF_I = 18
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def rot(E, x0, x1, x2):  # type: ignore[no-untyped-def]
     """E @ x for E stored row-major in a length-9 view."""
     return (
@@ -37,7 +41,7 @@ def rot(E, x0, x1, x2):  # type: ignore[no-untyped-def]
     )
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def rot_t(E, x0, x1, x2):  # type: ignore[no-untyped-def]
     """Eᵀ @ x for E stored row-major in a length-9 view."""
     return (
@@ -47,7 +51,7 @@ def rot_t(E, x0, x1, x2):  # type: ignore[no-untyped-def]
     )
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def xmotion(E, r, v):  # type: ignore[no-untyped-def]
     """iX_λ v for a motion vector v (6-tuple) in λ coordinates."""
     w0, w1, w2 = rot(E, v[0], v[1], v[2])
@@ -56,7 +60,7 @@ def xmotion(E, r, v):  # type: ignore[no-untyped-def]
     return (w0, w1, w2, l0, l1, l2)
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def xforce_t(E, r, f):  # type: ignore[no-untyped-def]
     """iX_λᵀ f: a force in i coordinates expressed in λ coordinates."""
     f0, f1, f2 = rot_t(E, f[3], f[4], f[5])
@@ -65,7 +69,7 @@ def xforce_t(E, r, f):  # type: ignore[no-untyped-def]
     return (n0 + c0, n1 + c1, n2 + c2, f0, f1, f2)
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def crm(v, u):  # type: ignore[no-untyped-def]
     """v × u (motion cross product)."""
     a0, a1, a2 = cross(v[0], v[1], v[2], u[0], u[1], u[2])
@@ -74,7 +78,7 @@ def crm(v, u):  # type: ignore[no-untyped-def]
     return (a0, a1, a2, b0 + c0, b1 + c1, b2 + c2)
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def crf(v, f):  # type: ignore[no-untyped-def]
     """v ×* f (force cross product)."""
     a0, a1, a2 = cross(v[0], v[1], v[2], f[0], f[1], f[2])
@@ -83,7 +87,7 @@ def crf(v, f):  # type: ignore[no-untyped-def]
     return (a0 + b0, a1 + b1, a2 + b2, c0, c1, c2)
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def inertia_mul(I, v):  # type: ignore[no-untyped-def]
     """I v for a 6×6 spatial inertia stored row-major in a length-36 view."""
     o0 = I[0] * v[0] + I[1] * v[1] + I[2] * v[2] + I[3] * v[3] + I[4] * v[4] + I[5] * v[5]
@@ -95,27 +99,27 @@ def inertia_mul(I, v):  # type: ignore[no-untyped-def]
     return (o0, o1, o2, o3, o4, o5)
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def dot6(a, b):  # type: ignore[no-untyped-def]
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def add6(a, b):  # type: ignore[no-untyped-def]
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3], a[4] + b[4], a[5] + b[5])
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def scale6(a, s):  # type: ignore[no-untyped-def]
     return (a[0] * s, a[1] * s, a[2] * s, a[3] * s, a[4] * s, a[5] * s)
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def load6(a, i, o):  # type: ignore[no-untyped-def]
     return (a[i, o], a[i, o + 1], a[i, o + 2], a[i, o + 3], a[i, o + 4], a[i, o + 5])
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def store6(a, i, o, v):  # type: ignore[no-untyped-def]
     a[i, o] = v[0]
     a[i, o + 1] = v[1]
@@ -125,7 +129,7 @@ def store6(a, i, o, v):  # type: ignore[no-untyped-def]
     a[i, o + 5] = v[5]
 
 
-@njit(cache=True)
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def jcalc(ti, tf, i, qi, E_out, r_out):  # type: ignore[no-untyped-def]
     """Joint transform ``iX_λ = X_J(q_i) X_T(i)`` as (E, r) written into E_out (9,), r_out (3,).
 

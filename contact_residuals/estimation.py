@@ -26,8 +26,9 @@ CHUNK = 2000
 def torque_hold_of(log: RobotLog) -> str:
     """How a log's ``tau_motor`` acts between samples, from its metadata.
 
-    A simulator applies each torque over [t_k, t_k+1) ("previous"); a measured torque is
-    best interpolated ("trapezoid", the default when the log says nothing).
+    A simulator applies each torque over [t_k, t_k+1) and computes the contact forces at
+    the start of the step ("previous"); a measured signal is best interpolated ("trapezoid",
+    the default when the log says nothing).
     """
     meta = log.metadata
     hold = meta.get("tau_motor_hold")
@@ -41,8 +42,9 @@ def torque_hold_of(log: RobotLog) -> str:
 def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="sample", file=sys.stderr, disable=not enabled,
-                leave=False)
+    return tqdm(
+        total=total, desc=desc, unit="sample", file=sys.stderr, disable=not enabled, leave=False
+    )
 
 
 def estimate_log(
@@ -55,6 +57,7 @@ def estimate_log(
     progress: bool = False,
     friction: JointFriction | None = None,
     torque_hold: str | None = None,
+    wrench_hold: str | None = None,
     gain_classical: float | ArrayLike | None = None,
 ) -> dict[str, NDArray[Any]]:
     """Internal, external (and classical) residuals of every sample of a log.
@@ -70,6 +73,7 @@ def estimate_log(
         progress: show a progress bar on stderr.
         friction: optional joint friction model.
         torque_hold: "previous" or "trapezoid"; default from the log's metadata.
+        wrench_hold: the same for the F/T wrenches (default: as torque_hold).
         gain_classical: gain of the classical residual (default: gain_internal when it is a
             scalar, else 50).
 
@@ -80,15 +84,31 @@ def estimate_log(
     dt = log.dt
     T, n = len(log), robot.n
     obs = ResidualObserver(
-        robot, dt, gain_internal, gain_external, ft_frames=log.ft_frames, friction=friction,
+        robot,
+        dt,
+        gain_internal,
+        gain_external,
+        ft_frames=log.ft_frames,
+        friction=friction,
         torque_hold=hold,
+        wrench_hold=wrench_hold or hold,
     )
     work = T * (2 if classical else 1)
     with _progress_bar(work, progress, "residuals") as bar:
         R = run_observers(
-            obs, log.time, log.q, log.dq, log.base_quaternion, log.base_angular_velocity,
-            log.base_linear_velocity, log.tau_motor, log.ft_force, log.ft_moment,
-            base_position=log.base_position, chunk=CHUNK, progress=bar.update,
+            obs,
+            log.time,
+            log.q,
+            log.dq,
+            log.base_quaternion,
+            log.base_angular_velocity,
+            log.base_linear_velocity,
+            log.tau_motor,
+            log.ft_force,
+            log.ft_moment,
+            base_position=log.base_position,
+            chunk=CHUNK,
+            progress=bar.update,
         )
         out: dict[str, NDArray[Any]] = {
             "time": log.time.copy(),
@@ -102,13 +122,28 @@ def estimate_log(
                 g = np.asarray(gain_internal, dtype=float)
                 gain_classical = float(g) if g.ndim == 0 else 50.0
             obs_c = ClassicalResidualObserver(
-                robot, dt, gain_classical, ft_frames=log.ft_frames, friction=friction,
+                robot,
+                dt,
+                gain_classical,
+                ft_frames=log.ft_frames,
+                friction=friction,
                 torque_hold=hold,
+                wrench_hold=wrench_hold or hold,
             )
             out["r_classical"] = run_observers(
-                obs_c, log.time, log.q, log.dq, log.base_quaternion, log.base_angular_velocity,
-                log.base_linear_velocity, log.tau_motor, log.ft_force, log.ft_moment,
-                base_position=log.base_position, chunk=CHUNK // 10, progress=bar.update,
+                obs_c,
+                log.time,
+                log.q,
+                log.dq,
+                log.base_quaternion,
+                log.base_angular_velocity,
+                log.base_linear_velocity,
+                log.tau_motor,
+                log.ft_force,
+                log.ft_moment,
+                base_position=log.base_position,
+                chunk=CHUNK // 10,
+                progress=bar.update,
             )
     if localize:
         from . import localization

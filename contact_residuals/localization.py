@@ -978,6 +978,7 @@ def localize_log(
     use_noise_weights: bool = True,
     localizer: ContactLocalizer | None = None,
     progress: Callable[[int], object] | None = None,
+    samples: ArrayLike | None = None,
 ) -> dict[str, NDArray[Any]]:
     """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
 
@@ -1002,6 +1003,8 @@ def localize_log(
         use_noise_weights: weight by the calibration noise levels.
         localizer: a configured :class:`ContactLocalizer` (default: cached one).
         progress: called with the number of samples processed, every 1000 samples.
+        samples: localize only at these sample indices (default: every flagged sample);
+            detection still covers every sample.
 
     Returns:
         ``contact_detected`` (T,) bool, ``contact_link`` (T,) str, ``contact_point_world``,
@@ -1041,6 +1044,10 @@ def localize_log(
     pos = a.get("base_position")
     pos = None if pos is None else np.asarray(pos, dtype=float)
     c = np.cumsum(np.vstack([np.zeros((1, n + 6)), X]), axis=0)
+    todo = np.ones(T, dtype=bool)
+    if samples is not None:
+        todo[:] = False
+        todo[np.asarray(samples, dtype=np.int64)] = True
     onset = -1
     done = 0
     for k in range(T):
@@ -1049,6 +1056,8 @@ def localize_log(
             continue
         if onset < 0:
             onset = k
+        if not todo[k]:
+            continue
         k0 = max(onset, int(np.searchsorted(time, time[k] - window, side="right")))
         xm = (c[k + 1] - c[k0]) / (k + 1 - k0) - bias
         posed = loc.pose_arrays(q[k], quat[k], None if pos is None else pos[k])

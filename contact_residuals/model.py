@@ -243,7 +243,9 @@ def _urdf_root_link(root: ET.Element, path: Path) -> str:
     links = [lk.get("name", "") for lk in root.findall("link")]
     if root.tag != "robot" or not links:
         raise ContactResidualsError(f"URDF {path} has no <robot> with links")
-    children = {j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None}  # type: ignore[union-attr]
+    children = {
+        j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None
+    }  # type: ignore[union-attr]
     roots = [lk for lk in links if lk not in children]
     if len(roots) != 1:
         raise ContactResidualsError(f"URDF {path} must have exactly one root link, found {roots}")
@@ -512,9 +514,7 @@ class RobotModel:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise ContactResidualsError(
-                f"unknown joint {name!r} for robot {self.name!r}"
-            ) from None
+            raise ContactResidualsError(f"unknown joint {name!r} for robot {self.name!r}") from None
 
     def body_of(self, frame_name: str) -> int:
         return self.frame(frame_name).body

@@ -19,10 +19,12 @@ the tree compute everything:
   ``Fᵀ y``, ``Ḟᵀ y = [Ṁ [y; 0]]_j`` and ``İ0c y``;
 * pass D: ``Fᵀ z`` for ``z = I0c⁻¹ (ḣ0_known − İ0c y)``.
 
-Outputs (``out``, length 2n + 12): ``[H_fb q̇ (n) | β_int − τ_m (n) | h0 (6) | β_ext (6)]``
-where β are the integrands of eq. 11 and eq. 16:
-``β_int = τ_m + Ḣ_fb q̇ − C_fb`` (τ̄_c of the F/T wrenches included) and
-``β_ext = İ0c v0 + Ḟ q̇ − p̂0c + f̄_sum``.
+Outputs (``out``, length 3n + 18):
+``[H_fb q̇ (n) | Ḣ_fb q̇ − C_fb (n) | h0 (6) | İ0c v0 + Ḟ q̇ − p̂0c (6) | τ̄_c (n) | f̄_sum (6)]``,
+the momenta and the integrands of eq. 11 and eq. 16 split into the state-dependent part and
+the known contact part: τ̄_c = Σ J_fbᵀ f_F/T (eq. 10) and f̄_sum = Σ 0X*_ref f_F/T (eq. 16),
+so that the observer can treat the measured contact wrenches like the motor torques (both
+enter τ_m of eq. 7 and 11).
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ C_VJ = 67  # vJ = S q̇ (6)
 WORK_COLUMNS = 73
 
 
-@njit(inline="always", cache=True)
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def _solve_inertia(m, hx, hy, hz, Ib, a, out):  # type: ignore[no-untyped-def]
     """Solve I0c y = a with I0c = [[Ī, h×], [−h×, m 1]] (Ī about the origin, h = m c)."""
     # A = Ī + h× h× / m is the rotational inertia about the centre of mass (SPD)
@@ -90,7 +92,7 @@ def _solve_inertia(m, hx, hy, hz, Ib, a, out):  # type: ignore[no-untyped-def]
     out[5] = (a[5] + d2) / m
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=K.FASTMATH)
 def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work, out):  # type: ignore[no-untyped-def]
     """Momenta and residual integrands of eq. 11 and eq. 16 in O(n) (see module docstring).
 
@@ -104,7 +106,7 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         ftf, ftm: known forces and moments (about the sensor origin) in their sensor frames
             (k, 3) each.
         work: scratch (n+1, WORK_COLUMNS).
-        out: (2n + 12,) result, see module docstring.
+        out: (3n + 18,) result, see module docstring.
     """
     nb = ti.shape[0]
     n = nb - 1
@@ -168,7 +170,8 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         fk = K.load6(work, i, C_FK)
         vi = K.load6(work, i, C_V)
         out[i - 1] = K.dot6(S, h)  # p_j
-        out[n + i - 1] = K.dot6(S, fk) - K.dot6(S, K.crf(vi, h))  # ṗ_j without τ, gravity
+        out[n + i - 1] = -K.dot6(S, K.crf(vi, h))  # ṗ_j without τ, contacts, gravity
+        out[2 * n + 12 + i - 1] = K.dot6(S, fk)  # J_0ᵀ f of the known wrenches
         K.store6(work, lam, C_H, K.add6(K.load6(work, lam, C_H), K.xforce_t(E, r, h)))
         K.store6(work, lam, C_FK, K.add6(K.load6(work, lam, C_FK), K.xforce_t(E, r, fk)))
         # inertia parameters of the subtree, moved to λ: R = Eᵀ, p = r
@@ -179,30 +182,45 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         work[lam, C_HC + 1] += Rh1 + m * r[1]
         work[lam, C_HC + 2] += Rh2 + m * r[2]
         Ib = work[i, C_IB : C_IB + 9]
-        # R Ī Rᵀ = Eᵀ Ī E
-        for a in range(3):
-            for b in range(a, 3):
-                acc = 0.0
-                for c in range(3):
-                    Ea_c = E[3 * c + a]
-                    for d in range(3):
-                        acc += Ea_c * Ib[3 * c + d] * E[3 * d + b]
-                # − m p×p× − p×(Rh)× − (Rh)×p× = m(p·p δ − p pᵀ) + 2(p·Rh) δ − p Rhᵀ − Rh pᵀ
-                pa, pb = r[a], r[b]
-                Rha = (Rh0, Rh1, Rh2)[a]
-                Rhb = (Rh0, Rh1, Rh2)[b]
-                extra = -m * pa * pb - pa * Rhb - Rha * pb
-                if a == b:
-                    pp = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-                    pR = r[0] * Rh0 + r[1] * Rh1 + r[2] * Rh2
-                    extra += m * pp + 2.0 * pR
-                work[lam, C_IB + 3 * a + b] += acc + extra
-                if a != b:
-                    work[lam, C_IB + 3 * b + a] += acc + extra
+        # Ī_λ += R Ī Rᵀ − m p×p× − p×(Rh)× − (Rh)×p×  with R = Eᵀ, p = r (parallel axes)
+        # first M = Ī E (row-major), then Eᵀ M
+        M0 = Ib[0] * E[0] + Ib[1] * E[3] + Ib[2] * E[6]
+        M1 = Ib[0] * E[1] + Ib[1] * E[4] + Ib[2] * E[7]
+        M2 = Ib[0] * E[2] + Ib[1] * E[5] + Ib[2] * E[8]
+        M3 = Ib[3] * E[0] + Ib[4] * E[3] + Ib[5] * E[6]
+        M4 = Ib[3] * E[1] + Ib[4] * E[4] + Ib[5] * E[7]
+        M5 = Ib[3] * E[2] + Ib[4] * E[5] + Ib[5] * E[8]
+        M6 = Ib[6] * E[0] + Ib[7] * E[3] + Ib[8] * E[6]
+        M7 = Ib[6] * E[1] + Ib[7] * E[4] + Ib[8] * E[7]
+        M8 = Ib[6] * E[2] + Ib[7] * E[5] + Ib[8] * E[8]
+        A00 = E[0] * M0 + E[3] * M3 + E[6] * M6
+        A01 = E[0] * M1 + E[3] * M4 + E[6] * M7
+        A02 = E[0] * M2 + E[3] * M5 + E[6] * M8
+        A11 = E[1] * M1 + E[4] * M4 + E[7] * M7
+        A12 = E[1] * M2 + E[4] * M5 + E[7] * M8
+        A22 = E[2] * M2 + E[5] * M5 + E[8] * M8
+        p0, p1, p2 = r[0], r[1], r[2]
+        diag = m * (p0 * p0 + p1 * p1 + p2 * p2) + 2.0 * (p0 * Rh0 + p1 * Rh1 + p2 * Rh2)
+        B00 = A00 + diag - m * p0 * p0 - 2.0 * p0 * Rh0
+        B11 = A11 + diag - m * p1 * p1 - 2.0 * p1 * Rh1
+        B22 = A22 + diag - m * p2 * p2 - 2.0 * p2 * Rh2
+        B01 = A01 - m * p0 * p1 - p0 * Rh1 - Rh0 * p1
+        B02 = A02 - m * p0 * p2 - p0 * Rh2 - Rh0 * p2
+        B12 = A12 - m * p1 * p2 - p1 * Rh2 - Rh1 * p2
+        Il = work[lam, C_IB : C_IB + 9]
+        Il[0] += B00
+        Il[1] += B01
+        Il[2] += B02
+        Il[3] += B01
+        Il[4] += B11
+        Il[5] += B12
+        Il[6] += B02
+        Il[7] += B12
+        Il[8] += B22
     # ---- base
     h0 = K.load6(work, 0, C_H)
     fk0 = K.load6(work, 0, C_FK)
-    b0 = K.add6(fk0, K.scale6(K.crf(v0, h0), -1.0))  # ḣ0 known part without gravity
+    b0 = K.scale6(K.crf(v0, h0), -1.0)  # ḣ0 without contacts and gravity
     m0 = work[0, C_M]
     hx, hy, hz = work[0, C_HC], work[0, C_HC + 1], work[0, C_HC + 2]
     Ib0 = work[0, C_IB : C_IB + 9]
@@ -216,6 +234,7 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
     out[2 * n + 11] = b0[5] - m0 * az2
     for c in range(6):
         out[2 * n + c] = h0[c]
+        out[3 * n + 12 + c] = fk0[c]  # f̄_sum
     # y = I0c⁻¹ h0 (stored in work[0, C_U])
     _solve_inertia(m0, hx, hy, hz, Ib0, h0, work[0, C_U : C_U + 6])
     # ---- pass C: motion with base velocity y and locked joints, and its rate
@@ -247,26 +266,30 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         K.store6(work, lam, C_K, K.add6(K.load6(work, lam, C_K), K.xforce_t(E, r, k)))
         kd_up = K.xforce_t(E, r, K.add6(kd, K.crf(vJ, k)))  # Xᵀ k̇ + Ẋᵀ k, Ẋᵀ = Xᵀ (vJ ×*)
         K.store6(work, lam, C_KD, K.add6(K.load6(work, lam, C_KD), kd_up))
-    # z = I0c⁻¹ (b0 − İ0c y),  İ0c y = k̇_0
+    # z = I0c⁻¹ (b0 − İ0c y) (İ0c y = k̇_0) and z_c = I0c⁻¹ f̄_sum
     kd0 = K.load6(work, 0, C_KD)
-    rhs = K.add6(b0, K.scale6(kd0, -1.0))
-    rhs_arr = work[0, C_UD : C_UD + 6]  # reuse as scratch
-    K.store6(work, 0, C_UD, rhs)
-    _solve_inertia(m0, hx, hy, hz, Ib0, rhs_arr, work[0, C_U : C_U + 6])
-    # ---- pass D: Fᵀ z
+    K.store6(work, 0, C_KD, K.add6(b0, K.scale6(kd0, -1.0)))  # scratch
+    _solve_inertia(m0, hx, hy, hz, Ib0, work[0, C_KD : C_KD + 6], work[0, C_U : C_U + 6])
+    _solve_inertia(m0, hx, hy, hz, Ib0, work[0, C_FK : C_FK + 6], work[0, C_UD : C_UD + 6])
+    # ---- pass D: Fᵀ z and Fᵀ z_c (two locked-joint motions at once)
     for i in range(1, nb):
         lam = ti[i, 0]
         E = work[i, C_E : C_E + 9]
         r = work[i, C_R : C_R + 3]
         K.store6(work, i, C_U, K.xmotion(E, r, K.load6(work, lam, C_U)))
+        K.store6(work, i, C_UD, K.xmotion(E, r, K.load6(work, lam, C_UD)))
     for i in range(nb):
         I = tf[i, K.OFF_I : K.OFF_I + 36]
         K.store6(work, i, C_K, K.inertia_mul(I, K.load6(work, i, C_U)))
+        K.store6(work, i, C_KD, K.inertia_mul(I, K.load6(work, i, C_UD)))
     for i in range(nb - 1, 0, -1):
         lam = ti[i, 0]
         E = work[i, C_E : C_E + 9]
         r = work[i, C_R : C_R + 3]
         S = tf[i, 0:6]
         k = K.load6(work, i, C_K)
+        kc = K.load6(work, i, C_KD)
         out[n + i - 1] -= K.dot6(S, k)
+        out[2 * n + 12 + i - 1] -= K.dot6(S, kc)  # τ̄_c = J_0ᵀ f − Fᵀ I0c⁻¹ f̄_sum (eq. 10)
         K.store6(work, lam, C_K, K.add6(K.load6(work, lam, C_K), K.xforce_t(E, r, k)))
+        K.store6(work, lam, C_KD, K.add6(K.load6(work, lam, C_KD), K.xforce_t(E, r, kc)))

@@ -53,9 +53,10 @@ __all__ = [
 Array = NDArray[np.float64]
 
 # rows of the observer state array: momentum, β without τ_m, residual, exp(−K dt), gain,
-# misc (initialised flag, last dt, torque-hold mode), τ_m of the previous sample
-S_P, S_B, S_R, S_A, S_K, S_MISC, S_T = 0, 1, 2, 3, 4, 5, 6
-STATE_ROWS = 7
+# misc (initialised flag, last dt, torque and wrench hold modes), previous motor torques
+# (τ − τ_μ) and previous known-contact terms (τ̄_c, f̄_sum)
+S_P, S_B, S_R, S_A, S_K, S_MISC, S_T, S_W = 0, 1, 2, 3, 4, 5, 6, 7
+STATE_ROWS = 8
 TORQUE_HOLDS = ("trapezoid", "previous")
 
 
@@ -149,23 +150,25 @@ def _gain_vector(name: str, gain: float | ArrayLike, size: int) -> Array:
 
 
 @njit(cache=True)
-def _residual_update(st, p, beta, tau_m, dt):  # type: ignore[no-untyped-def]
+def _residual_update(st, p, beta, tau, wrench, dt):  # type: ignore[no-untyped-def]
     """One exact first-order-filter step of the momentum observer (module docstring).
 
-    ``beta`` is the integrand without the torques ``tau_m`` (which cover the first
-    ``tau_m.shape[0]`` channels). The torque over the step is ½(τ_k + τ_{k−1}) in the
-    "trapezoid" mode (measured torques) or τ_{k−1} in the "previous" mode (a command held
-    constant from one sample to the next, as a simulator applies it).
+    The integrand is ``beta`` (state dependent, trapezoid rule) + ``tau`` (motor torques
+    τ − τ_μ, the first ``tau.shape[0]`` channels) + ``wrench`` (known contacts τ̄_c, f̄_sum).
+    Each input acts over the step as ½(x_k + x_{k−1}) in the "trapezoid" mode (measured
+    signals) or as x_{k−1} in the "previous" mode (a value held from one sample to the next,
+    as a simulator applies commands and computes contact forces at the start of a step).
     """
     m = p.shape[0]
-    nt = tau_m.shape[0]
+    nt = tau.shape[0]
     if st[S_MISC, 0] == 0.0:  # warm start
         for c in range(m):
             st[S_P, c] = p[c]
             st[S_B, c] = beta[c]
+            st[S_W, c] = wrench[c]
             st[S_R, c] = 0.0
         for c in range(nt):
-            st[S_T, c] = tau_m[c]
+            st[S_T, c] = tau[c]
         st[S_MISC, 0] = 1.0
         st[S_MISC, 1] = -1.0
         return
@@ -173,12 +176,15 @@ def _residual_update(st, p, beta, tau_m, dt):  # type: ignore[no-untyped-def]
         for c in range(m):
             st[S_A, c] = np.exp(-st[S_K, c] * dt)
         st[S_MISC, 1] = dt
-    w_new = 0.0 if st[S_MISC, 2] == 1.0 else 0.5
+    wt = 0.0 if st[S_MISC, 2] == 1.0 else 0.5
+    ww = 0.0 if st[S_MISC, 3] == 1.0 else 0.5
     for c in range(m):
         tau_bar = (p[c] - st[S_P, c]) / dt - 0.5 * (beta[c] + st[S_B, c])
+        tau_bar -= ww * wrench[c] + (1.0 - ww) * st[S_W, c]
+        st[S_W, c] = wrench[c]
         if c < nt:
-            tau_bar -= w_new * tau_m[c] + (1.0 - w_new) * st[S_T, c]
-            st[S_T, c] = tau_m[c]
+            tau_bar -= wt * tau[c] + (1.0 - wt) * st[S_T, c]
+            st[S_T, c] = tau[c]
         a = st[S_A, c]
         st[S_R, c] = a * st[S_R, c] + (1.0 - a) * tau_bar
         st[S_P, c] = p[c]
@@ -198,18 +204,22 @@ def _observer_step(ti, tf, ftb, ftX, fric, q, dq, w0, vl0, quat, tau, ftf, ftm, 
                 return 1
     n = q.shape[0]
     momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work, pb)
-    # pb = [p_int (n) | β_int − τ_m (n) | h0 (6) | β_ext (6)] → p (n+6) and β (n+6)
+    # pb = [p_int | β_int,state | h0 | β_ext,state | τ̄_c | f̄_sum] → p, β, τ_m (each n+6)
     p = work[0, WORK_COLUMNS : WORK_COLUMNS + n + 6]
     beta = work[1, WORK_COLUMNS : WORK_COLUMNS + n + 6]
-    tau_m = work[2, WORK_COLUMNS : WORK_COLUMNS + n]
+    wrench = work[2, WORK_COLUMNS : WORK_COLUMNS + n + 6]
+    tau_m = work[3, WORK_COLUMNS : WORK_COLUMNS + n]
+    # τ_m of eq. 11 = (τ − τ_μ) + τ̄_c, kept as two inputs
     for j in range(n):
         tau_m[j] = tau[j] - (fric[0, j] * dq[j] + fric[1, j] * np.tanh(dq[j] / fric[2, j]))
+        wrench[j] = pb[2 * n + 12 + j]  # τ̄_c (eq. 10)
         p[j] = pb[j]
         beta[j] = pb[n + j]
     for c in range(6):
         p[n + c] = pb[2 * n + c]
         beta[n + c] = pb[2 * n + 6 + c]
-    _residual_update(st, p, beta, tau_m, dt)
+        wrench[n + c] = pb[3 * n + 12 + c]  # f̄_sum (eq. 16)
+    _residual_update(st, p, beta, tau_m, wrench, dt)
     return 0
 
 
@@ -234,9 +244,10 @@ def _classical_step(ti, tf, ftb, ftX, fric, offset, qv, dqv, tau, ftf, ftm, dt, 
     ag[2] = -GRAVITY
     classical_terms_kernel(ti, tf, qv, dqv, ag, work, out)
     p = out[:nv]
-    beta = out[nv : 2 * nv]  # Cᵀ q̇ − g + τ̄_c
+    beta = out[nv : 2 * nv]  # Cᵀ q̇ − g
     for c in range(nv):
         beta[c] -= out[2 * nv + c]
+    wrench = np.zeros(nv)  # τ̄_c; τ_m = [0; τ − τ_μ] + τ̄_c
     wr = np.empty(6)
     for s in range(ftb.shape[0]):
         X = ftX[s]
@@ -245,13 +256,13 @@ def _classical_step(ti, tf, ftb, ftX, fric, offset, qv, dqv, tau, ftf, ftm, dt, 
             for c in range(3):
                 acc += X[6 * a + c] * ftm[s, c] + X[6 * a + 3 + c] * ftf[s, c]
             wr[a] = acc
-        add_path_wrench(ti, tf, work, ftb[s] + offset, wr, beta)
+        add_path_wrench(ti, tf, work, ftb[s] + offset, wr, wrench)
     tau_m = np.zeros(nv)
     for j in range(n):
         tau_m[offset + j] = tau[j] - (
             fric[0, j] * dqv[offset + j] + fric[1, j] * np.tanh(dqv[offset + j] / fric[2, j])
         )
-    _residual_update(st, p, beta, tau_m, dt)
+    _residual_update(st, p, beta, tau_m, wrench, dt)
     return 0
 
 
@@ -292,12 +303,12 @@ def _friction_array(n: int, friction: JointFriction | None) -> Array:
     return fric
 
 
-def _torque_hold_code(torque_hold: str) -> float:
-    if torque_hold not in TORQUE_HOLDS:
+def _hold_code(name: str, hold: str) -> float:
+    if hold not in TORQUE_HOLDS:
         raise ContactResidualsError(
-            f"torque_hold must be one of {', '.join(TORQUE_HOLDS)}, got {torque_hold!r}"
+            f"{name} must be one of {', '.join(TORQUE_HOLDS)}, got {hold!r}"
         )
-    return float(TORQUE_HOLDS.index(torque_hold))
+    return float(TORQUE_HOLDS.index(hold))
 
 
 @dataclass
@@ -338,6 +349,7 @@ class ResidualObserver:
         ft_frames: Sequence[str] = (),
         friction: JointFriction | None = None,
         torque_hold: str = "trapezoid",
+        wrench_hold: str | None = None,
     ) -> None:
         """Create the observer.
 
@@ -351,6 +363,9 @@ class ResidualObserver:
             torque_hold: how the motor torque acts between samples: "trapezoid" (measured
                 torques, linear in between) or "previous" (a command held from sample k−1
                 to sample k, as simulators apply it).
+            wrench_hold: the same for the F/T wrenches (default: as ``torque_hold``).
+                A simulator that computes contact forces at the start of each step (MuJoCo)
+                is "previous".
         """
         if not robot.floating:
             raise ContactResidualsError(
@@ -367,16 +382,20 @@ class ResidualObserver:
         self.sensors = FTSensors.at(robot, list(ft_frames))
         self.friction = friction
         self.torque_hold = torque_hold
-        self._hold = _torque_hold_code(torque_hold)
+        self.wrench_hold = wrench_hold or torque_hold
+        self._hold = (
+            _hold_code("torque_hold", torque_hold),
+            _hold_code("wrench_hold", self.wrench_hold),
+        )
         self._fric = _friction_array(n, friction)
         self._ti = robot.tree_int
         self._tf = robot.tree_float
         self._work = np.zeros((n + 1, WORK_COLUMNS + n + 6))
-        self._pb = np.zeros(2 * n + 12)
+        self._pb = np.zeros(3 * n + 18)
         self._st = np.zeros((STATE_ROWS, n + 6))
         self._st[S_K, :n] = self.gain_internal
         self._st[S_K, n:] = self.gain_external
-        self._st[S_MISC, 2] = self._hold
+        self._st[S_MISC, 2:4] = self._hold
         r = self._st[S_R]
         self._out = ResidualOutput(r[:n], r[n:], r[n + 3 :], r[n : n + 3])
         self._no_ft = np.zeros((0, 3))
@@ -384,9 +403,9 @@ class ResidualObserver:
 
     def reset(self) -> None:
         """Forget the history: the next update is a warm start with r = 0."""
-        self._st[[S_P, S_B, S_R, S_A, S_T]] = 0.0
+        self._st[[S_P, S_B, S_R, S_A, S_T, S_W]] = 0.0
         self._st[S_MISC] = 0.0
-        self._st[S_MISC, 2] = self._hold
+        self._st[S_MISC, 2:4] = self._hold
         self._t_prev = np.nan
 
     @property
@@ -467,6 +486,7 @@ class ClassicalResidualObserver:
         ft_frames: Sequence[str] = (),
         friction: JointFriction | None = None,
         torque_hold: str = "trapezoid",
+        wrench_hold: str | None = None,
     ) -> None:
         """Create the observer (arguments as :class:`ResidualObserver`, one gain K_i)."""
         if not (np.isfinite(dt) and dt > 0):
@@ -484,11 +504,14 @@ class ClassicalResidualObserver:
         self.gain = _gain_vector("gain", gain, self.nv)
         self.sensors = FTSensors.at(robot, list(ft_frames))
         self.friction = friction
-        self._hold = _torque_hold_code(torque_hold)
+        self._hold = (
+            _hold_code("torque_hold", torque_hold),
+            _hold_code("wrench_hold", wrench_hold or torque_hold),
+        )
         self._fric = _friction_array(robot.n, friction)
         self._st = np.zeros((STATE_ROWS, self.nv))
         self._st[S_K] = self.gain
-        self._st[S_MISC, 2] = self._hold
+        self._st[S_MISC, 2:4] = self._hold
         self._work = np.zeros((self.nv + 1, CLASSICAL_WORK_COLUMNS))
         self._out = np.zeros(3 * self.nv)
         self._qv = np.zeros(self.nv)
@@ -497,9 +520,9 @@ class ClassicalResidualObserver:
         self._t_prev = np.nan
 
     def reset(self) -> None:
-        self._st[[S_P, S_B, S_R, S_A, S_T]] = 0.0
+        self._st[[S_P, S_B, S_R, S_A, S_T, S_W]] = 0.0
         self._st[S_MISC] = 0.0
-        self._st[S_MISC, 2] = self._hold
+        self._st[S_MISC, 2:4] = self._hold
         self._t_prev = np.nan
 
     @property

@@ -9,7 +9,9 @@ import contact_residuals as cr
 from contact_residuals.spatial import from_pinocchio_order, matrix_from_pinocchio_order
 
 
-def random_state(robot: cr.RobotModel, rng: np.random.Generator, scale: float = 1.0) -> cr.RobotState:
+def random_state(
+    robot: cr.RobotModel, rng: np.random.Generator, scale: float = 1.0
+) -> cr.RobotState:
     n = robot.n
     quat = rng.normal(size=4)
     quat /= np.linalg.norm(quat)

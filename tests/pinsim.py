@@ -151,13 +151,35 @@ def simulate(
 
     T = int(round(duration / dt)) + 1
     n = robot.n
-    log = {k: [] for k in ("time", "q", "dq", "quat", "w0", "vl0", "pos", "tau", "ftf", "ftm", "ti", "te", "tc")}
+    log = {
+        k: []
+        for k in (
+            "time",
+            "q",
+            "dq",
+            "quat",
+            "w0",
+            "vl0",
+            "pos",
+            "tau",
+            "ftf",
+            "ftm",
+            "ti",
+            "te",
+            "tc",
+        )
+    }
     t = 0.0
     for k in range(T):
         tau_j = torque(t, q, v) if torque is not None else np.zeros(n)
         ti, te, tc = truth(t, q)
         log["time"].append(t)
-        qq = np.array([q[i] if not robot.continuous[b + 1] else np.arctan2(q[i + 1], q[i]) for b, i in enumerate(idx_q)])
+        qq = np.array(
+            [
+                q[i] if not robot.continuous[b + 1] else np.arctan2(q[i + 1], q[i])
+                for b, i in enumerate(idx_q)
+            ]
+        )
         log["q"].append(qq)
         log["dq"].append(v[idx_v].copy())
         log["quat"].append(q[3:7].copy())
@@ -227,4 +249,6 @@ def first_order_filter(time: np.ndarray, x: np.ndarray, gain: float | np.ndarray
 
 def relative_rms(estimate: np.ndarray, truth: np.ndarray) -> float:
     """‖e‖_rms / ‖truth‖_rms over all samples and channels."""
-    return float(np.sqrt(np.mean((estimate - truth) ** 2)) / max(np.sqrt(np.mean(truth**2)), 1e-300))
+    return float(
+        np.sqrt(np.mean((estimate - truth) ** 2)) / max(np.sqrt(np.mean(truth**2)), 1e-300)
+    )

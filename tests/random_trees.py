@@ -84,7 +84,9 @@ def random_tree_urdf(rng: np.random.Generator, n_bodies: int, fixed_links: int =
             f'<origin xyz="{xyz[0]} {xyz[1]} {xyz[2]}" rpy="{r} {p} {y}"/></joint>'
         )
         links.append(f'<link name="{name}">' + _inertial(rng) + "</link>")
-    return '<?xml version="1.0"?>\n<robot name="random_tree">' + "".join(links + joints) + "</robot>"
+    return (
+        '<?xml version="1.0"?>\n<robot name="random_tree">' + "".join(links + joints) + "</robot>"
+    )
 
 
 def random_tree(tmp_dir: Path, seed: int, n_bodies: int | None = None, floating: bool = True):  # type: ignore[no-untyped-def]

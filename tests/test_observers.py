@@ -73,9 +73,27 @@ def talos_log():  # type: ignore[no-untyped-def]
 
 
 def _run(robot, log, hold="previous", frames=FEET, **kw):  # type: ignore[no-untyped-def]
-    obs = ResidualObserver(robot, 1e-3, K_INT, K_EXT, ft_frames=frames, torque_hold=hold, **kw)
+    # pinsim holds the torques (ZOH) and lets the sensed wrenches act continuously
+    obs = ResidualObserver(
+        robot,
+        1e-3,
+        K_INT,
+        K_EXT,
+        ft_frames=frames,
+        torque_hold=hold,
+        wrench_hold="trapezoid",
+        **kw,
+    )
     return run_observers(
-        obs, log.time, log.q, log.dq, log.quat, log.w0, log.vl0, log.tau, log.ft_force,
+        obs,
+        log.time,
+        log.q,
+        log.dq,
+        log.quat,
+        log.w0,
+        log.vl0,
+        log.tau,
+        log.ft_force,
         log.ft_moment,
     )
 
@@ -92,7 +110,9 @@ def test_talos_internal_and_external_match_truth(talos_log) -> None:  # type: ig
 def test_streaming_equals_batch_and_reset(talos_log) -> None:  # type: ignore[no-untyped-def]
     robot, log = talos_log
     R = _run(robot, log)
-    obs = ResidualObserver(robot, 1e-3, K_INT, K_EXT, ft_frames=FEET, torque_hold="previous")
+    obs = ResidualObserver(
+        robot, 1e-3, K_INT, K_EXT, ft_frames=FEET, torque_hold="previous", wrench_hold="trapezoid"
+    )
     for _ in range(2):
         obs.reset()
         for k in range(300):
@@ -100,7 +120,9 @@ def test_streaming_equals_batch_and_reset(talos_log) -> None:  # type: ignore[no
             out = obs.update(st, log.tau[k], (log.ft_force[k], log.ft_moment[k]), t=log.time[k])
         assert np.allclose(out.r_int, R[299, : robot.n], atol=1e-12, rtol=1e-12)
         assert np.allclose(out.r_ext, R[299, robot.n :], atol=1e-12, rtol=1e-12)
-        assert np.allclose(out.ext_force, out.r_ext[3:]) and np.allclose(out.ext_moment, out.r_ext[:3])
+        assert np.allclose(out.ext_force, out.r_ext[3:]) and np.allclose(
+            out.ext_moment, out.r_ext[:3]
+        )
 
 
 def test_no_unknown_force_stays_at_numerical_floor() -> None:
@@ -123,7 +145,12 @@ def test_timestamp_jitter_and_dropped_samples() -> None:
     keep = np.ones(len(log.time), bool)
     keep[::7] = False
     keep[0] = True
-    sub = type(log)(**{k: (v[keep] if isinstance(v, np.ndarray) and len(v) == len(keep) else v) for k, v in log.__dict__.items()})
+    sub = type(log)(
+        **{
+            k: (v[keep] if isinstance(v, np.ndarray) and len(v) == len(keep) else v)
+            for k, v in log.__dict__.items()
+        }
+    )
     Rs = _run(robot, sub)
     e = relative_rms(Rs[:, :n], first_order_filter(sub.time, sub.truth_tau_int, K_INT))
     assert e < 0.03, e
@@ -134,8 +161,16 @@ def test_random_tree_with_per_joint_gains(tmp_path) -> None:  # type: ignore[no-
     n = robot.n
     rng = np.random.default_rng(0)
     link = robot.link_names[-3]
-    unknown = (PointForce(link, np.array([0.05, 0.0, -0.02]), lambda t: np.array([3 * np.sin(5 * t), 2.0, 1.0])),)
-    sensed = (SensedWrench(robot.link_names[1], lambda t: (np.array([1.0, -2.0, 3.0]), np.array([0.1, 0.2, 0.0]))),)
+    unknown = (
+        PointForce(
+            link, np.array([0.05, 0.0, -0.02]), lambda t: np.array([3 * np.sin(5 * t), 2.0, 1.0])
+        ),
+    )
+    sensed = (
+        SensedWrench(
+            robot.link_names[1], lambda t: (np.array([1.0, -2.0, 3.0]), np.array([0.1, 0.2, 0.0]))
+        ),
+    )
     Ka = rng.uniform(20, 80, n)
     Ke = rng.uniform(20, 80, 6)
 
@@ -143,8 +178,27 @@ def test_random_tree_with_per_joint_gains(tmp_path) -> None:  # type: ignore[no-
         return np.sin(2 * t + np.arange(n)) - 0.5 * v[6:]
 
     log = simulate(robot, 0.8, unknown=unknown, sensed=sensed, torque=torque)
-    obs = ResidualObserver(robot, 1e-3, Ka, Ke, ft_frames=[robot.link_names[1]], torque_hold="previous")
-    R = run_observers(obs, log.time, log.q, log.dq, log.quat, log.w0, log.vl0, log.tau, log.ft_force, log.ft_moment)
+    obs = ResidualObserver(
+        robot,
+        1e-3,
+        Ka,
+        Ke,
+        ft_frames=[robot.link_names[1]],
+        torque_hold="previous",
+        wrench_hold="trapezoid",
+    )
+    R = run_observers(
+        obs,
+        log.time,
+        log.q,
+        log.dq,
+        log.quat,
+        log.w0,
+        log.vl0,
+        log.tau,
+        log.ft_force,
+        log.ft_moment,
+    )
     e_int = relative_rms(R[:, :n], first_order_filter(log.time, log.truth_tau_int, Ka))
     e_ext = relative_rms(R[:, n:], first_order_filter(log.time, log.truth_ext, Ke))
     assert e_int < 0.01 and e_ext < 0.01, (e_int, e_ext)
@@ -171,10 +225,21 @@ def test_classical_residual_reproduces_the_papers_finding(talos_log) -> None:  #
     zero on the legs for an upper-body push, and far from the true internal torques."""
     robot, log = talos_log
     n = robot.n
-    obs = ClassicalResidualObserver(robot, 1e-3, K_INT, ft_frames=FEET, torque_hold="previous")
+    obs = ClassicalResidualObserver(
+        robot, 1e-3, K_INT, ft_frames=FEET, torque_hold="previous", wrench_hold="trapezoid"
+    )
     Rc = run_observers(
-        obs, log.time, log.q, log.dq, log.quat, log.w0, log.vl0, log.tau, log.ft_force,
-        log.ft_moment, base_position=log.pos,
+        obs,
+        log.time,
+        log.q,
+        log.dq,
+        log.quat,
+        log.w0,
+        log.vl0,
+        log.tau,
+        log.ft_force,
+        log.ft_moment,
+        base_position=log.pos,
     )
     grounded = first_order_filter(log.time, log.truth_tau_classical, K_INT)
     assert relative_rms(Rc[:, 6:], grounded) < 0.01
@@ -229,8 +294,18 @@ def test_classical_on_fixed_base_robot() -> None:
     obs = ClassicalResidualObserver(robot, dt, 40.0, torque_hold="previous")
     quat = np.tile([0, 0, 0, 1.0], (T, 1))
     zeros = np.zeros((T, 3))
-    R = run_observers(obs, np.array(times), np.array(log_q), np.array(log_v), quat, zeros, zeros,
-                      np.array(log_tau), np.zeros((T, 0, 3)), np.zeros((T, 0, 3)))
+    R = run_observers(
+        obs,
+        np.array(times),
+        np.array(log_q),
+        np.array(log_v),
+        quat,
+        zeros,
+        zeros,
+        np.array(log_tau),
+        np.zeros((T, 0, 3)),
+        np.zeros((T, 0, 3)),
+    )
     assert relative_rms(R, first_order_filter(np.array(times), np.array(truth), 40.0)) < 0.01
 
 

@@ -90,17 +90,25 @@ def test_coriolis_christoffel_and_skew(tmp_path, seed: int) -> None:  # type: ig
     T = fixed_base_terms(vm, state)
     q, dq = T.q, T.dq
     h = 1e-6
-    Hfd = (_H_of(vm.tree_int, vm.tree_float, q + h * dq) - _H_of(vm.tree_int, vm.tree_float, q - h * dq)) / (2 * h)
+    Hfd = (
+        _H_of(vm.tree_int, vm.tree_float, q + h * dq)
+        - _H_of(vm.tree_int, vm.tree_float, q - h * dq)
+    ) / (2 * h)
     assert rel_err(T.H_dot, Hfd) < 1e-6
     assert rel_err(T.H_dot, T.C + T.C.T) < 1e-12
     N = T.H_dot - 2 * T.C
     assert rel_err(N, -N.T) < 1e-12
     # Christoffel: C x = ½ [Ḣ(q̇) x + Ḣ(x) q̇ − ∇_q (xᵀ H q̇)]
     x = rng.normal(size=dq.size)
-    Hx = (_H_of(vm.tree_int, vm.tree_float, q + h * x) - _H_of(vm.tree_int, vm.tree_float, q - h * x)) / (2 * h)
+    Hx = (
+        _H_of(vm.tree_int, vm.tree_float, q + h * x) - _H_of(vm.tree_int, vm.tree_float, q - h * x)
+    ) / (2 * h)
     grad = np.array(
         [
-            (x @ _H_of(vm.tree_int, vm.tree_float, q + h * e) @ dq - x @ _H_of(vm.tree_int, vm.tree_float, q - h * e) @ dq)
+            (
+                x @ _H_of(vm.tree_int, vm.tree_float, q + h * e) @ dq
+                - x @ _H_of(vm.tree_int, vm.tree_float, q - h * e) @ dq
+            )
             / (2 * h)
             for e in np.eye(dq.size)
         ]
@@ -116,7 +124,9 @@ def test_compact_classical_kernel_matches_matrices() -> None:
     nv = robot.n + 6
     work = np.zeros((nv + 1, CLASSICAL_WORK_COLUMNS))
     out = np.zeros(3 * nv)
-    classical_terms_kernel(vm.tree_int, vm.tree_float, T.q, T.dq, np.array([0, 0, -9.81]), work, out)
+    classical_terms_kernel(
+        vm.tree_int, vm.tree_float, T.q, T.dq, np.array([0, 0, -9.81]), work, out
+    )
     assert rel_err(out[:nv], T.H @ T.dq) < 1e-12
     assert rel_err(out[nv : 2 * nv], T.C.T @ T.dq) < 1e-12
     assert rel_err(out[2 * nv :], T.g) < 1e-12
