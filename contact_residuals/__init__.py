@@ -5,18 +5,37 @@ robots* (2016): the floating-base dynamics terms (Alg. 1-2, eq. 9, 13), the clas
 internal and external residuals (eq. 7, 11, 16), contact forces and localization.
 """
 
+from .dynamics import FloatingBaseTerms, floating_base_terms, floating_jacobian_transpose
 from .errors import ContactResidualsError
 from .model import CollisionGeometry, Frame, RobotModel, list_robots, load_robot
+from .observers import (
+    ClassicalResidualObserver,
+    JointFriction,
+    ResidualObserver,
+    ResidualOutput,
+    run_observers,
+)
 from .state import RobotState
+from .virtual_model import fixed_base_terms, virtual_joint_model
 
 __all__ = [
-    "ContactResidualsError",
+    "ClassicalResidualObserver",
     "CollisionGeometry",
+    "ContactResidualsError",
+    "FloatingBaseTerms",
     "Frame",
+    "JointFriction",
+    "ResidualObserver",
+    "ResidualOutput",
     "RobotModel",
     "RobotState",
+    "fixed_base_terms",
+    "floating_base_terms",
+    "floating_jacobian_transpose",
     "list_robots",
     "load_robot",
+    "run_observers",
+    "virtual_joint_model",
 ]
 
 __version__ = "0.1.0"

@@ -130,7 +130,7 @@ def bench_observers(robot: RobotModel, samples: int = 20_000) -> dict[str, float
     T = samples
     rng = np.random.default_rng(1)
     quat = np.tile(state.base_quaternion, (T, 1))
-    arrays = dict(
+    arrays: dict[str, Any] = dict(
         time=np.arange(T) * 1e-3,
         q=state.q + 0.01 * rng.normal(size=(T, robot.n)),
         dq=rng.normal(size=(T, robot.n)),

@@ -243,9 +243,11 @@ def _urdf_root_link(root: ET.Element, path: Path) -> str:
     links = [lk.get("name", "") for lk in root.findall("link")]
     if root.tag != "robot" or not links:
         raise ContactResidualsError(f"URDF {path} has no <robot> with links")
-    children = {
-        j.find("child").get("link") for j in root.findall("joint") if j.find("child") is not None
-    }  # type: ignore[union-attr]
+    children = set()
+    for j in root.findall("joint"):
+        child = j.find("child")
+        if child is not None:
+            children.add(child.get("link"))
     roots = [lk for lk in links if lk not in children]
     if len(roots) != 1:
         raise ContactResidualsError(f"URDF {path} must have exactly one root link, found {roots}")
@@ -348,7 +350,7 @@ class RobotModel:
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ContactResidualsError(f"URDF {urdf} could not be parsed: {msg}") from None
         return cls._from_pinocchio(
-            pm, urdf, xml, root_link, floating, name or xml.get("name", urdf.stem), srdf, feet
+            pm, urdf, xml, root_link, floating, name or str(xml.get("name", urdf.stem)), srdf, feet
         )
 
     @classmethod
