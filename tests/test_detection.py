@@ -1,0 +1,81 @@
+"""Contact detection: calibrated thresholds, hysteresis, batch == streaming, delay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from contact_residuals.detection import (
+    ContactDetector,
+    DetectorConfig,
+    calibrate_detector,
+    contact_intervals,
+    detect_contacts,
+    detection_delay,
+    false_detections,
+)
+from contact_residuals.errors import ContactResidualsError
+
+
+def synthetic(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """4 channels of white noise with biases; a first-order step (K = 50) at t = 2 s."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(4000) * 1e-3
+    x = rng.normal(0, [0.05, 0.1, 1.0, 0.02], size=(t.size, 4)) + [0.3, 0.0, -0.5, 0.0]
+    step = (t >= 2.0) & (t < 3.0)
+    resp = np.zeros(t.size)
+    for k in range(1, t.size):  # first-order residual filter of a unit step
+        resp[k] = resp[k - 1] + 50e-3 * ((1.0 if step[k] else 0.0) - resp[k - 1])
+    x[:, 1] += 3.0 * resp
+    return t, x
+
+
+def test_detects_step_without_false_alarm() -> None:
+    t, x = synthetic()
+    flags, det = detect_contacts(x, t)
+    assert not flags[t < 2.0].any()
+    delay = detection_delay(flags, t, 2.0)
+    assert 0.0 <= delay < 0.03
+    assert flags[(t > 2.05) & (t < 3.0)].all()
+    assert not flags[t > 3.3].any()
+    iv = contact_intervals(flags, t)
+    assert len(iv) == 1 and iv[0][0] == pytest.approx(2.0 + delay)
+    assert false_detections(flags, t, [(0.1, 2.0), (3.3, 4.0)]) == 0
+    np.testing.assert_allclose(det.bias, [0.3, 0.0, -0.5, 0.0], atol=0.1)
+    assert np.all(det.off < det.on)
+
+
+def test_streaming_equals_batch() -> None:
+    t, x = synthetic(1)
+    det = ContactDetector.calibrate(x, t)
+    batch = det.run(x)
+    det.reset()
+    stream = np.array([det.update(v) for v in x])
+    np.testing.assert_array_equal(batch, stream)
+
+
+def test_hysteresis_and_min_on() -> None:
+    t, x = synthetic(2)
+    cfg = DetectorConfig(smoothing=1, min_on=5, min_off=30, n_sigma=6.0)
+    det = ContactDetector.calibrate(x, t, cfg)
+    y = x.copy()
+    y[3600:3603, 0] += 10.0  # a 3-sample spike: shorter than min_on
+    assert not det.run(y)[3500:3700].any()
+    y[1500:1600, 0] += 10.0  # a 100-sample pulse: on, then off after min_off samples
+    f = det.run(y)
+    assert f[1520:1600].all() and not f[1640:1700].any()
+
+
+def test_floor_and_config_errors() -> None:
+    t, x = synthetic(3)
+    det = calibrate_detector(x, t, floor=5.0)
+    assert np.all(det.on >= 5.0)
+    with pytest.raises(ContactResidualsError, match="calibration window"):
+        ContactDetector.calibrate(x[:5], t[:5])
+    with pytest.raises(ContactResidualsError, match="off_ratio"):
+        ContactDetector.calibrate(x, t, DetectorConfig(off_ratio=1.5))
+    with pytest.raises(ContactResidualsError, match="channels"):
+        det.update(np.zeros(3))
+    with pytest.raises(ContactResidualsError, match="NaN"):
+        det.run(np.full((10, 4), np.nan))
+    assert np.isnan(detection_delay(np.zeros(t.size, bool), t, 2.0))
