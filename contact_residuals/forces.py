@@ -267,7 +267,7 @@ def contact_forces(
     Aw, bw = A * w[:, None], b * w
     what = f"contact force estimation ({k} {'wrenches' if wrenches else 'point forces'})"
     _, cond, smin, rank = _conditioning(Aw, what, rcond)
-    x, *_ = np.linalg.lstsq(Aw, bw, rcond=None)
+    x = np.asarray(np.linalg.lstsq(Aw, bw, rcond=None)[0], dtype=np.float64)
     res = float(np.linalg.norm(bw - Aw @ x))
     X = x.reshape(k, m)
     if wrenches:
@@ -392,7 +392,7 @@ def classical_contact_forces(
         bodies.append(fr.body)
         points.append(world_R_body @ point_body + world_p_body)
     _, cond, smin, rank = _conditioning(A, f"classical force estimation ({k} contacts)", rcond)
-    x, *_ = np.linalg.lstsq(A, r, rcond=None)
+    x = np.asarray(np.linalg.lstsq(A, r, rcond=None)[0], dtype=np.float64)
     return ClassicalContactForces(
         frames=tuple(frames),
         bodies=np.array(bodies, dtype=np.int64),

@@ -388,8 +388,8 @@ class Localization:
         body: moving body (rigid body) of the contact, -1 when none. The residuals identify
             the body; the point on it is chosen by geometry (see module docstring).
         point_world, point_base: contact point in the world and in F0 (NaN when none).
-        force_world, force_base: contact force (eq. 19 or refined), NaN when none... except
-            ``force_*`` is also given when the line hits nothing but the force is large enough.
+        force_world, force_base: contact force (eq. 19, or refined from both residuals);
+            also given when the line hits nothing (NaN only below ``min_force``).
         mismatch: ‖r_int − α J_fb(p)ᵀ f‖ of the chosen body (weighted if weights are given).
         second_mismatch: the same for the best *other* body (inf when there is none).
         ambiguity: mismatch / second_mismatch (0: unambiguous, near 1: ambiguous).
@@ -604,19 +604,6 @@ class ContactLocalizer:
         """``J_fb,bᵀ`` applied to a wrench for every body: (n+1, n) = mask ⊙ J_0ᵀw − G w."""
         jw = posed.joint_axes.T @ wrench_F0
         return self.ancestors * jw[None, :] - (posed.G @ wrench_F0)[None, :]
-
-    def _mismatch(self, r_int: Array, tau: Array, wi: Array | None) -> tuple[Array, Array]:
-        """Mismatch and scale for each row of tau (bodies, n)."""
-        if wi is not None:
-            r_int = r_int * wi
-            tau = tau * wi[None, :]
-        if self.fit_scale:
-            tt = np.einsum("bj,bj->b", tau, tau)
-            alpha = np.where(tt > 0, np.maximum(tau @ r_int, 0.0) / np.maximum(tt, 1e-300), 1.0)
-        else:
-            alpha = np.ones(tau.shape[0])
-        e = np.linalg.norm(r_int[None, :] - alpha[:, None] * tau, axis=1)
-        return e, alpha
 
     def _entries(self, hits: LineHits) -> NDArray[np.bool_]:
         return hits.cos <= -self.cos_cone
@@ -967,8 +954,8 @@ def _log_arrays(log: Any) -> dict[str, Any]:
 def localize_log(
     robot: RobotModel,
     log: Any,
-    r_int: ArrayLike,
-    r_ext: ArrayLike,
+    r_int: ArrayLike | Mapping[str, Any],
+    r_ext: ArrayLike | None = None,
     *,
     contact_detected: ArrayLike | None = None,
     detector: ContactDetector | None = None,
@@ -977,7 +964,7 @@ def localize_log(
     subtract_bias: bool = True,
     use_noise_weights: bool = True,
     localizer: ContactLocalizer | None = None,
-    progress: Callable[[int], object] | None = None,
+    progress: bool | Callable[[int], object] | None = None,
     samples: ArrayLike | None = None,
 ) -> dict[str, NDArray[Any]]:
     """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
@@ -995,14 +982,17 @@ def localize_log(
         robot: the robot.
         log: a :class:`~contact_residuals.io.RobotLog` or a mapping with ``time``, ``q``,
             ``base_quaternion`` and optionally ``base_position``.
-        r_int: (T, n) internal residual; r_ext: (T, 6) [moment; force] in F0.
+        r_int: (T, n) internal residual, or an estimate mapping with ``r_int``,
+            ``r_ext_moment`` and ``r_ext_force`` (then ``r_ext`` is omitted).
+        r_ext: (T, 6) [moment; force] in F0.
         contact_detected: precomputed flags (T,); default: detect.
         detector, detector_config: a calibrated detector, or the config to calibrate one.
         window: averaging window, s (0: per-sample residuals).
         subtract_bias: remove the detector's calibration bias before localizing.
         use_noise_weights: weight by the calibration noise levels.
         localizer: a configured :class:`ContactLocalizer` (default: cached one).
-        progress: called with the number of samples processed, every 1000 samples.
+        progress: True for a progress bar on stderr, or a callable given the number of
+            localized samples every 1000.
         samples: localize only at these sample indices (default: every flagged sample);
             detection still covers every sample.
 
@@ -1015,14 +1005,39 @@ def localize_log(
     time = np.asarray(a["time"], dtype=float)
     T = time.shape[0]
     n = robot.n
-    ri = np.asarray(r_int, dtype=float)
-    re = np.asarray(r_ext, dtype=float)
+    if isinstance(r_int, Mapping):
+        est = r_int
+        try:
+            ri = np.asarray(est["r_int"], dtype=float)
+            re = np.hstack([est["r_ext_moment"], est["r_ext_force"]]).astype(float)
+        except KeyError as exc:
+            raise ContactResidualsError(f"estimate is missing key {exc.args[0]!r}") from None
+    else:
+        if r_ext is None:
+            raise ContactResidualsError("r_ext is required with an r_int array")
+        ri = np.asarray(r_int, dtype=float)
+        re = np.asarray(r_ext, dtype=float)
+    bar = None
+    report: Callable[[int], object] | None = None
+    if progress is True:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(desc="localization", unit="sample", file=sys.stderr, leave=False)
+        report = bar.update
+    elif callable(progress):
+        report = progress
     if ri.shape != (T, n) or re.shape != (T, 6):
         raise ContactResidualsError(f"r_int and r_ext must be ({T}, {n}) and ({T}, 6)")
     X = np.hstack([ri, re])
     if detector is None and (contact_detected is None or subtract_bias or use_noise_weights):
         detector = ContactDetector.calibrate(X, time, detector_config)
-    flags = detector.run(X) if contact_detected is None else np.asarray(contact_detected, bool)
+    if contact_detected is None:
+        assert detector is not None
+        flags = detector.run(X)
+    else:
+        flags = np.asarray(contact_detected, bool)
     if flags.shape != (T,):
         raise ContactResidualsError(f"contact_detected must have shape ({T},)")
     loc = localizer or contact_localizer(robot)
@@ -1069,8 +1084,10 @@ def localize_log(
             point[k] = res.point_world
             amb[k] = res.ambiguity
         done += 1
-        if progress is not None and done % 1000 == 0:
-            progress(1000)
+        if report is not None and done % 1000 == 0:
+            report(1000)
+    if bar is not None:
+        bar.close()
     return {
         "contact_detected": flags,
         "contact_link": link.astype(str),
