@@ -249,10 +249,12 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         ud = K.add6(K.xmotion(E, r, K.load6(work, lam, C_UD)), K.scale6(K.crm(vJ, u), -1.0))
         K.store6(work, i, C_U, u)
         K.store6(work, i, C_UD, ud)
-    for i in range(nb):
         I = tf[i, K.OFF_I : K.OFF_I + 36]
-        K.store6(work, i, C_K, K.inertia_mul(I, K.load6(work, i, C_U)))
-        K.store6(work, i, C_KD, K.inertia_mul(I, K.load6(work, i, C_UD)))
+        K.store6(work, i, C_K, K.inertia_mul(I, u))
+        K.store6(work, i, C_KD, K.inertia_mul(I, ud))
+    I0 = tf[0, K.OFF_I : K.OFF_I + 36]
+    K.store6(work, 0, C_K, K.inertia_mul(I0, K.load6(work, 0, C_U)))
+    K.store6(work, 0, C_KD, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     for i in range(nb - 1, 0, -1):
         lam = ti[i, 0]
         E = work[i, C_E : C_E + 9]
@@ -276,12 +278,15 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         lam = ti[i, 0]
         E = work[i, C_E : C_E + 9]
         r = work[i, C_R : C_R + 3]
-        K.store6(work, i, C_U, K.xmotion(E, r, K.load6(work, lam, C_U)))
-        K.store6(work, i, C_UD, K.xmotion(E, r, K.load6(work, lam, C_UD)))
-    for i in range(nb):
+        u = K.xmotion(E, r, K.load6(work, lam, C_U))
+        uc = K.xmotion(E, r, K.load6(work, lam, C_UD))
+        K.store6(work, i, C_U, u)
+        K.store6(work, i, C_UD, uc)
         I = tf[i, K.OFF_I : K.OFF_I + 36]
-        K.store6(work, i, C_K, K.inertia_mul(I, K.load6(work, i, C_U)))
-        K.store6(work, i, C_KD, K.inertia_mul(I, K.load6(work, i, C_UD)))
+        K.store6(work, i, C_K, K.inertia_mul(I, u))
+        K.store6(work, i, C_KD, K.inertia_mul(I, uc))
+    K.store6(work, 0, C_K, K.inertia_mul(I0, K.load6(work, 0, C_U)))
+    K.store6(work, 0, C_KD, K.inertia_mul(I0, K.load6(work, 0, C_UD)))
     for i in range(nb - 1, 0, -1):
         lam = ti[i, 0]
         E = work[i, C_E : C_E + 9]

@@ -22,9 +22,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
+from numba.core.errors import NumbaError
 from numpy.typing import ArrayLike, NDArray
 
 from .dynamics import GRAVITY
@@ -191,25 +193,95 @@ def _residual_update(st, p, beta, tau, wrench, dt):  # type: ignore[no-untyped-d
         st[S_B, c] = beta[c]
 
 
+# status codes of the compiled steps
+OK, BAD_VALUE, BAD_TIME, BAD_SIZE, BAD_FT = 0, 1, 2, 3, 4
+# st[S_MISC] columns
+M_INIT, M_DT, M_HOLD_TAU, M_HOLD_FT, M_T_PREV, M_DT_NOMINAL = 0, 1, 2, 3, 4, 5
+
+
+def pack_observer_constants(
+    robot: RobotModel, sensors: FTSensors, fric: Array
+) -> tuple[NDArray[np.int64], Array]:
+    """Packed constants of :func:`_observer_step`: ``ci = [nb, k, ti (nb×2), ftb (k)]`` and
+    ``cf = [tf (nb×54), ftX (k×36), friction (3×n)]`` (few arguments: numba's dispatch costs
+    ~0.1 µs per array)."""
+    nb, k = robot.n + 1, sensors.k
+    ci = np.concatenate([[nb, k], robot.tree_int.reshape(-1), sensors.bodies]).astype(np.int64)
+    cf = np.concatenate(
+        [robot.tree_float.reshape(-1), sensors.body_X_sensor.reshape(-1), fric.reshape(-1)]
+    )
+    return np.ascontiguousarray(ci), np.ascontiguousarray(cf)
+
+
+@njit(inline="always", cache=True)
+def _step_dt(st, t):  # type: ignore[no-untyped-def]
+    """dt of this sample from its timestamp (NaN: nominal dt); −1 if time does not increase."""
+    t_prev = st[S_MISC, M_T_PREV]
+    dt_nom = st[S_MISC, M_DT_NOMINAL]
+    if np.isnan(t):
+        t = dt_nom if np.isnan(t_prev) else t_prev + dt_nom
+        dt = dt_nom
+    elif np.isnan(t_prev):
+        dt = dt_nom
+    else:
+        dt = t - t_prev
+        if not dt > 0.0:
+            return -1.0, t
+    return dt, t
+
+
 @njit(cache=True)
-def _observer_step(ti, tf, ftb, ftX, fric, q, dq, w0, vl0, quat, tau, ftf, ftm, dt, st, work, pb):  # type: ignore[no-untyped-def]
-    """Internal + external residual update. Returns 0, or 1 if an input is not finite."""
-    for a in (q, dq, w0, vl0, quat, tau):
-        for x in a:
-            if not np.isfinite(x):
-                return 1
-    for s in range(ftf.shape[0]):
+def _observer_step(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work):  # type: ignore[no-untyped-def]
+    """Internal + external residual update (eq. 11, 16) for one sample.
+
+    Args:
+        ci, cf: packed constants (:func:`pack_observer_constants`).
+        q, dq, tau: (n,); base: (10,) [quaternion xyzw | ω0 | v_lin] (RobotState.packed_base).
+        ftf, ftm: F/T forces and moments (k, 3) in the sensor frames.
+        t: timestamp (NaN: nominal dt after the previous sample).
+        st: observer state (STATE_ROWS, n + 6); work: scratch (n + 2, ...).
+
+    Returns:
+        OK, or BAD_SIZE / BAD_FT / BAD_VALUE / BAD_TIME; nothing is updated on error.
+    """
+    nb = ci[0]
+    k = ci[1]
+    n = nb - 1
+    if q.shape[0] != n or dq.shape[0] != n or tau.shape[0] != n or base.shape[0] != 10:
+        return BAD_SIZE
+    if ftf.shape[0] != k or ftm.shape[0] != k or ftf.shape[1] != 3 or ftm.shape[1] != 3:
+        return BAD_FT
+    for j in range(n):
+        if not (np.isfinite(q[j]) and np.isfinite(dq[j]) and np.isfinite(tau[j])):
+            return BAD_VALUE
+    for c in range(10):
+        if not np.isfinite(base[c]):
+            return BAD_VALUE
+    for s in range(k):
         for c in range(3):
             if not (np.isfinite(ftf[s, c]) and np.isfinite(ftm[s, c])):
-                return 1
-    n = q.shape[0]
-    momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work, pb)
-    # pb = [p_int | β_int,state | h0 | β_ext,state | τ̄_c | f̄_sum] → p, β, τ_m (each n+6)
-    p = work[0, WORK_COLUMNS : WORK_COLUMNS + n + 6]
-    beta = work[1, WORK_COLUMNS : WORK_COLUMNS + n + 6]
-    wrench = work[2, WORK_COLUMNS : WORK_COLUMNS + n + 6]
-    tau_m = work[3, WORK_COLUMNS : WORK_COLUMNS + n]
-    # τ_m of eq. 11 = (τ − τ_μ) + τ̄_c, kept as two inputs
+                return BAD_VALUE
+    dt, t = _step_dt(st, t)
+    if dt < 0.0:
+        return BAD_TIME
+    ti = ci[2 : 2 + 2 * nb].reshape((nb, 2))
+    ftb = ci[2 + 2 * nb : 2 + 2 * nb + k]
+    o = nb * 54
+    tf = cf[:o].reshape((nb, 54))
+    ftX = cf[o : o + 36 * k].reshape((k, 36))
+    fric = cf[o + 36 * k : o + 36 * k + 3 * n].reshape((3, n))
+    scratch = work[nb]
+    pb = scratch[: 3 * n + 18]
+    momentum_terms_kernel(
+        ti, tf, q, dq, base[4:7], base[7:10], base[0:4], ftb, ftX, ftf, ftm, work, pb
+    )
+    # pb = [p_int | β_int,state | h0 | β_ext,state | τ̄_c | f̄_sum] → p, β, wrench (n+6 each)
+    o = 3 * n + 18
+    p = scratch[o : o + n + 6]
+    beta = scratch[o + n + 6 : o + 2 * n + 12]
+    wrench = scratch[o + 2 * n + 12 : o + 3 * n + 18]
+    tau_m = scratch[o + 3 * n + 18 : o + 4 * n + 18]
+    # τ_m of eq. 11 = (τ − τ_μ) + τ̄_c, kept as two inputs with their own hold modes
     for j in range(n):
         tau_m[j] = tau[j] - (fric[0, j] * dq[j] + fric[1, j] * np.tanh(dq[j] / fric[2, j]))
         wrench[j] = pb[2 * n + 12 + j]  # τ̄_c (eq. 10)
@@ -220,7 +292,13 @@ def _observer_step(ti, tf, ftb, ftX, fric, q, dq, w0, vl0, quat, tau, ftf, ftm, 
         beta[n + c] = pb[2 * n + 6 + c]
         wrench[n + c] = pb[3 * n + 12 + c]  # f̄_sum (eq. 16)
     _residual_update(st, p, beta, tau_m, wrench, dt)
-    return 0
+    st[S_MISC, M_T_PREV] = t
+    return OK
+
+
+def observer_work_shape(n: int) -> tuple[int, int]:
+    """Shape of the scratch array of :func:`_observer_step` (n + 1 body rows + 1 row)."""
+    return (n + 2, max(WORK_COLUMNS, 7 * n + 36))
 
 
 @njit(cache=True)
@@ -388,25 +466,22 @@ class ResidualObserver:
             _hold_code("wrench_hold", self.wrench_hold),
         )
         self._fric = _friction_array(n, friction)
-        self._ti = robot.tree_int
-        self._tf = robot.tree_float
-        self._work = np.zeros((n + 1, WORK_COLUMNS + n + 6))
-        self._pb = np.zeros(3 * n + 18)
+        self._ci, self._cf = pack_observer_constants(robot, self.sensors, self._fric)
+        self._work = np.zeros(observer_work_shape(n))
         self._st = np.zeros((STATE_ROWS, n + 6))
         self._st[S_K, :n] = self.gain_internal
         self._st[S_K, n:] = self.gain_external
-        self._st[S_MISC, 2:4] = self._hold
+        self.reset()
         r = self._st[S_R]
         self._out = ResidualOutput(r[:n], r[n:], r[n + 3 :], r[n : n + 3])
         self._no_ft = np.zeros((0, 3))
-        self._t_prev = np.nan
 
     def reset(self) -> None:
         """Forget the history: the next update is a warm start with r = 0."""
-        self._st[[S_P, S_B, S_R, S_A, S_T, S_W]] = 0.0
-        self._st[S_MISC] = 0.0
-        self._st[S_MISC, 2:4] = self._hold
-        self._t_prev = np.nan
+        self._st[[S_P, S_B, S_R, S_A, S_T, S_W, S_MISC]] = 0.0
+        self._st[S_MISC, M_HOLD_TAU], self._st[S_MISC, M_HOLD_FT] = self._hold
+        self._st[S_MISC, M_T_PREV] = np.nan
+        self._st[S_MISC, M_DT_NOMINAL] = self.dt
 
     @property
     def r_int(self) -> Array:
@@ -435,38 +510,72 @@ class ResidualObserver:
 
         Returns:
             The updated residuals (views, overwritten by the next update).
+
+        Raises:
+            ContactResidualsError: wrong sizes, NaN/Inf, or a timestamp that does not increase.
         """
-        dt, t = _check_dt(t, self._t_prev, self.dt)
-        ftf, ftm = _check_ft(self.sensors, ft_wrenches, self._no_ft)
-        if state.q.shape[0] != self.n or np.shape(tau_motor) != (self.n,):
+        ftf, ftm = (self._no_ft, self._no_ft) if ft_wrenches is None else ft_wrenches
+        tt = np.nan if t is None else t
+        try:
+            status = _observer_step(
+                self._ci,
+                self._cf,
+                state.q,
+                state.dq,
+                state.packed_base,
+                tau_motor,
+                ftf,
+                ftm,
+                tt,
+                self._st,
+                self._work,
+            )
+        except (TypeError, ValueError, AttributeError, NumbaError):  # not float arrays
+            status = _observer_step(
+                self._ci,
+                self._cf,
+                state.q,
+                state.dq,
+                state.packed_base,
+                _float_array("tau_motor", tau_motor, 1),
+                _float_array("ft forces", ftf, 2),
+                _float_array("ft moments", ftm, 2),
+                float(tt),
+                self._st,
+                self._work,
+            )
+        if status:
+            self._raise(status, state, tau_motor, ftf, ftm, t)
+        self._out.time = self._st[S_MISC, M_T_PREV]
+        return self._out
+
+    def _raise(self, status: int, state: RobotState, tau: Any, ftf: Any, ftm: Any, t: Any) -> None:
+        k = self.sensors.k
+        if status == BAD_SIZE:
             raise ContactResidualsError(
                 f"state and tau_motor must have {self.n} joints, got {state.q.shape[0]} and "
-                f"{np.shape(tau_motor)}"
+                f"{np.shape(tau)}"
             )
-        status = _observer_step(
-            self._ti,
-            self._tf,
-            self.sensors.bodies,
-            self.sensors.body_X_sensor,
-            self._fric,
-            state.q,
-            state.dq,
-            state.base_angular_velocity,
-            state.base_linear_velocity,
-            state.base_quaternion,
-            np.asarray(tau_motor, dtype=float),
-            ftf,
-            ftm,
-            dt,
-            self._st,
-            self._work,
-            self._pb,
-        )
-        if status:
-            raise ContactResidualsError(f"non-finite input (NaN or Inf) at t={t}")
-        self._t_prev = t
-        self._out.time = t
-        return self._out
+        if status == BAD_FT:
+            raise ContactResidualsError(
+                f"ft_wrenches must be two ({k}, 3) arrays (forces, moments) for the F/T frames "
+                f"{list(self.sensors.frames)}, got {np.shape(ftf)} and {np.shape(ftm)}"
+            )
+        if status == BAD_TIME:
+            raise ContactResidualsError(
+                f"timestamps must increase strictly: {t} after {self._st[S_MISC, M_T_PREV]}"
+            )
+        raise ContactResidualsError(f"non-finite input (NaN or Inf) at t={t}")
+
+
+def _float_array(name: str, a: Any, ndim: int) -> Array:
+    try:
+        arr = np.ascontiguousarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise ContactResidualsError(f"{name} must be numeric") from None
+    if arr.ndim != ndim:
+        raise ContactResidualsError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
+    return arr
 
 
 class ClassicalResidualObserver:
@@ -582,33 +691,16 @@ class ClassicalResidualObserver:
 
 
 @njit(cache=True)
-def _run_batch(  # type: ignore[no-untyped-def]
-    ti, tf, ftb, ftX, fric, time, q, dq, quat, w0, vl0, tau, ftf, ftm, st, work, pb, r_out, k0, k1
-):
-    """Internal + external residuals for samples k0..k1−1; returns the first bad sample or −1."""
+def _run_batch(ci, cf, time, q, dq, base, tau, ftf, ftm, st, work, r_out, k0, k1):  # type: ignore[no-untyped-def]
+    """Internal + external residuals for samples k0..k1−1.
+
+    Returns −1, or the index of the first bad sample (status in ``st`` is not updated)."""
     for k in range(k0, k1):
-        dt = time[k] - time[k - 1] if k > 0 else 1.0
         status = _observer_step(
-            ti,
-            tf,
-            ftb,
-            ftX,
-            fric,
-            q[k],
-            dq[k],
-            w0[k],
-            vl0[k],
-            quat[k],
-            tau[k],
-            ftf[k],
-            ftm[k],
-            dt,
-            st,
-            work,
-            pb,
+            ci, cf, q[k], dq[k], base[k], tau[k], ftf[k], ftm[k], time[k], st, work
         )
-        if status:
-            return k
+        if status != OK:
+            return k * 8 + status
         r_out[k] = st[S_R]
     return -1
 
@@ -703,6 +795,15 @@ def run_observers(
     quat, w0, vl0 = c(base_quaternion), c(base_angular_velocity), c(base_linear_velocity)
     ftf, ftm = c(ft_force), c(ft_moment)
     pos = c(base_position) if base_position is not None else np.zeros((T, 3))
+    base = np.ascontiguousarray(np.concatenate([quat, w0, vl0], axis=1))
+    if base.shape != (T, 10):
+        raise ContactResidualsError("base arrays must be (T, 4), (T, 3) and (T, 3)")
+    norms = np.linalg.norm(quat, axis=1)
+    if np.any(np.abs(norms - 1.0) > 1e-3):
+        raise ContactResidualsError(
+            f"base_quaternion must have unit norm (sample {int(np.argmax(np.abs(norms - 1.0) > 1e-3))})"
+        )
+    base[:, :4] /= norms[:, None]
     k_ft = observer.sensors.k
     if ftf.shape != (T, k_ft, 3) or ftm.shape != (T, k_ft, 3):
         raise ContactResidualsError(f"ft_force and ft_moment must have shape ({T}, {k_ft}, 3)")
@@ -715,23 +816,17 @@ def run_observers(
         k1 = min(T, k0 + step)
         if isinstance(observer, ResidualObserver):
             bad = _run_batch(
-                observer._ti,
-                observer._tf,
-                observer.sensors.bodies,
-                observer.sensors.body_X_sensor,
-                observer._fric,
+                observer._ci,
+                observer._cf,
                 time_,
                 q_,
                 dq_,
-                quat,
-                w0,
-                vl0,
+                base,
                 tau_,
                 ftf,
                 ftm,
                 observer._st,
                 observer._work,
-                observer._pb,
                 r_out,
                 k0,
                 k1,
@@ -764,9 +859,17 @@ def run_observers(
                 k1,
             )
         if bad >= 0:
+            if isinstance(observer, ResidualObserver):
+                sample, status = divmod(bad, 8)
+                what = {
+                    BAD_TIME: "timestamps must increase strictly",
+                    BAD_SIZE: "joint arrays have the wrong size",
+                    BAD_FT: "F/T arrays have the wrong shape",
+                }.get(status, "non-finite input (NaN or Inf)")
+                raise ContactResidualsError(f"{what} at sample {sample}")
             raise ContactResidualsError(f"non-finite input (NaN or Inf) at sample {bad}")
         if progress is not None:
             progress(k1 - k0)
-    if T:
+    if T and isinstance(observer, ClassicalResidualObserver):
         observer._t_prev = float(time_[-1])
     return r_out

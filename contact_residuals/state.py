@@ -6,7 +6,7 @@ base frame F0; ``v0 = [ω0; v_lin]`` ([angular; linear]).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -52,6 +52,9 @@ class RobotState:
     base_angular_velocity: Array
     base_linear_velocity: Array
     base_position: Array | None = None
+    # [quaternion (4) | ω0 (3) | v_lin (3)]: the base attributes are views into it, so that
+    # the compiled observer receives the base state as one array
+    packed_base: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         q = np.asarray(self.q, dtype=float)
@@ -66,17 +69,14 @@ class RobotState:
             raise ContactResidualsError(
                 f"base_quaternion must have unit norm (x, y, z, w), got norm {norm:.6g}"
             )
-        object.__setattr__(self, "base_quaternion", quat / norm)
-        object.__setattr__(
-            self,
-            "base_angular_velocity",
-            check_vector("base_angular_velocity", self.base_angular_velocity, 3),
-        )
-        object.__setattr__(
-            self,
-            "base_linear_velocity",
-            check_vector("base_linear_velocity", self.base_linear_velocity, 3),
-        )
+        packed = np.empty(10)
+        packed[:4] = quat / norm
+        packed[4:7] = check_vector("base_angular_velocity", self.base_angular_velocity, 3)
+        packed[7:10] = check_vector("base_linear_velocity", self.base_linear_velocity, 3)
+        object.__setattr__(self, "packed_base", packed)
+        object.__setattr__(self, "base_quaternion", packed[:4])
+        object.__setattr__(self, "base_angular_velocity", packed[4:7])
+        object.__setattr__(self, "base_linear_velocity", packed[7:10])
         if self.base_position is not None:
             object.__setattr__(
                 self, "base_position", check_vector("base_position", self.base_position, 3)

@@ -322,7 +322,7 @@ def test_bad_input(talos_log) -> None:  # type: ignore[no-untyped-def]
         obs.update(st, np.full(n, np.nan), ft, t=0.001)
     with pytest.raises(cr.ContactResidualsError, match="ft_wrenches"):
         obs.update(st, log.tau[0], (np.zeros((1, 3)), np.zeros((1, 3))), t=0.002)
-    with pytest.raises(cr.ContactResidualsError, match="ft_wrenches required"):
+    with pytest.raises(cr.ContactResidualsError, match="ft_wrenches must be two"):
         obs.update(st, log.tau[0], None, t=0.003)
     with pytest.raises(cr.ContactResidualsError, match="joints"):
         obs.update(st, np.zeros(n - 1), ft, t=0.004)
@@ -334,3 +334,16 @@ def test_bad_input(talos_log) -> None:  # type: ignore[no-untyped-def]
         ResidualObserver(robot, 1e-3, ft_frames=["no_such_frame"])
     with pytest.raises(cr.ContactResidualsError, match="torque_hold"):
         ResidualObserver(robot, 1e-3, torque_hold="linear")
+
+
+def test_list_inputs_and_tiny_tree(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Plain lists are accepted; a 1-joint tree (smallest scratch) works."""
+    robot = random_tree(tmp_path, 5, 1)
+    obs = ResidualObserver(robot, 1e-3)
+    st = cr.RobotState([0.1], [0.2], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0])
+    out = obs.update(st, [0.0], None)
+    assert out.r_int.shape == (1,) and out.time == pytest.approx(1e-3)
+    out = obs.update(st, [0.0])
+    assert out.time == pytest.approx(2e-3)
+    with pytest.raises(cr.ContactResidualsError, match="numeric"):
+        obs.update(st, ["a"])
