@@ -799,9 +799,10 @@ def run_observers(
     if base.shape != (T, 10):
         raise ContactResidualsError("base arrays must be (T, 4), (T, 3) and (T, 3)")
     norms = np.linalg.norm(quat, axis=1)
-    if np.any(np.abs(norms - 1.0) > 1e-3):
+    off = np.abs(norms - 1.0) > 1e-3
+    if np.any(off):
         raise ContactResidualsError(
-            f"base_quaternion must have unit norm (sample {int(np.argmax(np.abs(norms - 1.0) > 1e-3))})"
+            f"base_quaternion must have unit norm (sample {int(np.argmax(off))})"
         )
     base[:, :4] /= norms[:, None]
     k_ft = observer.sensors.k

@@ -224,7 +224,6 @@ def test_classical_residual_reproduces_the_papers_finding(talos_log) -> None:  #
     """§II-C: on model (8) the classical residual follows J_0ᵀ f (forces grounded at the base):
     zero on the legs for an upper-body push, and far from the true internal torques."""
     robot, log = talos_log
-    n = robot.n
     obs = ClassicalResidualObserver(
         robot, 1e-3, K_INT, ft_frames=FEET, torque_hold="previous", wrench_hold="trapezoid"
     )
