@@ -182,3 +182,156 @@ def quat_to_rot(quat, R):  # type: ignore[no-untyped-def]
     R[6] = 2 * (x * z - y * w)
     R[7] = 2 * (y * z + x * w)
     R[8] = 1 - 2 * (x * x + y * y)
+
+
+# --- spatial inertias as 10 parameters (m, h = m c, Ī about the origin: xx xy xz yy yz zz) ---
+# The set of spatial inertia matrices [[Ī, h×], [h×ᵀ, m 1]] is a linear space closed under
+# Xᵀ · X, so composite inertias and their time derivatives stay in it (RBDA §2.13).
+
+
+@njit(inline="always", cache=True, fastmath=FASTMATH)
+def inertia_params(I):  # type: ignore[no-untyped-def]
+    """(m, hx, hy, hz, Ixx, Ixy, Ixz, Iyy, Iyz, Izz) of a row-major 6×6 spatial inertia."""
+    return (I[21], I[16], I[5], I[9], I[0], I[1], I[2], I[7], I[8], I[14])
+
+
+@njit(inline="always", cache=True, fastmath=FASTMATH)
+def _sym_rot(E, a00, a01, a02, a11, a12, a22):  # type: ignore[no-untyped-def]
+    """Eᵀ A E for a symmetric A (R A Rᵀ with R = Eᵀ), as 6 unique entries."""
+    M0 = a00 * E[0] + a01 * E[3] + a02 * E[6]
+    M1 = a00 * E[1] + a01 * E[4] + a02 * E[7]
+    M2 = a00 * E[2] + a01 * E[5] + a02 * E[8]
+    M3 = a01 * E[0] + a11 * E[3] + a12 * E[6]
+    M4 = a01 * E[1] + a11 * E[4] + a12 * E[7]
+    M5 = a01 * E[2] + a11 * E[5] + a12 * E[8]
+    M6 = a02 * E[0] + a12 * E[3] + a22 * E[6]
+    M7 = a02 * E[1] + a12 * E[4] + a22 * E[7]
+    M8 = a02 * E[2] + a12 * E[5] + a22 * E[8]
+    return (
+        E[0] * M0 + E[3] * M3 + E[6] * M6,
+        E[0] * M1 + E[3] * M4 + E[6] * M7,
+        E[0] * M2 + E[3] * M5 + E[6] * M8,
+        E[1] * M1 + E[4] * M4 + E[7] * M7,
+        E[1] * M2 + E[4] * M5 + E[7] * M8,
+        E[2] * M2 + E[5] * M5 + E[8] * M8,
+    )
+
+
+@njit(inline="always", cache=True, fastmath=FASTMATH)
+def _sym_pair(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+    """Sym(a, b) = −(a× b× + b× a×) = 2 (a·b) 1 − a bᵀ − b aᵀ (6 unique entries)."""
+    d = 2.0 * (a0 * b0 + a1 * b1 + a2 * b2)
+    return (
+        d - 2.0 * a0 * b0,
+        -(a0 * b1 + b0 * a1),
+        -(a0 * b2 + b0 * a2),
+        d - 2.0 * a1 * b1,
+        -(a1 * b2 + b1 * a2),
+        d - 2.0 * a2 * b2,
+    )
+
+
+@njit(inline="always", cache=True, fastmath=FASTMATH)
+def params_transform_t(E, r, P):  # type: ignore[no-untyped-def]
+    """Parameters of ``iX_λᵀ I iX_λ`` (inertia of body i expressed in λ), eq. 3.
+
+    With R = Eᵀ and p = r: m' = m, h' = R h + m p, Ī' = R Ī Rᵀ + ½ m Sym(p, p) + Sym(p, R h).
+    """
+    m = P[0]
+    Rh0, Rh1, Rh2 = rot_t(E, P[1], P[2], P[3])
+    A = _sym_rot(E, P[4], P[5], P[6], P[7], P[8], P[9])
+    B = _sym_pair(r[0], r[1], r[2], r[0], r[1], r[2])
+    C = _sym_pair(r[0], r[1], r[2], Rh0, Rh1, Rh2)
+    return (
+        m,
+        Rh0 + m * r[0],
+        Rh1 + m * r[1],
+        Rh2 + m * r[2],
+        A[0] + 0.5 * m * B[0] + C[0],
+        A[1] + 0.5 * m * B[1] + C[1],
+        A[2] + 0.5 * m * B[2] + C[2],
+        A[3] + 0.5 * m * B[3] + C[3],
+        A[4] + 0.5 * m * B[4] + C[4],
+        A[5] + 0.5 * m * B[5] + C[5],
+    )
+
+
+@njit(inline="always", cache=True, fastmath=FASTMATH)
+def params_transform_t_rate(E, r, w, rd, P):  # type: ignore[no-untyped-def]
+    """Parameters of ``iẊ_λᵀ I X + Xᵀ I iẊ_λ``: the rate of :func:`params_transform_t` for a
+    constant I while the joint moves (Alg. 2, line 12).
+
+    ``w`` is the joint's angular velocity in i coordinates (Ṙ = R w×), ``rd`` = ṙ in λ:
+    ḣ' = R (w × h) + m ṙ,
+    Ī̇' = R (w×Ī − Īw×) Rᵀ + m Sym(ṙ, p) + Sym(ṙ, R h) + Sym(p, R (w × h)).
+    """
+    m = P[0]
+    h0, h1, h2 = P[1], P[2], P[3]
+    wh0, wh1, wh2 = cross(w[0], w[1], w[2], h0, h1, h2)
+    Rwh0, Rwh1, Rwh2 = rot_t(E, wh0, wh1, wh2)
+    Rh0, Rh1, Rh2 = rot_t(E, h0, h1, h2)
+    # K = w×Ī − Īw× (symmetric): K = w×Ī + (w×Ī)ᵀ
+    Ixx, Ixy, Ixz, Iyy, Iyz, Izz = P[4], P[5], P[6], P[7], P[8], P[9]
+    # rows of w×Ī: (w × column_j of Ī)
+    c00, c10, c20 = cross(w[0], w[1], w[2], Ixx, Ixy, Ixz)
+    c01, c11, c21 = cross(w[0], w[1], w[2], Ixy, Iyy, Iyz)
+    c02, c12, c22 = cross(w[0], w[1], w[2], Ixz, Iyz, Izz)
+    A = _sym_rot(E, 2 * c00, c01 + c10, c02 + c20, 2 * c11, c12 + c21, 2 * c22)
+    B = _sym_pair(rd[0], rd[1], rd[2], r[0], r[1], r[2])
+    C = _sym_pair(rd[0], rd[1], rd[2], Rh0, Rh1, Rh2)
+    D = _sym_pair(r[0], r[1], r[2], Rwh0, Rwh1, Rwh2)
+    return (
+        0.0,
+        Rwh0 + m * rd[0],
+        Rwh1 + m * rd[1],
+        Rwh2 + m * rd[2],
+        A[0] + m * B[0] + C[0] + D[0],
+        A[1] + m * B[1] + C[1] + D[1],
+        A[2] + m * B[2] + C[2] + D[2],
+        A[3] + m * B[3] + C[3] + D[3],
+        A[4] + m * B[4] + C[4] + D[4],
+        A[5] + m * B[5] + C[5] + D[5],
+    )
+
+
+@njit(inline="always", cache=True, fastmath=FASTMATH)
+def params_mul(P, s):  # type: ignore[no-untyped-def]
+    """I s for inertia parameters P and a motion 6-vector s: [Ī ω + h × v; m v − h × ω]."""
+    m = P[0]
+    w0, w1, w2, v0, v1, v2 = s[0], s[1], s[2], s[3], s[4], s[5]
+    a0, a1, a2 = cross(P[1], P[2], P[3], v0, v1, v2)
+    b0, b1, b2 = cross(P[1], P[2], P[3], w0, w1, w2)
+    return (
+        P[4] * w0 + P[5] * w1 + P[6] * w2 + a0,
+        P[5] * w0 + P[7] * w1 + P[8] * w2 + a1,
+        P[6] * w0 + P[8] * w1 + P[9] * w2 + a2,
+        m * v0 - b0,
+        m * v1 - b1,
+        m * v2 - b2,
+    )
+
+
+@njit(inline="always", cache=True)
+def params_add(P, Q):  # type: ignore[no-untyped-def]
+    return (
+        P[0] + Q[0], P[1] + Q[1], P[2] + Q[2], P[3] + Q[3], P[4] + Q[4],
+        P[5] + Q[5], P[6] + Q[6], P[7] + Q[7], P[8] + Q[8], P[9] + Q[9],
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def params_matrix(P, out):  # type: ignore[no-untyped-def]
+    """Write the 6×6 spatial inertia [[Ī, h×], [h×ᵀ, m 1]] of parameters P into out (6, 6)."""
+    m, hx, hy, hz = P[0], P[1], P[2], P[3]
+    out[:] = 0.0
+    out[0, 0], out[0, 1], out[0, 2] = P[4], P[5], P[6]
+    out[1, 0], out[1, 1], out[1, 2] = P[5], P[7], P[8]
+    out[2, 0], out[2, 1], out[2, 2] = P[6], P[8], P[9]
+    # h× in the top right, its transpose bottom left
+    out[0, 4], out[0, 5] = -hz, hy
+    out[1, 3], out[1, 5] = hz, -hx
+    out[2, 3], out[2, 4] = -hy, hx
+    for a in range(3):
+        for b in range(3):
+            out[3 + a, b] = out[b, 3 + a]
+        out[3 + a, 3 + a] = m

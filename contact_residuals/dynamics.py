@@ -43,58 +43,89 @@ GRAVITY = 9.81  # m/s², along −z of the world
 
 def gravity_in_base(base_quaternion: Array) -> Array:
     """Spatial gravity acceleration ⁰a_g = [0; world_R_baseᵀ (0, 0, −g)] in F0 (6,)."""
-    R = quaternion_to_rotation(np.asarray(base_quaternion, dtype=float))
+    return _gravity_in_base(np.asarray(base_quaternion, dtype=float))
+
+
+@njit(cache=True)
+def _gravity_in_base(quat):  # type: ignore[no-untyped-def]
+    R = np.empty(9)
+    K.quat_to_rot(quat, R)
     a = np.zeros(6)
-    a[3:] = R.T @ np.array([0.0, 0.0, -GRAVITY])
+    a[3] = -GRAVITY * R[6]  # (world_R_baseᵀ e_z) = third row of world_R_base
+    a[4] = -GRAVITY * R[7]
+    a[5] = -GRAVITY * R[8]
     return a
 
 
 @njit(cache=True)
-def _joint_transforms(ti, tf, q, Xup, E, r):  # type: ignore[no-untyped-def]
-    """iX_λ(i) for all bodies (Alg. 1/2, line 3-5): 6×6 into Xup, compact (E, r)."""
-    nb = ti.shape[0]
-    for i in range(1, nb):
+def _joint_transforms(ti, tf, q, E, r):  # type: ignore[no-untyped-def]
+    """iX_λ(i) = X_J(q_i) X_T(i) for all bodies (Alg. 1/2, lines 3-5), compact (E, r)."""
+    for i in range(1, ti.shape[0]):
         K.jcalc(ti, tf, i, q[i - 1], E[i], r[i])
+
+
+@njit(cache=True)
+def _motion_matrices(E, r, Xup):  # type: ignore[no-untyped-def]
+    """6×6 iX_λ of compact transforms (for the matrix routines of the virtual model)."""
+    for i in range(1, E.shape[0]):
         Xup[i] = motion_transform(E[i].reshape(3, 3), r[i])
 
 
-@njit(cache=True)
-def _algorithm1(ti, tf, Xup, dq, v0, a0_vp):  # type: ignore[no-untyped-def]
+@njit(cache=True, fastmath=K.FASTMATH)
+def _algorithm1(ti, tf, E, r, dq, v0, a0_vp):  # type: ignore[no-untyped-def]
     """Alg. 1: joint-level bias force Ĉ (n,) and composite bias force p̂0c (6,), in F0.
 
-    ``a0_vp = −⁰a_g`` folds gravity into the base acceleration. The paper's line
-    ``f0 = I0 a0 + v0 ×* I0 v_i`` reads ``v0 ×* I0 v0`` (a slip in the paper).
+    Args:
+        ti, tf: packed tree; E (nb, 9), r (nb, 3): joint transforms iX_λ (lines 3-5).
+        dq: joint velocities (n,); v0: base velocity in F0 (6,).
+        a0_vp: −⁰a_g, gravity folded into the base acceleration (line 1).
+
+    The paper's line 10 ``f0 = I0 a0 + v0 ×* I0 v_i`` reads ``v0 ×* I0 v0`` (a slip).
     """
     nb = ti.shape[0]
-    n = nb - 1
-    v = np.zeros((nb, 6))
-    a = np.zeros((nb, 6))
-    f = np.zeros((nb, 6))
-    v[0] = v0
-    a[0] = a0_vp
+    w = np.zeros((nb, 18))  # v | a_vp | f per body
+    K.store6(w, 0, 0, (v0[0], v0[1], v0[2], v0[3], v0[4], v0[5]))
+    K.store6(w, 0, 6, (a0_vp[0], a0_vp[1], a0_vp[2], a0_vp[3], a0_vp[4], a0_vp[5]))
     for i in range(1, nb):  # lines 2-9
         lam = ti[i, 0]
-        S = tf[i, K.OFF_S : K.OFF_S + 6]
-        vJ = S * dq[i - 1]
-        v[i] = Xup[i] @ v[lam] + vJ
-        a[i] = Xup[i] @ a[lam] + crm(v[i]) @ vJ
-        I = tf[i, K.OFF_I : K.OFF_I + 36].reshape(6, 6)
-        f[i] = I @ a[i] + crf(v[i]) @ (I @ v[i])
-    I0 = tf[0, K.OFF_I : K.OFF_I + 36].reshape(6, 6)
-    f[0] = I0 @ a[0] + crf(v[0]) @ (I0 @ v[0])  # line 10
-    C_hat = np.zeros(n)
+        qd = dq[i - 1]
+        vJ = (
+            tf[i, 0] * qd,
+            tf[i, 1] * qd,
+            tf[i, 2] * qd,
+            tf[i, 3] * qd,
+            tf[i, 4] * qd,
+            tf[i, 5] * qd,
+        )
+        v = K.add6(K.xmotion(E[i], r[i], K.load6(w, lam, 0)), vJ)  # line 6
+        a = K.add6(K.xmotion(E[i], r[i], K.load6(w, lam, 6)), K.crm(v, vJ))  # line 7
+        I = tf[i, K.OFF_I : K.OFF_I + 36]
+        f = K.add6(K.inertia_mul(I, a), K.crf(v, K.inertia_mul(I, v)))  # line 8
+        K.store6(w, i, 0, v)
+        K.store6(w, i, 6, a)
+        K.store6(w, i, 12, f)
+    I0 = tf[0, K.OFF_I : K.OFF_I + 36]
+    v0t = K.load6(w, 0, 0)
+    f0 = K.add6(K.inertia_mul(I0, K.load6(w, 0, 6)), K.crf(v0t, K.inertia_mul(I0, v0t)))  # 10
+    K.store6(w, 0, 12, f0)
+    C_hat = np.zeros(nb - 1)
     for i in range(nb - 1, 0, -1):  # lines 11-14
-        S = tf[i, K.OFF_S : K.OFF_S + 6]
-        C_hat[i - 1] = S @ f[i]
+        f = K.load6(w, i, 12)
+        C_hat[i - 1] = K.dot6(tf[i, 0:6], f)
         lam = ti[i, 0]
-        f[lam] = f[lam] + Xup[i].T @ f[i]
-    return C_hat, f[0].copy()  # line 15: p̂0c = f0
+        K.store6(w, lam, 12, K.add6(K.load6(w, lam, 12), K.xforce_t(E[i], r[i], f)))
+    p0c = np.empty(6)
+    for c in range(6):
+        p0c[c] = w[0, 12 + c]  # line 15
+    return C_hat, p0c
 
 
-@njit(cache=True)
-def _algorithm2(ti, tf, Xup, dq):  # type: ignore[no-untyped-def]
+@njit(cache=True, fastmath=K.FASTMATH)
+def _algorithm2(ti, tf, E, r, dq):  # type: ignore[no-untyped-def]
     """Alg. 2: H, F, I0c and their time derivatives Ḣ, Ḟ, İ0c (F and I0c in F0).
 
+    Composite inertias are kept as 10 parameters (m, m c, Ī): line 11's ``Xᵀ I^c X`` and line
+    12's ``Ẋᵀ I^c X + Xᵀ I^c Ẋ`` (with ``iẊ_λ = −vJ × iX_λ``, line 6) become 3×3 algebra.
     Corrections to the printed pseudo-code (checked against RBDA Table 6.2 and Pinocchio):
     inside the while loop ``H_ij = S_jᵀ F_i`` (not ``S_iᵀ``), and the final line maps F_i
     from the top body j of the chain to F0 with ``jX_0 = jX_λ(j)`` (λ(j) = 0).
@@ -105,43 +136,64 @@ def _algorithm2(ti, tf, Xup, dq):  # type: ignore[no-untyped-def]
     Hd = np.zeros((n, n))
     F = np.zeros((6, n))
     Fd = np.zeros((6, n))
-    Xd = np.zeros((nb, 6, 6))
-    Ic = np.zeros((nb, 6, 6))
-    Icd = np.zeros((nb, 6, 6))
-    for i in range(1, nb):  # lines 2-8
-        S = tf[i, K.OFF_S : K.OFF_S + 6]
-        vJ = S * dq[i - 1]
-        Xd[i] = -crm(vJ) @ Xup[i]  # line 6: iẊ_λ = −vJ × iX_λ
-        Ic[i] = tf[i, K.OFF_I : K.OFF_I + 36].reshape(6, 6)
-    Ic[0] = tf[0, K.OFF_I : K.OFF_I + 36].reshape(6, 6)  # line 9
+    Ic = np.zeros((nb, 10))
+    Icd = np.zeros((nb, 10))
+    for i in range(nb):  # lines 7, 9: I^c_i = I_i, İ^c_i = 0
+        P = K.inertia_params(tf[i, K.OFF_I : K.OFF_I + 36])
+        for c in range(10):
+            Ic[i, c] = P[c]
     for i in range(nb - 1, 0, -1):  # line 10
         lam = ti[i, 0]
-        X = Xup[i]
-        Ic[lam] = Ic[lam] + X.T @ Ic[i] @ X  # line 11
-        Icd[lam] = Icd[lam] + X.T @ Icd[i] @ X + Xd[i].T @ Ic[i] @ X + X.T @ Ic[i] @ Xd[i]
-        S = tf[i, K.OFF_S : K.OFF_S + 6].copy()
-        Fi = Ic[i] @ S  # line 14
-        Fdi = Icd[i] @ S
-        H[i - 1, i - 1] = S @ Fi  # line 15
-        Hd[i - 1, i - 1] = S @ Fdi
+        qd = dq[i - 1]
+        S = tf[i, 0:6]
+        w = (S[0] * qd, S[1] * qd, S[2] * qd)  # joint angular velocity (body i)
+        vl = K.rot_t(E[i], S[3] * qd, S[4] * qd, S[5] * qd)  # ṙ in λ (prismatic)
+        Pi = (Ic[i, 0], Ic[i, 1], Ic[i, 2], Ic[i, 3], Ic[i, 4],
+              Ic[i, 5], Ic[i, 6], Ic[i, 7], Ic[i, 8], Ic[i, 9])  # fmt: skip
+        Pdi = (Icd[i, 0], Icd[i, 1], Icd[i, 2], Icd[i, 3], Icd[i, 4],
+               Icd[i, 5], Icd[i, 6], Icd[i, 7], Icd[i, 8], Icd[i, 9])  # fmt: skip
+        up = K.params_transform_t(E[i], r[i], Pi)  # line 11
+        upd = K.params_add(
+            K.params_transform_t(E[i], r[i], Pdi), K.params_transform_t_rate(E[i], r[i], w, vl, Pi)
+        )  # line 12
+        for c in range(10):
+            Ic[lam, c] += up[c]
+            Icd[lam, c] += upd[c]
+        Fi = K.params_mul(Pi, S)  # line 14
+        Fdi = K.params_mul(Pdi, S)
+        H[i - 1, i - 1] = K.dot6(S, Fi)  # line 15
+        Hd[i - 1, i - 1] = K.dot6(S, Fdi)
         j = i
         while ti[j, 0] != 0:  # line 17
-            Fdi = Xup[j].T @ Fdi + Xd[j].T @ Fi  # line 18
-            Fi = Xup[j].T @ Fi
+            qdj = dq[j - 1]
+            Sj = tf[j, 0:6]
+            vJ = (Sj[0] * qdj, Sj[1] * qdj, Sj[2] * qdj, Sj[3] * qdj, Sj[4] * qdj, Sj[5] * qdj)
+            Fdi = K.xforce_t(E[j], r[j], K.add6(Fdi, K.crf(vJ, Fi)))  # line 18: Xᵀ Ḟ + Ẋᵀ F
+            Fi = K.xforce_t(E[j], r[j], Fi)
             j = ti[j, 0]  # line 19
-            Sj = tf[j, K.OFF_S : K.OFF_S + 6].copy()
-            H[i - 1, j - 1] = Sj @ Fi  # line 20 (S_j, see docstring)
-            Hd[i - 1, j - 1] = Sj @ Fdi
+            Sj = tf[j, 0:6]
+            H[i - 1, j - 1] = K.dot6(Sj, Fi)  # line 20 (S_j, see docstring)
+            Hd[i - 1, j - 1] = K.dot6(Sj, Fdi)
             H[j - 1, i - 1] = H[i - 1, j - 1]  # line 21
             Hd[j - 1, i - 1] = Hd[i - 1, j - 1]
-        # line 23: j is now the chain's top body, jX_0 = jX_λ(j)
-        F[:, i - 1] = Xup[j].T @ Fi
-        Fd[:, i - 1] = Xup[j].T @ Fdi + Xd[j].T @ Fi
-    return H, Hd, F, Fd, Ic[0].copy(), Icd[0].copy()
+        # line 23: j is the chain's top body, jX_0 = jX_λ(j)
+        qdj = dq[j - 1]
+        Sj = tf[j, 0:6]
+        vJ = (Sj[0] * qdj, Sj[1] * qdj, Sj[2] * qdj, Sj[3] * qdj, Sj[4] * qdj, Sj[5] * qdj)
+        Fd6 = K.xforce_t(E[j], r[j], K.add6(Fdi, K.crf(vJ, Fi)))
+        F6 = K.xforce_t(E[j], r[j], Fi)
+        for c in range(6):
+            F[c, i - 1] = F6[c]
+            Fd[c, i - 1] = Fd6[c]
+    I0c = np.zeros((6, 6))
+    I0cd = np.zeros((6, 6))
+    K.params_matrix(Ic[0], I0c)
+    K.params_matrix(Icd[0], I0cd)
+    return H, Hd, F, Fd, I0c, I0cd
 
 
-@njit(cache=True)
-def _base_kinematics(ti, tf, Xup, E, r):  # type: ignore[no-untyped-def]
+@njit(cache=True, fastmath=K.FASTMATH)
+def _base_kinematics(ti, tf, E, r):  # type: ignore[no-untyped-def]
     """Body poses in F0 and joint axes in F0.
 
     Returns:
@@ -153,18 +205,57 @@ def _base_kinematics(ti, tf, Xup, E, r):  # type: ignore[no-untyped-def]
     R0 = np.zeros((nb, 3, 3))
     p0 = np.zeros((nb, 3))
     S0 = np.zeros((6, nb - 1))
-    R0[0] = np.eye(3)
+    for a in range(3):
+        R0[0, a, a] = 1.0
     for i in range(1, nb):
         lam = ti[i, 0]
-        lam_R_i = E[i].reshape(3, 3).T
-        R0[i] = R0[lam] @ lam_R_i
-        p0[i] = p0[lam] + R0[lam] @ r[i]
-        S = tf[i, K.OFF_S : K.OFF_S + 6]
-        w = R0[i] @ S[:3]
-        vl = R0[i] @ S[3:] + np.cross(p0[i], w)
-        S0[:3, i - 1] = w
-        S0[3:, i - 1] = vl
+        Ei = E[i]
+        # 0_R_i = 0_R_λ λ_R_i with λ_R_i = E_iᵀ;  0_p_i = 0_p_λ + 0_R_λ r_i
+        for a in range(3):
+            for b in range(3):
+                R0[i, a, b] = (
+                    R0[lam, a, 0] * Ei[3 * b]
+                    + R0[lam, a, 1] * Ei[3 * b + 1]
+                    + R0[lam, a, 2] * Ei[3 * b + 2]
+                )
+            p0[i, a] = (
+                p0[lam, a]
+                + R0[lam, a, 0] * r[i, 0]
+                + R0[lam, a, 1] * r[i, 1]
+                + R0[lam, a, 2] * r[i, 2]
+            )
+        S = tf[i, 0:6]
+        for a in range(3):
+            S0[a, i - 1] = R0[i, a, 0] * S[0] + R0[i, a, 1] * S[1] + R0[i, a, 2] * S[2]
+        c0, c1, c2 = K.cross(p0[i, 0], p0[i, 1], p0[i, 2], S0[0, i - 1], S0[1, i - 1], S0[2, i - 1])
+        cc = (c0, c1, c2)
+        for a in range(3):
+            S0[3 + a, i - 1] = R0[i, a, 0] * S[3] + R0[i, a, 1] * S[4] + R0[i, a, 2] * S[5] + cc[a]
     return R0, p0, S0
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def _floating_projection(H, Hd, F, Fd, I0c, I0cd, C_hat, p0c):  # type: ignore[no-untyped-def]
+    """eq. 9 and eq. 13: H_fb, C_fb, Ḣ_fb and G = Fᵀ I0c⁻¹ from the blocks of Alg. 1-2."""
+    n = H.shape[0]
+    Iinv = np.linalg.inv(I0c)
+    G = F.T @ Iinv  # Fᵀ I0c⁻¹ (n, 6)
+    Gd = Fd.T @ Iinv  # Ḟᵀ I0c⁻¹
+    W = G @ (I0cd @ Iinv)  # Fᵀ I0c⁻¹ İ0c I0c⁻¹
+    Gd -= W
+    H_fb = H.copy()
+    H_fb_dot = Hd.copy()
+    for i in range(n):
+        for j in range(n):
+            a = 0.0
+            b = 0.0
+            for c in range(6):
+                a += G[i, c] * F[c, j]
+                b += Gd[i, c] * F[c, j] + G[i, c] * Fd[c, j]
+            H_fb[i, j] -= a
+            H_fb_dot[i, j] -= b  # Ḣ − Ḟᵀ I⁻¹ F − Fᵀ I⁻¹ Ḟ + Fᵀ I⁻¹ İ I⁻¹ F
+    C_fb = C_hat - G @ p0c
+    return H_fb, H_fb_dot, C_fb, G
 
 
 @dataclass(frozen=True)
@@ -185,6 +276,7 @@ class FloatingBaseTerms:
         body_p: origin of every body in F0 (n+1, 3).
         joint_axes: joint motion axes in F0, 0X_i S_i (6, n).
         ancestors: (n+1, n) mask of the joints that move each body.
+        FT_I0c_inv: Fᵀ I0c⁻¹ (n, 6), the base part of J_fbᵀ.
     """
 
     I0c: Array
@@ -202,6 +294,7 @@ class FloatingBaseTerms:
     body_p: Array
     joint_axes: Array
     ancestors: NDArray[np.bool_]
+    FT_I0c_inv: Array
 
     @property
     def mass_matrix(self) -> Array:
@@ -251,7 +344,7 @@ def floating_jacobian_transpose(terms: FloatingBaseTerms, body: int) -> Array:
         floating-base joint torques it causes (eq. 10, 12).
     """
     J0T = terms.joint_axes.T * terms.ancestors[body][:, None]
-    return J0T - terms.F.T @ np.linalg.inv(terms.I0c)
+    return J0T - terms.FT_I0c_inv
 
 
 def floating_base_terms(robot: RobotModel, state: RobotState) -> FloatingBaseTerms:
@@ -269,20 +362,14 @@ def floating_base_terms(robot: RobotModel, state: RobotState) -> FloatingBaseTer
     state.check_robot(robot.n)
     ti, tf = robot.tree_int, robot.tree_float
     nb = robot.n + 1
-    Xup = np.zeros((nb, 6, 6))
     E = np.zeros((nb, 9))
     r = np.zeros((nb, 3))
-    _joint_transforms(ti, tf, state.q, Xup, E, r)
+    _joint_transforms(ti, tf, state.q, E, r)
     a0_vp = -gravity_in_base(state.base_quaternion)
-    C_hat, p0c = _algorithm1(ti, tf, Xup, state.dq, state.v0, a0_vp)
-    H, Hd, F, Fd, I0c, I0cd = _algorithm2(ti, tf, Xup, state.dq)
-    I0c_inv = np.linalg.inv(I0c)
-    G = F.T @ I0c_inv  # Fᵀ I0c⁻¹ (n, 6)
-    H_fb = H - G @ F
-    C_fb = C_hat - G @ p0c
-    # eq. 13
-    H_fb_dot = Hd - Fd.T @ I0c_inv @ F - G @ Fd + G @ I0cd @ I0c_inv @ F
-    R0, p0, S0 = _base_kinematics(ti, tf, Xup, E, r)
+    C_hat, p0c = _algorithm1(ti, tf, E, r, state.dq, state.v0, a0_vp)
+    H, Hd, F, Fd, I0c, I0cd = _algorithm2(ti, tf, E, r, state.dq)
+    H_fb, H_fb_dot, C_fb, G = _floating_projection(H, Hd, F, Fd, I0c, I0cd, C_hat, p0c)
+    R0, p0, S0 = _base_kinematics(ti, tf, E, r)
     return FloatingBaseTerms(
         I0c=I0c,
         F=F,
@@ -299,4 +386,5 @@ def floating_base_terms(robot: RobotModel, state: RobotState) -> FloatingBaseTer
         body_p=p0,
         joint_axes=S0,
         ancestors=robot.ancestors,
+        FT_I0c_inv=G,
     )

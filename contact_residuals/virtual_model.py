@@ -21,7 +21,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from . import _kernels as K
-from .dynamics import GRAVITY, _algorithm1, _algorithm2, _joint_transforms
+from .dynamics import GRAVITY, _algorithm1, _algorithm2, _joint_transforms, _motion_matrices
 from .errors import ContactResidualsError
 from .model import JOINT_PRISMATIC, JOINT_REVOLUTE, RobotModel
 from .spatial import crf, crm, quaternion_to_rotation
@@ -251,14 +251,15 @@ def fixed_base_terms(
     Xup = np.zeros((nb, 6, 6))
     E = np.zeros((nb, 9))
     r = np.zeros((nb, 3))
-    _joint_transforms(ti, tf, q, Xup, E, r)
+    _joint_transforms(ti, tf, q, E, r)
+    _motion_matrices(E, r, Xup)
     ag = np.zeros(6)
     if gravity_world is None:
         ag[5] = -GRAVITY
     else:
         ag = np.asarray(gravity_world, dtype=float)
-    H, Hd, _, _, _, _ = _algorithm2(ti, tf, Xup, dq)
-    g, _ = _algorithm1(ti, tf, Xup, np.zeros(nb - 1), np.zeros(6), -ag)
+    H, Hd, _, _, _, _ = _algorithm2(ti, tf, E, r, dq)
+    g, _ = _algorithm1(ti, tf, E, r, np.zeros(nb - 1), np.zeros(6), -ag)
     C = coriolis_matrix(ti, tf, Xup, dq)
     return FixedBaseTerms(H=H, H_dot=Hd, C=C, g=g, q=q, dq=dq, Xup=Xup, tree_int=ti, tree_float=tf)
 

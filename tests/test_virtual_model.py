@@ -37,9 +37,9 @@ def _pin_virtual_model(robot: cr.RobotModel):  # type: ignore[no-untyped-def]
 
 def _H_of(ti, tf, q):  # type: ignore[no-untyped-def]
     nb = ti.shape[0]
-    Xup, E, r = np.zeros((nb, 6, 6)), np.zeros((nb, 9)), np.zeros((nb, 3))
-    _joint_transforms(ti, tf, q, Xup, E, r)
-    return _algorithm2(ti, tf, Xup, np.zeros(nb - 1))[0]
+    E, r = np.zeros((nb, 9)), np.zeros((nb, 3))
+    _joint_transforms(ti, tf, q, E, r)
+    return _algorithm2(ti, tf, E, r, np.zeros(nb - 1))[0]
 
 
 @pytest.mark.parametrize("name", ["talos", "g1"])
