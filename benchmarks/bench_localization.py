@@ -50,6 +50,9 @@ def identifiable(loc: ContactLocalizer, posed: Any, c: SampledContact) -> bool:
     return bool(ent.size and abs(h.t[ent[0]]) < 1e-6)
 
 
+_INITIAL: dict[int, tuple[Array, Array, Array]] = {}
+
+
 def _sim_chunk(
     robot: RobotModel,
     loc: ContactLocalizer,
@@ -65,8 +68,11 @@ def _sim_chunk(
     from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
 
     base = load_scenario("standing").with_(duration=0.002, robot=robot.name)
-    log0 = simulate(base, robot=robot)
-    posed = loc.pose_arrays(log0["q"][0], log0["base_quaternion"][0], log0["base_position"][0])
+    key = id(robot)
+    if key not in _INITIAL:
+        log0 = simulate(base, robot=robot)
+        _INITIAL[key] = (log0["q"][0], log0["base_quaternion"][0], log0["base_position"][0])
+    posed = loc.pose_arrays(*_INITIAL[key])
     events: list[list[SampledContact]] = []
     onsets: list[float] = []
     ident: list[bool] = []
@@ -288,7 +294,7 @@ def run_localization_benchmark(
     seed: int = 0,
     hold: float = 0.5,
     gap: float = 0.4,
-    chunk: int = 100,
+    chunk: int = 10,
     window: float = 0.08,
     progress: Callable[[int], object] | None = None,
 ) -> dict[str, Any]:
@@ -299,7 +305,8 @@ def run_localization_benchmark(
         contacts: number of single contacts; pairs: number of two-contact events.
         seed: random seed (contacts and added noise).
         hold: push duration (s); gap: quiet time between pushes (s).
-        chunk: pushes per simulation run.
+        chunk: pushes per simulation run (the simulator's cost per step grows with the
+            number of force specs of a run, active or not: keep it small).
         window: residual averaging window of the localization (s).
         progress: called with the number of pushes done after each chunk.
 
@@ -365,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--contacts", type=int, default=1000)
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--chunk", type=int, default=100)
+    ap.add_argument("--chunk", type=int, default=10)
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     from tqdm import tqdm

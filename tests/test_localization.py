@@ -140,6 +140,8 @@ def test_degenerate_cases(boxes: cr.RobotModel) -> None:
 
 @pytest.mark.parametrize("name", ["talos", "icub", "g1", "romeo"])
 def test_geometry_near_link_frames(name: str) -> None:
+    if name in ("icub", "romeo"):  # COLLADA meshes
+        pytest.importorskip("collada", reason="pycollada is needed for COLLADA meshes")
     robot = robot_named(name)
     geo = robot_geometry(robot)
     assert geo.n_geometries == len(robot.collision) and geo.n_triangles > 100
@@ -156,6 +158,7 @@ def test_geometry_near_link_frames(name: str) -> None:
 def test_icub_up_axis_feet_flat() -> None:
     """iCub's COLLADA meshes are Y_UP: rotated into Z-up, each foot lies flat on its sole
     frame (bottom at z ≈ 0, many vertices there) and is long along the sole's x."""
+    pytest.importorskip("collada", reason="pycollada is needed for COLLADA meshes")
     robot = robot_named("icub")
     geo = robot_geometry(robot)
     assert collada_up_axis(robot.collision[0].mesh_path) == "Y_UP"
