@@ -12,15 +12,22 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .dynamics import floating_base_terms
 from .model import RobotModel, load_robot
 from .momentum import WORK_COLUMNS, momentum_terms_kernel
 from .observers import ClassicalResidualObserver, ResidualObserver, run_observers
 from .state import RobotState
-from .virtual_model import fixed_base_terms, virtual_joint_model
+from .virtual_model import (
+    classical_terms_kernel,
+    classical_work_shape,
+    fixed_base_terms,
+    virtual_coordinates,
+    virtual_joint_model,
+)
 
-__all__ = ["median_time", "bench_dynamics", "bench_observers", "run"]
+__all__ = ["median_time", "interleaved_times", "bench_dynamics", "bench_observers", "run"]
 
 
 def median_time(fn: Callable[[], Any], repeats: int = 7, min_time: float = 0.05) -> float:
@@ -43,6 +50,37 @@ def median_time(fn: Callable[[], Any], repeats: int = 7, min_time: float = 0.05)
     return float(np.median(times))
 
 
+def interleaved_times(
+    fns: dict[str, Callable[[], Any]], rounds: int = 15, min_time: float = 0.02
+) -> dict[str, NDArray[np.float64]]:
+    """Seconds per call of each function, measured in interleaved rounds.
+
+    Every round times every function once (a loop of ≥ ``min_time``), so a load change on
+    a shared machine hits all of them alike; ratios are then taken round by round.
+    """
+    loops = {}
+    for name, fn in fns.items():
+        fn()
+        n = 1
+        while True:
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            if time.perf_counter() - t0 >= min_time or n > 1_000_000:
+                break
+            n *= 2
+        loops[name] = n
+    out: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            n = loops[name]
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            out[name].append((time.perf_counter() - t0) / n)
+    return {name: np.array(v) for name, v in out.items()}
+
+
 def _random_state(robot: RobotModel, seed: int = 0) -> RobotState:
     rng = np.random.default_rng(seed)
     quat = rng.normal(size=4)
@@ -57,127 +95,115 @@ def _random_state(robot: RobotModel, seed: int = 0) -> RobotState:
     )
 
 
-def _pinocchio_reference(robot: RobotModel, state: RobotState) -> dict[str, float]:
+def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
+    """The timed calls, all on the same random state of ``robot``."""
     import pinocchio as pin
 
+    state = _random_state(robot)
     pm = robot.pinocchio_model
     pd = pm.createData()
     q, v = robot.pinocchio_configuration(state)
-    t_crba = median_time(lambda: pin.crba(pm, pd, q))
-    t_nle = median_time(lambda: pin.nonLinearEffects(pm, pd, q, v))
-    t_cor = median_time(lambda: pin.computeCoriolisMatrix(pm, pd, q, v))
-    return {"crba": t_crba, "nle": t_nle, "crba+nle": t_crba + t_nle, "coriolis": t_cor}
-
-
-def bench_dynamics(robot: RobotModel) -> dict[str, float]:
-    """Seconds per call: floating_base_terms, the O(n) momentum kernel, C_v (O(n²))."""
-    state = _random_state(robot)
-    ref = _pinocchio_reference(robot, state)
     n = robot.n
     work = np.zeros((n + 1, WORK_COLUMNS))
-    out = np.zeros(2 * n + 12)
-    ftb = np.zeros(0, dtype=np.int64)
-    ftX = np.zeros((0, 36))
-    ft = np.zeros((0, 3))
-    args = (
-        robot.tree_int,
-        robot.tree_float,
-        state.q,
-        state.dq,
-        state.base_angular_velocity,
-        state.base_linear_velocity,
-        state.base_quaternion,
-        ftb,
-        ftX,
-        ft,
-        ft,
-        work,
-        out,
-    )
-    vm = virtual_joint_model(robot)
-    return {
-        **{f"pin_{k}": v for k, v in ref.items()},
-        "floating_base_terms": median_time(lambda: floating_base_terms(robot, state), repeats=5),
-        "momentum_kernel": median_time(lambda: momentum_terms_kernel(*args)),
-        "virtual_C_v_terms": median_time(lambda: fixed_base_terms(vm, state), repeats=3),
-    }
-
-
-def bench_observers(robot: RobotModel, samples: int = 20_000) -> dict[str, float]:
-    """Seconds per ResidualObserver / ClassicalResidualObserver update; batch throughput."""
-    state = _random_state(robot)
-    ref = _pinocchio_reference(robot, state)
+    out = np.zeros(3 * n + 18)
     frames = [f for f in robot.feet if f]
     k = len(frames)
     obs = ResidualObserver(robot, 1e-3, 50.0, 50.0, ft_frames=frames)
-    tau = np.zeros(robot.n)
+    obs_c = ClassicalResidualObserver(robot, 1e-3, 50.0, ft_frames=frames)
+    sensors = obs.sensors
     ft = (np.zeros((k, 3)), np.zeros((k, 3)))
-    clock = [0.0]
+    tau = np.zeros(n)
+    args = (
+        robot.tree_int, robot.tree_float, state.q, state.dq, state.base_angular_velocity,
+        state.base_linear_velocity, state.base_quaternion, sensors.bodies,
+        sensors.body_X_sensor, ft[0], ft[1], work, out,
+    )  # fmt: skip
+    vm = virtual_joint_model(robot)
+    qv, dqv = virtual_coordinates(state)
+    cwork = np.zeros(classical_work_shape(n + 6))
+    cout = np.zeros(3 * (n + 6))
+    ag = np.array([0.0, 0.0, -9.81])
+    clock = [0.0, 0.0]
 
-    def step() -> None:
+    def update() -> None:
         clock[0] += 1e-3
         obs.update(state, tau, ft, t=clock[0])
 
-    t_update = median_time(step)
-    obs_c = ClassicalResidualObserver(robot, 1e-3, 50.0, ft_frames=frames)
-    clock_c = [0.0]
+    def update_classical() -> None:
+        clock[1] += 1e-3
+        obs_c.update(state, tau, ft, t=clock[1])
 
-    def step_c() -> None:
-        clock_c[0] += 1e-3
-        obs_c.update(state, tau, ft, t=clock_c[0])
+    def crba_nle() -> None:
+        pin.crba(pm, pd, q)
+        pin.nonLinearEffects(pm, pd, q, v)
 
-    t_classical = median_time(step_c, repeats=3)
+    return {
+        "pin.crba": lambda: pin.crba(pm, pd, q),
+        "pin.nonLinearEffects": lambda: pin.nonLinearEffects(pm, pd, q, v),
+        "pin.crba + pin.nonLinearEffects": crba_nle,
+        "pin.computeCoriolisMatrix": lambda: pin.computeCoriolisMatrix(pm, pd, q, v),
+        "floating_base_terms (matrices, Alg. 1+2, eq. 9, 13)": lambda: floating_base_terms(
+            robot, state
+        ),
+        "O(n) momentum kernel (observer terms, 2 F/T)": lambda: momentum_terms_kernel(*args),
+        "ResidualObserver.update (int + ext, 2 F/T)": update,
+        "C_vᵀ q̇_v: n+6 modified NE calls (kernel)": lambda: classical_terms_kernel(
+            vm.tree_int, vm.tree_float, qv, dqv, ag, cwork, cout
+        ),
+        "ClassicalResidualObserver.update (O(n²))": update_classical,
+        "virtual model H_v, Ḣ_v, C_v, g_v (matrices)": lambda: fixed_base_terms(vm, state),
+    }
+
+
+REFERENCE = "pin.crba + pin.nonLinearEffects"
+
+
+def bench_calls(robot: RobotModel, rounds: int = 15) -> dict[str, tuple[float, float]]:
+    """Median seconds per call and median per-round ratio to crba + nle, for every call."""
+    times = interleaved_times(_functions(robot), rounds=rounds)
+    ref = times[REFERENCE]
+    return {name: (float(np.median(t)), float(np.median(t / ref))) for name, t in times.items()}
+
+
+def bench_batch(robot: RobotModel, samples: int = 20_000, repeats: int = 3) -> float:
+    """Samples per second of :func:`run_observers` on a synthetic log (median of repeats)."""
+    state = _random_state(robot)
+    frames = [f for f in robot.feet if f]
+    k = len(frames)
+    obs = ResidualObserver(robot, 1e-3, 50.0, 50.0, ft_frames=frames)
     T = samples
     rng = np.random.default_rng(1)
-    quat = np.tile(state.base_quaternion, (T, 1))
     arrays: dict[str, Any] = dict(
         time=np.arange(T) * 1e-3,
         q=state.q + 0.01 * rng.normal(size=(T, robot.n)),
         dq=rng.normal(size=(T, robot.n)),
-        base_quaternion=quat,
+        base_quaternion=np.tile(state.base_quaternion, (T, 1)),
         base_angular_velocity=rng.normal(size=(T, 3)),
         base_linear_velocity=rng.normal(size=(T, 3)),
         tau_motor=rng.normal(size=(T, robot.n)),
         ft_force=rng.normal(size=(T, k, 3)),
         ft_moment=rng.normal(size=(T, k, 3)),
     )
-    run_observers(obs, **{key: v[:10] for key, v in arrays.items()})
-    t0 = time.perf_counter()
-    run_observers(obs, **arrays)
-    t_batch = time.perf_counter() - t0
-    return {
-        **{f"pin_{key}": v for key, v in ref.items()},
-        "observer_update": t_update,
-        "classical_update": t_classical,
-        "batch_samples_per_s": T / t_batch,
-    }
+    run_observers(obs, **{key: val[:10] for key, val in arrays.items()})
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_observers(obs, **arrays)
+        rates.append(T / (time.perf_counter() - t0))
+    return float(np.median(rates))
 
 
-def run(robot_name: str = "talos") -> dict[str, dict[str, float]]:
-    """Print and return both benchmark tables (``contact-residuals benchmark``)."""
+def run(robot_name: str = "talos") -> dict[str, Any]:
+    """Print and return the benchmark table (``contact-residuals benchmark``)."""
     robot = load_robot(robot_name)
-    d = bench_dynamics(robot)
-    o = bench_observers(robot)
-    ref = d["pin_crba+nle"]
-    print(f"robot {robot.name}: n = {robot.n} joints, free-flyer base")
-    print(f"{'quantity':44s} {'median µs':>10s} {'× crba+nle':>11s}")
-    rows = [
-        ("pin.crba", d["pin_crba"]),
-        ("pin.nonLinearEffects", d["pin_nle"]),
-        ("pin.crba + pin.nonLinearEffects", ref),
-        ("pin.computeCoriolisMatrix", d["pin_coriolis"]),
-        ("floating_base_terms (all matrices, Alg. 1+2)", d["floating_base_terms"]),
-        ("O(n) momentum kernel (observer terms)", d["momentum_kernel"]),
-        ("virtual model H_v, C_v (n+6 NE calls), g_v", d["virtual_C_v_terms"]),
-        ("ResidualObserver.update (int + ext, 2 F/T)", o["observer_update"]),
-        ("ClassicalResidualObserver.update (C_v O(n²))", o["classical_update"]),
-    ]
-    for name, t in rows:
-        print(f"{name:44s} {t * 1e6:10.2f} {t / ref:11.2f}")
-    ratio_obs = o["observer_update"] / o["pin_crba+nle"]
-    print(f"observer update / (crba + nle), same run: {ratio_obs:.2f}")
-    print(
-        f"classical / internal+external update: {o['classical_update'] / o['observer_update']:.1f}×"
-    )
-    print(f"run_observers batch throughput: {o['batch_samples_per_s']:,.0f} samples/s")
-    return {"dynamics": d, "observers": o}
+    calls = bench_calls(robot)
+    rate = bench_batch(robot)
+    print(f"robot {robot.name}: n = {robot.n} joints, free-flyer base (interleaved rounds)")
+    print(f"{'call':52s} {'median µs':>10s} {'× crba+nle':>11s}")
+    for name, (t, ratio) in calls.items():
+        print(f"{name:52s} {t * 1e6:10.2f} {ratio:11.2f}")
+    upd = calls["ResidualObserver.update (int + ext, 2 F/T)"][0]
+    cls = calls["ClassicalResidualObserver.update (O(n²))"][0]
+    print(f"classical / (internal + external) update: {cls / upd:.1f}×")
+    print(f"run_observers batch throughput: {rate:,.0f} samples/s")
+    return {"calls": calls, "batch_samples_per_s": rate}

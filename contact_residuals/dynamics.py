@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from . import _kernels as K
 from .errors import ContactResidualsError
 from .model import RobotModel
-from .spatial import crf, crm, motion_transform, quaternion_to_rotation, skew
+from .spatial import motion_transform, skew
 from .state import RobotState
 
 __all__ = [

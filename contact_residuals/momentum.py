@@ -110,6 +110,10 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
     """
     nb = ti.shape[0]
     n = nb - 1
+    if out.shape[0] < 3 * n + 18 or work.shape[0] < nb or work.shape[1] < WORK_COLUMNS:
+        raise ValueError("momentum_terms_kernel: out or work too small")
+    if q.shape[0] != n or dq.shape[0] != n or ftX.shape[0] != ftb.shape[0]:
+        raise ValueError("momentum_terms_kernel: q, dq or F/T arrays do not match the tree")
     g = GRAVITY
     # gravity in F0: a0_vp = −⁰a_g = [0; g world_R_baseᵀ e_z] (Alg. 1, line 1)
     x, y, z, w = quat[0], quat[1], quat[2], quat[3]

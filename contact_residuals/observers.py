@@ -36,9 +36,9 @@ from .momentum import WORK_COLUMNS, momentum_terms_kernel
 from .spatial import force_transform
 from .state import RobotState
 from .virtual_model import (
-    CLASSICAL_WORK_COLUMNS,
     add_path_wrench,
     classical_terms_kernel,
+    classical_work_shape,
     virtual_coordinates_kernel,
     virtual_joint_model,
 )
@@ -621,7 +621,7 @@ class ClassicalResidualObserver:
         self._st = np.zeros((STATE_ROWS, self.nv))
         self._st[S_K] = self.gain
         self._st[S_MISC, 2:4] = self._hold
-        self._work = np.zeros((self.nv + 1, CLASSICAL_WORK_COLUMNS))
+        self._work = np.zeros(classical_work_shape(self.nv))
         self._out = np.zeros(3 * self.nv)
         self._qv = np.zeros(self.nv)
         self._dqv = np.zeros(self.nv)

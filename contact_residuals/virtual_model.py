@@ -24,7 +24,7 @@ from . import _kernels as K
 from .dynamics import GRAVITY, _algorithm1, _algorithm2, _joint_transforms, _motion_matrices
 from .errors import ContactResidualsError
 from .model import JOINT_PRISMATIC, JOINT_REVOLUTE, RobotModel
-from .spatial import crf, crm, quaternion_to_rotation
+from .spatial import quaternion_to_rotation
 from .state import RobotState
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "wrench_generalized_force",
     "classical_terms_kernel",
     "CLASSICAL_WORK_COLUMNS",
+    "classical_work_shape",
 ]
 
 Array = NDArray[np.float64]
@@ -132,59 +133,6 @@ def virtual_coordinates(state: RobotState) -> tuple[Array, Array]:
 
 
 @njit(cache=True)
-def modified_newton_euler(ti, tf, Xup, dq, x):  # type: ignore[no-untyped-def]
-    """``C(q, q̇) x`` of a fixed-base tree by a modified Newton-Euler pass (no gravity).
-
-    De Luca & Ferrajoli's modified NE in spatial form: with v_i the velocity from q̇ and
-    u_i the velocity from x,
-    ``a_i = iX_λ a_λ + v_i × S_i x_i`` (the J̇ x term) and
-    ``f_i = I_i a_i + ½ [v_i ×* I_i u_i + u_i ×* I_i v_i − I_i (v_i × u_i)]``,
-    then ``(C x)_i = S_iᵀ f_i^c``. For x = q̇ this is the usual bias force; the C it defines
-    satisfies Ḣ = C + Cᵀ and is symmetric in (q̇, x) like Christoffel's.
-
-    Args:
-        ti, tf: packed fixed-base tree (body 0 is fixed).
-        Xup: (nb, 6, 6) joint transforms at q.
-        dq, x: (nb - 1,) joint velocities and the vector to multiply.
-    """
-    nb = ti.shape[0]
-    v = np.zeros((nb, 6))
-    u = np.zeros((nb, 6))
-    a = np.zeros((nb, 6))
-    f = np.zeros((nb, 6))
-    for i in range(1, nb):
-        lam = ti[i, 0]
-        S = tf[i, K.OFF_S : K.OFF_S + 6]
-        v[i] = Xup[i] @ v[lam] + S * dq[i - 1]
-        u[i] = Xup[i] @ u[lam] + S * x[i - 1]
-        a[i] = Xup[i] @ a[lam] + crm(v[i]) @ (S * x[i - 1])
-        I = tf[i, K.OFF_I : K.OFF_I + 36].reshape(6, 6)
-        f[i] = I @ a[i] + 0.5 * (
-            crf(v[i]) @ (I @ u[i]) + crf(u[i]) @ (I @ v[i]) - I @ (crm(v[i]) @ u[i])
-        )
-    out = np.zeros(nb - 1)
-    for i in range(nb - 1, 0, -1):
-        S = tf[i, K.OFF_S : K.OFF_S + 6]
-        out[i - 1] = S @ f[i]
-        lam = ti[i, 0]
-        f[lam] = f[lam] + Xup[i].T @ f[i]
-    return out
-
-
-@njit(cache=True)
-def coriolis_matrix(ti, tf, Xup, dq):  # type: ignore[no-untyped-def]
-    """C(q, q̇) column by column: nv calls of :func:`modified_newton_euler` (O(n²))."""
-    nv = ti.shape[0] - 1
-    C = np.zeros((nv, nv))
-    e = np.zeros(nv)
-    for j in range(nv):
-        e[j] = 1.0
-        C[:, j] = modified_newton_euler(ti, tf, Xup, dq, e)
-        e[j] = 0.0
-    return C
-
-
-@njit(cache=True)
 def _wrench_generalized_force(ti, tf, Xup, body, wrench_body):  # type: ignore[no-untyped-def]
     """Jᵀ w of a wrench on ``body`` given in the body's frame ([moment; force])."""
     nb = ti.shape[0]
@@ -260,7 +208,7 @@ def fixed_base_terms(
         ag = np.asarray(gravity_world, dtype=float)
     H, Hd, _, _, _, _ = _algorithm2(ti, tf, E, r, dq)
     g, _ = _algorithm1(ti, tf, E, r, np.zeros(nb - 1), np.zeros(6), -ag)
-    C = coriolis_matrix(ti, tf, Xup, dq)
+    C = coriolis_matrix(ti, tf, q, dq)
     return FixedBaseTerms(H=H, H_dot=Hd, C=C, g=g, q=q, dq=dq, Xup=Xup, tree_int=ti, tree_float=tf)
 
 
@@ -277,34 +225,18 @@ def wrench_generalized_force(terms: FixedBaseTerms, body: int, wrench_body: Arra
     )
 
 
-# work columns of the classical kernel
+# work columns of the compact fixed-base kernels
 _CE, _CR, _CV, _CU, _CA, _CF, _CIV = 0, 9, 12, 18, 24, 30, 36
 CLASSICAL_WORK_COLUMNS = 42
 
 
-@njit(cache=True)
-def classical_terms_kernel(ti, tf, qv, dqv, ag_lin, work, out):  # type: ignore[no-untyped-def]
-    """``H q̇``, ``Cᵀ q̇`` and ``g`` of a fixed-base tree, allocation-free (eq. 7's integrand).
-
-    ``C`` is built the paper's way, one column per call of the modified Newton-Euler
-    routine (:func:`modified_newton_euler`, here in compact form): O(n²).
-
-    Args:
-        ti, tf: packed fixed-base tree (model (8) or a fixed-base robot), nv + 1 bodies.
-        qv, dqv: coordinates and velocities (nv,).
-        ag_lin: gravity acceleration in the root frame (3,), e.g. (0, 0, −9.81).
-        work: scratch (nv + 1, CLASSICAL_WORK_COLUMNS).
-        out: (3 nv,) result ``[H q̇ | Cᵀ q̇ | g]``.
-    """
-    nb = ti.shape[0]
-    nv = nb - 1
-    zero6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    K.store6(work, 0, _CV, zero6)
-    for i in range(1, nb):
+@njit(cache=True, fastmath=K.FASTMATH)
+def _velocity_pass(ti, tf, qv, dqv, work):  # type: ignore[no-untyped-def]
+    """Joint transforms, body velocities v_i and momenta I_i v_i of a fixed-base tree."""
+    K.store6(work, 0, _CV, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    for i in range(1, ti.shape[0]):
         K.jcalc(ti, tf, i, qv[i - 1], work[i, _CE : _CE + 9], work[i, _CR : _CR + 3])
         lam = ti[i, 0]
-        E = work[i, _CE : _CE + 9]
-        r = work[i, _CR : _CR + 3]
         qd = dqv[i - 1]
         vJ = (
             tf[i, 0] * qd,
@@ -314,9 +246,102 @@ def classical_terms_kernel(ti, tf, qv, dqv, ag_lin, work, out):  # type: ignore[
             tf[i, 4] * qd,
             tf[i, 5] * qd,
         )
-        vi = K.add6(K.xmotion(E, r, K.load6(work, lam, _CV)), vJ)
+        vi = K.add6(
+            K.xmotion(work[i, _CE : _CE + 9], work[i, _CR : _CR + 3], K.load6(work, lam, _CV)), vJ
+        )
         K.store6(work, i, _CV, vi)
         K.store6(work, i, _CIV, K.inertia_mul(tf[i, K.OFF_I : K.OFF_I + 36], vi))
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def modified_newton_euler(ti, tf, work, x, out):  # type: ignore[no-untyped-def]
+    """``C(q, q̇) x`` of a fixed-base tree by a modified Newton-Euler pass (no gravity).
+
+    De Luca & Ferrajoli's modified NE in spatial form: with v_i the velocity from q̇ and
+    u_i the velocity from x,
+    ``a_i = iX_λ a_λ + v_i × S_i x_i`` (the J̇ x term) and
+    ``f_i = I_i a_i + ½ [v_i ×* I_i u_i + u_i ×* I_i v_i − I_i (v_i × u_i)]``,
+    then ``(C x)_i = S_iᵀ f_i^c``. For x = q̇ this is the usual bias force; the C it defines
+    satisfies Ḣ = C + Cᵀ and is the Christoffel form (tested by finite differences).
+
+    Args:
+        ti, tf: packed fixed-base tree (body 0 is fixed).
+        work: (nb, CLASSICAL_WORK_COLUMNS) after :func:`_velocity_pass` at (q, q̇).
+        x: (nb − 1,) the vector to multiply; out: (nb − 1,) C x.
+    """
+    nb = ti.shape[0]
+    zero6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    K.store6(work, 0, _CU, zero6)
+    K.store6(work, 0, _CA, zero6)
+    for i in range(1, nb):
+        lam = ti[i, 0]
+        E = work[i, _CE : _CE + 9]
+        r = work[i, _CR : _CR + 3]
+        xi = x[i - 1]
+        Sx = (
+            tf[i, 0] * xi,
+            tf[i, 1] * xi,
+            tf[i, 2] * xi,
+            tf[i, 3] * xi,
+            tf[i, 4] * xi,
+            tf[i, 5] * xi,
+        )
+        vi = K.load6(work, i, _CV)
+        ui = K.add6(K.xmotion(E, r, K.load6(work, lam, _CU)), Sx)
+        ai = K.add6(K.xmotion(E, r, K.load6(work, lam, _CA)), K.crm(vi, Sx))
+        K.store6(work, i, _CU, ui)
+        K.store6(work, i, _CA, ai)
+        I = tf[i, K.OFF_I : K.OFF_I + 36]
+        t1 = K.crf(vi, K.inertia_mul(I, ui))
+        t2 = K.crf(ui, K.load6(work, i, _CIV))
+        t3 = K.inertia_mul(I, K.crm(vi, ui))
+        half = K.scale6(K.add6(K.add6(t1, t2), K.scale6(t3, -1.0)), 0.5)
+        K.store6(work, i, _CF, K.add6(K.inertia_mul(I, ai), half))
+    for i in range(nb - 1, 0, -1):
+        lam = ti[i, 0]
+        fi = K.load6(work, i, _CF)
+        out[i - 1] = K.dot6(tf[i, 0:6], fi)
+        if lam > 0:
+            up = K.xforce_t(work[i, _CE : _CE + 9], work[i, _CR : _CR + 3], fi)
+            K.store6(work, lam, _CF, K.add6(K.load6(work, lam, _CF), up))
+
+
+@njit(cache=True)
+def coriolis_matrix(ti, tf, qv, dqv):  # type: ignore[no-untyped-def]
+    """C(q, q̇) column by column: nv calls of :func:`modified_newton_euler` (O(n²))."""
+    nv = ti.shape[0] - 1
+    work = np.zeros((nv + 1, CLASSICAL_WORK_COLUMNS))
+    _velocity_pass(ti, tf, qv, dqv, work)
+    C = np.zeros((nv, nv))
+    e = np.zeros(nv)
+    col = np.zeros(nv)
+    for j in range(nv):
+        e[j] = 1.0
+        modified_newton_euler(ti, tf, work, e, col)
+        C[:, j] = col
+        e[j] = 0.0
+    return C
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def classical_terms_kernel(ti, tf, qv, dqv, ag_lin, work, out):  # type: ignore[no-untyped-def]
+    """``H q̇``, ``Cᵀ q̇`` and ``g`` of a fixed-base tree, allocation-free (eq. 7's integrand).
+
+    ``C`` is built the paper's way, one column per call of the modified Newton-Euler
+    routine (:func:`modified_newton_euler`): O(n²).
+
+    Args:
+        ti, tf: packed fixed-base tree (model (8) or a fixed-base robot), nv + 1 bodies.
+        qv, dqv: coordinates and velocities (nv,).
+        ag_lin: gravity acceleration in the root frame (3,), e.g. (0, 0, −9.81).
+        work: scratch (nv + 2, max(CLASSICAL_WORK_COLUMNS, 2 nv)).
+        out: (3 nv,) result ``[H q̇ | Cᵀ q̇ | g]``.
+    """
+    nb = ti.shape[0]
+    nv = nb - 1
+    if work.shape[0] < nb + 1 or work.shape[1] < max(CLASSICAL_WORK_COLUMNS, 2 * nv):
+        raise ValueError("classical_terms_kernel: work too small")
+    _velocity_pass(ti, tf, qv, dqv, work)
     # momentum H q̇ and gravity g (a_0 = −a_g)
     K.store6(work, 0, _CA, (0.0, 0.0, 0.0, -ag_lin[0], -ag_lin[1], -ag_lin[2]))
     for i in range(1, nb):
@@ -338,45 +363,21 @@ def classical_terms_kernel(ti, tf, qv, dqv, ag_lin, work, out):  # type: ignore[
             K.store6(work, lam, _CU, K.add6(K.load6(work, lam, _CU), K.xforce_t(E, r, h)))
             K.store6(work, lam, _CF, K.add6(K.load6(work, lam, _CF), K.xforce_t(E, r, fg)))
     # Cᵀ q̇: column j of C from one modified Newton-Euler call with x = e_j
+    e = work[nb, :nv]
+    col = work[nb, nv : 2 * nv]
     for j in range(nv):
-        K.store6(work, 0, _CU, zero6)
-        K.store6(work, 0, _CA, zero6)
-        for i in range(1, nb):
-            lam = ti[i, 0]
-            E = work[i, _CE : _CE + 9]
-            r = work[i, _CR : _CR + 3]
-            xi = 1.0 if i - 1 == j else 0.0
-            Sx = (
-                tf[i, 0] * xi,
-                tf[i, 1] * xi,
-                tf[i, 2] * xi,
-                tf[i, 3] * xi,
-                tf[i, 4] * xi,
-                tf[i, 5] * xi,
-            )
-            vi = K.load6(work, i, _CV)
-            ui = K.add6(K.xmotion(E, r, K.load6(work, lam, _CU)), Sx)
-            ai = K.add6(K.xmotion(E, r, K.load6(work, lam, _CA)), K.crm(vi, Sx))
-            K.store6(work, i, _CU, ui)
-            K.store6(work, i, _CA, ai)
-            I = tf[i, K.OFF_I : K.OFF_I + 36]
-            Iu = K.inertia_mul(I, ui)
-            t1 = K.crf(vi, Iu)
-            t2 = K.crf(ui, K.load6(work, i, _CIV))
-            t3 = K.inertia_mul(I, K.crm(vi, ui))
-            fi = K.add6(
-                K.inertia_mul(I, ai), K.scale6(K.add6(K.add6(t1, t2), K.scale6(t3, -1.0)), 0.5)
-            )
-            K.store6(work, i, _CF, fi)
+        e[:] = 0.0
+        e[j] = 1.0
+        modified_newton_euler(ti, tf, work, e, col)
         acc = 0.0
-        for i in range(nb - 1, 0, -1):
-            lam = ti[i, 0]
-            fi = K.load6(work, i, _CF)
-            acc += dqv[i - 1] * K.dot6(tf[i, 0:6], fi)
-            if lam > 0:
-                up = K.xforce_t(work[i, _CE : _CE + 9], work[i, _CR : _CR + 3], fi)
-                K.store6(work, lam, _CF, K.add6(K.load6(work, lam, _CF), up))
+        for i in range(nv):
+            acc += dqv[i] * col[i]
         out[nv + j] = acc
+
+
+def classical_work_shape(nv: int) -> tuple[int, int]:
+    """Scratch shape of :func:`classical_terms_kernel`."""
+    return (nv + 2, max(CLASSICAL_WORK_COLUMNS, 2 * nv))
 
 
 @njit(cache=True)

@@ -13,8 +13,8 @@ from random_trees import random_tree
 import contact_residuals as cr
 from contact_residuals.dynamics import _algorithm2, _joint_transforms
 from contact_residuals.virtual_model import (
-    CLASSICAL_WORK_COLUMNS,
     classical_terms_kernel,
+    classical_work_shape,
     fixed_base_terms,
     virtual_coordinates,
     virtual_joint_model,
@@ -122,7 +122,7 @@ def test_compact_classical_kernel_matches_matrices() -> None:
     state = random_state(robot, np.random.default_rng(9))
     T = fixed_base_terms(vm, state)
     nv = robot.n + 6
-    work = np.zeros((nv + 1, CLASSICAL_WORK_COLUMNS))
+    work = np.zeros(classical_work_shape(nv))
     out = np.zeros(3 * nv)
     classical_terms_kernel(
         vm.tree_int, vm.tree_float, T.q, T.dq, np.array([0, 0, -9.81]), work, out
