@@ -174,7 +174,7 @@ def _residual_update(st, p, beta, tau, wrench, dt):  # type: ignore[no-untyped-d
         st[S_MISC, 0] = 1.0
         st[S_MISC, 1] = -1.0
         return
-    if dt != st[S_MISC, 1]:
+    if abs(dt - st[S_MISC, 1]) > 1e-12 * dt:  # timestamps jitter in the last bits
         for c in range(m):
             st[S_A, c] = np.exp(-st[S_K, c] * dt)
         st[S_MISC, 1] = dt
