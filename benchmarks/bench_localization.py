@@ -295,7 +295,7 @@ def run_localization_benchmark(
     hold: float = 0.5,
     gap: float = 0.4,
     chunk: int = 10,
-    window: float = 0.08,
+    window: float = 0.15,
     progress: Callable[[int], object] | None = None,
 ) -> dict[str, Any]:
     """Simulate random contacts in MuJoCo and report localization figures.
