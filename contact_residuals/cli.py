@@ -191,7 +191,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     if not args.robot.endswith(".urdf") and os.sep not in args.robot:
         robot_info(args.robot)  # unknown name → clear error before any work
     run_demo = _require("contact_residuals.report", "run_demo", "the demo")
-    result = run_demo(robot=args.robot, out_dir=out, duration=args.duration)
+    result = run_demo(
+        robot=args.robot, out_dir=out, duration=args.duration, progress=_progress(args)
+    )
     print(f"demo written to {result if isinstance(result, (str, Path)) else out}")
     return 0
 

@@ -724,7 +724,7 @@ def render_effort_snapshots(
     """
     # mujoco through the sim package, which sets MUJOCO_GL=egl on a headless machine first
     from .sim import build_mujoco_model
-    from .sim.render import mujoco, set_state
+    from .sim.render import mujoco, new_renderer, set_state
 
     mj = build_mujoco_model(robot, visual=True)
     model = mj.model
@@ -750,7 +750,7 @@ def render_effort_snapshots(
     model.vis.headlight.ambient[:] = 0.35
     model.vis.headlight.diffuse[:] = 0.55
     try:
-        renderer = mujoco.Renderer(model, height=height, width=width)
+        renderer = new_renderer(model, height, width)
     except Exception as exc:  # no GL backend
         msg = " ".join(str(exc).split())
         raise ContactResidualsError(f"cannot render offscreen (try MUJOCO_GL=egl): {msg}") from None
@@ -986,7 +986,10 @@ def run_both(
     """
     global _FORK_ROBOT
     jobs = [(robot.name, r, duration, cut) for r in RESIDUALS]
-    if parallel and (os.cpu_count() or 1) > 1:
+    from .sim.render import gl_context_used
+
+    # forking a process that already holds an EGL context can hang its children
+    if parallel and (os.cpu_count() or 1) > 1 and not gl_context_used():
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 

@@ -417,14 +417,15 @@ def test_demo_wiring(
 ) -> None:
     seen: dict[str, Any] = {}
 
-    def run_demo(robot: str, out_dir: Path, duration: float | None) -> Path:
-        seen.update(robot=robot, out_dir=out_dir, duration=duration)
+    def run_demo(robot: str, out_dir: Path, duration: float | None, progress: bool) -> Path:
+        seen.update(robot=robot, out_dir=out_dir, duration=duration, progress=progress)
         return out_dir
 
     _fake_module(monkeypatch, "contact_residuals.report", run_demo=run_demo)
-    rc, _, err = run_main(["demo", "--out", str(tmp_path / "d"), "--duration", "2"], capsys)
+    argv = ["demo", "--out", str(tmp_path / "d"), "--duration", "2", "--no-progress"]
+    rc, _, err = run_main(argv, capsys)
     assert rc == 0, err
-    assert seen == {"robot": "talos", "out_dir": tmp_path / "d", "duration": 2.0}
+    assert seen == {"robot": "talos", "out_dir": tmp_path / "d", "duration": 2.0, "progress": False}
     monkeypatch.setitem(sys.modules, "contact_residuals.report", None)
     rc, _, err = run_main(["demo", "--out", str(tmp_path / "d")], capsys)
     assert_user_error(rc, err, "the demo is not available")

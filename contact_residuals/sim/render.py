@@ -23,6 +23,24 @@ __all__ = ["render_snapshot", "set_state"]
 Array = NDArray[np.float64]
 
 
+
+_GL_USED = False
+
+
+def new_renderer(model: Any, height: int, width: int) -> Any:
+    """A ``mujoco.Renderer``, remembering that this process now holds a GL (EGL) context."""
+    global _GL_USED
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    _GL_USED = True
+    return renderer
+
+
+def gl_context_used() -> bool:
+    """True once this process has rendered: forking it afterwards can hang the children
+    (EGL state is not fork-safe), so parallel work must then run in-process."""
+    return _GL_USED
+
+
 def set_state(
     mj: MujocoRobot,
     data: Any,
@@ -85,7 +103,7 @@ def render_snapshot(
         np.asarray(base_quaternion, dtype=float),
     )
     try:
-        renderer = mujoco.Renderer(model, height=height, width=width)
+        renderer = new_renderer(model, height, width)
     except Exception as exc:  # no GL backend
         msg = " ".join(str(exc).split())
         raise ContactResidualsError(f"cannot render offscreen (try MUJOCO_GL=egl): {msg}") from None
