@@ -1020,6 +1020,35 @@ def report_duration(demo_duration: float | None) -> float:
     return float(min(REPORT_DURATION, max(MIN_DURATION, scaled)))
 
 
+def report_prefetch(robot: RobotModel, out_dir: Path, duration: float | None) -> Any:
+    """Start both closed loops of the report in worker processes, before the demo's own
+    simulation (the demo calls this first; :func:`report_section` collects the results).
+
+    Returns the pending futures, or None when the runs cannot be started in parallel (one
+    core, no fork, or this process has already rendered).
+    """
+    from .sim.render import gl_context_used
+
+    if robot.name not in ADMITTANCE_SETUPS or (os.cpu_count() or 1) < 2 or gl_context_used():
+        return None
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    try:
+        mpctx = mp.get_context("fork")
+    except ValueError:
+        return None
+    global _FORK_ROBOT
+    _FORK_ROBOT = robot
+    pool = ProcessPoolExecutor(max_workers=2, mp_context=mpctx)
+    run_duration = report_duration(duration)
+    futures = {
+        r: pool.submit(_worker, (robot.name, r, run_duration, REPORT_CUT)) for r in RESIDUALS
+    }
+    pool.shutdown(wait=False)
+    return futures
+
+
 def report_section(ctx: Any) -> dict[str, Any]:
     """The admittance section of the demo report (Figs. 5-6, displacements, metrics).
 
@@ -1041,7 +1070,11 @@ def report_section(ctx: Any) -> dict[str, Any]:
             "metrics": {"skipped": f"no admittance set-up for {robot.name!r}"},
         }
     duration = report_duration(getattr(ctx, "duration", None))
-    runs = run_both(robot, duration, bool(getattr(ctx, "progress", False)), cut=REPORT_CUT)
+    pending = getattr(ctx, "cache", {}).get("prefetched", {}).get("control")
+    if pending is not None:  # started by report_prefetch while the demo simulated
+        runs = {r: f.result() for r, f in pending.items()}
+    else:
+        runs = run_both(robot, duration, bool(getattr(ctx, "progress", False)), cut=REPORT_CUT)
     t_runs = _time.perf_counter() - t0
     figures = make_figures(robot, runs, Path(ctx.out_dir))
     tm: TimeMap = runs["internal"]["time_map"]

@@ -885,6 +885,25 @@ def _optional_sections() -> list[tuple[str, Section]]:
     return found
 
 
+def _prefetch_optional(
+    sections: list[tuple[str, Section]], robot: Any, out_dir: Path, duration: float | None
+) -> dict[str, Any]:
+    """Call ``report_prefetch(robot, out_dir, duration)`` of the optional sections that have
+    one (it starts background work and returns a handle that ``report_section`` finds in
+    ``ctx.cache["prefetched"][name]``); failures only lose the head start."""
+    handles: dict[str, Any] = {}
+    for name, fn in sections:
+        mod = importlib.import_module(fn.__module__)
+        pre = getattr(mod, "report_prefetch", None)
+        if callable(pre):
+            try:
+                handles[name] = pre(robot, out_dir, duration)
+            except Exception as exc:
+                msg = " ".join(f"{type(exc).__name__}: {exc}".split())
+                warnings.warn(f"report section {name!r}: prefetch failed: {msg}", stacklevel=2)
+    return handles
+
+
 def _run_optional(name: str, fn: Section, ctx: ReportContext) -> Mapping[str, Any]:
     """Run an optional section; its failure becomes a warning and an error entry."""
     try:
@@ -1177,6 +1196,9 @@ def run_demo(
         with ph.phase("setup"):
             model = load_robot(robot_key)
             scenario = demo_scenario(model, setup, duration)
+            # optional sections may start independent background work now, before this
+            # process simulates or renders (forking after an EGL context is unsafe)
+            prefetched = _prefetch_optional(optional, model, out, duration)
         with ph.phase("simulation"):
             every = max(1, int(round(0.25 / scenario.dt)))
 
@@ -1209,6 +1231,7 @@ def run_demo(
             reference_hold=reference_hold_of(log.metadata),
             timings=ph.timings,
         )
+        ctx.cache["prefetched"] = prefetched
         results: dict[str, Mapping[str, Any]] = {}
         builtin = {n for n, _ in BUILTIN_SECTIONS}
         # Offscreen rendering (EGL) runs last: a process that has an EGL context cannot fork
