@@ -7,6 +7,8 @@ internal and external residuals (eq. 7, 11, 16), contact forces and localization
 
 from .dynamics import FloatingBaseTerms, floating_base_terms, floating_jacobian_transpose
 from .errors import ContactResidualsError
+from .forces import classical_contact_forces, contact_forces, single_contact_force
+from .localization import ContactLocalizer, Localization, localize_contact
 from .model import CollisionGeometry, Frame, RobotModel, list_robots, load_robot
 from .observers import (
     ClassicalResidualObserver,
@@ -21,20 +23,26 @@ from .virtual_model import fixed_base_terms, virtual_joint_model
 __all__ = [
     "ClassicalResidualObserver",
     "CollisionGeometry",
+    "ContactLocalizer",
     "ContactResidualsError",
     "FloatingBaseTerms",
     "Frame",
     "JointFriction",
+    "Localization",
     "ResidualObserver",
     "ResidualOutput",
     "RobotModel",
     "RobotState",
+    "classical_contact_forces",
+    "contact_forces",
     "fixed_base_terms",
     "floating_base_terms",
     "floating_jacobian_transpose",
     "list_robots",
     "load_robot",
+    "localize_contact",
     "run_observers",
+    "single_contact_force",
     "virtual_joint_model",
 ]
 

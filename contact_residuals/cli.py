@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
+import json
 import math
 import os
 import sys
@@ -269,6 +270,42 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
+    from .model import robot_info
+
+    robot_info(args.robot)
+    out = None
+    if args.json:
+        from .io import check_output_path
+
+        out = check_output_path(args.json)
+    run = _require(
+        "contact_residuals.localization_benchmark",
+        "run_localization_benchmark",
+        "the localization benchmark",
+    )
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=args.contacts + args.pairs,
+        unit="push",
+        desc="localization benchmark",
+        file=sys.stderr,
+        disable=not _progress(args),
+    )
+    try:
+        res = run(args.robot, args.contacts, args.pairs, args.seed, progress=bar.update)
+    finally:
+        bar.close()
+    text = json.dumps(res, indent=2, default=float)
+    print(text)
+    if out is not None:
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(text + "\n")
+        os.replace(tmp, out)
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands as in DESIGN.md "Command line")."""
@@ -350,6 +387,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")
     p.add_argument("--robot", default="talos", help="bundled robot name (default: talos)")
     p.set_defaults(func=_cmd_benchmark)
+
+    p = sub.add_parser(
+        "benchmark-localization",
+        parents=[common],
+        help="Monte-Carlo benchmark of contact detection and localization (MuJoCo)",
+    )
+    p.add_argument("--robot", default="talos", help="bundled robot name (default: talos)")
+    p.add_argument("--contacts", type=_nonnegative_int, default=1000, help="single contacts")
+    p.add_argument("--pairs", type=_nonnegative_int, default=200, help="pairs of contacts")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed")
+    p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
+    p.set_defaults(func=_cmd_benchmark_localization)
 
     p = sub.add_parser("list-robots", parents=[common], help="list the bundled robots")
     p.set_defaults(func=_cmd_list_robots)

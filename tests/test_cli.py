@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
 import types
@@ -474,3 +476,21 @@ def test_subprocess(tmp_path: Path, robot: RobotModel) -> None:
     assert_user_error(r.returncode, r.stderr, "tau_motor contains Inf at sample 5")
     assert (tmp_path / "est.npz").read_bytes() == KEEP
     assert sorted(p.name for p in tmp_path.iterdir()) == ["est.npz", "log.npz", "text.npz"]
+
+
+def test_benchmark_localization_command(tmp_path: Path) -> None:
+    """A tiny Monte-Carlo run through the console command, results also written as JSON."""
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "contact_residuals", "benchmark-localization", "--contacts", "2",
+         "--pairs", "0", "--json", str(out), "--no-progress"],
+        capture_output=True, text=True, timeout=300, env={**os.environ, "MUJOCO_GL": "egl"},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(out.read_text())
+    assert res["contacts"] == 2 and 0.0 <= res["noise_free"]["within_2cm"] <= 1.0
+    proc = subprocess.run(
+        [sys.executable, "-m", "contact_residuals", "benchmark-localization", "--robot", "nope"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "error:" in proc.stderr

@@ -23,7 +23,6 @@ __all__ = ["render_snapshot", "set_state"]
 Array = NDArray[np.float64]
 
 
-
 _GL_USED = False
 
 

@@ -1,0 +1,397 @@
+"""Monte-Carlo benchmark of contact detection and localization (paper §VI) in MuJoCo.
+
+Random single contacts on the standing robot (random link, random reachable point on its
+collision surface, force 10-50 N within 30° of the inward normal, held for ``hold`` s), each
+separated by a quiet gap, simulated sequentially in long MuJoCo runs (chunks of
+``chunk`` contacts, the robot re-standing at each chunk start); residuals from
+:class:`~contact_residuals.observers.ResidualObserver` (``run_observers``), detection and
+localization from :func:`~contact_residuals.localization.localize_log`. The same runs are
+evaluated noise-free and with the standard noise profile of DESIGN.md added to the logged
+measurements (the controller ran on the true state). Then random pairs of simultaneous
+contacts are localized with :meth:`ContactLocalizer.localize_pair`.
+
+The feet (the bodies carrying the sole frames) are excluded from the random links: they
+stand on the floor, and a real ankle F/T sensor would see forces on them.
+
+Usage: ``python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]``
+or ``contact-residuals benchmark-localization``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .localization import (
+    ContactLocalizer,
+    SampledContact,
+    localize_log,
+    sample_surface_contacts,
+)
+from .model import RobotModel, load_robot
+from .observers import ResidualObserver, run_observers
+
+Array = np.ndarray
+
+
+def identifiable(loc: ContactLocalizer, posed: Any, c: SampledContact) -> bool:
+    """True when the contact is the first pushing entry of its body along its line of action:
+    the residuals identify the body, and this geometric tie-break then finds the point."""
+    d = c.force_base / np.linalg.norm(c.force_base)
+    mask = np.zeros_like(loc.body_ok)
+    mask[c.body] = True
+    h = loc.cast_line(posed, c.point_base, d, mask)
+    ent = np.flatnonzero(h.cos <= -loc.cos_cone)
+    return bool(ent.size and abs(h.t[ent[0]]) < 1e-6)
+
+
+_INITIAL: dict[int, tuple[Array, Array, Array]] = {}
+
+
+def _sim_chunk(
+    robot: RobotModel,
+    loc: ContactLocalizer,
+    rng: np.random.Generator,
+    count: int,
+    pairs: bool,
+    hold: float,
+    gap: float,
+    calibration: float,
+    bodies: list[int],
+) -> tuple[dict[str, Any], list[list[SampledContact]], list[float], list[bool]]:
+    """One MuJoCo run with ``count`` sequential pushes (single or pairs)."""
+    from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
+
+    base = load_scenario("standing").with_(duration=0.002, robot=robot.name)
+    key = id(robot)
+    if key not in _INITIAL:
+        log0 = simulate(base, robot=robot)
+        _INITIAL[key] = (log0["q"][0], log0["base_quaternion"][0], log0["base_position"][0])
+    posed = loc.pose_arrays(*_INITIAL[key])
+    events: list[list[SampledContact]] = []
+    onsets: list[float] = []
+    ident: list[bool] = []
+    specs = []
+    t = calibration
+    for _ in range(count):
+        cs = sample_surface_contacts(loc, posed, rng, 2 if pairs else 1, bodies=bodies)
+        while pairs and cs[0].body == cs[1].body:
+            cs = sample_surface_contacts(loc, posed, rng, 2, bodies=bodies)
+        for c in cs:
+            f_world = posed.world_R_base @ c.force_base
+            prof = ForceProfile("step", f_world, np.zeros(3), t0=t, stop=t + hold)
+            specs.append(ForceSpec(c.link, c.point_link, prof))
+        events.append(cs)
+        ident.append(all(identifiable(loc, posed, c) for c in cs))
+        onsets.append(t)
+        t += hold + gap
+    sc = base.with_(duration=t, forces=tuple(specs))
+    return simulate(sc, robot=robot), events, onsets, ident
+
+
+def _noisy(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    from contact_residuals.sim import STANDARD_NOISE
+
+    out = dict(log)
+    for key, sigma in STANDARD_NOISE.items():
+        out[key] = log[key] + rng.normal(0.0, sigma, size=np.shape(log[key]))
+    return out
+
+
+def _residuals(robot: RobotModel, log: dict[str, Any]) -> tuple[Array, Array]:
+    obs = ResidualObserver(
+        robot,
+        float(np.median(np.diff(log["time"]))),
+        50.0,
+        50.0,
+        ft_frames=[str(f) for f in log["ft_frames"]],
+        torque_hold="previous",
+    )
+    R = run_observers(
+        obs,
+        log["time"],
+        log["q"],
+        log["dq"],
+        log["base_quaternion"],
+        log["base_angular_velocity"],
+        log["base_linear_velocity"],
+        log["tau_motor"],
+        log["ft_force"],
+        log["ft_moment"],
+    )
+    return R[:, : robot.n], R[:, robot.n :]
+
+
+def _true_point_world(
+    robot: RobotModel, loc: ContactLocalizer, log: dict[str, Any], k: int, c: SampledContact
+) -> Array:
+    posed = loc.pose_arrays(log["q"][k], log["base_quaternion"][k], log["base_position"][k])
+    fr = robot.frame(c.link)
+    pb = fr.body_R_frame @ c.point_link + fr.body_p_frame
+    return posed.to_world(posed.body_R[fr.body] @ pb + posed.body_p[fr.body])
+
+
+def _evaluate_single(
+    robot: RobotModel,
+    loc: ContactLocalizer,
+    clean: dict[str, Any],
+    log: dict[str, Any],
+    events: list[list[SampledContact]],
+    onsets: list[float],
+    hold: float,
+    gap: float,
+    window: float,
+) -> dict[str, list[Any]]:
+    time_ = log["time"]
+    dt = float(np.median(np.diff(time_)))
+    ri, re = _residuals(robot, log)
+    ends = [int(round((t0 + hold) / dt)) - 1 for t0 in onsets]
+    t_q0 = time.perf_counter()
+    est = localize_log(robot, log, ri, re, window=window, samples=ends, localizer=loc)
+    t_total = time.perf_counter() - t_q0
+    flags = est["contact_detected"]
+    rows: dict[str, list[Any]] = {k: [] for k in ("err", "link", "body", "ferr", "delay", "fd")}
+    rows["t_batch"] = [t_total / max(len(ends), 1)]
+    rise = np.flatnonzero(np.diff(np.concatenate([[False], flags]).astype(np.int8)) == 1)
+    for i, (cs, t0, k) in enumerate(zip(events, onsets, ends, strict=True)):
+        c = cs[0]
+        p_true = _true_point_world(robot, loc, clean, k, c)
+        p_est = est["contact_point_world"][k]
+        rows["err"].append(
+            float(np.linalg.norm(p_est - p_true)) if np.all(np.isfinite(p_est)) else np.inf
+        )
+        rows["link"].append(est["contact_link"][k] == c.link)
+        rows["body"].append(int(est["contact_body"][k]) == c.body)
+        f_true = clean["truth_contact_forces_world"][k, i]
+        f_est = est["contact_force_world"][k]
+        rows["ferr"].append(
+            float(np.linalg.norm(f_est - f_true)) if np.all(np.isfinite(f_est)) else np.inf
+        )
+        on = np.flatnonzero(flags & (time_ >= t0 - 1e-9) & (time_ < t0 + hold))
+        rows["delay"].append(float(time_[on[0]] - t0) if on.size else np.nan)
+        # false detections: rising edges in the quiet part before the push
+        quiet0 = t0 - gap + 0.25 if i > 0 else 0.1
+        rows["fd"].append(int(np.sum((time_[rise] >= quiet0) & (time_[rise] < t0 - 1e-9))))
+    return rows
+
+
+def _evaluate_pairs(
+    robot: RobotModel,
+    loc: ContactLocalizer,
+    clean: dict[str, Any],
+    log: dict[str, Any],
+    events: list[list[SampledContact]],
+    onsets: list[float],
+    hold: float,
+    window: float,
+) -> dict[str, list[Any]]:
+    from contact_residuals.detection import ContactDetector
+
+    time_ = log["time"]
+    dt = float(np.median(np.diff(time_)))
+    ri, re = _residuals(robot, log)
+    X = np.hstack([ri, re])
+    det = ContactDetector.calibrate(X, time_)
+    m = max(1, int(round(window / dt)))
+    noise = np.maximum(det.sigma * np.sqrt(det.config.smoothing / m), 1e-6)
+    rows: dict[str, list[Any]] = {"ok": [], "err": [], "bodies": [], "t": []}
+    for cs, t0 in zip(events, onsets, strict=True):
+        k = int(round((t0 + hold) / dt)) - 1
+        xm = X[k - m + 1 : k + 1].mean(axis=0) - det.bias
+        posed = loc.pose_arrays(log["q"][k], log["base_quaternion"][k], log["base_position"][k])
+        tq = time.perf_counter()
+        res = loc.localize_pair(posed, xm[: robot.n], xm[robot.n :], noise)
+        rows["t"].append(time.perf_counter() - tq)
+        truth = [_true_point_world(robot, loc, clean, k, c) for c in cs]
+        if not res.localized:
+            rows["ok"].append(False)
+            rows["err"].append(np.inf)
+            rows["bodies"].append(False)
+            continue
+        P = res.points_world
+        e1 = max(np.linalg.norm(P[0] - truth[0]), np.linalg.norm(P[1] - truth[1]))
+        e2 = max(np.linalg.norm(P[0] - truth[1]), np.linalg.norm(P[1] - truth[0]))
+        err = min(e1, e2)
+        rows["err"].append(float(err))
+        rows["ok"].append(bool(err < 0.05))
+        rows["bodies"].append({int(res.bodies[0]), int(res.bodies[1])} == {cs[0].body, cs[1].body})
+    return rows
+
+
+def _summary_single(rows: dict[str, list[Any]]) -> dict[str, float]:
+    err = np.array(rows["err"])
+    ferr = np.array(rows["ferr"])
+    delay = np.array(rows["delay"])
+    ident = np.array(rows["ident"], dtype=bool)
+    return {
+        "n": int(err.size),
+        "identifiable_fraction": float(np.mean(ident)),
+        "within_2cm_identifiable": float(np.mean(err[ident] < 0.02)) if ident.any() else np.nan,
+        "within_3cm_identifiable": float(np.mean(err[ident] < 0.03)) if ident.any() else np.nan,
+        "within_2cm": float(np.mean(err < 0.02)),
+        "within_3cm": float(np.mean(err < 0.03)),
+        "within_5cm": float(np.mean(err < 0.05)),
+        "correct_link": float(np.mean(rows["link"])),
+        "correct_body": float(np.mean(rows["body"])),
+        "median_error_m": float(np.median(err)),
+        "median_force_error_N": float(np.median(ferr)),
+        "detected": float(np.mean(np.isfinite(delay))),
+        "median_delay_s": float(np.nanmedian(delay)) if np.isfinite(delay).any() else np.nan,
+        "max_delay_s": float(np.nanmax(delay)) if np.isfinite(delay).any() else np.nan,
+        "false_detections": int(np.sum(rows["fd"])),
+        "localize_log_time_per_push_ms": float(np.mean(rows["t_batch"]) * 1e3),
+    }
+
+
+def time_queries(
+    robot: RobotModel, loc: ContactLocalizer, count: int = 300, seed: int = 1
+) -> dict[str, float]:
+    """Median/p90 time of one localization query on synthetic residuals (pose included)."""
+    from contact_residuals.state import RobotState
+
+    rng = np.random.default_rng(seed)
+    state = RobotState(
+        robot.reference_posture(),
+        np.zeros(robot.n),
+        np.array([0, 0, 0, 1.0]),
+        np.zeros(3),
+        np.zeros(3),
+        np.array([0, 0, 1.0]),
+    )
+    posed = loc.pose(state)
+    cs = sample_surface_contacts(loc, posed, rng, count)
+    data = []
+    for c in cs:
+        w = np.concatenate([np.cross(c.point_base, c.force_base), c.force_base])
+        J = posed.joint_axes.T * robot.ancestors[c.body][:, None] - posed.G
+        data.append((J @ w, w))
+    loc.localize(state, *data[0])
+    t_all, t_loc = [], []
+    for ri, w in data:
+        t0 = time.perf_counter()
+        p = loc.pose(state)
+        t1 = time.perf_counter()
+        loc.localize_posed(p, ri, w)
+        t2 = time.perf_counter()
+        t_all.append(t2 - t0)
+        t_loc.append(t2 - t1)
+    return {
+        "query_with_pose_median_ms": float(np.median(t_all) * 1e3),
+        "query_with_pose_p90_ms": float(np.percentile(t_all, 90) * 1e3),
+        "query_posed_median_ms": float(np.median(t_loc) * 1e3),
+    }
+
+
+def run_localization_benchmark(
+    robot: str | RobotModel = "talos",
+    contacts: int = 1000,
+    pairs: int = 200,
+    seed: int = 0,
+    hold: float = 0.5,
+    gap: float = 0.4,
+    chunk: int = 10,
+    window: float = 0.15,
+    progress: Callable[[int], object] | None = None,
+) -> dict[str, Any]:
+    """Simulate random contacts in MuJoCo and report localization figures.
+
+    Args:
+        robot: robot name or model.
+        contacts: number of single contacts; pairs: number of two-contact events.
+        seed: random seed (contacts and added noise).
+        hold: push duration (s); gap: quiet time between pushes (s).
+        chunk: pushes per simulation run (the simulator's cost per step grows with the
+            number of force specs of a run, active or not: keep it small).
+        window: residual averaging window of the localization (s).
+        progress: called with the number of pushes done after each chunk.
+
+    Returns:
+        ``{"noise_free": {...}, "standard_noise": {...}, "pairs_noise_free": {...},
+        "pairs_standard_noise": {...}, "timing": {...}}``.
+    """
+    model = robot if isinstance(robot, RobotModel) else load_robot(robot)
+    loc = ContactLocalizer(model)
+    rng = np.random.default_rng(seed)
+    feet = {model.frame(f).body for f in model.feet if f}
+    bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
+    single: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
+    pair: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
+
+    def merge(acc: dict[str, list[Any]], rows: dict[str, list[Any]]) -> None:
+        for key, v in rows.items():
+            acc.setdefault(key, []).extend(v)
+
+    for kind, total in (("single", contacts), ("pairs", pairs)):
+        done = 0
+        while done < total:
+            cnt = min(chunk, total - done)
+            clean, events, onsets, ident = _sim_chunk(
+                model, loc, rng, cnt, kind == "pairs", hold, gap, 1.0, bodies
+            )
+            noisy = _noisy(clean, rng)
+            for name, log in (("noise_free", clean), ("standard_noise", noisy)):
+                if kind == "single":
+                    rows = _evaluate_single(
+                        model, loc, clean, log, events, onsets, hold, gap, window
+                    )
+                    rows["ident"] = list(ident)
+                    merge(single[name], rows)
+                else:
+                    rows = _evaluate_pairs(model, loc, clean, log, events, onsets, hold, window)
+                    rows["ident"] = list(ident)
+                    merge(pair[name], rows)
+            done += cnt
+            if progress is not None:
+                progress(cnt)
+    out: dict[str, Any] = {"robot": model.name, "contacts": contacts, "pairs": pairs, "seed": seed}
+    for name in ("noise_free", "standard_noise"):
+        if contacts:
+            out[name] = _summary_single(single[name])
+        if pairs:
+            r = pair[name]
+            out[f"pairs_{name}"] = {
+                "n": len(r["ok"]),
+                "both_within_5cm": float(np.mean(r["ok"])),
+                "identifiable_fraction": float(np.mean(r["ident"])),
+                "correct_bodies": float(np.mean(r["bodies"])),
+                "median_error_m": float(np.median(r["err"])),
+                "median_query_ms": float(np.median(r["t"]) * 1e3),
+            }
+    out["timing"] = time_queries(model, loc)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="talos")
+    ap.add_argument("--contacts", type=int, default=1000)
+    ap.add_argument("--pairs", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--chunk", type=int, default=10)
+    ap.add_argument("--json", default="")
+    args = ap.parse_args(argv)
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.contacts + args.pairs, unit="push", desc="localization benchmark")
+    t0 = time.time()
+    res = run_localization_benchmark(
+        args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk, progress=bar.update
+    )
+    bar.close()
+    res["wall_time_s"] = time.time() - t0
+    text = json.dumps(res, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as fh:
+            fh.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
