@@ -27,7 +27,7 @@ from .virtual_model import (
     virtual_joint_model,
 )
 
-__all__ = ["median_time", "interleaved_times", "bench_dynamics", "bench_observers", "run"]
+__all__ = ["median_time", "interleaved_times", "bench_calls", "bench_batch", "run"]
 
 
 def median_time(fn: Callable[[], Any], repeats: int = 7, min_time: float = 0.05) -> float:
