@@ -1293,3 +1293,10 @@ def sample_surface_contacts(
             out.append(SampledContact(link, b, point_link, p, nrm, mag * d))
             break
     return out
+
+
+def report_section(ctx: Any) -> dict[str, Any]:
+    """Fig. 9 of the demo report (see :mod:`contact_residuals.report_localization`)."""
+    from .report_localization import localization_section
+
+    return localization_section(ctx)
