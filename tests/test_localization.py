@@ -287,3 +287,23 @@ def test_monte_carlo_mujoco_few(talos: cr.RobotModel) -> None:
     err = np.array(rows["err"])[np.array(ident)]
     assert np.all(err < 0.02)
     assert np.all(np.array(rows["delay"]) < 0.03) and sum(rows["fd"]) == 0
+
+
+def test_report_section_fig9(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Fig. 9 of the demo: a simulated surface push is localized on the right body."""
+    import types
+
+    import contact_residuals as cr
+    from contact_residuals.localization import report_section
+
+    def save_figure(fig, filename):  # type: ignore[no-untyped-def]
+        fig.savefig(tmp_path / filename)
+        return filename
+
+    ctx = types.SimpleNamespace(
+        robot=cr.load_robot("talos"), out_dir=tmp_path, save_figure=save_figure
+    )
+    res = report_section(ctx)
+    assert (tmp_path / "fig9_localization.png").is_file()
+    m = res["metrics"]
+    assert m["localized"] and m["correct_body"] and m["position_error_m"] < 0.02, m
