@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -274,8 +272,7 @@ def test_localize_log_keys(talos: cr.RobotModel) -> None:
 def test_monte_carlo_mujoco_few(talos: cr.RobotModel) -> None:
     """A few random pushes simulated in MuJoCo (independent truth), noise-free."""
     pytest.importorskip("mujoco")
-    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-    import bench_localization as bl
+    from contact_residuals import localization_benchmark as bl
 
     loc = ContactLocalizer(talos)
     rng = np.random.default_rng(11)
