@@ -27,6 +27,7 @@ from .dynamics import FloatingBaseTerms
 from .errors import ContactResidualsError
 from .model import RobotModel
 from .spatial import quaternion_to_rotation, skew
+from .state import check_vector
 from .virtual_model import FixedBaseTerms, wrench_generalized_force
 
 __all__ = [
@@ -48,16 +49,7 @@ DEFAULT_RCOND = 1e-8
 ContactSpec = tuple[str, ArrayLike]
 
 
-def _vec(name: str, value: ArrayLike, size: int) -> Array:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ContactResidualsError(f"{name} must be numeric") from None
-    if a.shape != (size,):
-        raise ContactResidualsError(f"{name} must have shape ({size},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ContactResidualsError(f"{name} contains NaN or Inf")
-    return a
+_vec = check_vector
 
 
 def _world_R_base(base_quaternion: ArrayLike) -> Array:

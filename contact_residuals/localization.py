@@ -52,7 +52,7 @@ from .errors import ContactResidualsError
 from .geometry import RobotGeometry, robot_geometry
 from .model import RobotModel
 from .spatial import quaternion_to_rotation
-from .state import RobotState
+from .state import RobotState, check_vector
 
 __all__ = [
     "Localization",
@@ -997,16 +997,7 @@ def _skew(p: Array) -> Array:
     return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
 
 
-def _check(name: str, value: ArrayLike, size: int) -> Array:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ContactResidualsError(f"{name} must be numeric") from None
-    if a.shape != (size,):
-        raise ContactResidualsError(f"{name} must have shape ({size},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ContactResidualsError(f"{name} contains NaN or Inf")
-    return a
+_check = check_vector
 
 
 def _check_positive(name: str, value: ArrayLike, size: int) -> Array:
