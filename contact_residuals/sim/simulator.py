@@ -273,7 +273,8 @@ class Simulator:
         for body, point, profile in self._forces:
             p = d.xpos[body] + d.xmat[body].reshape(3, 3) @ point
             f = profile(t)
-            mujoco.mj_applyFT(self.model, d, f, zero, p, body, d.qfrc_applied)
+            if f[0] != 0.0 or f[1] != 0.0 or f[2] != 0.0:  # inactive forces cost nothing
+                mujoco.mj_applyFT(self.model, d, f, zero, p, body, d.qfrc_applied)
             out.append((p, f))
         return out
 
@@ -316,7 +317,7 @@ class Simulator:
     def _truth(self, applied: list[tuple[Array, Array]]) -> tuple[Array, Array, Array]:
         """(tau_int (n,), force in F0 (3,), moment about F0's origin in F0 (3,))."""
         d = self.data
-        if not applied:
+        if not any(f.any() for _, f in applied):
             return np.zeros(self.n), np.zeros(3), np.zeros(3)
         tau = np.zeros(self.nv)
         f_sum = np.zeros(3)
@@ -324,6 +325,8 @@ class Simulator:
         base = self.mj.root_body
         p0 = d.xpos[base]
         for (body, _, _), (p, f) in zip(self._forces, applied, strict=False):
+            if not f.any():
+                continue
             mujoco.mj_jac(self.model, d, self._jacp, None, p, body)
             tau += self._jacp.T @ f
             f_sum += f
