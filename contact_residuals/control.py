@@ -1092,4 +1092,8 @@ def report_section(ctx: Any) -> dict[str, Any]:
         "runs": round(t_runs, 2),
         "total": round(_time.perf_counter() - t0, 2),
     }
-    return {"figures": figures, "metrics": metrics}
+    return {
+        "title": "Whole-body reaction to a push: joint admittance (Figs. 5-6, §IV)",
+        "figures": figures,
+        "metrics": metrics,
+    }

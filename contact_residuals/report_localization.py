@@ -162,4 +162,8 @@ def localization_section(ctx: Any) -> dict[str, Any]:
         "Fig. 9: robot collision geometry (grey), the line of action from r_ext, its entry "
         "points (candidates), the point chosen by matching J_fbᵀ f to r_int, and the true point."
     )
-    return {"figures": [("fig9_localization.png", caption)], "metrics": metrics}
+    return {
+        "title": "Contact localization (Fig. 9, §VI)",
+        "figures": [("fig9_localization.png", caption)],
+        "metrics": metrics,
+    }
