@@ -100,6 +100,12 @@ def inertia_mul(I, v):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", cache=True, fastmath=FASTMATH)
+def joint_motion(tf, i, x):  # type: ignore[no-untyped-def]
+    """S_i x: joint i's motion subspace (packed tree row) times a scalar, a 6-tuple."""
+    return (tf[i, 0] * x, tf[i, 1] * x, tf[i, 2] * x, tf[i, 3] * x, tf[i, 4] * x, tf[i, 5] * x)
+
+
+@njit(inline="always", cache=True, fastmath=FASTMATH)
 def dot6(a, b):  # type: ignore[no-untyped-def]
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 

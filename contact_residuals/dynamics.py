@@ -89,14 +89,7 @@ def _algorithm1(ti, tf, E, r, dq, v0, a0_vp):  # type: ignore[no-untyped-def]
     for i in range(1, nb):  # lines 2-9
         lam = ti[i, 0]
         qd = dq[i - 1]
-        vJ = (
-            tf[i, 0] * qd,
-            tf[i, 1] * qd,
-            tf[i, 2] * qd,
-            tf[i, 3] * qd,
-            tf[i, 4] * qd,
-            tf[i, 5] * qd,
-        )
+        vJ = K.joint_motion(tf, i, qd)
         v = K.add6(K.xmotion(E[i], r[i], K.load6(w, lam, 0)), vJ)  # line 6
         a = K.add6(K.xmotion(E[i], r[i], K.load6(w, lam, 6)), K.crm(v, vJ))  # line 7
         I = tf[i, K.OFF_I : K.OFF_I + 36]
@@ -166,8 +159,7 @@ def _algorithm2(ti, tf, E, r, dq):  # type: ignore[no-untyped-def]
         j = i
         while ti[j, 0] != 0:  # line 17
             qdj = dq[j - 1]
-            Sj = tf[j, 0:6]
-            vJ = (Sj[0] * qdj, Sj[1] * qdj, Sj[2] * qdj, Sj[3] * qdj, Sj[4] * qdj, Sj[5] * qdj)
+            vJ = K.joint_motion(tf, j, qdj)
             Fdi = K.xforce_t(E[j], r[j], K.add6(Fdi, K.crf(vJ, Fi)))  # line 18: Xᵀ Ḟ + Ẋᵀ F
             Fi = K.xforce_t(E[j], r[j], Fi)
             j = ti[j, 0]  # line 19
@@ -178,8 +170,7 @@ def _algorithm2(ti, tf, E, r, dq):  # type: ignore[no-untyped-def]
             Hd[j - 1, i - 1] = Hd[i - 1, j - 1]
         # line 23: j is the chain's top body, jX_0 = jX_λ(j)
         qdj = dq[j - 1]
-        Sj = tf[j, 0:6]
-        vJ = (Sj[0] * qdj, Sj[1] * qdj, Sj[2] * qdj, Sj[3] * qdj, Sj[4] * qdj, Sj[5] * qdj)
+        vJ = K.joint_motion(tf, j, qdj)
         Fd6 = K.xforce_t(E[j], r[j], K.add6(Fdi, K.crf(vJ, Fi)))
         F6 = K.xforce_t(E[j], r[j], Fi)
         for c in range(6):

@@ -130,14 +130,7 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         E = work[i, C_E : C_E + 9]
         r = work[i, C_R : C_R + 3]
         qd = dq[i - 1]
-        vJ = (
-            tf[i, 0] * qd,
-            tf[i, 1] * qd,
-            tf[i, 2] * qd,
-            tf[i, 3] * qd,
-            tf[i, 4] * qd,
-            tf[i, 5] * qd,
-        )
+        vJ = K.joint_motion(tf, i, qd)
         K.store6(work, i, C_VJ, vJ)
         vi = K.add6(K.xmotion(E, r, K.load6(work, lam, C_V)), vJ)
         K.store6(work, i, C_V, vi)

@@ -238,14 +238,7 @@ def _velocity_pass(ti, tf, qv, dqv, work):  # type: ignore[no-untyped-def]
         K.jcalc(ti, tf, i, qv[i - 1], work[i, _CE : _CE + 9], work[i, _CR : _CR + 3])
         lam = ti[i, 0]
         qd = dqv[i - 1]
-        vJ = (
-            tf[i, 0] * qd,
-            tf[i, 1] * qd,
-            tf[i, 2] * qd,
-            tf[i, 3] * qd,
-            tf[i, 4] * qd,
-            tf[i, 5] * qd,
-        )
+        vJ = K.joint_motion(tf, i, qd)
         vi = K.add6(
             K.xmotion(work[i, _CE : _CE + 9], work[i, _CR : _CR + 3], K.load6(work, lam, _CV)), vJ
         )
@@ -278,14 +271,7 @@ def modified_newton_euler(ti, tf, work, x, out):  # type: ignore[no-untyped-def]
         E = work[i, _CE : _CE + 9]
         r = work[i, _CR : _CR + 3]
         xi = x[i - 1]
-        Sx = (
-            tf[i, 0] * xi,
-            tf[i, 1] * xi,
-            tf[i, 2] * xi,
-            tf[i, 3] * xi,
-            tf[i, 4] * xi,
-            tf[i, 5] * xi,
-        )
+        Sx = K.joint_motion(tf, i, xi)
         vi = K.load6(work, i, _CV)
         ui = K.add6(K.xmotion(E, r, K.load6(work, lam, _CU)), Sx)
         ai = K.add6(K.xmotion(E, r, K.load6(work, lam, _CA)), K.crm(vi, Sx))
