@@ -18,7 +18,7 @@ from .io import RobotLog
 from .model import RobotModel
 from .observers import ClassicalResidualObserver, JointFriction, ResidualObserver, run_observers
 
-__all__ = ["estimate_log", "torque_hold_of"]
+__all__ = ["estimate_log", "run_on_log", "torque_hold_of"]
 
 CHUNK = 2000
 
@@ -37,6 +37,30 @@ def torque_hold_of(log: RobotLog) -> str:
     conv = meta.get("conventions", {})
     text = conv.get("tau_motor", "") if isinstance(conv, dict) else ""
     return "previous" if "zero-order hold" in str(text) else "trapezoid"
+
+
+def run_on_log(
+    observer: ResidualObserver | ClassicalResidualObserver,
+    log: RobotLog,
+    chunk: int = 0,
+    progress: Any = None,
+) -> NDArray[np.float64]:
+    """:func:`~contact_residuals.observers.run_observers` on the arrays of a robot log."""
+    return run_observers(
+        observer,
+        log.time,
+        log.q,
+        log.dq,
+        log.base_quaternion,
+        log.base_angular_velocity,
+        log.base_linear_velocity,
+        log.tau_motor,
+        log.ft_force,
+        log.ft_moment,
+        base_position=log.base_position,
+        chunk=chunk,
+        progress=progress,
+    )
 
 
 def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
@@ -95,21 +119,7 @@ def estimate_log(
     )
     work = T * (2 if classical else 1)
     with _progress_bar(work, progress, "residuals") as bar:
-        R = run_observers(
-            obs,
-            log.time,
-            log.q,
-            log.dq,
-            log.base_quaternion,
-            log.base_angular_velocity,
-            log.base_linear_velocity,
-            log.tau_motor,
-            log.ft_force,
-            log.ft_moment,
-            base_position=log.base_position,
-            chunk=CHUNK,
-            progress=bar.update,
-        )
+        R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update)
         out: dict[str, NDArray[Any]] = {
             "time": log.time.copy(),
             "joint_names": np.array(robot.joint_names),
@@ -130,21 +140,7 @@ def estimate_log(
                 torque_hold=hold,
                 wrench_hold=wrench_hold or hold,
             )
-            out["r_classical"] = run_observers(
-                obs_c,
-                log.time,
-                log.q,
-                log.dq,
-                log.base_quaternion,
-                log.base_angular_velocity,
-                log.base_linear_velocity,
-                log.tau_motor,
-                log.ft_force,
-                log.ft_moment,
-                base_position=log.base_position,
-                chunk=CHUNK // 10,
-                progress=bar.update,
-            )
+            out["r_classical"] = run_on_log(obs_c, log, chunk=CHUNK // 10, progress=bar.update)
     if localize:
         from . import localization
 

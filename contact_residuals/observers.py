@@ -121,7 +121,10 @@ class FTSensors:
     body_X_sensor: Array
 
     @classmethod
-    def at(cls, robot: RobotModel, frames: Sequence[str]) -> FTSensors:
+    def at(cls, robot: RobotModel, frames: Sequence[str] | str) -> FTSensors:
+        if isinstance(frames, str):  # one frame name, not its characters
+            frames = [frames]
+        frames = list(frames)
         bodies = np.zeros(len(frames), dtype=np.int64)
         X = np.zeros((len(frames), 36))
         for s, name in enumerate(frames):
@@ -375,6 +378,14 @@ def _friction_array(n: int, friction: JointFriction | None) -> Array:
     fric = np.zeros((3, n))
     fric[2] = 1.0
     if friction is not None:
+        for name in ("viscous", "coulomb"):
+            if np.shape(getattr(friction, name)) != (n,):
+                raise ContactResidualsError(
+                    f"friction {name} must have {n} entries (one per joint), "
+                    f"got shape {np.shape(getattr(friction, name))}"
+                )
+        if not friction.velocity_scale > 0:
+            raise ContactResidualsError("friction velocity_scale must be positive")
         fric[0] = friction.viscous
         fric[1] = friction.coulomb
         fric[2] = friction.velocity_scale
@@ -457,7 +468,7 @@ class ResidualObserver:
         self.n = n
         self.gain_internal = _gain_vector("gain_internal", gain_internal, n)
         self.gain_external = _gain_vector("gain_external", gain_external, 6)
-        self.sensors = FTSensors.at(robot, list(ft_frames))
+        self.sensors = FTSensors.at(robot, ft_frames)
         self.friction = friction
         self.torque_hold = torque_hold
         self.wrench_hold = wrench_hold or torque_hold
@@ -611,7 +622,7 @@ class ClassicalResidualObserver:
         self.offset = 6 if robot.floating else 0
         self.nv = robot.n + self.offset
         self.gain = _gain_vector("gain", gain, self.nv)
-        self.sensors = FTSensors.at(robot, list(ft_frames))
+        self.sensors = FTSensors.at(robot, ft_frames)
         self.friction = friction
         self._hold = (
             _hold_code("torque_hold", torque_hold),

@@ -29,10 +29,11 @@ CALIBRATION_S, HOLD_S = 0.5, 0.8
 
 def _push_log(robot: Any, seed: int = 3) -> tuple[Any, Any, Any]:
     """Simulate one push on the standing robot; return (log, estimate residuals, contact)."""
+    from .estimation import run_on_log
     from .io import log_from_dict
     from .localization import sample_surface_contacts
     from .localization_benchmark import identifiable
-    from .observers import ResidualObserver, run_observers
+    from .observers import ResidualObserver
     from .sim import ForceProfile, ForceSpec, load_scenario, simulate
 
     locz = contact_localizer(robot)
@@ -60,10 +61,7 @@ def _push_log(robot: Any, seed: int = 3) -> tuple[Any, Any, Any]:
         robot, log.dt, 50.0, 50.0, ft_frames=log.ft_frames, torque_hold="previous",
         wrench_hold="previous",
     )  # fmt: skip
-    R = run_observers(
-        obs, log.time, log.q, log.dq, log.base_quaternion, log.base_angular_velocity,
-        log.base_linear_velocity, log.tau_motor, log.ft_force, log.ft_moment,
-    )  # fmt: skip
+    R = run_on_log(obs, log)
     return log, R, contact
 
 

@@ -346,3 +346,11 @@ def test_list_inputs_and_tiny_tree(tmp_path) -> None:  # type: ignore[no-untyped
     assert out.time == pytest.approx(2e-3)
     with pytest.raises(cr.ContactResidualsError, match="numeric"):
         obs.update(st, ["a"])
+
+
+def test_configuration_errors_are_one_line(talos_log) -> None:  # type: ignore[no-untyped-def]
+    robot, _ = talos_log
+    with pytest.raises(cr.ContactResidualsError, match="friction viscous must have 32"):
+        ResidualObserver(robot, 1e-3, friction=JointFriction(np.zeros(3), np.zeros(32)))
+    obs = ResidualObserver(robot, 1e-3, ft_frames="left_sole_link")  # one name, not a list
+    assert obs.sensors.frames == ("left_sole_link",)
