@@ -117,6 +117,10 @@ def geometry_mesh(geom: CollisionGeometry) -> tuple[Array, NDArray[np.int64]]:
     """Vertices (in the geometry's own frame, scale and up_axis applied) and faces."""
     if geom.kind == "mesh":
         V, Fc = _cached_mesh_file(geom.mesh_path)
+        if np.prod(geom.mesh_scale) < 0:
+            # a mirroring scale (Talos's right limbs reuse the left meshes with y → −y)
+            # reverses the winding: flip it back so that normals stay outward
+            Fc = Fc[:, ::-1]
         return V * geom.mesh_scale, Fc
     return _primitive(geom.kind, np.asarray(geom.size, dtype=float))
 
@@ -135,6 +139,11 @@ class RobotGeometry:
         area: triangle areas (T,).
         aabb_min, aabb_max: bounding box of each geometry in its body frame (G, 3).
         body_has_geometry: (n+1,) mask of the bodies with collision geometry.
+        cluster_start: the triangles of each geometry are ordered in spatial clusters of at
+            most :data:`CLUSTER_SIZE`; cluster c is ``cluster_start[c]:cluster_start[c+1]``
+            (C+1,); geometry g owns clusters ``geom_cluster[g]:geom_cluster[g+1]`` (G+1,).
+        cluster_min, cluster_max: bounding box of each cluster, body frame (C, 3); a line
+            test visits only the triangles of the clusters whose box it crosses.
     """
 
     links: tuple[str, ...]
@@ -149,6 +158,10 @@ class RobotGeometry:
     aabb_min: Array
     aabb_max: Array
     body_has_geometry: NDArray[np.bool_]
+    cluster_start: NDArray[np.int64]
+    geom_cluster: NDArray[np.int64]
+    cluster_min: Array
+    cluster_max: Array
 
     @property
     def n_geometries(self) -> int:
@@ -168,11 +181,42 @@ class RobotGeometry:
         return [g for g, lk in enumerate(self.links) if lk == link]
 
 
+#: Triangles per spatial cluster of a geometry (a one-level hierarchy under each geometry's
+#: bounding box, so that a line test visits only the triangles near the line).
+CLUSTER_SIZE = 16
+
+
+def _clusters(tri: Array, size: int = CLUSTER_SIZE) -> tuple[NDArray[np.int64], list[int]]:
+    """Triangle order and cluster boundaries: recursive median splits of the centroids
+    along their widest extent until at most ``size`` triangles remain."""
+    centroid = tri.mean(axis=1)
+    order: list[int] = []
+    bounds = [0]
+    stack = [np.arange(tri.shape[0])]
+    while stack:
+        idx = stack.pop()
+        if idx.size <= size:
+            order.extend(idx.tolist())
+            bounds.append(len(order))
+            continue
+        c = centroid[idx]
+        axis = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+        srt = idx[np.argsort(c[:, axis], kind="stable")]
+        half = srt.size // 2
+        stack.append(srt[half:])
+        stack.append(srt[:half])
+    return np.array(order, dtype=np.int64), bounds
+
+
 def _build(robot: RobotModel) -> RobotGeometry:
     links, bodies, kinds = [], [], []
     starts = [0]
     v0s, e1s, e2s = [], [], []
     amin, amax = [], []
+    cmin: list[Array] = []
+    cmax: list[Array] = []
+    cstart = [0]
+    gclus = [0]
     for geom in robot.collision:
         V, Fc = geometry_mesh(geom)
         Vb = V @ geom.body_R_geom.T + geom.body_p_geom
@@ -182,7 +226,17 @@ def _build(robot: RobotModel) -> RobotGeometry:
         keep = np.linalg.norm(np.cross(e1, e2), axis=1) > 1e-14
         if not keep.any():
             continue
-        tri, e1, e2 = tri[keep], e1[keep], e2[keep]
+        tri = tri[keep]
+        order, bounds = _clusters(tri)
+        tri = tri[order]
+        e1 = tri[:, 1] - tri[:, 0]
+        e2 = tri[:, 2] - tri[:, 0]
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            corners = tri[a:b].reshape(-1, 3)
+            cmin.append(corners.min(axis=0))
+            cmax.append(corners.max(axis=0))
+            cstart.append(starts[-1] + b)
+        gclus.append(len(cmin))
         links.append(geom.link)
         bodies.append(geom.body)
         kinds.append(geom.kind)
@@ -215,6 +269,10 @@ def _build(robot: RobotModel) -> RobotGeometry:
         aabb_min=np.array(amin) - pad,
         aabb_max=np.array(amax) + pad,
         body_has_geometry=has,
+        cluster_start=np.array(cstart, dtype=np.int64),
+        geom_cluster=np.array(gclus, dtype=np.int64),
+        cluster_min=np.array(cmin) - pad,
+        cluster_max=np.array(cmax) + pad,
     )
 
 

@@ -17,16 +17,21 @@ The procedure (Fig. 9):
    α = 1 or fitted by least squares, α ≥ 0);
 3. the best body wins. Points of one rigid body on the same line give the *same* ``J_fbᵀ f``
    (``w`` is the same wrench), so residuals cannot separate them: the tie is broken with
-   geometry — the first entry along the line into that body (a pusher comes from outside) —
-   and the body is reported separately from the point;
+   geometry and the body is reported separately from the point. Entries inside the contact
+   model's push cone (``push_cone_deg`` about the inward normal) with ``clearance`` of free
+   line upstream (a pusher comes from outside and needs room) are preferred; among those the
+   most probable one under the contact model (a uniformly drawn link, a uniform point on its
+   surface: weight ``1 / (area(link) |cos θ|)``, the surface density seen along the line), or
+   the first along the line (``entry_prior="first"``). On 3000 random Talos contacts with the
+   exact line: the first entry 91.7 %, the first inside a 30° cone with 5 cm clearance
+   97.4 %, the weighted choice 97.9 % (the rest are true ties: several equally valid points);
 4. with noise levels (``noise_std``, as :func:`localize_log` gives from its calibration
    window), step 2 becomes a weighted fit of the wrench to *both* residuals per candidate
    body, ``min_w ‖W_e(r_ext − w)‖² + ‖W_i(r_int − A_b w)‖²``, ranked by its residual (a
    likelihood test that accounts for the noise of r_ext instead of trusting it); with
    ``refine`` the winner's fitted wrench gives a new line (the joints of the body's chain
    measure moments of f about their axes with less noise than r_ext,m, so it tilts less),
-   cast again against that body. On the chosen body the first entry with ``clearance`` of
-   free line upstream is taken (the pusher needs room).
+   cast again and the point chosen on that body as in step 3.
 
 Degenerate cases return ``localized = False`` with a reason: force below ``min_force``, a
 line that hits no surface, no entry inside the friction cone. Nothing is guessed.
@@ -173,6 +178,27 @@ def _pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-
             G[j, a] = X[a, j]
 
 
+@njit(cache=True, inline="always")
+def _slab(o, d, bmin, bmax):  # type: ignore[no-untyped-def]
+    """True when the infinite line ``o + t d`` crosses the box [bmin, bmax]."""
+    tmin = -1e30
+    tmax = 1e30
+    for a in range(3):
+        if abs(d[a]) < 1e-12:
+            if o[a] < bmin[a] or o[a] > bmax[a]:
+                return False
+        else:
+            t1 = (bmin[a] - o[a]) / d[a]
+            t2 = (bmax[a] - o[a]) / d[a]
+            if t1 > t2:
+                t1, t2 = t2, t1
+            if t1 > tmin:
+                tmin = t1
+            if t2 < tmax:
+                tmax = t2
+    return tmin <= tmax
+
+
 @njit(cache=True)
 def _cast_kernel(  # type: ignore[no-untyped-def]
     R0,
@@ -183,7 +209,10 @@ def _cast_kernel(  # type: ignore[no-untyped-def]
     geom_body,
     amin,
     amax,
-    tri_start,
+    geom_cluster,
+    cluster_start,
+    cmin,
+    cmax,
     v0,
     e1,
     e2,
@@ -195,9 +224,10 @@ def _cast_kernel(  # type: ignore[no-untyped-def]
     """All intersections of the line ``point + t·direction`` (F0, |direction| = 1) with the
     triangles of the geometries whose body is allowed; returns the hit count.
 
-    The line is moved into each body's frame; an infinite-line slab test on each geometry's
-    bounding box culls most of them; Möller-Trumbore on the rest. ``out_cos`` is
-    ``dot(outward normal, direction)`` (negative: the line enters the surface there).
+    The line is moved into each body's frame; infinite-line slab tests on each geometry's
+    bounding box, then on its triangle clusters' boxes, cull most triangles; Möller-Trumbore
+    on the rest. ``out_cos`` is ``dot(outward normal, direction)`` (negative: the line enters
+    the surface there).
     """
     G = geom_body.shape[0]
     cap = out_t.shape[0]
@@ -219,52 +249,38 @@ def _cast_kernel(  # type: ignore[no-untyped-def]
                 o[a] = so
                 d[a] = sd
             last_body = b
-        tmin = -1e30
-        tmax = 1e30
-        miss = False
-        for a in range(3):
-            if abs(d[a]) < 1e-12:
-                if o[a] < amin[g, a] or o[a] > amax[g, a]:
-                    miss = True
-                    break
-            else:
-                t1 = (amin[g, a] - o[a]) / d[a]
-                t2 = (amax[g, a] - o[a]) / d[a]
-                if t1 > t2:
-                    t1, t2 = t2, t1
-                if t1 > tmin:
-                    tmin = t1
-                if t2 < tmax:
-                    tmax = t2
-        if miss or tmin > tmax:
+        if not _slab(o, d, amin[g], amax[g]):
             continue
-        for k in range(tri_start[g], tri_start[g + 1]):
-            # Möller-Trumbore
-            p_0 = d[1] * e2[k, 2] - d[2] * e2[k, 1]
-            p_1 = d[2] * e2[k, 0] - d[0] * e2[k, 2]
-            p_2 = d[0] * e2[k, 1] - d[1] * e2[k, 0]
-            det = e1[k, 0] * p_0 + e1[k, 1] * p_1 + e1[k, 2] * p_2
-            if abs(det) < 1e-18:
+        for cl in range(geom_cluster[g], geom_cluster[g + 1]):
+            if not _slab(o, d, cmin[cl], cmax[cl]):
                 continue
-            inv = 1.0 / det
-            s0 = o[0] - v0[k, 0]
-            s1 = o[1] - v0[k, 1]
-            s2 = o[2] - v0[k, 2]
-            u = (s0 * p_0 + s1 * p_1 + s2 * p_2) * inv
-            if u < 0.0 or u > 1.0:
-                continue
-            q0 = s1 * e1[k, 2] - s2 * e1[k, 1]
-            q1 = s2 * e1[k, 0] - s0 * e1[k, 2]
-            q2 = s0 * e1[k, 1] - s1 * e1[k, 0]
-            v = (d[0] * q0 + d[1] * q1 + d[2] * q2) * inv
-            if v < 0.0 or u + v > 1.0:
-                continue
-            t = (e2[k, 0] * q0 + e2[k, 1] * q1 + e2[k, 2] * q2) * inv
-            if count < cap:
-                out_t[count] = t
-                out_g[count] = g
-                out_cos[count] = normal[k, 0] * d[0] + normal[k, 1] * d[1] + normal[k, 2] * d[2]
-            count += 1
+            for k in range(cluster_start[cl], cluster_start[cl + 1]):
+                # Möller-Trumbore
+                p_0 = d[1] * e2[k, 2] - d[2] * e2[k, 1]
+                p_1 = d[2] * e2[k, 0] - d[0] * e2[k, 2]
+                p_2 = d[0] * e2[k, 1] - d[1] * e2[k, 0]
+                det = e1[k, 0] * p_0 + e1[k, 1] * p_1 + e1[k, 2] * p_2
+                if abs(det) < 1e-18:
+                    continue
+                inv = 1.0 / det
+                s0 = o[0] - v0[k, 0]
+                s1 = o[1] - v0[k, 1]
+                s2 = o[2] - v0[k, 2]
+                u = (s0 * p_0 + s1 * p_1 + s2 * p_2) * inv
+                if u < 0.0 or u > 1.0:
+                    continue
+                q0 = s1 * e1[k, 2] - s2 * e1[k, 1]
+                q1 = s2 * e1[k, 0] - s0 * e1[k, 2]
+                q2 = s0 * e1[k, 1] - s1 * e1[k, 0]
+                v = (d[0] * q0 + d[1] * q1 + d[2] * q2) * inv
+                if v < 0.0 or u + v > 1.0:
+                    continue
+                t = (e2[k, 0] * q0 + e2[k, 1] * q1 + e2[k, 2] * q2) * inv
+                if count < cap:
+                    out_t[count] = t
+                    out_g[count] = g
+                    out_cos[count] = normal[k, 0] * d[0] + normal[k, 1] * d[1] + normal[k, 2] * d[2]
+                count += 1
     return count
 
 
@@ -340,56 +356,317 @@ def _select_score_kernel(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _fused_score_kernel(  # type: ignore[no-untyped-def]
-    nc,
-    cand,
+def _buried(count, hit_t, hit_g, t, parity):  # type: ignore[no-untyped-def]
+    """True when the point at ``t`` on the line lies inside a closed surface: some geometry
+    is crossed an odd number of times upstream (``parity``: scratch of one byte per
+    geometry)."""
+    parity[:] = 0
+    for k in range(count):
+        if hit_t[k] < t - 1e-7:
+            parity[hit_g[k]] ^= 1
+    for g in range(parity.shape[0]):
+        if parity[g]:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _choose_entry_kernel(  # type: ignore[no-untyped-def]
+    count,
+    hit_t,
+    hit_g,
+    hit_cos,
+    geom_body,
+    body,
+    cos_cone,
+    cos_push,
+    clearance,
+    prior,
+    mode,
+    parity,
+):
+    """The hit of ``body`` taken as the contact point (the same-body tie-break), with its tier
+    and score: ``(hit index or -1, tier 0-2 or 3, score)``.
+
+    Among the body's entries (``cos ≤ −cos_cone``) tiers are tried in order: reachable and
+    inside the push cone (``cos ≤ −cos_push``), reachable, any. Reachable: not inside a closed
+    surface (:func:`_buried`) and ``clearance`` of free line upstream (the pusher needs
+    room). Within a tier, ``mode`` 0 takes the largest ``prior[g] / |cos|`` (the density of
+    a point drawn uniformly on the surface of a uniformly drawn link, seen along the line:
+    ``prior[g] = 1 / area(link of g)``), mode 1 the first entry along the line.
+    """
+    best = -1
+    best_tier = 3
+    best_score = -np.inf
+    for h in range(count):
+        g = hit_g[h]
+        if geom_body[g] != body or hit_cos[h] > -cos_cone:
+            continue
+        t = hit_t[h]
+        clear = True
+        if clearance > 0.0:
+            for k in range(count):
+                if t - clearance < hit_t[k] < t - 1e-7:
+                    clear = False
+                    break
+        if clear:
+            clear = not _buried(count, hit_t, hit_g, t, parity)
+        tier = 2
+        if clear:
+            tier = 0 if hit_cos[h] <= -cos_push else 1
+        score = prior[g] / -hit_cos[h] if mode == 0 else -t
+        if tier < best_tier or (tier == best_tier and score > best_score):
+            best, best_tier, best_score = h, tier, score
+    return best, best_tier, best_score
+
+
+@njit(cache=True)
+def _fused_all_kernel(  # type: ignore[no-untyped-def]
+    parent, anc, S0, G, r_ext, r_int, we, wi, N, rhs, cost, W
+):
+    """For every body b, the wrench fitted to both residuals (eq. 12, 17)
+
+        w_b = argmin ‖W_e(r_ext − w)‖² + ‖W_i(r_int − A_b w)‖²,  A_b = mask_b ⊙ J_0ᵀ − Fᵀ I0c⁻¹,
+
+    and the fit's residual norm, in one pass down the tree: row j of A_b is ``S_jᵀ − G_j`` on
+    b's chain and ``−G_j`` elsewhere, so the normal equations of a body are its parent's plus
+    the terms of the joint between them (``N_b = N_λ(b) + w_j²(S_j S_jᵀ − S_j G_jᵀ − G_j S_jᵀ)``,
+    ``rhs_b = rhs_λ(b) + w_j² r_j S_j``). ``anc`` (nb, n): 1 where joint j is on b's chain.
+    Scratch ``N`` (nb, 6, 6), ``rhs`` (nb, 6); outputs ``cost`` (nb,), ``W`` (nb, 6).
+    """
+    nb = parent.shape[0]
+    n = nb - 1
+    for a in range(6):
+        rhs[0, a] = we[a] * we[a] * r_ext[a]
+        for c in range(6):
+            N[0, a, c] = 0.0
+        N[0, a, a] = we[a] * we[a]
+    for j in range(n):
+        w2 = wi[j] * wi[j]
+        for a in range(6):
+            rhs[0, a] -= w2 * r_int[j] * G[j, a]
+            for c in range(6):
+                N[0, a, c] += w2 * G[j, a] * G[j, c]
+    for i in range(1, nb):
+        lam = parent[i]
+        j = i - 1
+        w2 = wi[j] * wi[j]
+        for a in range(6):
+            rhs[i, a] = rhs[lam, a] + w2 * r_int[j] * S0[a, j]
+            for c in range(6):
+                N[i, a, c] = N[lam, a, c] + w2 * (
+                    S0[a, j] * S0[c, j] - S0[a, j] * G[j, c] - G[j, a] * S0[c, j]
+                )
+    L = np.empty((6, 6))
+    z = np.empty(6)
+    for b in range(nb):
+        # Cholesky N_b = L Lᵀ, then two triangular solves
+        for a in range(6):
+            for c in range(a + 1):
+                acc = N[b, a, c]
+                for k in range(c):
+                    acc -= L[a, k] * L[c, k]
+                if a == c:
+                    L[a, a] = np.sqrt(max(acc, 1e-300))
+                else:
+                    L[a, c] = acc / L[c, c]
+        for a in range(6):
+            acc = rhs[b, a]
+            for k in range(a):
+                acc -= L[a, k] * z[k]
+            z[a] = acc / L[a, a]
+        for a in range(5, -1, -1):
+            acc = z[a]
+            for k in range(a + 1, 6):
+                acc -= L[k, a] * W[b, k]
+            W[b, a] = acc / L[a, a]
+    # residual norms, evaluated directly (no cancellation when the fit is exact)
+    for b in range(nb):
+        e = 0.0
+        for a in range(6):
+            d = we[a] * (r_ext[a] - W[b, a])
+            e += d * d
+        for j in range(n):
+            pred = 0.0
+            for a in range(6):
+                pred += (anc[b, j] * S0[a, j] - G[j, a]) * W[b, a]
+            d = wi[j] * (r_int[j] - pred)
+            e += d * d
+        cost[b] = np.sqrt(e)
+
+
+@njit(cache=True)
+def _fused_search_kernel(  # type: ignore[no-untyped-def]
+    R0,
+    p0,
+    parent,
     anc,
     S0,
     G,
     r_ext,
     r_int,
-    we,
-    wi,
-    cand_e,
-    cand_w,
+    noise_std,
+    ok_bodies,
+    body_ok,
+    only,
+    geom_body,
+    amin,
+    amax,
+    geom_cluster,
+    cluster_start,
+    cmin,
+    cmax,
+    v0,
+    e1,
+    e2,
+    normal,
+    hit_t,
+    hit_g,
+    hit_cos,
+    parity,
+    prior,
+    params,
+    N,
+    rhs,
+    cost,
+    W,
+    out_bodies,
+    out_scores,
+    out_point,
+    out_line,
 ):
-    """Per candidate body b: the wrench fitted to both residuals,
-    ``w_b = argmin ‖W_e(r_ext − w)‖² + ‖W_i(r_int − A_b w)‖²`` with
-    ``A_b = mask_b ⊙ J_0ᵀ − Fᵀ I0c⁻¹`` (eq. 9, 12, 17), and the fit's residual norm."""
+    """Step 4 of the module docstring in one call: :func:`_fused_all_kernel`, then bodies in
+    order of ``½ cost²``, each one's line of action cast (first against the body alone, then
+    against everything for reachability), scored ``½ cost² + penalty(entry)``; stops when
+    ``½ cost²`` of the next body exceeds the best score (branch and bound).
+
+    ``params`` = (min_force, cos_cone, cos_push, clearance, mode, log density ref, tier-1
+    penalty, tier-2 penalty, refine). Returns ``(best body or -1, geometry, best score,
+    second score or lower bound, number of bodies scored)``; ``out_point`` (3,) the point,
+    ``out_line`` (6,) line point and direction, ``W[best]`` the wrench, ``out_bodies`` /
+    ``out_scores`` the scored bodies in the order tried.
+    """
     n = anc.shape[1]
-    N = np.empty((6, 6))
-    rhs = np.empty(6)
-    A = np.empty((n, 6))
-    for c in range(nc):
-        b = cand[c]
-        for j in range(n):
-            for k in range(6):
-                A[j, k] = anc[b, j] * S0[k, j] - G[j, k]
-        for k in range(6):
-            rhs[k] = we[k] * we[k] * r_ext[k]
-            for m in range(6):
-                N[k, m] = we[k] * we[k] if k == m else 0.0
-        for j in range(n):
-            w2 = wi[j] * wi[j]
-            for k in range(6):
-                a = A[j, k] * w2
-                rhs[k] += a * r_int[j]
-                for m in range(6):
-                    N[k, m] += a * A[j, m]
-        w = np.linalg.solve(N, rhs)
-        cost = 0.0
-        for k in range(6):
-            d = we[k] * (r_ext[k] - w[k])
-            cost += d * d
-        for j in range(n):
-            pr = 0.0
-            for k in range(6):
-                pr += A[j, k] * w[k]
-            d = wi[j] * (r_int[j] - pr)
-            cost += d * d
-        cand_e[c] = np.sqrt(cost)
-        for k in range(6):
-            cand_w[c, k] = w[k]
+    we = np.empty(6)
+    wi = np.empty(n)
+    for a in range(6):
+        we[a] = 1.0 / noise_std[n + a]
+    for j in range(n):
+        wi[j] = 1.0 / noise_std[j]
+    _fused_all_kernel(parent, anc, S0, G, r_ext, r_int, we, wi, N, rhs, cost, W)
+    min_force, cos_cone, cos_push, clearance = params[0], params[1], params[2], params[3]
+    mode = int(params[4])
+    log_ref = params[5]
+    refine = params[8] > 0.5
+    m = ok_bodies.shape[0]
+    c = np.empty(m)
+    for k in range(m):
+        c[k] = cost[ok_bodies[k]]
+    order = np.argsort(c)
+    best = -1
+    best_g = -1
+    best_J = np.inf
+    second = np.inf
+    scored = 0
+    pl, dl, fl = _line_of_action_kernel(r_ext)
+    for k in range(m):
+        b = ok_bodies[order[k]]
+        J0 = 0.5 * cost[b] * cost[b]
+        if best >= 0 and J0 >= best_J:
+            if J0 < second:
+                second = J0  # a lower bound for the bodies not cast
+            break
+        if refine:
+            p, d, fn = _line_of_action_kernel(W[b])
+            if not fn >= min_force:
+                continue
+        else:
+            p, d = pl, dl
+        only[b] = True
+        cnt = _cast_kernel(
+            R0,
+            p0,
+            p,
+            d,
+            only,
+            geom_body,
+            amin,
+            amax,
+            geom_cluster,
+            cluster_start,
+            cmin,
+            cmax,
+            v0,
+            e1,
+            e2,
+            normal,
+            hit_t,
+            hit_g,
+            hit_cos,
+        )
+        only[b] = False
+        cnt = min(cnt, hit_t.shape[0])
+        enters = False
+        for h in range(cnt):
+            if hit_cos[h] <= -cos_cone:
+                enters = True
+                break
+        if not enters:
+            continue
+        cnt = _cast_kernel(
+            R0,
+            p0,
+            p,
+            d,
+            body_ok,
+            geom_body,
+            amin,
+            amax,
+            geom_cluster,
+            cluster_start,
+            cmin,
+            cmax,
+            v0,
+            e1,
+            e2,
+            normal,
+            hit_t,
+            hit_g,
+            hit_cos,
+        )
+        cnt = min(cnt, hit_t.shape[0])
+        h, tier, score = _choose_entry_kernel(
+            cnt,
+            hit_t,
+            hit_g,
+            hit_cos,
+            geom_body,
+            b,
+            cos_cone,
+            cos_push,
+            clearance,
+            prior,
+            mode,
+            parity,
+        )
+        if h < 0:
+            continue
+        J = J0 + (0.0 if tier == 0 else params[6] if tier == 1 else params[7])
+        if mode == 0:
+            J += log_ref - np.log(score)
+        out_bodies[scored] = b
+        out_scores[scored] = J
+        scored += 1
+        if J < best_J:
+            second = best_J
+            best, best_g, best_J = b, hit_g[h], J
+            for a in range(3):
+                out_point[a] = p[a] + hit_t[h] * d[a]
+                out_line[a] = p[a]
+                out_line[3 + a] = d[a]
+        elif J < second:
+            second = J
+    return best, best_g, best_J, second, scored
 
 
 # ---------------------------------------------------------------------------- data types
@@ -447,8 +724,11 @@ class Localization:
         point_world, point_base: contact point in the world and in F0 (NaN when none).
         force_world, force_base: contact force (eq. 19, or refined from both residuals);
             also given when the line hits nothing (NaN only below ``min_force``).
-        mismatch: ‖r_int − α J_fb(p)ᵀ f‖ of the chosen body (weighted if weights are given).
-        second_mismatch: the same for the best *other* body (inf when there is none).
+        mismatch: ‖r_int − α J_fb(p)ᵀ f‖ of the chosen body; with noise levels, the score
+            ``sqrt(cost² + 2·penalty)`` of the fused fit (cost: weighted residual norm of the
+            body's wrench fitted to both residuals; penalty: −log prior of its entry point).
+        second_mismatch: the same for the best *other* body (inf when there is none; with
+            noise levels a lower bound when that body was not cast).
         ambiguity: mismatch / second_mismatch (0: unambiguous, near 1: ambiguous).
         scale: fitted α (1 when the scale is not fitted).
         n_candidates: number of entry points considered; n_bodies: distinct bodies.
@@ -486,8 +766,10 @@ class PairLocalization:
         reason: why not.
         links, bodies: per contact (2,).
         points_world, points_base, forces_world, forces_base: (2, 3).
-        mismatch: weighted residual of eq. 20 at the two points.
-        second_mismatch: best mismatch of a different body pair.
+        mismatch: ``sqrt(r² + 2·penalties)``, r the weighted residual of eq. 20 at the two
+            points (see :mod:`contact_residuals.pair_localization`).
+        second_mismatch: the same for the best other body pair (a lower bound when that
+            pair was not searched).
     """
 
     localized: bool
@@ -503,6 +785,22 @@ class PairLocalization:
 
 
 _NAN3 = np.full(3, np.nan)
+
+
+@njit(cache=True)
+def _line_of_action_kernel(w):  # type: ignore[no-untyped-def]
+    """:func:`line_of_action` of a (6,) float array (NaN line when f = 0)."""
+    f0, f1, f2 = w[3], w[4], w[5]
+    ff = f0 * f0 + f1 * f1 + f2 * f2
+    p = np.full(3, np.nan)
+    d = np.full(3, np.nan)
+    if ff == 0.0:
+        return p, d, 0.0
+    norm = np.sqrt(ff)
+    c0, c1, c2 = K.cross(f0, f1, f2, w[0], w[1], w[2])
+    p[0], p[1], p[2] = c0 / ff, c1 / ff, c2 / ff
+    d[0], d[1], d[2] = f0 / norm, f1 / norm, f2 / norm
+    return p, d, norm
 
 
 def line_of_action(r_ext: ArrayLike) -> tuple[Array, Array, float]:
@@ -533,8 +831,15 @@ class ContactLocalizer:
         refine: re-estimate the wrench of the chosen body from both residuals (see module
             docstring) when noise levels are known.
         exclude_bodies: bodies never considered (e.g. bodies whose contacts F/T sensors see).
-        clearance: prefer, on the chosen body, the first entry point with this much free
-            line upstream (the pusher needs room), m; 0 takes the first entry.
+        push_cone_deg: the contact model's cone about the inward normal (the benchmark's
+            pushes lie within 30°): on the chosen body, entries inside it are preferred.
+        clearance: entries with this much free line upstream are preferred (the pusher
+            needs room), m.
+        entry_prior: how to choose among the preferred entries of the chosen body (the
+            residuals cannot): ``"link"`` the most probable one for a uniformly drawn link
+            and a uniformly drawn point on its surface (weight ``1 / (area(link) |cos|)``),
+            ``"first"`` the first along the line.
+        model_error: relative floor added to given noise levels (:meth:`effective_noise`).
         max_hits: capacity of the hit buffer.
     """
 
@@ -547,7 +852,10 @@ class ContactLocalizer:
         fit_scale: bool = True,
         refine: bool = True,
         exclude_bodies: Sequence[int] = (),
-        clearance: float = 0.03,
+        push_cone_deg: float = 30.0,
+        clearance: float = 0.05,
+        entry_prior: str = "link",
+        model_error: float = 2e-3,
         max_hits: int = 4096,
     ) -> None:
         if not robot.floating:
@@ -560,7 +868,24 @@ class ContactLocalizer:
         self.cos_cone = float(np.cos(np.radians(friction_cone_deg)))
         self.fit_scale = bool(fit_scale)
         self.refine = bool(refine)
+        if not 0 < push_cone_deg <= 90:
+            raise ContactResidualsError("push_cone_deg must be in (0, 90]")
+        if entry_prior not in ("link", "first"):
+            raise ContactResidualsError("entry_prior must be 'link' or 'first'")
+        self.cos_push = float(np.cos(np.radians(push_cone_deg)))
+        if not model_error >= 0:
+            raise ContactResidualsError("model_error must be non-negative")
+        self.model_error = float(model_error)
+        self._cloud: Any = None
         self.clearance = float(clearance)
+        self._prior_mode = 0 if entry_prior == "link" else 1
+        geo = self.geometry
+        link_area: dict[str, float] = {}
+        for g, lk in enumerate(geo.links):
+            a = float(geo.area[geo.tri_start[g] : geo.tri_start[g + 1]].sum())
+            link_area[lk] = link_area.get(lk, 0.0) + a
+        self._parity = np.zeros(geo.n_geometries, dtype=np.uint8)
+        self._geom_prior = np.array([1.0 / max(link_area[lk], 1e-12) for lk in geo.links])
         self.body_ok = self.geometry.body_has_geometry.copy()
         for b in exclude_bodies:
             self.body_ok[int(b)] = False
@@ -580,7 +905,29 @@ class ContactLocalizer:
         self._cand = np.zeros(nb, dtype=np.int64)
         self._cand_e = np.zeros(nb)
         self._cand_a = np.zeros(nb)
-        self._cand_w = np.zeros((nb, 6))
+        self._parent = np.ascontiguousarray(robot.tree_int[:, 0], dtype=np.int64)
+        self._ok_bodies = np.flatnonzero(self.body_ok).astype(np.int64)
+        self._N = np.zeros((nb, 6, 6))
+        self._rhs = np.zeros((nb, 6))
+        self._cost = np.zeros(nb)
+        self._W = np.zeros((nb, 6))
+        self._density_ref = float(self._geom_prior.max()) / self.cos_cone
+        self._only_body = np.zeros(nb, dtype=bool)
+        self._point = np.zeros(3)
+        self._line = np.zeros(6)
+        self._fused_params = np.array(
+            [
+                self.min_force,
+                self.cos_cone,
+                self.cos_push,
+                self.clearance,
+                float(self._prior_mode),
+                np.log(self._density_ref),
+                self.TIER_PENALTY[1],
+                self.TIER_PENALTY[2],
+                1.0 if self.refine else 0.0,
+            ]
+        )
 
     # ------------------------------------------------------------------ kinematics
     def pose(self, state: RobotState) -> PosedRobot:
@@ -619,6 +966,34 @@ class ContactLocalizer:
         )
 
     # ------------------------------------------------------------------ geometry
+    def _cast(
+        self, posed: PosedRobot, point_F0: Array, direction_F0: Array, bodies: NDArray[np.bool_]
+    ) -> int:
+        """Cast a line (F0, unit direction) into the hit buffers; returns the stored count."""
+        geo = self.geometry
+        cnt = _cast_kernel(
+            posed.body_R,
+            posed.body_p,
+            point_F0,
+            direction_F0,
+            bodies,
+            geo.geom_body,
+            geo.aabb_min,
+            geo.aabb_max,
+            geo.geom_cluster,
+            geo.cluster_start,
+            geo.cluster_min,
+            geo.cluster_max,
+            geo.v0,
+            geo.e1,
+            geo.e2,
+            geo.normal,
+            self._t,
+            self._g,
+            self._c,
+        )
+        return min(int(cnt), self._t.shape[0])
+
     def cast_line(
         self,
         posed: PosedRobot,
@@ -631,25 +1006,7 @@ class ContactLocalizer:
         d = d / np.linalg.norm(d)
         p = np.asarray(point_F0, dtype=float)
         ok = self.body_ok if bodies is None else bodies
-        cnt = _cast_kernel(
-            posed.body_R,
-            posed.body_p,
-            p,
-            d,
-            ok,
-            self.geometry.geom_body,
-            self.geometry.aabb_min,
-            self.geometry.aabb_max,
-            self.geometry.tri_start,
-            self.geometry.v0,
-            self.geometry.e1,
-            self.geometry.e2,
-            self.geometry.normal,
-            self._t,
-            self._g,
-            self._c,
-        )
-        cnt = min(cnt, self._t.shape[0])
+        cnt = self._cast(posed, p, d, ok)
         order = np.argsort(self._t[:cnt])
         t = self._t[:cnt][order]
         g = self._g[:cnt][order]
@@ -670,30 +1027,40 @@ class ContactLocalizer:
     def _entries(self, hits: LineHits) -> NDArray[np.bool_]:
         return hits.cos <= -self.cos_cone
 
-    def _clear_entry(
-        self, cnt: int, body: int, geom: int, t_first: float | None = None
-    ) -> tuple[float, int]:
-        """The first entry into ``body`` along the line whose upstream segment of length
-        ``clearance`` crosses no geometry (room for the pusher); the first entry if none.
+    def _choose_entry(self, cnt: int, body: int) -> int:
+        """Index into the last cast's hit buffers of the contact point on ``body`` (-1: none)."""
+        return int(self._choose_entry_full(cnt, body)[0])
 
-        Uses the hits of the last cast (``self._t``, ``self._g``, ``self._c`` up to cnt).
-        """
-        t = self._t[:cnt]
-        g = self._g[:cnt]
-        c = self._c[:cnt]
-        gb = self.geometry.geom_body[g]
-        ent = np.flatnonzero((c <= -self.cos_cone) & (gb == body))
-        if ent.size == 0:
-            return (float(self._first_t[body]) if t_first is None else t_first), geom
-        ent = ent[np.argsort(t[ent])]
-        first = (float(t[ent[0]]), int(g[ent[0]]))
-        if self.clearance <= 0:
-            return first
-        for k in ent:
-            tk = t[k]
-            if not np.any((t > tk - self.clearance) & (t < tk - 1e-7)):
-                return float(tk), int(g[k])
-        return first
+    def _choose_entry_full(self, cnt: int, body: int) -> tuple[int, int, float]:
+        h, tier, score = _choose_entry_kernel(
+            cnt,
+            self._t,
+            self._g,
+            self._c,
+            self.geometry.geom_body,
+            body,
+            self.cos_cone,
+            self.cos_push,
+            self.clearance,
+            self._geom_prior,
+            self._prior_mode,
+            self._parity,
+        )
+        return int(h), int(tier), float(score)
+
+    def entry_on_body(
+        self, posed: PosedRobot, point_F0: Array, direction_F0: Array, body: int
+    ) -> tuple[Array, int] | None:
+        """The contact point the localizer takes on ``body`` for a line of action (F0):
+        ``(point in F0, geometry index)``, or None when the line does not enter the body."""
+        d = np.asarray(direction_F0, dtype=float)
+        d = d / np.linalg.norm(d)
+        p = np.asarray(point_F0, dtype=float)
+        cnt = self._cast(posed, p, d, self.body_ok)
+        h = self._choose_entry(cnt, int(body))
+        if h < 0:
+            return None
+        return p + float(self._t[h]) * d, int(self._g[h])
 
     def localize_posed(
         self,
@@ -703,10 +1070,9 @@ class ContactLocalizer:
         noise_std: Array | None = None,
     ) -> Localization:
         """Localize one contact at a posed state (see :meth:`localize`)."""
-        n = self.robot.n
         r_int = np.asarray(r_int, dtype=float)
         r_ext = np.asarray(r_ext, dtype=float)
-        p_line, d_line, fnorm = line_of_action(r_ext)
+        p_line, d_line, fnorm = _line_of_action_kernel(r_ext)
         force_base = r_ext[3:].copy()
         force_world = posed.world_R_base @ force_base
         if not fnorm >= self.min_force:
@@ -717,27 +1083,11 @@ class ContactLocalizer:
                 _NAN3,
                 _NAN3,
             )
+        if noise_std is not None:
+            return self._localize_fused(posed, r_int, r_ext, noise_std, p_line, d_line)
         geo = self.geometry
-        cnt = _cast_kernel(
-            posed.body_R,
-            posed.body_p,
-            p_line,
-            d_line,
-            self.body_ok,
-            geo.geom_body,
-            geo.aabb_min,
-            geo.aabb_max,
-            geo.tri_start,
-            geo.v0,
-            geo.e1,
-            geo.e2,
-            geo.normal,
-            self._t,
-            self._g,
-            self._c,
-        )
-        cnt = min(cnt, self._t.shape[0])
-        wi = self._ones if noise_std is None else 1.0 / np.asarray(noise_std, dtype=float)[:n]
+        cnt = self._cast(posed, p_line, d_line, self.body_ok)
+        wi = self._ones
         n_ent, nc = _select_score_kernel(
             cnt,
             self._t,
@@ -765,22 +1115,6 @@ class ContactLocalizer:
                 else ("no entry point of a pushing force within the friction cone")
             )
             return self._fail(why, p_line, d_line, force_base, force_world)
-        fused = noise_std is not None
-        if fused:
-            ns = np.asarray(noise_std, dtype=float)
-            _fused_score_kernel(
-                nc,
-                self._cand,
-                self.ancestors,
-                posed.joint_axes,
-                posed.G,
-                r_ext,
-                r_int,
-                1.0 / ns[n:],
-                wi,
-                self._cand_e,
-                self._cand_w,
-            )
         e = self._cand_e[:nc]
         order = np.argsort(e)
         bodies = self._cand[:nc][order]
@@ -789,40 +1123,9 @@ class ContactLocalizer:
         e_best = float(e[0])
         e_second = float(e[1]) if nc > 1 else float("inf")
         scale = float(self._cand_a[:nc][order[0]])
-        t_best, geom = self._clear_entry(cnt, best, int(self._first_g[best]))
-        point_F0 = p_line + t_best * d_line
-        if self.refine and fused:
-            w = self._cand_w[order[0]].copy()
-            p2, d2, f2 = line_of_action(w)
-            if f2 >= self.min_force:
-                c2 = _cast_kernel(
-                    posed.body_R,
-                    posed.body_p,
-                    p2,
-                    d2,
-                    self.body_ok,
-                    geo.geom_body,
-                    geo.aabb_min,
-                    geo.aabb_max,
-                    geo.tri_start,
-                    geo.v0,
-                    geo.e1,
-                    geo.e2,
-                    geo.normal,
-                    self._t,
-                    self._g,
-                    self._c,
-                )
-                c2 = min(c2, self._t.shape[0])
-                sel = (self._c[:c2] <= -self.cos_cone) & (geo.geom_body[self._g[:c2]] == best)
-                if sel.any():
-                    k2 = int(np.flatnonzero(sel)[np.argmin(self._t[:c2][sel])])
-                    t2, g2 = self._clear_entry(c2, best, int(self._g[k2]), float(self._t[k2]))
-                    point_F0 = p2 + t2 * d2
-                    geom = g2
-                    force_base = w[3:].copy()
-                    force_world = posed.world_R_base @ force_base
-                    p_line, d_line = p2, d2
+        h_best = self._choose_entry(cnt, best)
+        geom = int(self._g[h_best])
+        point_F0 = p_line + float(self._t[h_best]) * d_line
         return Localization(
             localized=True,
             reason="",
@@ -842,6 +1145,98 @@ class ContactLocalizer:
             line_direction_base=d_line,
             candidate_bodies=bodies.copy(),
             candidate_mismatches=e.copy(),
+        )
+
+    #: −log prior of an entry outside the contact model: reachable but outside the push cone
+    #: (tier 1), not reachable (tier 2: inside a closed surface or no clearance).
+    TIER_PENALTY = (0.0, 8.0, 16.0)
+
+    def _localize_fused(
+        self,
+        posed: PosedRobot,
+        r_int: Array,
+        r_ext: Array,
+        noise_std: Array,
+        p_line: Array,
+        d_line: Array,
+    ) -> Localization:
+        """Step 4 of the module docstring: every body's wrench fitted to both residuals (one
+        tree pass), each body's own line of action cast against the robot, the body with the
+        smallest ``½ cost² + geometric penalty`` of its entry point wins (branch and bound on
+        the sorted costs: a body whose ``½ cost²`` alone exceeds the best score is not cast).
+        """
+        geo = self.geometry
+        b, geom, J, second, scored = _fused_search_kernel(
+            posed.body_R,
+            posed.body_p,
+            self._parent,
+            self.ancestors,
+            posed.joint_axes,
+            posed.G,
+            r_ext,
+            r_int,
+            self.effective_noise(noise_std, r_int, r_ext),
+            self._ok_bodies,
+            self.body_ok,
+            self._only_body,
+            geo.geom_body,
+            geo.aabb_min,
+            geo.aabb_max,
+            geo.geom_cluster,
+            geo.cluster_start,
+            geo.cluster_min,
+            geo.cluster_max,
+            geo.v0,
+            geo.e1,
+            geo.e2,
+            geo.normal,
+            self._t,
+            self._g,
+            self._c,
+            self._parity,
+            self._geom_prior,
+            self._fused_params,
+            self._N,
+            self._rhs,
+            self._cost,
+            self._W,
+            self._cand,
+            self._cand_e,
+            self._point,
+            self._line,
+        )
+        if b < 0:
+            return self._fail(
+                "no body's line of action enters it (no pushing entry point)",
+                p_line,
+                d_line,
+                r_ext[3:].copy(),
+                posed.world_R_base @ r_ext[3:],
+            )
+        w = self._W[b]
+        point_F0 = self._point.copy()
+        e_best = float(np.sqrt(2.0 * J))
+        e_second = float(np.sqrt(2.0 * second)) if np.isfinite(second) else float("inf")
+        srt = np.argsort(self._cand_e[:scored])
+        return Localization(
+            localized=True,
+            reason="",
+            link=str(self._link_of_geom[geom]),
+            body=int(b),
+            point_world=posed.to_world(point_F0),
+            point_base=point_F0,
+            force_world=posed.world_R_base @ w[3:],
+            force_base=w[3:].copy(),
+            mismatch=e_best,
+            second_mismatch=e_second,
+            ambiguity=e_best / e_second if np.isfinite(e_second) and e_second > 0 else 0.0,
+            scale=1.0,
+            n_candidates=int(scored),
+            n_bodies=int(scored),
+            line_point_base=self._line[:3].copy(),
+            line_direction_base=self._line[3:].copy(),
+            candidate_bodies=self._cand[:scored][srt].copy(),
+            candidate_mismatches=np.sqrt(2.0 * self._cand_e[:scored][srt]),
         )
 
     def _fail(
@@ -892,80 +1287,43 @@ class ContactLocalizer:
         return self.localize_posed(self.pose(state), ri, re, ns)
 
     # ------------------------------------------------------------------ two contacts
+    @property
+    def surface_cloud(self) -> Any:
+        """Points on every body's surface for the two-contact search (built on first use)."""
+        if self._cloud is None:
+            from .pair_localization import surface_cloud
+
+            self._cloud = surface_cloud(self)
+        return self._cloud
+
     def localize_pair(
         self,
         state: RobotState | PosedRobot,
         r_int: ArrayLike,
         r_ext: ArrayLike,
         noise_std: ArrayLike | None = None,
-        min_independent: int = 6,
     ) -> PairLocalization:
-        """Two simultaneous unknown contacts (beyond the paper).
-
-        For every pair of bodies (b1, b2) whose chains differ by at least ``min_independent``
-        joints, the two wrenches are solved from ``[r_ext; r_int] = [[1, 1]; [A_b1, A_b2]]
-        [w1; w2]`` (12 unknowns, weighted LS); each wrench's line of action (eq. 22) is cast
-        against its own body, and the two first entry points then give eq. 20 with 3-D point
-        forces; the pair with the smallest eq. 20 mismatch wins.
+        """Two simultaneous unknown point contacts (beyond the paper; see
+        :mod:`contact_residuals.pair_localization` for the method and its limits).
 
         Args:
             state: state (or a :meth:`pose` result).
-            r_int, r_ext, noise_std: as in :meth:`localize`.
-            min_independent: joints in the symmetric difference of the two chains needed for
-                the 12-unknown solve to be determined.
+            r_int, r_ext, noise_std: as in :meth:`localize` (without ``noise_std`` the
+                channels are weighted by the model-error floor alone).
         """
+        from .pair_localization import localize_pair
+
         n = self.robot.n
         ri = _check("r_int", r_int, n)
         re = _check("r_ext", r_ext, 6)
-        ns = np.ones(n + 6) if noise_std is None else _check_positive("noise_std", noise_std, n + 6)
+        ns = (
+            np.zeros(n + 6) if noise_std is None else _check_positive("noise_std", noise_std, n + 6)
+        )
         posed = state if isinstance(state, PosedRobot) else self.pose(state)
-        wi, we = 1.0 / ns[:n], 1.0 / ns[n:]
-        y = np.concatenate([re * we, ri * wi])
-        bodies = np.flatnonzero(self.body_ok)
-        anc = self.robot.ancestors
-        JT = posed.joint_axes.T
-        A = {int(b): JT * self.ancestors[b][:, None] - posed.G for b in bodies}
-        best: tuple[float, Any] | None = None
-        scores: list[tuple[float, int, int]] = []
-        for i1, b1 in enumerate(bodies):
-            for b2 in bodies[i1 + 1 :]:
-                if int(np.sum(anc[b1] ^ anc[b2])) < min_independent:
-                    continue
-                M = np.zeros((6 + n, 12))
-                M[:6, :6] = np.diag(we)
-                M[:6, 6:] = np.diag(we)
-                M[6:, :6] = A[int(b1)] * wi[:, None]
-                M[6:, 6:] = A[int(b2)] * wi[:, None]
-                x, *_ = np.linalg.lstsq(M, y, rcond=None)
-                pts = []
-                for w, b in ((x[:6], b1), (x[6:], b2)):
-                    p, d, fn = line_of_action(w)
-                    if not fn >= self.min_force:
-                        break
-                    mask = np.zeros_like(self.body_ok)
-                    mask[b] = True
-                    h = self.cast_line(posed, p, d, mask)
-                    e = np.flatnonzero(self._entries(h))
-                    if not e.size:
-                        break
-                    pts.append((h.points_F0[e[0]], int(h.geometry[e[0]])))
-                if len(pts) < 2:
-                    continue
-                # eq. 20 with the two points: 6 unknowns
-                X = np.zeros((6 + n, 6))
-                for c, ((p, _), b) in enumerate(zip(pts, (b1, b2), strict=True)):
-                    P = np.vstack([_skew(p), np.eye(3)])
-                    X[:6, 3 * c : 3 * c + 3] = P * we[:, None]
-                    X[6:, 3 * c : 3 * c + 3] = (A[int(b)] @ P) * wi[:, None]
-                f, *_ = np.linalg.lstsq(X, y, rcond=None)
-                err = float(np.linalg.norm(y - X @ f))
-                scores.append((err, int(b1), int(b2)))
-                if best is None or err < best[0]:
-                    best = (err, (b1, b2, pts, f))
-        if best is None:
+        if np.linalg.norm(re[3:]) < self.min_force and np.max(np.abs(ri)) < 0.01 * self.min_force:
             return PairLocalization(
                 False,
-                "no body pair gives two lines that enter their bodies",
+                f"residuals too small for two contacts of at least {self.min_force:g} N",
                 ("", ""),
                 np.array([-1, -1]),
                 np.full((2, 3), np.nan),
@@ -975,22 +1333,23 @@ class ContactLocalizer:
                 float("nan"),
                 float("nan"),
             )
-        err, (b1, b2, pts, f) = best
-        others = [s for s, c1, c2 in scores if {c1, c2} != {b1, b2}]
-        P = np.array([pts[0][0], pts[1][0]])
-        Fb = f.reshape(2, 3)
-        return PairLocalization(
-            localized=True,
-            reason="",
-            links=(str(self._link_of_geom[pts[0][1]]), str(self._link_of_geom[pts[1][1]])),
-            bodies=np.array([b1, b2], dtype=np.int64),
-            points_world=P @ posed.world_R_base.T + posed.base_position,
-            points_base=P,
-            forces_world=Fb @ posed.world_R_base.T,
-            forces_base=Fb,
-            mismatch=err,
-            second_mismatch=min(others) if others else float("inf"),
-        )
+        return localize_pair(self, posed, ri, re, self.effective_noise(ns, ri, re))
+
+    def effective_noise(self, noise_std: Array, r_int: Array, r_ext: Array) -> Array:
+        """Noise levels with the model-error floor added in quadrature: ``model_error`` ×
+        max |r_int| for the joints, × |f| for the forces, × |m| for the moments (a residual
+        is only as exact as the model and the integration: the calibration window of a
+        noise-free log reports a noise far below the error during a push)."""
+        n = self.robot.n
+        rho = self.model_error
+        s = np.array(noise_std, dtype=float)
+        fl_i = rho * float(np.max(np.abs(r_int))) if n else 0.0
+        fl_m = rho * float(np.linalg.norm(r_ext[:3]))
+        fl_f = rho * float(np.linalg.norm(r_ext[3:]))
+        s[:n] = np.sqrt(s[:n] ** 2 + fl_i**2)
+        s[n : n + 3] = np.sqrt(s[n : n + 3] ** 2 + fl_m**2)
+        s[n + 3 :] = np.sqrt(s[n + 3 :] ** 2 + fl_f**2)
+        return np.maximum(s, 1e-12)
 
 
 def _skew(p: Array) -> Array:
@@ -1233,10 +1592,12 @@ def sample_surface_contacts(
     its collision surface, a force of random magnitude within ``cone_deg`` of the inward
     normal.
 
-    A point is kept only when a pusher can reach it along the force's line of action: the
-    segment of length ``probe`` upstream of the point (where the pushing object is) crosses
-    no robot geometry. This rejects points buried inside overlapping meshes of the same body
-    (Talos's gripper and wrist) or of neighbouring links.
+    A point is kept only when a pusher can reach it along the force's line of action: it
+    lies inside no closed collision surface (links' meshes interpenetrate at the joints: on
+    Talos about 30 % of the points of a link's surface are inside a neighbour, e.g. the
+    shoulder inside the torso), and the segment of length ``probe`` upstream of the point
+    (where the pushing object is) crosses no robot geometry. A rejected draw is redrawn on
+    the same link, so links stay uniformly drawn.
     """
     geo = localizer.geometry
     allowed = localizer.body_ok.copy()
@@ -1249,6 +1610,7 @@ def sample_surface_contacts(
     robot = localizer.robot
     out: list[SampledContact] = []
     cos_max = np.cos(np.radians(cone_deg))
+    parity = np.zeros(geo.n_geometries, dtype=np.uint8)
     while len(out) < count:
         link = links[int(rng.integers(len(links)))]
         gs = geo.link_geometries(link)
@@ -1276,7 +1638,7 @@ def sample_surface_contacts(
             d = -cz * nrm + sz * (np.cos(phi) * t1 + np.sin(phi) * t2)
             hits = localizer.cast_line(posed, p, d)
             block = (hits.t > -probe) & (hits.t < -1e-7)
-            if block.any():
+            if block.any() or _buried(hits.t.size, hits.t, hits.geometry, 0.0, parity):
                 continue
             fr = robot.frame(link)
             point_link = fr.body_R_frame.T @ (pb - fr.body_p_frame)

@@ -24,6 +24,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -41,14 +42,11 @@ Array = np.ndarray
 
 
 def identifiable(loc: ContactLocalizer, posed: Any, c: SampledContact) -> bool:
-    """True when the contact is the first pushing entry of its body along its line of action:
-    the residuals identify the body, and this geometric tie-break then finds the point."""
-    d = c.force_base / np.linalg.norm(c.force_base)
-    mask = np.zeros_like(loc.body_ok)
-    mask[c.body] = True
-    h = loc.cast_line(posed, c.point_base, d, mask)
-    ent = np.flatnonzero(h.cos <= -loc.cos_cone)
-    return bool(ent.size and abs(h.t[ent[0]]) < 1e-6)
+    """True when, given the body and the exact line of action, the localizer's geometric
+    tie-break (:meth:`ContactLocalizer.entry_on_body`) finds the contact point: what the
+    residuals cannot tell apart (several valid entry points of one body) is excluded."""
+    hit = loc.entry_on_body(posed, c.point_base, c.force_base, c.body)
+    return hit is not None and float(np.linalg.norm(hit[0] - c.point_base)) < 1e-6
 
 
 _INITIAL: dict[int, tuple[Array, Array, Array]] = {}
@@ -68,7 +66,16 @@ def _sim_chunk(
     """One MuJoCo run with ``count`` sequential pushes (single or pairs)."""
     from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
 
-    base = load_scenario("standing").with_(duration=0.002, robot=robot.name)
+    base = load_scenario("standing")
+    # No clipping at the URDF effort limits: a 50 N push on a Talos gripper finger needs up
+    # to 2.5 N·m of its 1 N·m motor (a wrist push 7.5 of 6.6 N·m); clipped, the pushed
+    # gripper or wrist is overpowered and spins at up to 60 rad/s (the simulator has no
+    # joint stops), which is not a push held on the standing robot.
+    base = base.with_(
+        duration=0.002,
+        robot=robot.name,
+        controller=replace(base.controller, torque_limit=False),
+    )
     key = id(robot)
     if key not in _INITIAL:
         log0 = simulate(base, robot=robot)
@@ -200,7 +207,8 @@ def _evaluate_pairs(
     det = ContactDetector.calibrate(X, time_)
     m = max(1, int(round(window / dt)))
     noise = np.maximum(det.sigma * np.sqrt(det.config.smoothing / m), 1e-6)
-    rows: dict[str, list[Any]] = {"ok": [], "err": [], "bodies": [], "t": []}
+    rows: dict[str, list[Any]] = {"ok": [], "err": [], "bodies": [], "t": [], "determined": []}
+    anc = robot.ancestors
     for cs, t0 in zip(events, onsets, strict=True):
         k = int(round((t0 + hold) / dt)) - 1
         xm = X[k - m + 1 : k + 1].mean(axis=0) - det.bias
@@ -209,6 +217,8 @@ def _evaluate_pairs(
         res = loc.localize_pair(posed, xm[: robot.n], xm[robot.n :], noise)
         rows["t"].append(time.perf_counter() - tq)
         truth = [_true_point_world(robot, loc, clean, k, c) for c in cs]
+        # ≥ 4 joints on one chain and not the other: 6 + 4 equations for 10 unknowns
+        rows["determined"].append(int(np.sum(anc[cs[0].body] ^ anc[cs[1].body])) >= 4)
         if not res.localized:
             rows["ok"].append(False)
             rows["err"].append(np.inf)
@@ -252,7 +262,9 @@ def _summary_single(rows: dict[str, list[Any]]) -> dict[str, float]:
 def time_queries(
     robot: RobotModel, loc: ContactLocalizer, count: int = 300, seed: int = 1
 ) -> dict[str, float]:
-    """Median/p90 time of one localization query on synthetic residuals (pose included)."""
+    """Median/p90 time of one localization query on synthetic residuals (pose included):
+    the query the benchmark runs (noise levels given: every body's fused fit, its own line
+    cast) and the paper's (``paper_``: one line from r_ext, candidates ranked by r_int)."""
     from contact_residuals.state import RobotState
 
     rng = np.random.default_rng(seed)
@@ -271,21 +283,25 @@ def time_queries(
         w = np.concatenate([np.cross(c.point_base, c.force_base), c.force_base])
         J = posed.joint_axes.T * robot.ancestors[c.body][:, None] - posed.G
         data.append((J @ w, w))
+    # noise levels as localize_log derives them under the standard profile (150 ms window)
+    noise = np.concatenate([np.full(robot.n, 0.01), np.full(3, 0.05), np.full(3, 0.3)])
     loc.localize(state, *data[0])
-    t_all, t_loc = [], []
-    for ri, w in data:
-        t0 = time.perf_counter()
-        p = loc.pose(state)
-        t1 = time.perf_counter()
-        loc.localize_posed(p, ri, w)
-        t2 = time.perf_counter()
-        t_all.append(t2 - t0)
-        t_loc.append(t2 - t1)
-    return {
-        "query_with_pose_median_ms": float(np.median(t_all) * 1e3),
-        "query_with_pose_p90_ms": float(np.percentile(t_all, 90) * 1e3),
-        "query_posed_median_ms": float(np.median(t_loc) * 1e3),
-    }
+    loc.localize(state, *data[0], noise_std=noise)
+    out: dict[str, float] = {}
+    for name, ns in (("", noise), ("paper_", None)):
+        t_all, t_loc = [], []
+        for ri, w in data:
+            t0 = time.perf_counter()
+            p = loc.pose(state)
+            t1 = time.perf_counter()
+            loc.localize_posed(p, ri, w, ns)
+            t2 = time.perf_counter()
+            t_all.append(t2 - t0)
+            t_loc.append(t2 - t1)
+        out[f"{name}query_with_pose_median_ms"] = float(np.median(t_all) * 1e3)
+        out[f"{name}query_with_pose_p90_ms"] = float(np.percentile(t_all, 90) * 1e3)
+        out[f"{name}query_posed_median_ms"] = float(np.median(t_loc) * 1e3)
+    return out
 
 
 def run_localization_benchmark(
@@ -355,9 +371,16 @@ def run_localization_benchmark(
             out[name] = _summary_single(single[name])
         if pairs:
             r = pair[name]
+            det = np.array(r["determined"], dtype=bool)
+            okp = np.array(r["ok"], dtype=bool)
             out[f"pairs_{name}"] = {
                 "n": len(r["ok"]),
                 "both_within_5cm": float(np.mean(r["ok"])),
+                "determined_fraction": float(np.mean(det)),
+                "both_within_5cm_determined": float(np.mean(okp[det])) if det.any() else np.nan,
+                "both_within_5cm_underdetermined": (
+                    float(np.mean(okp[~det])) if (~det).any() else np.nan
+                ),
                 "identifiable_fraction": float(np.mean(r["ident"])),
                 "correct_bodies": float(np.mean(r["bodies"])),
                 "median_error_m": float(np.median(r["err"])),

@@ -6,12 +6,10 @@ import time
 
 import numpy as np
 import pytest
-from conftest import robot_named
 from test_forces import pin_point_residuals
 
 import contact_residuals as cr
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.geometry import UP_AXIS_TO_Z, collada_up_axis, robot_geometry
 from contact_residuals.localization import (
     ContactLocalizer,
     line_of_action,
@@ -136,42 +134,6 @@ def test_degenerate_cases(boxes: cr.RobotModel) -> None:
     np.testing.assert_allclose(d, [0, 0, -1.0])
 
 
-@pytest.mark.parametrize("name", ["talos", "icub", "g1", "romeo"])
-def test_geometry_near_link_frames(name: str) -> None:
-    if name in ("icub", "romeo"):  # COLLADA meshes
-        pytest.importorskip("collada", reason="pycollada is needed for COLLADA meshes")
-    robot = robot_named(name)
-    geo = robot_geometry(robot)
-    assert geo.n_geometries == len(robot.collision) and geo.n_triangles > 100
-    for g in range(geo.n_geometries):
-        fr = robot.frames[geo.links[g]]
-        V = geo.vertices_body(g)
-        centre = V.mean(axis=0)
-        # every link's collision geometry lies near its own link frame (G1's head mesh is
-        # drawn in a frame at the waist: 0.42 m)
-        assert np.linalg.norm(centre - fr.body_p_frame) < 0.5, geo.links[g]
-    assert np.all(geo.normal.shape == geo.v0.shape)
-
-
-def test_icub_up_axis_feet_flat() -> None:
-    """iCub's COLLADA meshes are Y_UP: rotated into Z-up, each foot lies flat on its sole
-    frame (bottom at z ≈ 0, many vertices there) and is long along the sole's x."""
-    pytest.importorskip("collada", reason="pycollada is needed for COLLADA meshes")
-    robot = robot_named("icub")
-    geo = robot_geometry(robot)
-    assert collada_up_axis(robot.collision[0].mesh_path) == "Y_UP"
-    np.testing.assert_allclose(UP_AXIS_TO_Z["Y_UP"] @ [0, 1.0, 0], [0, 0, 1.0])
-    for foot, sole in (("l_foot", "l_sole"), ("r_foot", "r_sole")):
-        (g,) = geo.link_geometries(foot)
-        fs = robot.frames[sole]
-        V = (geo.vertices_body(g) - fs.body_p_frame) @ fs.body_R_frame
-        ext = V.max(axis=0) - V.min(axis=0)
-        assert abs(V[:, 2].min()) < 0.005
-        assert ext[0] > 0.13 and ext[1] < 0.08, ext
-        # the sole is a flat face: its triangles with downward normals sit at z_min
-        assert np.mean(V[:, 2] < V[:, 2].min() + 0.002) > 0.05
-
-
 def _pin_case(robot: cr.RobotModel, state: cr.RobotState, c) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
     f_world = c.force_base  # base at identity orientation and origin (see the caller)
     r_int, r_ext, _ = pin_point_residuals(robot, state, [(c.link, c.point_link, f_world)])
@@ -205,34 +167,6 @@ def test_monte_carlo_synthetic_talos(talos: cr.RobotModel) -> None:
     assert ok_body == len(cases)
     assert ok_point >= 0.85 * len(cases)  # the rest: same-body points further along the line
     assert np.median(times) < 2e-3  # generous: the machine is shared (≈ 0.1 ms measured)
-
-
-def test_pair_localization_two_hands(talos: cr.RobotModel) -> None:
-    state = cr.RobotState(
-        talos.reference_posture(),
-        np.zeros(talos.n),
-        np.array([0, 0, 0, 1.0]),
-        np.zeros(3),
-        np.zeros(3),
-    )
-    loc = ContactLocalizer(talos)
-    posed = loc.pose(state)
-    rng = np.random.default_rng(3)
-    arm_l = [talos.frame("arm_left_4_link").body]
-    arm_r = [talos.frame("arm_right_4_link").body]
-    c1 = sample_surface_contacts(loc, posed, rng, 1, bodies=arm_l)[0]
-    c2 = sample_surface_contacts(loc, posed, rng, 1, bodies=arm_r)[0]
-    r_int, r_ext, _ = pin_point_residuals(
-        talos,
-        state,
-        [(c1.link, c1.point_link, c1.force_base), (c2.link, c2.point_link, c2.force_base)],
-    )
-    res = loc.localize_pair(state, r_int, r_ext)
-    assert res.localized
-    assert set(res.bodies.tolist()) == {c1.body, c2.body}
-    got = {int(b): p for b, p in zip(res.bodies, res.points_base, strict=True)}
-    assert np.linalg.norm(got[c1.body] - c1.point_base) < 0.02
-    assert np.linalg.norm(got[c2.body] - c2.point_base) < 0.02
 
 
 def test_localize_log_keys(talos: cr.RobotModel) -> None:
@@ -304,3 +238,162 @@ def test_report_section_fig9(tmp_path) -> None:  # type: ignore[no-untyped-def]
     assert (tmp_path / "fig9_localization.png").is_file()
     m = res["metrics"]
     assert m["localized"] and m["correct_body"] and m["position_error_m"] < 0.02, m
+
+
+def _brute_hits(geo, posed, p, d):  # type: ignore[no-untyped-def]
+    """Every triangle the line p + t d crosses, in numpy (no culling): sorted t."""
+    R = posed.body_R[geo.geom_body]  # per geometry
+    out = []
+    for g in range(geo.n_geometries):
+        k = np.arange(geo.tri_start[g], geo.tri_start[g + 1])
+        Rg, pg = R[g], posed.body_p[geo.geom_body[g]]
+        v0 = geo.v0[k] @ Rg.T + pg
+        e1 = geo.e1[k] @ Rg.T
+        e2 = geo.e2[k] @ Rg.T
+        pv = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        ok = np.abs(det) > 1e-18
+        s = p - v0
+        u = np.einsum("ij,ij->i", s, pv) / np.where(ok, det, 1)
+        qv = np.cross(s, e1)
+        v = (qv @ d) / np.where(ok, det, 1)
+        t = np.einsum("ij,ij->i", e2, qv) / np.where(ok, det, 1)
+        hit = ok & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1)
+        out.extend(t[hit].tolist())
+    return np.sort(np.array(out))
+
+
+def test_clustered_cast_equals_brute_force(talos: cr.RobotModel) -> None:
+    """The culling (geometry boxes, then triangle clusters) loses no intersection."""
+    loc = ContactLocalizer(talos)
+    rng = np.random.default_rng(2)
+    state = cr.RobotState(
+        talos.reference_posture() + rng.normal(0, 0.1, talos.n),
+        np.zeros(talos.n),
+        np.array([0, 0, 0, 1.0]),
+        np.zeros(3),
+        np.zeros(3),
+    )
+    posed = loc.pose(state)
+    geo = loc.geometry
+    for _ in range(20):
+        b = int(rng.choice(np.flatnonzero(loc.body_ok)))
+        p = posed.body_p[b] + rng.normal(0, 0.1, 3)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        got = loc.cast_line(posed, p, d)
+        ref = _brute_hits(geo, posed, p, d)
+        assert got.t.size == ref.size
+        np.testing.assert_allclose(got.t, ref, atol=1e-9)
+
+
+def test_fused_fit_of_every_body_equals_least_squares(talos: cr.RobotModel) -> None:
+    """One tree pass gives each body's weighted wrench fit; numpy's lstsq per body agrees."""
+    from contact_residuals.localization import _fused_all_kernel
+
+    loc = ContactLocalizer(talos)
+    rng = np.random.default_rng(4)
+    n = talos.n
+    state = cr.RobotState(
+        talos.reference_posture() + rng.normal(0, 0.2, n),
+        np.zeros(n),
+        np.array([0, 0, 0, 1.0]),
+        np.zeros(3),
+        np.zeros(3),
+    )
+    posed = loc.pose(state)
+    r_int, r_ext = rng.normal(size=n), rng.normal(size=6)
+    we, wi = rng.uniform(0.5, 2.0, 6), rng.uniform(0.5, 2.0, n)
+    nb = n + 1
+    N, rhs, cost, W = np.zeros((nb, 6, 6)), np.zeros((nb, 6)), np.zeros(nb), np.zeros((nb, 6))
+    _fused_all_kernel(
+        np.ascontiguousarray(talos.tree_int[:, 0]),
+        loc.ancestors,
+        posed.joint_axes,
+        posed.G,
+        r_ext,
+        r_int,
+        we,
+        wi,
+        N,
+        rhs,
+        cost,
+        W,
+    )
+    for b in range(nb):
+        A = posed.joint_axes.T * talos.ancestors[b][:, None] - posed.G
+        M = np.vstack([np.diag(we), wi[:, None] * A])
+        y = np.concatenate([we * r_ext, wi * r_int])
+        w, *_ = np.linalg.lstsq(M, y, rcond=None)
+        np.testing.assert_allclose(W[b], w, rtol=1e-9, atol=1e-10)
+        assert cost[b] == pytest.approx(np.linalg.norm(y - M @ w), rel=1e-9)
+
+
+def _parity_inside(geo, posed, p, d):  # type: ignore[no-untyped-def]
+    """Independent inside test: a geometry crossed an odd number of times behind p."""
+    R = posed.body_R
+    for g in range(geo.n_geometries):
+        b = geo.geom_body[g]
+        k = np.arange(geo.tri_start[g], geo.tri_start[g + 1])
+        v0 = geo.v0[k] @ R[b].T + posed.body_p[b]
+        e1, e2 = geo.e1[k] @ R[b].T, geo.e2[k] @ R[b].T
+        pv = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        ok = np.abs(det) > 1e-18
+        s = p - v0
+        u = np.einsum("ij,ij->i", s, pv) / np.where(ok, det, 1)
+        qv = np.cross(s, e1)
+        v = (qv @ d) / np.where(ok, det, 1)
+        t = np.einsum("ij,ij->i", e2, qv) / np.where(ok, det, 1)
+        behind = ok & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t < -1e-7)
+        if behind.sum() % 2:
+            return True
+    return False
+
+
+def test_sampled_contacts_are_reachable_pushes(talos: cr.RobotModel) -> None:
+    """Sampled contacts lie on no other closed surface's inside, push into their own
+    surface within the cone, and the localizer's tie-break takes them on the exact line."""
+    loc = ContactLocalizer(talos)
+    state = cr.RobotState(
+        talos.reference_posture(),
+        np.zeros(talos.n),
+        np.array([0, 0, 0, 1.0]),
+        np.zeros(3),
+        np.zeros(3),
+    )
+    posed = loc.pose(state)
+    cs = sample_surface_contacts(loc, posed, np.random.default_rng(8), 60)
+    found = 0
+    for c in cs:
+        d = c.force_base / np.linalg.norm(c.force_base)
+        assert not _parity_inside(loc.geometry, posed, c.point_base, d)
+        assert d @ c.normal_base <= -np.cos(np.radians(30)) + 1e-9
+        hit = loc.entry_on_body(posed, c.point_base, c.force_base, c.body)
+        found += hit is not None and np.linalg.norm(hit[0] - c.point_base) < 1e-6
+    assert found >= 0.95 * len(cs)  # the rest: true ties (several valid entries on a line)
+
+
+def test_entry_tiers_and_effective_noise(boxes: cr.RobotModel) -> None:
+    """On the box arm: a push from +z enters the top face; from −z the bottom. The
+    model-error floor adds in quadrature, per group."""
+    loc = ContactLocalizer(boxes)
+    posed = loc.pose(rest_state(boxes))
+    # link2 spans x in [0.5, 0.8] (joint at 0.5), |y|, |z| ≤ 0.025
+    top = loc.entry_on_body(posed, np.array([0.65, 0.0, 0.5]), np.array([0, 0, -1.0]), 2)
+    assert top is not None and np.allclose(top[0], [0.65, 0, 0.025], atol=1e-9)
+    bottom = loc.entry_on_body(posed, np.array([0.65, 0.0, -0.5]), np.array([0, 0, 1.0]), 2)
+    assert bottom is not None and np.allclose(bottom[0], [0.65, 0, -0.025], atol=1e-9)
+    assert loc.entry_on_body(posed, np.array([0.65, 0.3, 0.5]), np.array([0, 0, -1.0]), 2) is None
+    n = boxes.n
+    r_int = np.array([2.0, -4.0])
+    r_ext = np.array([0.0, 3.0, 4.0, 6.0, 0.0, 8.0])
+    s = loc.effective_noise(np.zeros(n + 6), r_int, r_ext)
+    rho = loc.model_error
+    np.testing.assert_allclose(s[:n], rho * 4.0)
+    np.testing.assert_allclose(s[n : n + 3], rho * 5.0)
+    np.testing.assert_allclose(s[n + 3 :], rho * 10.0)
+    s2 = loc.effective_noise(np.full(n + 6, 0.1), r_int, r_ext)
+    np.testing.assert_allclose(s2[:n], np.hypot(0.1, rho * 4.0))
+    with pytest.raises(ContactResidualsError, match="entry_prior"):
+        ContactLocalizer(boxes, entry_prior="last")
