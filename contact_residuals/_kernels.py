@@ -341,3 +341,31 @@ def params_matrix(P, out):  # type: ignore[no-untyped-def]
         for b in range(3):
             out[3 + a, b] = out[b, 3 + a]
         out[3 + a, 3 + a] = m
+
+
+@njit(cache=True)
+def cholesky_solve(N, rhs, x, ridge):  # type: ignore[no-untyped-def]
+    """x = (N + ridge·1)⁻¹ rhs for a small symmetric positive (semi-)definite N (m, m):
+    Cholesky factorization and two triangular solves, O(m³) scalar loops."""
+    m = N.shape[0]
+    L = np.zeros((m, m))
+    for a in range(m):
+        for c in range(a + 1):
+            acc = N[a, c] + (ridge if a == c else 0.0)
+            for k in range(c):
+                acc -= L[a, k] * L[c, k]
+            if a == c:
+                L[a, a] = np.sqrt(max(acc, 1e-300))
+            else:
+                L[a, c] = acc / L[c, c]
+    z = np.empty(m)
+    for a in range(m):
+        acc = rhs[a]
+        for k in range(a):
+            acc -= L[a, k] * z[k]
+        z[a] = acc / L[a, a]
+    for a in range(m - 1, -1, -1):
+        acc = z[a]
+        for k in range(a + 1, m):
+            acc -= L[k, a] * x[k]
+        x[a] = acc / L[a, a]

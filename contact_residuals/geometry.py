@@ -17,8 +17,9 @@ from __future__ import annotations
 import re
 import warnings
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -170,6 +171,25 @@ class RobotGeometry:
     @property
     def n_triangles(self) -> int:
         return int(self.v0.shape[0])
+
+    @cached_property
+    def packed(self) -> tuple[NDArray[Any], ...]:
+        """The arrays the line-casting kernel reads, as one argument: ``(geom_body,
+        aabb_min, aabb_max, geom_cluster, cluster_start, cluster_min, cluster_max, v0, e1,
+        e2, normal)``."""
+        return (
+            self.geom_body,
+            self.aabb_min,
+            self.aabb_max,
+            self.geom_cluster,
+            self.cluster_start,
+            self.cluster_min,
+            self.cluster_max,
+            self.v0,
+            self.e1,
+            self.e2,
+            self.normal,
+        )
 
     def vertices_body(self, g: int) -> Array:
         """(3·t, 3) triangle corners of geometry g in its body frame."""

@@ -22,16 +22,25 @@ The procedure (Fig. 9):
    line upstream (a pusher comes from outside and needs room) are preferred; among those the
    most probable one under the contact model (a uniformly drawn link, a uniform point on its
    surface: weight ``1 / (area(link) |cos θ|)``, the surface density seen along the line), or
-   the first along the line (``entry_prior="first"``). On 3000 random Talos contacts with the
-   exact line: the first entry 91.7 %, the first inside a 30° cone with 5 cm clearance
-   97.4 %, the weighted choice 97.9 % (the rest are true ties: several equally valid points);
+   the first along the line (``entry_prior="first"``). Reachable also means *not inside a
+   closed surface* (an odd number of crossings of some mesh upstream): links' meshes
+   interpenetrate at the joints. On 3000 random reachable Talos contacts with the exact
+   line: the first pushing entry 97.4 %, the entry with the inward normal best aligned with
+   the push 93.2 %, the first reachable one in the cone 98.5 %, the weighted choice 98.8 %
+   (the rest are true ties: several equally valid points, e.g. two facing gripper fingers);
 4. with noise levels (``noise_std``, as :func:`localize_log` gives from its calibration
-   window), step 2 becomes a weighted fit of the wrench to *both* residuals per candidate
-   body, ``min_w ‖W_e(r_ext − w)‖² + ‖W_i(r_int − A_b w)‖²``, ranked by its residual (a
-   likelihood test that accounts for the noise of r_ext instead of trusting it); with
-   ``refine`` the winner's fitted wrench gives a new line (the joints of the body's chain
-   measure moments of f about their axes with less noise than r_ext,m, so it tilts less),
-   cast again and the point chosen on that body as in step 3.
+   window, floored by :meth:`ContactLocalizer.effective_noise`), steps 1-3 become one
+   search over *every* body b: the wrench fitted to both residuals,
+   ``w_b = argmin ‖W_e(r_ext − w)‖² + ‖W_i(r_int − A_b w)‖²`` (one pass down the tree gives
+   all of them: the normal equations of a body are its parent's plus one joint's terms);
+   ``w_b``'s own line of action (with ``refine``; else the line of r_ext) is cast and its
+   entry on b chosen as in step 3; the score is ``½ cost_b² + penalty`` (the entry's tier
+   and −log density: the contact model as a prior), and the lowest wins. Bodies are taken
+   in increasing cost and the search stops when ``½ cost²`` alone exceeds the best score
+   (branch and bound), so 1-3 bodies are cast. Using every body, not only those the r_ext
+   line hits, matters under noise: the true body's line may miss its surface by millimetres
+   while the fit of both residuals, whose joint channels measure the moments about each
+   axis on the chain, puts it back.
 
 Degenerate cases return ``localized = False`` with a reason: force below ``min_force``, a
 line that hits no surface, no entry inside the friction cone. Nothing is guessed.
@@ -200,35 +209,17 @@ def _slab(o, d, bmin, bmax):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _cast_kernel(  # type: ignore[no-untyped-def]
-    R0,
-    p0,
-    point,
-    direction,
-    body_ok,
-    geom_body,
-    amin,
-    amax,
-    geom_cluster,
-    cluster_start,
-    cmin,
-    cmax,
-    v0,
-    e1,
-    e2,
-    normal,
-    out_t,
-    out_g,
-    out_cos,
-):
+def _cast_kernel(R0, p0, point, direction, body_ok, geom, out_t, out_g, out_cos):  # type: ignore[no-untyped-def]
     """All intersections of the line ``point + t·direction`` (F0, |direction| = 1) with the
-    triangles of the geometries whose body is allowed; returns the hit count.
+    triangles of the geometries whose body is allowed; returns the hit count. ``geom`` is
+    :attr:`RobotGeometry.packed`.
 
     The line is moved into each body's frame; infinite-line slab tests on each geometry's
     bounding box, then on its triangle clusters' boxes, cull most triangles; Möller-Trumbore
     on the rest. ``out_cos`` is ``dot(outward normal, direction)`` (negative: the line enters
     the surface there).
     """
+    geom_body, amin, amax, geom_cluster, cluster_start, cmin, cmax, v0, e1, e2, normal = geom
     G = geom_body.shape[0]
     cap = out_t.shape[0]
     count = 0
@@ -457,29 +448,8 @@ def _fused_all_kernel(  # type: ignore[no-untyped-def]
                 N[i, a, c] = N[lam, a, c] + w2 * (
                     S0[a, j] * S0[c, j] - S0[a, j] * G[j, c] - G[j, a] * S0[c, j]
                 )
-    L = np.empty((6, 6))
-    z = np.empty(6)
     for b in range(nb):
-        # Cholesky N_b = L Lᵀ, then two triangular solves
-        for a in range(6):
-            for c in range(a + 1):
-                acc = N[b, a, c]
-                for k in range(c):
-                    acc -= L[a, k] * L[c, k]
-                if a == c:
-                    L[a, a] = np.sqrt(max(acc, 1e-300))
-                else:
-                    L[a, c] = acc / L[c, c]
-        for a in range(6):
-            acc = rhs[b, a]
-            for k in range(a):
-                acc -= L[a, k] * z[k]
-            z[a] = acc / L[a, a]
-        for a in range(5, -1, -1):
-            acc = z[a]
-            for k in range(a + 1, 6):
-                acc -= L[k, a] * W[b, k]
-            W[b, a] = acc / L[a, a]
+        K.cholesky_solve(N[b], rhs[b], W[b], 0.0)
     # residual norms, evaluated directly (no cancellation when the fit is exact)
     for b in range(nb):
         e = 0.0
@@ -509,17 +479,7 @@ def _fused_search_kernel(  # type: ignore[no-untyped-def]
     ok_bodies,
     body_ok,
     only,
-    geom_body,
-    amin,
-    amax,
-    geom_cluster,
-    cluster_start,
-    cmin,
-    cmax,
-    v0,
-    e1,
-    e2,
-    normal,
+    geom,
     hit_t,
     hit_g,
     hit_cos,
@@ -546,6 +506,7 @@ def _fused_search_kernel(  # type: ignore[no-untyped-def]
     ``out_line`` (6,) line point and direction, ``W[best]`` the wrench, ``out_bodies`` /
     ``out_scores`` the scored bodies in the order tried.
     """
+    geom_body = geom[0]
     n = anc.shape[1]
     we = np.empty(6)
     wi = np.empty(n)
@@ -583,27 +544,7 @@ def _fused_search_kernel(  # type: ignore[no-untyped-def]
         else:
             p, d = pl, dl
         only[b] = True
-        cnt = _cast_kernel(
-            R0,
-            p0,
-            p,
-            d,
-            only,
-            geom_body,
-            amin,
-            amax,
-            geom_cluster,
-            cluster_start,
-            cmin,
-            cmax,
-            v0,
-            e1,
-            e2,
-            normal,
-            hit_t,
-            hit_g,
-            hit_cos,
-        )
+        cnt = _cast_kernel(R0, p0, p, d, only, geom, hit_t, hit_g, hit_cos)
         only[b] = False
         cnt = min(cnt, hit_t.shape[0])
         enters = False
@@ -613,27 +554,7 @@ def _fused_search_kernel(  # type: ignore[no-untyped-def]
                 break
         if not enters:
             continue
-        cnt = _cast_kernel(
-            R0,
-            p0,
-            p,
-            d,
-            body_ok,
-            geom_body,
-            amin,
-            amax,
-            geom_cluster,
-            cluster_start,
-            cmin,
-            cmax,
-            v0,
-            e1,
-            e2,
-            normal,
-            hit_t,
-            hit_g,
-            hit_cos,
-        )
+        cnt = _cast_kernel(R0, p0, p, d, body_ok, geom, hit_t, hit_g, hit_cos)
         cnt = min(cnt, hit_t.shape[0])
         h, tier, score = _choose_entry_kernel(
             cnt,
@@ -783,6 +704,23 @@ class PairLocalization:
     mismatch: float
     second_mismatch: float
 
+    @classmethod
+    def failed(cls, reason: str) -> PairLocalization:
+        """A result with ``localized`` False and NaN points/forces."""
+        nan = np.full((2, 3), np.nan)
+        return cls(
+            False,
+            reason,
+            ("", ""),
+            np.array([-1, -1]),
+            nan,
+            nan.copy(),
+            nan.copy(),
+            nan.copy(),
+            float("nan"),
+            float("nan"),
+        )
+
 
 _NAN3 = np.full(3, np.nan)
 
@@ -828,8 +766,8 @@ class ContactLocalizer:
             contact force must lie (entries outside it are discarded); 90 keeps every entry.
         fit_scale: fit α ≥ 0 per candidate body in ``‖r_int − α J_fbᵀ f‖`` (robust to a gain
             difference between the two residuals and to a filtered transient).
-        refine: re-estimate the wrench of the chosen body from both residuals (see module
-            docstring) when noise levels are known.
+        refine: with noise levels, cast each body's own fitted line of action (module
+            docstring, step 4); False casts the line of r_ext for every body.
         exclude_bodies: bodies never considered (e.g. bodies whose contacts F/T sensors see).
         push_cone_deg: the contact model's cone about the inward normal (the benchmark's
             pushes lie within 30°): on the chosen body, entries inside it are preferred.
@@ -970,24 +908,13 @@ class ContactLocalizer:
         self, posed: PosedRobot, point_F0: Array, direction_F0: Array, bodies: NDArray[np.bool_]
     ) -> int:
         """Cast a line (F0, unit direction) into the hit buffers; returns the stored count."""
-        geo = self.geometry
         cnt = _cast_kernel(
             posed.body_R,
             posed.body_p,
             point_F0,
             direction_F0,
             bodies,
-            geo.geom_body,
-            geo.aabb_min,
-            geo.aabb_max,
-            geo.geom_cluster,
-            geo.cluster_start,
-            geo.cluster_min,
-            geo.cluster_max,
-            geo.v0,
-            geo.e1,
-            geo.e2,
-            geo.normal,
+            self.geometry.packed,
             self._t,
             self._g,
             self._c,
@@ -1179,17 +1106,7 @@ class ContactLocalizer:
             self._ok_bodies,
             self.body_ok,
             self._only_body,
-            geo.geom_body,
-            geo.aabb_min,
-            geo.aabb_max,
-            geo.geom_cluster,
-            geo.cluster_start,
-            geo.cluster_min,
-            geo.cluster_max,
-            geo.v0,
-            geo.e1,
-            geo.e2,
-            geo.normal,
+            geo.packed,
             self._t,
             self._g,
             self._c,
@@ -1321,17 +1238,8 @@ class ContactLocalizer:
         )
         posed = state if isinstance(state, PosedRobot) else self.pose(state)
         if np.linalg.norm(re[3:]) < self.min_force and np.max(np.abs(ri)) < 0.01 * self.min_force:
-            return PairLocalization(
-                False,
-                f"residuals too small for two contacts of at least {self.min_force:g} N",
-                ("", ""),
-                np.array([-1, -1]),
-                np.full((2, 3), np.nan),
-                np.full((2, 3), np.nan),
-                np.full((2, 3), np.nan),
-                np.full((2, 3), np.nan),
-                float("nan"),
-                float("nan"),
+            return PairLocalization.failed(
+                f"residuals too small for two contacts of at least {self.min_force:g} N"
             )
         return localize_pair(self, posed, ri, re, self.effective_noise(ns, ri, re))
 
@@ -1433,9 +1341,11 @@ def localize_log(
     calibration standard deviations weight the fused per-body fit and the refinement
     (``use_noise_weights``). Averaging 150 samples divides white residual noise by ≈ 12
     (the K = 50 s⁻¹ external residual carries several newtons of per-sample noise from the
-    base-velocity noise); on MuJoCo pushes under the standard noise profile this took the
-    within-2 cm rate from 76 % (20 ms) and 89 % (80 ms) to 94 % (150 ms); the price is a lag of
-    ``window/2`` on moving contacts and a line that settles only ``window`` after the onset.
+    base-velocity noise). On 150 MuJoCo pushes under the standard noise profile (fused
+    search of :meth:`ContactLocalizer.localize_posed`): within 2 cm 98.0 % with a 20 ms
+    window, 99.3 % with 80 ms and 150 ms (median error 0.9, 0.7, 0.5 mm); the price of a
+    long window is a lag of ``window/2`` on moving contacts and a line that settles only
+    ``window`` after the onset.
 
     Args:
         robot: the robot.

@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from . import _kernels as K
 from .localization import (
     PairLocalization,
     _buried,
@@ -116,11 +117,7 @@ def surface_cloud(localizer: ContactLocalizer, seed: int = 0) -> SurfaceCloud:
         only[b] = True
         keep = []
         for i in range(P.shape[0]):
-            cnt = _cast_kernel(
-                R0, p0, P[i], -Nn[i], only, geo.geom_body, geo.aabb_min, geo.aabb_max,
-                geo.geom_cluster, geo.cluster_start, geo.cluster_min, geo.cluster_max,
-                geo.v0, geo.e1, geo.e2, geo.normal, ht, hg, hc,
-            )  # fmt: skip
+            cnt = _cast_kernel(R0, p0, P[i], -Nn[i], only, geo.packed, ht, hg, hc)
             if not _buried(min(cnt, ht.size), ht, hg, 0.0, parity):
                 keep.append(i)
             if len(keep) == m:
@@ -153,37 +150,6 @@ def _weighted_systems(anc, S0, G, wi, WA):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _solve_sym(N, rhs, x):  # type: ignore[no-untyped-def]
-    """Solve N x = rhs (N symmetric positive semi-definite, small ridge) by Cholesky."""
-    m = N.shape[0]
-    tr = 0.0
-    for a in range(m):
-        tr += N[a, a]
-    ridge = 1e-12 * tr / m + 1e-300
-    L = np.zeros((m, m))
-    for a in range(m):
-        for c in range(a + 1):
-            acc = N[a, c] + (ridge if a == c else 0.0)
-            for k in range(c):
-                acc -= L[a, k] * L[c, k]
-            if a == c:
-                L[a, a] = np.sqrt(max(acc, 1e-300))
-            else:
-                L[a, c] = acc / L[c, c]
-    z = np.empty(m)
-    for a in range(m):
-        acc = rhs[a]
-        for k in range(a):
-            acc -= L[a, k] * z[k]
-        z[a] = acc / L[a, a]
-    for a in range(m - 1, -1, -1):
-        acc = z[a]
-        for k in range(a + 1, m):
-            acc -= L[k, a] * x[k]
-        x[a] = acc / L[a, a]
-
-
-@njit(cache=True)
 def _lstsq_residual(M, y, x):  # type: ignore[no-untyped-def]
     """x = argmin ‖y − M x‖ (normal equations); returns the residual norm."""
     rows, m = M.shape
@@ -200,7 +166,10 @@ def _lstsq_residual(M, y, x):  # type: ignore[no-untyped-def]
     for a in range(m):
         for c in range(a):
             N[a, c] = N[c, a]
-    _solve_sym(N, rhs, x)
+    tr = 0.0
+    for a in range(m):
+        tr += N[a, a]
+    K.cholesky_solve(N, rhs, x, 1e-12 * tr / m + 1e-300)  # ridge: rank-deficient pairs
     e = 0.0
     for r in range(rows):
         acc = y[r]
@@ -429,8 +398,6 @@ def _tangent_refine(p1, n1, p2, n2, we, WA1, WA2, y, iterations):  # type: ignor
     f = np.zeros(6)
     a1, b1 = _tangent_basis(n1)
     a2, b2 = _tangent_basis(n2)
-    B = np.zeros((4, 2, 3))
-    B[0, 0], B[1, 0], B[2, 1], B[3, 1] = a1, b1, a2, b2
     x = np.zeros(4)
     e = np.empty(rows)
     ek = np.empty(rows)
@@ -662,18 +629,7 @@ def localize_pair(
                 best = (float(J), b1, b2, pts, geoms)
         scores[(b1, b2)] = pair_best
     if best is None:
-        return PairLocalization(
-            False,
-            "no body pair explains the residuals with two pushing forces",
-            ("", ""),
-            np.array([-1, -1]),
-            np.full((2, 3), np.nan),
-            np.full((2, 3), np.nan),
-            np.full((2, 3), np.nan),
-            np.full((2, 3), np.nan),
-            float("nan"),
-            float("nan"),
-        )
+        return PairLocalization.failed("no body pair explains the residuals with two pushes")
     J, b1, b2, pts, geoms = best
     for c, b in enumerate((b1, b2)):
         if geoms[c] < 0:  # no entry along the line: the link of the nearest cloud point

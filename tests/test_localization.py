@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import standing_state
 from test_forces import pin_point_residuals
 
 import contact_residuals as cr
@@ -241,26 +242,28 @@ def test_report_section_fig9(tmp_path) -> None:  # type: ignore[no-untyped-def]
 
 
 def _brute_hits(geo, posed, p, d):  # type: ignore[no-untyped-def]
-    """Every triangle the line p + t d crosses, in numpy (no culling): sorted t."""
-    R = posed.body_R[geo.geom_body]  # per geometry
-    out = []
+    """Every triangle the line p + t d crosses, in numpy, no culling: (t, geometry), by t."""
+    ts, gs = [], []
     for g in range(geo.n_geometries):
+        b = geo.geom_body[g]
+        R = posed.body_R[b]
         k = np.arange(geo.tri_start[g], geo.tri_start[g + 1])
-        Rg, pg = R[g], posed.body_p[geo.geom_body[g]]
-        v0 = geo.v0[k] @ Rg.T + pg
-        e1 = geo.e1[k] @ Rg.T
-        e2 = geo.e2[k] @ Rg.T
+        v0 = geo.v0[k] @ R.T + posed.body_p[b]
+        e1, e2 = geo.e1[k] @ R.T, geo.e2[k] @ R.T
         pv = np.cross(d, e2)
         det = np.einsum("ij,ij->i", e1, pv)
         ok = np.abs(det) > 1e-18
+        det = np.where(ok, det, 1.0)
         s = p - v0
-        u = np.einsum("ij,ij->i", s, pv) / np.where(ok, det, 1)
+        u = np.einsum("ij,ij->i", s, pv) / det
         qv = np.cross(s, e1)
-        v = (qv @ d) / np.where(ok, det, 1)
-        t = np.einsum("ij,ij->i", e2, qv) / np.where(ok, det, 1)
+        v = (qv @ d) / det
+        t = np.einsum("ij,ij->i", e2, qv) / det
         hit = ok & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1)
-        out.extend(t[hit].tolist())
-    return np.sort(np.array(out))
+        ts.extend(t[hit].tolist())
+        gs.extend([g] * int(hit.sum()))
+    order = np.argsort(ts)
+    return np.array(ts)[order], np.array(gs, dtype=int)[order]
 
 
 def test_clustered_cast_equals_brute_force(talos: cr.RobotModel) -> None:
@@ -282,7 +285,7 @@ def test_clustered_cast_equals_brute_force(talos: cr.RobotModel) -> None:
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         got = loc.cast_line(posed, p, d)
-        ref = _brute_hits(geo, posed, p, d)
+        ref, _ = _brute_hits(geo, posed, p, d)
         assert got.t.size == ref.size
         np.testing.assert_allclose(got.t, ref, atol=1e-9)
 
@@ -329,40 +332,17 @@ def test_fused_fit_of_every_body_equals_least_squares(talos: cr.RobotModel) -> N
         assert cost[b] == pytest.approx(np.linalg.norm(y - M @ w), rel=1e-9)
 
 
-def _parity_inside(geo, posed, p, d):  # type: ignore[no-untyped-def]
-    """Independent inside test: a geometry crossed an odd number of times behind p."""
-    R = posed.body_R
-    for g in range(geo.n_geometries):
-        b = geo.geom_body[g]
-        k = np.arange(geo.tri_start[g], geo.tri_start[g + 1])
-        v0 = geo.v0[k] @ R[b].T + posed.body_p[b]
-        e1, e2 = geo.e1[k] @ R[b].T, geo.e2[k] @ R[b].T
-        pv = np.cross(d, e2)
-        det = np.einsum("ij,ij->i", e1, pv)
-        ok = np.abs(det) > 1e-18
-        s = p - v0
-        u = np.einsum("ij,ij->i", s, pv) / np.where(ok, det, 1)
-        qv = np.cross(s, e1)
-        v = (qv @ d) / np.where(ok, det, 1)
-        t = np.einsum("ij,ij->i", e2, qv) / np.where(ok, det, 1)
-        behind = ok & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t < -1e-7)
-        if behind.sum() % 2:
-            return True
-    return False
+def _parity_inside(geo, posed, p, d) -> bool:  # type: ignore[no-untyped-def]
+    """Independent inside test: some geometry crossed an odd number of times behind p."""
+    t, g = _brute_hits(geo, posed, p, d)
+    return bool(np.any(np.bincount(g[t < -1e-7], minlength=geo.n_geometries) % 2))
 
 
 def test_sampled_contacts_are_reachable_pushes(talos: cr.RobotModel) -> None:
     """Sampled contacts lie on no other closed surface's inside, push into their own
     surface within the cone, and the localizer's tie-break takes them on the exact line."""
     loc = ContactLocalizer(talos)
-    state = cr.RobotState(
-        talos.reference_posture(),
-        np.zeros(talos.n),
-        np.array([0, 0, 0, 1.0]),
-        np.zeros(3),
-        np.zeros(3),
-    )
-    posed = loc.pose(state)
+    posed = loc.pose(standing_state(talos))
     cs = sample_surface_contacts(loc, posed, np.random.default_rng(8), 60)
     found = 0
     for c in cs:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import standing_state
 from test_forces import pin_point_residuals
 
 import contact_residuals as cr
@@ -80,13 +81,7 @@ def test_random_identifiable_pairs(talos: cr.RobotModel, loc: ContactLocalizer) 
 
 
 def test_two_hands(talos: cr.RobotModel, loc: ContactLocalizer) -> None:
-    state = cr.RobotState(
-        talos.reference_posture(),
-        np.zeros(talos.n),
-        np.array([0, 0, 0, 1.0]),
-        np.zeros(3),
-        np.zeros(3),
-    )
+    state = standing_state(talos)
     posed = loc.pose(state)
     rng = np.random.default_rng(3)
     c1 = sample_surface_contacts(loc, posed, rng, 1, bodies=[talos.frame("arm_left_4_link").body])[
@@ -159,3 +154,31 @@ def test_bad_input(talos: cr.RobotModel, loc: ContactLocalizer) -> None:
         loc.localize_pair(state, np.zeros(talos.n), np.zeros(6), -np.ones(talos.n + 6))
     res = loc.localize_pair(state, np.zeros(talos.n), np.zeros(6))
     assert not res.localized and res.reason
+
+
+def test_surface_cloud(talos: cr.RobotModel, loc: ContactLocalizer) -> None:
+    """Cloud points lie on their geometry's triangles, with unit outward normals, none
+    inside another closed mesh of the same body; every body with geometry has points."""
+    cloud = loc.surface_cloud
+    geo = loc.geometry
+    assert cloud.points.shape == cloud.normals.shape == (cloud.start[-1], 3)
+    np.testing.assert_allclose(np.linalg.norm(cloud.normals, axis=1), 1.0, atol=1e-12)
+    for b in np.flatnonzero(loc.body_ok):
+        s, e = cloud.start[b], cloud.start[b + 1]
+        assert e - s >= 20 and 0 < cloud.coarse[b] <= e - s
+        assert np.all(geo.geom_body[cloud.geometry[s:e]] == b)
+    rng = np.random.default_rng(0)
+    for i in rng.choice(cloud.start[-1], 40, replace=False):
+        g = cloud.geometry[i]
+        k = np.arange(geo.tri_start[g], geo.tri_start[g + 1])
+        x = cloud.points[i] - geo.v0[k]
+        e1, e2 = geo.e1[k], geo.e2[k]
+        # barycentric coordinates in each triangle's plane, and the distance to the plane
+        a11, a12, a22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+        b1, b2 = (x * e1).sum(1), (x * e2).sum(1)
+        det = a11 * a22 - a12 * a12
+        u, v = (a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det
+        dist = np.abs((x * geo.normal[k]).sum(1))
+        on = (dist < 1e-9) & (u > -1e-9) & (v > -1e-9) & (u + v < 1 + 1e-9)
+        assert on.any()
+        assert np.max(geo.normal[k][on] @ cloud.normals[i]) > 1 - 1e-9
