@@ -15,7 +15,8 @@ stand on the floor, and a real ankle F/T sensor would see forces on them. The jo
 controller is not clipped at the URDF effort limits (a 50 N push on a Talos gripper finger
 needs more than its 1 N·m motor: clipped, the gripper is overpowered and spins). A random
 point is kept only when a pusher can reach it (see :func:`sample_surface_contacts`). Pairs
-are reported also split by identifiability: with fewer than 4 joints on one contact's chain
+are reported also split by identifiability (and runs in which the robot fell — base 5 cm
+lower or tilted by 10° — are replaced by new pushes and listed under ``falls``): with fewer than 4 joints on one contact's chain
 and not on the other's, the residuals give fewer equations (6 + that count) than the 10
 unknowns of two point forces.
 
@@ -106,6 +107,19 @@ def _sim_chunk(
         t += hold + gap
     sc = base.with_(duration=t, forces=tuple(specs))
     return simulate(sc, robot=robot), events, onsets, ident
+
+
+def fell(log: dict[str, Any], drop: float = 0.05, tilt_deg: float = 10.0) -> float | None:
+    """Time at which the simulated robot stopped standing (its base more than ``drop`` below
+    its starting height or tilted by more than ``tilt_deg``), None if it stood throughout."""
+    z = np.asarray(log["base_position"])[:, 2]
+    quat = np.asarray(log["base_quaternion"])  # (x, y, z, w): tilt of the base z axis
+    x, y = quat[:, 0], quat[:, 1]
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y)
+    bad = (z < z[0] - drop) | (cos_tilt < np.cos(np.radians(tilt_deg)))
+    if not bad.any():
+        return None
+    return float(np.asarray(log["time"])[int(np.argmax(bad))])
 
 
 def _noisy(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
@@ -345,6 +359,8 @@ def run_localization_benchmark(
     single: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
     pair: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
 
+    falls: list[dict[str, Any]] = []
+
     def merge(acc: dict[str, list[Any]], rows: dict[str, list[Any]]) -> None:
         for key, v in rows.items():
             acc.setdefault(key, []).extend(v)
@@ -356,6 +372,19 @@ def run_localization_benchmark(
             clean, events, onsets, ident = _sim_chunk(
                 model, loc, rng, cnt, kind == "pairs", hold, gap, 1.0, bodies
             )
+            fall = fell(clean)
+            if fall is not None:
+                # not "a push on the standing robot": run other pushes instead, report it
+                recent = [
+                    (c.link, round(float(np.linalg.norm(c.force_base)), 1))
+                    for cs, t0 in zip(events, onsets, strict=True)
+                    if fall - 1.5 <= t0 <= fall
+                    for c in cs
+                ]
+                falls.append({"kind": kind, "time_s": round(fall, 3), "pushes_before": recent})
+                if len(falls) > 10 + total // 20:
+                    raise RuntimeError("the simulated robot keeps falling; see 'falls'")
+                continue
             noisy = _noisy(clean, rng)
             for name, log in (("noise_free", clean), ("standard_noise", noisy)):
                 if kind == "single":
@@ -371,7 +400,13 @@ def run_localization_benchmark(
             done += cnt
             if progress is not None:
                 progress(cnt)
-    out: dict[str, Any] = {"robot": model.name, "contacts": contacts, "pairs": pairs, "seed": seed}
+    out: dict[str, Any] = {
+        "robot": model.name,
+        "contacts": contacts,
+        "pairs": pairs,
+        "seed": seed,
+        "falls": falls,
+    }
     for name in ("noise_free", "standard_noise"):
         if contacts:
             out[name] = _summary_single(single[name])

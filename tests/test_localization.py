@@ -377,3 +377,22 @@ def test_entry_tiers_and_effective_noise(boxes: cr.RobotModel) -> None:
     np.testing.assert_allclose(s2[:n], np.hypot(0.1, rho * 4.0))
     with pytest.raises(ContactResidualsError, match="entry_prior"):
         ContactLocalizer(boxes, entry_prior="last")
+
+
+def test_benchmark_fall_check() -> None:
+    """A run in which the base sinks or tilts is flagged at the first bad sample."""
+    from contact_residuals.localization_benchmark import fell
+
+    T = 100
+    log = {
+        "time": np.arange(T) * 1e-3,
+        "base_position": np.tile([0.0, 0.0, 1.0], (T, 1)),
+        "base_quaternion": np.tile([0.0, 0.0, 0.0, 1.0], (T, 1)),
+    }
+    assert fell(log) is None
+    log["base_position"][60:, 2] = 0.9
+    assert fell(log) == pytest.approx(0.060)
+    log["base_position"][:, 2] = 1.0
+    a = np.radians(12.0) / 2  # 12° about y from sample 30
+    log["base_quaternion"][30:] = [0.0, np.sin(a), 0.0, np.cos(a)]
+    assert fell(log) == pytest.approx(0.030)
