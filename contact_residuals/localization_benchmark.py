@@ -14,11 +14,11 @@ The feet (the bodies carrying the sole frames) are excluded from the random link
 stand on the floor, and a real ankle F/T sensor would see forces on them. The joint
 controller is not clipped at the URDF effort limits (a 50 N push on a Talos gripper finger
 needs more than its 1 N·m motor: clipped, the gripper is overpowered and spins). A random
-point is kept only when a pusher can reach it (see :func:`sample_surface_contacts`). Pairs
-are reported also split by identifiability (and runs in which the robot fell — base 5 cm
-lower or tilted by 10° — are replaced by new pushes and listed under ``falls``): with fewer than 4 joints on one contact's chain
-and not on the other's, the residuals give fewer equations (6 + that count) than the 10
-unknowns of two point forces.
+point is kept only when a pusher can reach it (see :func:`sample_surface_contacts`). Runs
+in which the robot fell (base 5 cm lower or tilted by 10°) are replaced by new pushes and
+listed under ``falls``. Pairs are reported also split by identifiability: with fewer than 4
+joints on one contact's chain and not on the other's, the residuals give fewer equations
+(6 + that count) than the 10 unknowns of two point forces.
 
 Usage: ``python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]``
 or ``contact-residuals benchmark-localization``.
