@@ -466,6 +466,21 @@ def _fused_all_kernel(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
+def _effective_noise_kernel(noise_std, r_int, r_ext, rho, out):  # type: ignore[no-untyped-def]
+    """``out`` = ``noise_std`` with the model-error floor added in quadrature (see
+    :meth:`ContactLocalizer.effective_noise`)."""
+    n = r_int.shape[0]
+    fi = 0.0
+    for j in range(n):
+        fi = max(fi, abs(r_int[j]))
+    fm = np.sqrt(r_ext[0] ** 2 + r_ext[1] ** 2 + r_ext[2] ** 2)
+    ff = np.sqrt(r_ext[3] ** 2 + r_ext[4] ** 2 + r_ext[5] ** 2)
+    for k in range(n + 6):
+        floor = rho * (fi if k < n else (fm if k < n + 3 else ff))
+        out[k] = max(np.sqrt(noise_std[k] ** 2 + floor * floor), 1e-12)
+
+
+@njit(cache=True)
 def _fused_search_kernel(  # type: ignore[no-untyped-def]
     R0,
     p0,
@@ -501,19 +516,22 @@ def _fused_search_kernel(  # type: ignore[no-untyped-def]
     ``½ cost²`` of the next body exceeds the best score (branch and bound).
 
     ``params`` = (min_force, cos_cone, cos_push, clearance, mode, log density ref, tier-1
-    penalty, tier-2 penalty, refine). Returns ``(best body or -1, geometry, best score,
-    second score or lower bound, number of bodies scored)``; ``out_point`` (3,) the point,
+    penalty, tier-2 penalty, refine, model error); ``noise_std`` before the model-error
+    floor. Returns ``(best body or -1, geometry, best score, second score or lower bound,
+    number of bodies scored)``; ``out_point`` (3,) the point,
     ``out_line`` (6,) line point and direction, ``W[best]`` the wrench, ``out_bodies`` /
     ``out_scores`` the scored bodies in the order tried.
     """
     geom_body = geom[0]
     n = anc.shape[1]
+    sigma = np.empty(n + 6)
+    _effective_noise_kernel(noise_std, r_int, r_ext, params[9], sigma)
     we = np.empty(6)
     wi = np.empty(n)
     for a in range(6):
-        we[a] = 1.0 / noise_std[n + a]
+        we[a] = 1.0 / sigma[n + a]
     for j in range(n):
-        wi[j] = 1.0 / noise_std[j]
+        wi[j] = 1.0 / sigma[j]
     _fused_all_kernel(parent, anc, S0, G, r_ext, r_int, we, wi, N, rhs, cost, W)
     min_force, cos_cone, cos_push, clearance = params[0], params[1], params[2], params[3]
     mode = int(params[4])
@@ -864,6 +882,7 @@ class ContactLocalizer:
                 self.TIER_PENALTY[1],
                 self.TIER_PENALTY[2],
                 1.0 if self.refine else 0.0,
+                self.model_error,
             ]
         )
 
@@ -1102,7 +1121,7 @@ class ContactLocalizer:
             posed.G,
             r_ext,
             r_int,
-            self.effective_noise(noise_std, r_int, r_ext),
+            np.asarray(noise_std, dtype=float),
             self._ok_bodies,
             self.body_ok,
             self._only_body,
@@ -1248,16 +1267,15 @@ class ContactLocalizer:
         max |r_int| for the joints, × |f| for the forces, × |m| for the moments (a residual
         is only as exact as the model and the integration: the calibration window of a
         noise-free log reports a noise far below the error during a push)."""
-        n = self.robot.n
-        rho = self.model_error
-        s = np.array(noise_std, dtype=float)
-        fl_i = rho * float(np.max(np.abs(r_int))) if n else 0.0
-        fl_m = rho * float(np.linalg.norm(r_ext[:3]))
-        fl_f = rho * float(np.linalg.norm(r_ext[3:]))
-        s[:n] = np.sqrt(s[:n] ** 2 + fl_i**2)
-        s[n : n + 3] = np.sqrt(s[n : n + 3] ** 2 + fl_m**2)
-        s[n + 3 :] = np.sqrt(s[n + 3 :] ** 2 + fl_f**2)
-        return np.maximum(s, 1e-12)
+        out = np.empty(self.robot.n + 6)
+        _effective_noise_kernel(
+            np.asarray(noise_std, dtype=float),
+            np.asarray(r_int, dtype=float),
+            np.asarray(r_ext, dtype=float),
+            self.model_error,
+            out,
+        )
+        return out
 
 
 def _skew(p: Array) -> Array:
