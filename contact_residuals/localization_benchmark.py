@@ -321,6 +321,22 @@ def time_queries(
         out[f"{name}query_with_pose_median_ms"] = float(np.median(t_all) * 1e3)
         out[f"{name}query_with_pose_p90_ms"] = float(np.percentile(t_all, 90) * 1e3)
         out[f"{name}query_posed_median_ms"] = float(np.median(t_loc) * 1e3)
+    # the machine's speed in the same run: pin.crba + pin.nonLinearEffects
+    import pinocchio as pin
+
+    pm = robot.pinocchio_model
+    data = pm.createData()
+    qp, _ = robot.pinocchio_configuration(state)
+    v = np.zeros(pm.nv)
+    t_pin = []
+    for _ in range(2000):
+        t0 = time.perf_counter()
+        pin.crba(pm, data, qp)
+        pin.nonLinearEffects(pm, data, qp, v)
+        t_pin.append(time.perf_counter() - t0)
+    ref = float(np.median(t_pin) * 1e3)
+    out["pin_crba_plus_nle_median_ms"] = ref
+    out["query_with_pose_over_crba_plus_nle"] = out["query_with_pose_median_ms"] / ref
     return out
 
 
