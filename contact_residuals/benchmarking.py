@@ -30,17 +30,23 @@ from .virtual_model import (
 __all__ = ["median_time", "interleaved_times", "bench_calls", "bench_batch", "run"]
 
 
-def median_time(fn: Callable[[], Any], repeats: int = 7, min_time: float = 0.05) -> float:
-    """Median seconds per call of ``fn`` over ``repeats`` loops of ≥ ``min_time`` each."""
+def _loop_count(fn: Callable[[], Any], min_time: float, growth: int) -> int:
+    """Calls per timed loop: grown by ``growth`` until a loop lasts ``min_time`` (after one
+    warm-up call, which also compiles numba code)."""
     fn()
     n = 1
     while True:
         t0 = time.perf_counter()
         for _ in range(n):
             fn()
-        if time.perf_counter() - t0 >= min_time / 4 or n > 1_000_000:
-            break
-        n *= 4
+        if time.perf_counter() - t0 >= min_time or n > 1_000_000:
+            return n
+        n *= growth
+
+
+def median_time(fn: Callable[[], Any], repeats: int = 7, min_time: float = 0.05) -> float:
+    """Median seconds per call of ``fn`` over ``repeats`` loops of ≥ ``min_time`` each."""
+    n = _loop_count(fn, min_time / 4, 4)
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -58,18 +64,7 @@ def interleaved_times(
     Every round times every function once (a loop of ≥ ``min_time``), so a load change on
     a shared machine hits all of them alike; ratios are then taken round by round.
     """
-    loops = {}
-    for name, fn in fns.items():
-        fn()
-        n = 1
-        while True:
-            t0 = time.perf_counter()
-            for _ in range(n):
-                fn()
-            if time.perf_counter() - t0 >= min_time or n > 1_000_000:
-                break
-            n *= 2
-        loops[name] = n
+    loops = {name: _loop_count(fn, min_time, 2) for name, fn in fns.items()}
     out: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(rounds):
         for name, fn in fns.items():

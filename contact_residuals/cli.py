@@ -300,9 +300,10 @@ def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
     text = json.dumps(res, indent=2, default=float)
     print(text)
     if out is not None:
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(text + "\n")
-        os.replace(tmp, out)
+        from .io import atomic_output
+
+        with atomic_output(out) as tmp:
+            tmp.write_text(text + "\n")
     return 0
 
 

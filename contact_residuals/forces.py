@@ -171,6 +171,28 @@ class ContactForces:
     rank: int
 
 
+def _contact_pairs(contacts: Sequence[tuple[str, ArrayLike]]) -> list[tuple[str, ArrayLike]]:
+    """The ``(frame name, point)`` pairs of ``contacts``, checked (one-line errors)."""
+    try:
+        contacts = list(contacts)
+    except TypeError:
+        raise ContactResidualsError(
+            f"contacts must be a list of (frame, point) pairs, got {type(contacts).__name__}"
+        ) from None
+    if len(contacts) == 0:
+        raise ContactResidualsError("contacts must list at least one (frame, point) pair")
+    out = []
+    for c, spec in enumerate(contacts):
+        try:
+            frame, point = spec
+        except (TypeError, ValueError):
+            raise ContactResidualsError(
+                f"contact {c} must be a (frame name, point) pair, got {spec!r}"
+            ) from None
+        out.append((frame, point))
+    return out
+
+
 def _weights(weights: ArrayLike | None, size: int) -> Array:
     if weights is None:
         return np.ones(size)
@@ -224,23 +246,16 @@ def contact_forces(
     n = robot.n
     ri = _vec("r_int", r_int, n)
     re = _vec("r_ext", r_ext, 6)
-    if len(contacts) == 0:
-        raise ContactResidualsError("contacts must list at least one (frame, point) pair")
+    pairs = _contact_pairs(contacts)
     world_R_base = _world_R_base(base_quaternion)
     p_world0 = np.zeros(3) if base_position is None else _vec("base_position", base_position, 3)
     m = 6 if wrenches else 3
-    k = len(contacts)
+    k = len(pairs)
     rows = 6 + (n if use_internal else 0)
     A = np.zeros((rows, m * k))
     G = np.linalg.solve(terms.I0c, terms.F).T  # Fᵀ I0c⁻¹ (I0c symmetric), (n, 6)
     frames, bodies, points = [], [], []
-    for c, spec in enumerate(contacts):
-        try:
-            frame, point = spec
-        except (TypeError, ValueError):
-            raise ContactResidualsError(
-                f"contact {c} must be a (frame name, point) pair, got {spec!r}"
-            ) from None
+    for c, (frame, point) in enumerate(pairs):
         body, point_F0 = contact_point_in_base(robot, terms.body_R, terms.body_p, frame, point)
         if wrenches:
             X = np.eye(6)
@@ -359,18 +374,11 @@ def classical_contact_forces(
             f"terms must belong to the virtual-joint model ({nv} coordinates), got "
             f"{terms.Xup.shape[0] - 1}"
         )
-    if len(contacts) == 0:
-        raise ContactResidualsError("contacts must list at least one (frame, point) pair")
-    k = len(contacts)
+    pairs = _contact_pairs(contacts)
+    k = len(pairs)
     A = np.zeros((nv, 3 * k))
     frames, bodies, points = [], [], []
-    for c, spec in enumerate(contacts):
-        try:
-            frame, point = spec
-        except (TypeError, ValueError):
-            raise ContactResidualsError(
-                f"contact {c} must be a (frame name, point) pair, got {spec!r}"
-            ) from None
+    for c, (frame, point) in enumerate(pairs):
         fr = robot.frame(frame)
         p = _vec(f"contact point in {frame!r}", point, 3)
         point_body = fr.body_R_frame @ p + fr.body_p_frame

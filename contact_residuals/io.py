@@ -14,10 +14,10 @@ import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +38,7 @@ __all__ = [
     "validate_estimate",
     "read_npz",
     "write_npz",
+    "atomic_output",
     "check_output_path",
     "prepare_output",
     "LOG_KEYS",
@@ -293,36 +294,22 @@ def _arrays(data: Mapping[str, Any]) -> dict[str, NDArray[Any]]:
     return out
 
 
-def write_npz(path: PathLike, arrays: Mapping[str, Any]) -> Path:
-    """Atomically write arrays to an ``.npz`` file (uncompressed).
-
-    A temporary file is created in the destination's folder (created if needed), written,
-    fsync'ed and renamed over ``path``; on any failure it is removed and ``path`` is untouched.
-
-    Args:
-        path: destination (written exactly as given, no ``.npz`` is appended).
-        arrays: key → array-like; strings become numpy unicode arrays, a dict becomes a 0-d
-            JSON string.
-
-    Returns:
-        The destination path.
-
-    Raises:
-        ContactResidualsError: a value that cannot be stored without pickling.
-        OSError: the destination cannot be written.
+@contextlib.contextmanager
+def atomic_output(path: PathLike) -> Iterator[Path]:
+    """A temporary file beside ``path`` (its folder created if needed), fsync'ed and renamed
+    over ``path`` when the block succeeds; on any failure it is removed and ``path`` is
+    untouched. The caller writes the temporary path.
     """
     dest = Path(path)
-    data = _arrays(arrays)
     if dest.is_dir():
         raise ContactResidualsError(f"output {dest} is a directory")
     dest.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp")
+    os.close(fd)
     tmp = Path(tmp_name)
     try:
-        f: IO[bytes]
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **data)  # type: ignore[arg-type]
-            f.flush()
+        yield tmp
+        with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         umask = os.umask(0)
         os.umask(umask)
@@ -338,7 +325,27 @@ def write_npz(path: PathLike, arrays: Mapping[str, Any]) -> Path:
             os.fsync(dfd)
         finally:
             os.close(dfd)
-    return dest
+
+
+def write_npz(path: PathLike, arrays: Mapping[str, Any]) -> Path:
+    """Atomically write arrays to an ``.npz`` file (uncompressed, :func:`atomic_output`).
+
+    Args:
+        path: destination (written exactly as given, no ``.npz`` is appended).
+        arrays: key → array-like; strings become numpy unicode arrays, a dict becomes a 0-d
+            JSON string.
+
+    Returns:
+        The destination path.
+
+    Raises:
+        ContactResidualsError: a value that cannot be stored without pickling.
+        OSError: the destination cannot be written.
+    """
+    data = _arrays(arrays)
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **data)  # type: ignore[arg-type]
+    return Path(path)
 
 
 def check_output_path(out: PathLike, inputs: Iterable[PathLike] = ()) -> Path:

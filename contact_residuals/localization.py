@@ -1278,10 +1278,6 @@ class ContactLocalizer:
         return out
 
 
-def _skew(p: Array) -> Array:
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
-
-
 _check = check_vector
 
 

@@ -40,7 +40,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time as _time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -52,6 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ContactResidualsError
+from .io import atomic_output
 from .reference_filter import first_order_filter, reference_hold_of
 
 if TYPE_CHECKING:
@@ -235,7 +235,7 @@ class ReportContext:
         import matplotlib.pyplot as plt
 
         try:
-            with _atomic_path(self.out_dir / filename) as tmp:
+            with atomic_output(self.out_dir / filename) as tmp:
                 fig.savefig(tmp, dpi=dpi, format="png", pil_kwargs={"compress_level": 3})
         finally:
             plt.close(fig)
@@ -312,27 +312,9 @@ def _json_safe(value: Any) -> Any:
     return str(value)
 
 
-@contextlib.contextmanager
-def _atomic_path(dest: Path) -> Iterator[str]:
-    """A temporary path beside ``dest``, renamed over it when the block succeeds."""
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, dest)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def _write_text(path: Path, text: str) -> None:
-    with _atomic_path(path) as tmp:
-        Path(tmp).write_text(text, encoding="utf-8")
+    with atomic_output(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def _pct(value: float | None) -> str:

@@ -605,3 +605,17 @@ def test_fuzz_reader(robot: RobotModel, data: Any, use_robot: bool, truncate: bo
     assert np.all(np.abs(np.linalg.norm(out.base_quaternion, axis=1) - 1) <= 1e-3)
     if use_robot:
         assert out.joint_names == robot.joint_names
+
+
+def test_atomic_output_creates_folder_and_leaves_nothing_on_failure(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from contact_residuals.io import atomic_output
+
+    dest = tmp_path / "new" / "dir" / "out.json"
+    with atomic_output(dest) as tmp:
+        tmp.write_text("{}\n")
+    assert dest.read_text() == "{}\n"
+    with pytest.raises(RuntimeError), atomic_output(dest) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("boom")
+    assert dest.read_text() == "{}\n"  # untouched
+    assert sorted(p.name for p in dest.parent.iterdir()) == ["out.json"]  # no temporary left

@@ -182,3 +182,47 @@ def test_surface_cloud(talos: cr.RobotModel, loc: ContactLocalizer) -> None:
         on = (dist < 1e-9) & (u > -1e-9) & (v > -1e-9) & (u + v < 1 + 1e-9)
         assert on.any()
         assert np.max(geo.normal[k][on] @ cloud.normals[i]) > 1 - 1e-9
+
+
+def test_world_frame_outputs_with_a_moved_base(talos: cr.RobotModel, loc: ContactLocalizer) -> None:
+    """Base rotated and displaced: points and forces come back in the world frame as
+    Pinocchio places them (world points from its frame placements, world forces as
+    applied), for one contact (both query paths) and for two."""
+    rng = np.random.default_rng(12)
+    quat = rng.normal(size=4)
+    quat /= np.linalg.norm(quat)
+    state = cr.RobotState(
+        talos.reference_posture(),
+        np.zeros(talos.n),
+        quat,
+        np.zeros(3),
+        np.zeros(3),
+        np.array([0.4, -1.3, 0.9]),
+    )
+    posed = loc.pose(state)
+    R = posed.world_R_base
+    c1 = sample_surface_contacts(loc, posed, rng, 1, bodies=[talos.frame("arm_left_4_link").body])[
+        0
+    ]
+    c2 = sample_surface_contacts(loc, posed, rng, 1, bodies=[talos.frame("leg_right_3_link").body])[
+        0
+    ]
+    f1, f2 = R @ c1.force_base, R @ c2.force_base
+    r_int, r_ext, pts = pin_point_residuals(
+        talos, state, [(c1.link, c1.point_link, f1), (c2.link, c2.point_link, f2)]
+    )
+    res = loc.localize_pair(state, r_int, r_ext)
+    got = {
+        int(b): (p, f)
+        for b, p, f in zip(res.bodies, res.points_world, res.forces_world, strict=True)
+    }
+    np.testing.assert_allclose(got[c1.body][0], pts[0], atol=1e-3)
+    np.testing.assert_allclose(got[c2.body][0], pts[1], atol=1e-3)
+    np.testing.assert_allclose(got[c1.body][1], f1, atol=0.1)
+    np.testing.assert_allclose(got[c2.body][1], f2, atol=0.1)
+    r_int1, r_ext1, pts1 = pin_point_residuals(talos, state, [(c1.link, c1.point_link, f1)])
+    for noise in (None, np.full(talos.n + 6, 1e-3)):
+        one = loc.localize(state, r_int1, r_ext1, noise)
+        assert one.localized and one.body == c1.body
+        np.testing.assert_allclose(one.point_world, pts1[0], atol=1e-6)
+        np.testing.assert_allclose(one.force_world, f1, atol=1e-6)
