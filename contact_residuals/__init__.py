@@ -5,20 +5,34 @@ robots* (2016): the floating-base dynamics terms (Alg. 1-2, eq. 9, 13), the clas
 internal and external residuals (eq. 7, 11, 16), contact forces and localization.
 """
 
-from .dynamics import FloatingBaseTerms, floating_base_terms, floating_jacobian_transpose
-from .errors import ContactResidualsError
-from .forces import classical_contact_forces, contact_forces, single_contact_force
-from .localization import ContactLocalizer, Localization, localize_contact
-from .model import CollisionGeometry, Frame, RobotModel, list_robots, load_robot
-from .observers import (
+from contact_residuals.dynamics import (
+    FloatingBaseTerms,
+    floating_base_terms,
+    floating_jacobian_transpose,
+)
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.forces import (
+    classical_contact_forces,
+    contact_forces,
+    single_contact_force,
+)
+from contact_residuals.localization import ContactLocalizer, Localization, localize_contact
+from contact_residuals.model import (
+    CollisionGeometry,
+    Frame,
+    RobotModel,
+    list_robots,
+    load_robot,
+)
+from contact_residuals.observers import (
     ClassicalResidualObserver,
     JointFriction,
     ResidualObserver,
     ResidualOutput,
     run_observers,
 )
-from .state import RobotState
-from .virtual_model import fixed_base_terms, virtual_joint_model
+from contact_residuals.state import RobotState
+from contact_residuals.virtual_model import fixed_base_terms, virtual_joint_model
 
 __all__ = [
     "ClassicalResidualObserver",

@@ -14,12 +14,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .dynamics import floating_base_terms
-from .model import RobotModel, load_robot
-from .momentum import WORK_COLUMNS, momentum_terms_kernel
-from .observers import ClassicalResidualObserver, ResidualObserver, run_observers
-from .state import RobotState
-from .virtual_model import (
+from contact_residuals.dynamics import floating_base_terms
+from contact_residuals.model import RobotModel, load_robot
+from contact_residuals.momentum import WORK_COLUMNS, momentum_terms_kernel
+from contact_residuals.observers import (
+    ClassicalResidualObserver,
+    ResidualObserver,
+    run_observers,
+)
+from contact_residuals.state import RobotState
+from contact_residuals.virtual_model import (
     classical_terms_kernel,
     classical_work_shape,
     fixed_base_terms,

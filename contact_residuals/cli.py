@@ -26,7 +26,7 @@ from typing import Any, NoReturn
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ContactResidualsError
+from contact_residuals.errors import ContactResidualsError
 
 __all__ = ["main", "build_parser", "parse_gains"]
 
@@ -176,7 +176,7 @@ def _as_mapping(result: Any, what: str) -> Mapping[str, Any]:
 
 # ---------------------------------------------------------------------------- commands
 def _cmd_list_robots(args: argparse.Namespace) -> int:
-    from .model import list_robots, robot_info
+    from contact_residuals.model import list_robots, robot_info
 
     for name in list_robots():
         print(f"{name:8s} {robot_info(name).description}")
@@ -187,7 +187,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ContactResidualsError(f"--out {out} exists and is not a directory")
-    from .model import robot_info
+    from contact_residuals.model import robot_info
 
     if not args.robot.endswith(".urdf") and os.sep not in args.robot:
         robot_info(args.robot)  # unknown name → clear error before any work
@@ -200,7 +200,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .io import check_output_path, write_log
+    from contact_residuals.io import check_output_path, write_log
 
     scen = str(args.scenario)
     looks_like_path = scen.endswith(".toml") or os.sep in scen
@@ -231,8 +231,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from .io import check_output_path, read_log, write_estimate
-    from .model import load_robot
+    from contact_residuals.io import check_output_path, read_log, write_estimate
+    from contact_residuals.model import load_robot
 
     out = check_output_path(args.out, [args.log])
     gain_int = parse_gains(args.gain_int, "--gain-int") if args.gain_int is not None else None
@@ -261,7 +261,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from .model import robot_info
+    from contact_residuals.model import robot_info
 
     if not args.robot.endswith(".urdf") and os.sep not in args.robot:
         robot_info(args.robot)
@@ -271,12 +271,12 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
-    from .model import robot_info
+    from contact_residuals.model import robot_info
 
     robot_info(args.robot)
     out = None
     if args.json:
-        from .io import check_output_path
+        from contact_residuals.io import check_output_path
 
         out = check_output_path(args.json)
     run = _require(
@@ -300,7 +300,7 @@ def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
     text = json.dumps(res, indent=2, default=float)
     print(text)
     if out is not None:
-        from .io import atomic_output
+        from contact_residuals.io import atomic_output
 
         with atomic_output(out) as tmp:
             tmp.write_text(text + "\n")

@@ -40,10 +40,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ContactResidualsError
-from .model import RobotModel, load_robot
-from .observers import ClassicalResidualObserver, ResidualObserver
-from .state import RobotState
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.model import RobotModel, load_robot
+from contact_residuals.observers import ClassicalResidualObserver, ResidualObserver
+from contact_residuals.state import RobotState
 
 __all__ = [
     "JointAdmittance",
@@ -445,7 +445,7 @@ def press_scenario(
     Returns:
         (scenario, time map).
     """
-    from .sim import load_scenario
+    from contact_residuals.sim import load_scenario
 
     sc = load_scenario(_setup(robot).scenario)
     start = min((f.profile.t0 for f in sc.forces), default=sc.duration)
@@ -603,7 +603,7 @@ def run_admittance_experiment(
         "gain" (K_a at the paper's timing), "wall_time", and with ``snapshots``: "snapshots"
         (images), "snapshot_times" (s, run time)}``.
     """
-    from .sim import NoiseSpec, Simulator
+    from contact_residuals.sim import NoiseSpec, Simulator
 
     t_start = _time.perf_counter()
     model = robot if isinstance(robot, RobotModel) else load_robot(robot)
@@ -723,8 +723,8 @@ def render_effort_snapshots(
         One (height, width, 3) uint8 image per instant.
     """
     # mujoco through the sim package, which sets MUJOCO_GL=egl on a headless machine first
-    from .sim import build_mujoco_model
-    from .sim.render import mujoco, new_renderer, set_state
+    from contact_residuals.sim import build_mujoco_model
+    from contact_residuals.sim.render import mujoco, new_renderer, set_state
 
     mj = build_mujoco_model(robot, visual=True)
     model = mj.model
@@ -986,7 +986,7 @@ def run_both(
     """
     global _FORK_ROBOT
     jobs = [(robot.name, r, duration, cut) for r in RESIDUALS]
-    from .sim.render import gl_context_used
+    from contact_residuals.sim.render import gl_context_used
 
     # forking a process that already holds an EGL context can hang its children
     if parallel and (os.cpu_count() or 1) > 1 and not gl_context_used():
@@ -1027,7 +1027,7 @@ def report_prefetch(robot: RobotModel, out_dir: Path, duration: float | None) ->
     Returns the pending futures, or None when the runs cannot be started in parallel (one
     core, no fork, or this process has already rendered).
     """
-    from .sim.render import gl_context_used
+    from contact_residuals.sim.render import gl_context_used
 
     if robot.name not in ADMITTANCE_SETUPS or (os.cpu_count() or 1) < 2 or gl_context_used():
         return None

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ContactResidualsError
+from contact_residuals.errors import ContactResidualsError
 
 __all__ = [
     "DetectorConfig",

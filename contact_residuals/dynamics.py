@@ -21,11 +21,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from . import _kernels as K
-from .errors import ContactResidualsError
-from .model import RobotModel
-from .spatial import motion_transform, skew
-from .state import RobotState
+from contact_residuals import _kernels as K
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.model import RobotModel
+from contact_residuals.spatial import motion_transform, skew
+from contact_residuals.state import RobotState
 
 __all__ = [
     "GRAVITY",

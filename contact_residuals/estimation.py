@@ -14,9 +14,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .io import RobotLog
-from .model import RobotModel
-from .observers import ClassicalResidualObserver, JointFriction, ResidualObserver, run_observers
+from contact_residuals.io import RobotLog
+from contact_residuals.model import RobotModel
+from contact_residuals.observers import (
+    ClassicalResidualObserver,
+    JointFriction,
+    ResidualObserver,
+    run_observers,
+)
 
 __all__ = ["estimate_log", "run_on_log", "torque_hold_of"]
 
@@ -142,7 +147,7 @@ def estimate_log(
             )
             out["r_classical"] = run_on_log(obs_c, log, chunk=CHUNK // 10, progress=bar.update)
     if localize:
-        from . import localization
+        from contact_residuals import localization
 
         out.update(localization.localize_log(robot, log, out, progress=progress))
     return out

@@ -23,12 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .dynamics import FloatingBaseTerms
-from .errors import ContactResidualsError
-from .model import RobotModel
-from .spatial import quaternion_to_rotation, skew
-from .state import check_vector
-from .virtual_model import FixedBaseTerms, wrench_generalized_force
+from contact_residuals.dynamics import FloatingBaseTerms
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.model import RobotModel
+from contact_residuals.spatial import quaternion_to_rotation, skew
+from contact_residuals.state import check_vector
+from contact_residuals.virtual_model import FixedBaseTerms, wrench_generalized_force
 
 __all__ = [
     "SingleContactForce",

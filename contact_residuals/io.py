@@ -22,11 +22,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ContactResidualsError
-from .state import QUATERNION_TOLERANCE, RobotState
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.state import QUATERNION_TOLERANCE, RobotState
 
 if TYPE_CHECKING:
-    from .model import RobotModel
+    from contact_residuals.model import RobotModel
 
 __all__ = [
     "RobotLog",

@@ -60,13 +60,13 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from . import _kernels as K
-from .detection import ContactDetector, DetectorConfig
-from .errors import ContactResidualsError
-from .geometry import RobotGeometry, robot_geometry
-from .model import RobotModel
-from .spatial import quaternion_to_rotation
-from .state import RobotState, check_vector
+from contact_residuals import _kernels as K
+from contact_residuals.detection import ContactDetector, DetectorConfig
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.geometry import RobotGeometry, robot_geometry
+from contact_residuals.model import RobotModel
+from contact_residuals.spatial import quaternion_to_rotation
+from contact_residuals.state import RobotState, check_vector
 
 __all__ = [
     "Localization",
@@ -1227,7 +1227,7 @@ class ContactLocalizer:
     def surface_cloud(self) -> Any:
         """Points on every body's surface for the two-contact search (built on first use)."""
         if self._cloud is None:
-            from .pair_localization import surface_cloud
+            from contact_residuals.pair_localization import surface_cloud
 
             self._cloud = surface_cloud(self)
         return self._cloud
@@ -1247,7 +1247,7 @@ class ContactLocalizer:
             r_int, r_ext, noise_std: as in :meth:`localize` (without ``noise_std`` the
                 channels are weighted by the model-error floor alone).
         """
-        from .pair_localization import localize_pair
+        from contact_residuals.pair_localization import localize_pair
 
         n = self.robot.n
         ri = _check("r_int", r_int, n)
@@ -1574,6 +1574,6 @@ def sample_surface_contacts(
 
 def report_section(ctx: Any) -> dict[str, Any]:
     """Fig. 9 of the demo report (see :mod:`contact_residuals.report_localization`)."""
-    from .report_localization import localization_section
+    from contact_residuals.report_localization import localization_section
 
     return localization_section(ctx)

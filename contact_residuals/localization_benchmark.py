@@ -36,14 +36,14 @@ from typing import Any
 
 import numpy as np
 
-from .localization import (
+from contact_residuals.localization import (
     ContactLocalizer,
     SampledContact,
     localize_log,
     sample_surface_contacts,
 )
-from .model import RobotModel, load_robot
-from .observers import ResidualObserver, run_observers
+from contact_residuals.model import RobotModel, load_robot
+from contact_residuals.observers import ResidualObserver, run_observers
 
 Array = np.ndarray
 

@@ -29,13 +29,13 @@ from numba import njit
 from numba.core.errors import NumbaError
 from numpy.typing import ArrayLike, NDArray
 
-from .dynamics import GRAVITY
-from .errors import ContactResidualsError
-from .model import RobotModel
-from .momentum import WORK_COLUMNS, momentum_terms_kernel
-from .spatial import force_transform
-from .state import RobotState
-from .virtual_model import (
+from contact_residuals.dynamics import GRAVITY
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.model import RobotModel
+from contact_residuals.momentum import WORK_COLUMNS, momentum_terms_kernel
+from contact_residuals.spatial import force_transform
+from contact_residuals.state import RobotState
+from contact_residuals.virtual_model import (
     add_path_wrench,
     classical_terms_kernel,
     classical_work_shape,

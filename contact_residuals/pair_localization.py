@@ -36,8 +36,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from . import _kernels as K
-from .localization import (
+from contact_residuals import _kernels as K
+from contact_residuals.localization import (
     PairLocalization,
     _buried,
     _cast_kernel,
@@ -46,7 +46,7 @@ from .localization import (
 )
 
 if TYPE_CHECKING:
-    from .localization import ContactLocalizer, PosedRobot
+    from contact_residuals.localization import ContactLocalizer, PosedRobot
 
 __all__ = ["SurfaceCloud", "surface_cloud", "localize_pair"]
 

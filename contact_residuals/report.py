@@ -50,16 +50,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ContactResidualsError
-from .io import atomic_output
-from .reference_filter import first_order_filter, reference_hold_of
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.io import atomic_output
+from contact_residuals.reference_filter import first_order_filter, reference_hold_of
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .io import RobotLog
-    from .model import RobotModel
-    from .sim.scenario import Scenario
+    from contact_residuals.io import RobotLog
+    from contact_residuals.model import RobotModel
+    from contact_residuals.sim.scenario import Scenario
 
 __all__ = [
     "BUILTIN_SECTIONS",
@@ -731,8 +731,8 @@ def section_snapshot(ctx: ReportContext) -> dict[str, Any]:
         return {"figures": [], "metrics": {"rendered": False, "reason": "no force or no pose"}}
     import mujoco
 
-    from .sim.mjmodel import build_mujoco_model
-    from .sim.render import render_snapshot, set_state
+    from contact_residuals.sim.mjmodel import build_mujoco_model
+    from contact_residuals.sim.render import render_snapshot, set_state
 
     k = int(np.argmax(mags))
     f_true = applied[k]
@@ -926,7 +926,7 @@ def demo_scenario(robot: RobotModel, setup: DemoRobot, duration: float | None) -
     Raises:
         ContactResidualsError: unknown link, or a duration that leaves the force out.
     """
-    from .sim.scenario import load_scenario
+    from contact_residuals.sim.scenario import load_scenario
 
     sc = load_scenario(DEMO_SCENARIO, check_robot=False)
     if setup.link not in robot.link_names:
@@ -1170,10 +1170,10 @@ def run_demo(
         ["setup", "simulation", "estimation", *(n for n, _ in sections), "write"], progress
     )
     try:
-        from .estimation import estimate_log
-        from .io import log_from_dict
-        from .model import load_robot
-        from .sim import simulate
+        from contact_residuals.estimation import estimate_log
+        from contact_residuals.io import log_from_dict
+        from contact_residuals.model import load_robot
+        from contact_residuals.sim import simulate
 
         with ph.phase("setup"):
             model = load_robot(robot_key)

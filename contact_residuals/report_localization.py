@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from .geometry import robot_geometry
-from .localization import contact_localizer
-from .state import RobotState
+from contact_residuals.geometry import robot_geometry
+from contact_residuals.localization import contact_localizer
+from contact_residuals.state import RobotState
 
 __all__ = ["localization_section"]
 
@@ -29,12 +29,12 @@ CALIBRATION_S, HOLD_S = 0.5, 0.8
 
 def _push_log(robot: Any, seed: int = 3) -> tuple[Any, Any, Any]:
     """Simulate one push on the standing robot; return (log, estimate residuals, contact)."""
-    from .estimation import run_on_log
-    from .io import log_from_dict
-    from .localization import sample_surface_contacts
-    from .localization_benchmark import identifiable
-    from .observers import ResidualObserver
-    from .sim import ForceProfile, ForceSpec, load_scenario, simulate
+    from contact_residuals.estimation import run_on_log
+    from contact_residuals.io import log_from_dict
+    from contact_residuals.localization import sample_surface_contacts
+    from contact_residuals.localization_benchmark import identifiable
+    from contact_residuals.observers import ResidualObserver
+    from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
 
     locz = contact_localizer(robot)
     base = load_scenario("standing").with_(duration=0.002, robot=robot.name)

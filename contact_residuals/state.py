@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ContactResidualsError
+from contact_residuals.errors import ContactResidualsError
 
 __all__ = ["RobotState", "check_vector"]
 

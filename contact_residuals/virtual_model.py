@@ -20,12 +20,18 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from . import _kernels as K
-from .dynamics import GRAVITY, _algorithm1, _algorithm2, _joint_transforms, _motion_matrices
-from .errors import ContactResidualsError
-from .model import JOINT_PRISMATIC, JOINT_REVOLUTE, RobotModel
-from .spatial import quaternion_to_rotation
-from .state import RobotState
+from contact_residuals import _kernels as K
+from contact_residuals.dynamics import (
+    GRAVITY,
+    _algorithm1,
+    _algorithm2,
+    _joint_transforms,
+    _motion_matrices,
+)
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.model import JOINT_PRISMATIC, JOINT_REVOLUTE, RobotModel
+from contact_residuals.spatial import quaternion_to_rotation
+from contact_residuals.state import RobotState
 
 __all__ = [
     "VirtualJointModel",

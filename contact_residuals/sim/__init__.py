@@ -19,11 +19,11 @@ import os
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"
 
-from .controller import ControllerSpec, Gains, standing_posture
-from .mjmodel import GroundParams, MujocoRobot, build_mujoco_model
-from .profiles import ForceProfile
-from .render import render_snapshot
-from .scenario import (
+from contact_residuals.sim.controller import ControllerSpec, Gains, standing_posture
+from contact_residuals.sim.mjmodel import GroundParams, MujocoRobot, build_mujoco_model
+from contact_residuals.sim.profiles import ForceProfile
+from contact_residuals.sim.render import render_snapshot
+from contact_residuals.sim.scenario import (
     STANDARD_NOISE,
     ForceSpec,
     NoiseSpec,
@@ -33,7 +33,7 @@ from .scenario import (
     load_scenario,
     parse_scenario,
 )
-from .simulator import Simulator, StepHook, simulate
+from contact_residuals.sim.simulator import Simulator, StepHook, simulate
 
 __all__ = [
     "ControllerSpec",

@@ -14,9 +14,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ContactResidualsError
-from ..model import RobotModel
-from .mjmodel import MujocoRobot, build_mujoco_model
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.model import RobotModel
+from contact_residuals.sim.mjmodel import MujocoRobot, build_mujoco_model
 
 __all__ = ["render_snapshot", "set_state"]
 

@@ -47,9 +47,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ContactResidualsError
-from .controller import ControllerSpec
-from .profiles import PROFILE_KINDS, ForceProfile
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.sim.controller import ControllerSpec
+from contact_residuals.sim.profiles import PROFILE_KINDS, ForceProfile
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -343,7 +343,7 @@ def parse_scenario(
     robot = None
     joints: tuple[str, ...] | None = None
     if check_robot:
-        from ..model import load_robot
+        from contact_residuals.model import load_robot
 
         robot = load_robot(data["robot"])
         joints = robot.joint_names

@@ -26,11 +26,16 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ContactResidualsError
-from ..model import RobotModel, load_robot
-from .controller import GravityCompensation, compute_gains, joint_inertias, standing_posture
-from .mjmodel import GroundParams, MujocoRobot, build_mujoco_model
-from .scenario import Scenario, load_scenario
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.model import RobotModel, load_robot
+from contact_residuals.sim.controller import (
+    GravityCompensation,
+    compute_gains,
+    joint_inertias,
+    standing_posture,
+)
+from contact_residuals.sim.mjmodel import GroundParams, MujocoRobot, build_mujoco_model
+from contact_residuals.sim.scenario import Scenario, load_scenario
 
 __all__ = ["Simulator", "simulate", "StepHook", "quat_wxyz_to_xyzw"]
 
