@@ -20,9 +20,11 @@ test: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check contact_residuals tests benchmarks
-	$(BIN)/ruff format --check contact_residuals tests benchmarks
+	$(BIN)/ruff check contact_residuals tests benchmarks tools
+	$(BIN)/ruff format --check contact_residuals tests benchmarks tools
 	$(BIN)/mypy
+	$(BIN)/lint-imports
+	$(BIN)/python tools/check_architecture.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_dynamics.py

@@ -5,8 +5,8 @@ Usage: python benchmarks/bench_dynamics.py [robot]
 
 import sys
 
-from contact_residuals.benchmarking import bench_calls
-from contact_residuals.model import load_robot
+from contact_residuals.dynamics.model import load_robot
+from contact_residuals.experiments.timing import bench_calls
 
 robot = load_robot(sys.argv[1] if len(sys.argv) > 1 else "talos")
 calls = bench_calls(robot)

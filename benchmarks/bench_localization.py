@@ -6,7 +6,7 @@ Usage: python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [
 
 import sys
 
-from contact_residuals.localization_benchmark import main
+from contact_residuals.experiments.localization_benchmark import main
 
 if __name__ == "__main__":
     sys.exit(main())

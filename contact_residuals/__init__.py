@@ -1,38 +1,40 @@
 """contact_residuals: residual-based contact estimation for floating-base robots.
 
+The flat public API (``import contact_residuals as cr``); the subpackages are layers,
+bottom up: ``dynamics`` → ``observers`` → ``contacts`` → ``control`` → ``pipeline`` →
+``experiments`` → ``cli`` (``sim`` and ``io`` beside them; see README "Layout").
+
 Implements Flacco, Paolillo & Kheddar, *Residual-based contacts estimation for humanoid
 robots* (2016): the floating-base dynamics terms (Alg. 1-2, eq. 9, 13), the classical,
 internal and external residuals (eq. 7, 11, 16), contact forces and localization.
 """
 
-from contact_residuals.dynamics import (
-    FloatingBaseTerms,
-    floating_base_terms,
-    floating_jacobian_transpose,
-)
-from contact_residuals.errors import ContactResidualsError
-from contact_residuals.forces import (
+from contact_residuals.contacts.forces import (
     classical_contact_forces,
     contact_forces,
     single_contact_force,
 )
-from contact_residuals.localization import ContactLocalizer, Localization, localize_contact
-from contact_residuals.model import (
+from contact_residuals.contacts.localizer import ContactLocalizer, localize_contact
+from contact_residuals.contacts.results import Localization
+from contact_residuals.dynamics.floating_base import (
+    FloatingBaseTerms,
+    floating_base_terms,
+    floating_jacobian_transpose,
+)
+from contact_residuals.dynamics.model import (
     CollisionGeometry,
     Frame,
     RobotModel,
     list_robots,
     load_robot,
 )
-from contact_residuals.observers import (
-    ClassicalResidualObserver,
-    JointFriction,
-    ResidualObserver,
-    ResidualOutput,
-    run_observers,
-)
-from contact_residuals.state import RobotState
-from contact_residuals.virtual_model import fixed_base_terms, virtual_joint_model
+from contact_residuals.dynamics.state import RobotState
+from contact_residuals.dynamics.virtual_model import fixed_base_terms, virtual_joint_model
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.observers.batch import run_observers
+from contact_residuals.observers.classical import ClassicalResidualObserver
+from contact_residuals.observers.friction import JointFriction
+from contact_residuals.observers.residual import ResidualObserver, ResidualOutput
 
 __all__ = [
     "ClassicalResidualObserver",

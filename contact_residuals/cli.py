@@ -47,7 +47,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 # ---------------------------------------------------------------------------- helpers
-def _one_line(text: object) -> str:
+def one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
@@ -176,7 +176,7 @@ def _as_mapping(result: Any, what: str) -> Mapping[str, Any]:
 
 # ---------------------------------------------------------------------------- commands
 def _cmd_list_robots(args: argparse.Namespace) -> int:
-    from contact_residuals.model import list_robots, robot_info
+    from contact_residuals.dynamics.model import list_robots, robot_info
 
     for name in list_robots():
         print(f"{name:8s} {robot_info(name).description}")
@@ -187,11 +187,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ContactResidualsError(f"--out {out} exists and is not a directory")
-    from contact_residuals.model import robot_info
+    from contact_residuals.dynamics.model import robot_info
 
     if not args.robot.endswith(".urdf") and os.sep not in args.robot:
         robot_info(args.robot)  # unknown name → clear error before any work
-    run_demo = _require("contact_residuals.report", "run_demo", "the demo")
+    run_demo = _require("contact_residuals.experiments.report", "run_demo", "the demo")
     result = run_demo(
         robot=args.robot, out_dir=out, duration=args.duration, progress=_progress(args)
     )
@@ -200,7 +200,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from contact_residuals.io import check_output_path, write_log
+    from contact_residuals.io.files import check_output_path
+    from contact_residuals.io.log import write_log
 
     scen = str(args.scenario)
     looks_like_path = scen.endswith(".toml") or os.sep in scen
@@ -231,8 +232,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from contact_residuals.io import check_output_path, read_log, write_estimate
-    from contact_residuals.model import load_robot
+    from contact_residuals.dynamics.model import load_robot
+    from contact_residuals.io.estimate import write_estimate
+    from contact_residuals.io.files import check_output_path
+    from contact_residuals.io.log import read_log
 
     out = check_output_path(args.out, [args.log])
     gain_int = parse_gains(args.gain_int, "--gain-int") if args.gain_int is not None else None
@@ -246,7 +249,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     if gain_ext is not None:
         _check_gain_count(gain_ext, "--gain-ext", 6, "one per wrench channel")
         kwargs["gain_external"] = gain_ext
-    estimate_log = _require("contact_residuals.estimation", "estimate_log", "estimation")
+    estimate_log = _require("contact_residuals.pipeline.estimation", "estimate_log", "estimation")
     result = estimate_log(
         robot,
         log,
@@ -261,26 +264,26 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from contact_residuals.model import robot_info
+    from contact_residuals.dynamics.model import robot_info
 
     if not args.robot.endswith(".urdf") and os.sep not in args.robot:
         robot_info(args.robot)
-    run = _require("contact_residuals.benchmarking", "run", "the benchmark")
+    run = _require("contact_residuals.experiments.timing", "run", "the benchmark")
     run(args.robot)
     return 0
 
 
 def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
-    from contact_residuals.model import robot_info
+    from contact_residuals.dynamics.model import robot_info
 
     robot_info(args.robot)
     out = None
     if args.json:
-        from contact_residuals.io import check_output_path
+        from contact_residuals.io.files import check_output_path
 
         out = check_output_path(args.json)
     run = _require(
-        "contact_residuals.localization_benchmark",
+        "contact_residuals.experiments.localization_benchmark",
         "run_localization_benchmark",
         "the localization benchmark",
     )
@@ -300,7 +303,7 @@ def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
     text = json.dumps(res, indent=2, default=float)
     print(text)
     if out is not None:
-        from contact_residuals.io import atomic_output
+        from contact_residuals.io.files import atomic_output
 
         with atomic_output(out) as tmp:
             tmp.write_text(text + "\n")
@@ -408,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ---------------------------------------------------------------------------- main
 def _error(message: str) -> None:
-    print(f"error: {_one_line(message)}", file=sys.stderr)
+    print(f"error: {one_line(message)}", file=sys.stderr)
 
 
 def _show_warning(
@@ -419,13 +422,13 @@ def _show_warning(
     file: Any = None,
     line: str | None = None,
 ) -> None:
-    print(f"warning: {_one_line(message)}", file=sys.stderr)
+    print(f"warning: {one_line(message)}", file=sys.stderr)
 
 
 def _os_error_text(exc: OSError) -> str:
     if exc.strerror and exc.filename:
         return f"{exc.strerror}: {exc.filename}"
-    return _one_line(exc) or type(exc).__name__
+    return one_line(exc) or type(exc).__name__
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -466,7 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         if debug:
             traceback.print_exc()
-        msg = _one_line(exc)
+        msg = one_line(exc)
         print(
             f"internal error: {type(exc).__name__}{': ' + msg if msg else ''} "
             f"(rerun with --debug for the traceback)",

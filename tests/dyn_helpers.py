@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 
 import contact_residuals as cr
-from contact_residuals.spatial import from_pinocchio_order, matrix_from_pinocchio_order
+from contact_residuals.dynamics.spatial import from_pinocchio_order, matrix_from_pinocchio_order
 
 
 def random_state(

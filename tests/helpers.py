@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from contact_residuals.model import RobotModel
+from contact_residuals.dynamics.model import RobotModel
 
 
 def make_log(

@@ -248,7 +248,7 @@ def first_order_filter(time: np.ndarray, x: np.ndarray, gain: float | np.ndarray
 
 
 def relative_rms(estimate: np.ndarray, truth: np.ndarray) -> float:
-    """‖e‖_rms / ‖truth‖_rms over all samples and channels."""
+    """‖e‖rms / ‖truth‖rms over all samples and channels."""
     return float(
         np.sqrt(np.mean((estimate - truth) ** 2)) / max(np.sqrt(np.mean(truth**2)), 1e-300)
     )

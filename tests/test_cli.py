@@ -17,9 +17,10 @@ from helpers import make_estimate, make_log
 
 from contact_residuals import load_robot
 from contact_residuals.cli import main, parse_gains
+from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.io import read_estimate, read_log
-from contact_residuals.model import RobotModel
+from contact_residuals.io.estimate import read_estimate
+from contact_residuals.io.log import read_log
 
 T = 6
 KEEP = b"pre-existing output"
@@ -275,7 +276,7 @@ def test_estimate_wiring(
         calls.append({"robot": robot_, "log": log, **kwargs})
         return make_estimate(robot_, T=len(log))
 
-    _fake_module(monkeypatch, "contact_residuals.estimation", estimate_log=estimate_log)
+    _fake_module(monkeypatch, "contact_residuals.pipeline.estimation", estimate_log=estimate_log)
     out = tmp_path / "new" / "est.npz"
     argv = ["estimate", str(good_log), "--robot", "talos", "--out", str(out)]
     rc, stdout, err = run_main([*argv, "--gain-int", "20", "--gain-ext", "1,2,3,4,5,6"], capsys)
@@ -310,7 +311,7 @@ def test_estimate_invalid_result_writes_nothing(
         est["r_int"][1, 1] = np.nan
         return est
 
-    _fake_module(monkeypatch, "contact_residuals.estimation", estimate_log=estimate_log)
+    _fake_module(monkeypatch, "contact_residuals.pipeline.estimation", estimate_log=estimate_log)
     out = tmp_path / "est.npz"
     out.write_bytes(KEEP)
     argv = ["estimate", str(good_log), "--robot", "talos", "--out", str(out)]
@@ -331,7 +332,7 @@ def test_internal_error(
     def estimate_log(robot_: RobotModel, log: Any, **kwargs: Any) -> dict[str, Any]:
         raise RuntimeError("boom\nsecond line")
 
-    _fake_module(monkeypatch, "contact_residuals.estimation", estimate_log=estimate_log)
+    _fake_module(monkeypatch, "contact_residuals.pipeline.estimation", estimate_log=estimate_log)
     out = tmp_path / "est.npz"
     argv = ["estimate", str(good_log), "--robot", "talos", "--out", str(out)]
     if debug:
@@ -358,13 +359,17 @@ def test_interrupt_and_missing_module(
 
     out = tmp_path / "est.npz"
     argv = ["estimate", str(good_log), "--robot", "talos", "--out", str(out)]
-    _fake_module(monkeypatch, "contact_residuals.estimation", estimate_log=estimate_log)
+    _fake_module(monkeypatch, "contact_residuals.pipeline.estimation", estimate_log=estimate_log)
     rc, _, err = run_main(argv, capsys)
     assert_user_error(rc, err, "interrupted")
-    monkeypatch.setitem(sys.modules, "contact_residuals.estimation", None)  # not importable
+    monkeypatch.setitem(
+        sys.modules, "contact_residuals.pipeline.estimation", None
+    )  # not importable
     rc, _, err = run_main(argv, capsys)
-    assert_user_error(rc, err, "contact_residuals.estimation is missing")
-    _fake_module(monkeypatch, "contact_residuals.estimation")  # module without the function
+    assert_user_error(rc, err, "contact_residuals.pipeline.estimation is missing")
+    _fake_module(
+        monkeypatch, "contact_residuals.pipeline.estimation"
+    )  # module without the function
     rc, _, err = run_main(argv, capsys)
     assert_user_error(rc, err, "estimate_log is missing")
     assert not out.exists()
@@ -423,12 +428,12 @@ def test_demo_wiring(
         seen.update(robot=robot, out_dir=out_dir, duration=duration, progress=progress)
         return out_dir
 
-    _fake_module(monkeypatch, "contact_residuals.report", run_demo=run_demo)
+    _fake_module(monkeypatch, "contact_residuals.experiments.report", run_demo=run_demo)
     argv = ["demo", "--out", str(tmp_path / "d"), "--duration", "2", "--no-progress"]
     rc, _, err = run_main(argv, capsys)
     assert rc == 0, err
     assert seen == {"robot": "talos", "out_dir": tmp_path / "d", "duration": 2.0, "progress": False}
-    monkeypatch.setitem(sys.modules, "contact_residuals.report", None)
+    monkeypatch.setitem(sys.modules, "contact_residuals.experiments.report", None)
     rc, _, err = run_main(["demo", "--out", str(tmp_path / "d")], capsys)
     assert_user_error(rc, err, "the demo is not available")
 
@@ -437,7 +442,7 @@ def test_estimate_end_to_end(
     tmp_path: Path, robot: RobotModel, good_log: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """With the real estimator (skipped until contact_residuals.estimation exists)."""
-    pytest.importorskip("contact_residuals.estimation")
+    pytest.importorskip("contact_residuals.pipeline.estimation")
     out = tmp_path / "est.npz"
     argv = ["estimate", str(good_log), "--robot", "talos", "--out", str(out), "--no-classical"]
     rc, _, err = run_main(argv, capsys)

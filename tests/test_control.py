@@ -5,16 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from contact_residuals.control import (
-    JointAdmittance,
-    admittance_hook,
+from contact_residuals.control.admittance import JointAdmittance, admittance_hook
+from contact_residuals.dynamics.model import load_robot
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.experiments.admittance import (
     joint_chains,
     press_scenario,
-    report_duration,
     run_admittance_experiment,
 )
-from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import load_robot
+from contact_residuals.experiments.admittance_report import report_duration
 
 
 @pytest.fixture(scope="module")

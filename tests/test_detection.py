@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from contact_residuals.detection import (
+from contact_residuals.contacts.detection import (
     ContactDetector,
     DetectorConfig,
     calibrate_detector,

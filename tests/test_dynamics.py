@@ -11,7 +11,7 @@ from dyn_helpers import pinocchio_reference, random_state, rel_err
 from random_trees import random_tree
 
 import contact_residuals as cr
-from contact_residuals.dynamics import (
+from contact_residuals.dynamics.floating_base import (
     base_wrench_of_point_force,
     floating_base_terms,
     gravity_in_base,

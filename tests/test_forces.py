@@ -12,15 +12,15 @@ import pinocchio as pin
 import pytest
 
 import contact_residuals as cr
-from contact_residuals.dynamics import floating_base_terms
-from contact_residuals.errors import ContactResidualsError
-from contact_residuals.forces import (
+from contact_residuals.contacts.forces import (
     classical_contact_forces,
     contact_forces,
     single_contact_force,
 )
-from contact_residuals.spatial import quaternion_to_rotation
-from contact_residuals.virtual_model import fixed_base_terms, virtual_joint_model
+from contact_residuals.dynamics.floating_base import floating_base_terms
+from contact_residuals.dynamics.spatial import quaternion_to_rotation
+from contact_residuals.dynamics.virtual_model import fixed_base_terms, virtual_joint_model
+from contact_residuals.errors import ContactResidualsError
 
 
 def make_state(robot: cr.RobotModel, seed: int = 0) -> cr.RobotState:

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 from conftest import robot_named
 
-from contact_residuals.geometry import UP_AXIS_TO_Z, collada_up_axis, robot_geometry
+from contact_residuals.contacts.geometry import UP_AXIS_TO_Z, collada_up_axis, robot_geometry
 
 
 @pytest.mark.parametrize("name", ["talos", "icub", "g1", "romeo"])

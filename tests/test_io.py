@@ -15,18 +15,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from contact_residuals import ContactResidualsError, RobotState, load_robot
-from contact_residuals import io as crio
-from contact_residuals.io import (
-    LOG_KEYS,
-    RobotLog,
-    check_output_path,
-    prepare_output,
-    read_estimate,
-    read_log,
-    write_estimate,
-    write_log,
-)
-from contact_residuals.model import RobotModel
+from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.io import log as crio
+from contact_residuals.io.estimate import read_estimate, write_estimate
+from contact_residuals.io.files import check_output_path, prepare_output
+from contact_residuals.io.log import LOG_KEYS, RobotLog, read_log, write_log
 
 T = 6
 
@@ -608,7 +601,7 @@ def test_fuzz_reader(robot: RobotModel, data: Any, use_robot: bool, truncate: bo
 
 
 def test_atomic_output_creates_folder_and_leaves_nothing_on_failure(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from contact_residuals.io import atomic_output
+    from contact_residuals.io.files import atomic_output
 
     dest = tmp_path / "new" / "dir" / "out.json"
     with atomic_output(dest) as tmp:

@@ -10,14 +10,11 @@ from conftest import standing_state
 from test_forces import pin_point_residuals
 
 import contact_residuals as cr
+from contact_residuals.contacts.localizer import ContactLocalizer, localize_contact
+from contact_residuals.contacts.log_localization import localize_log
+from contact_residuals.contacts.raycast import line_of_action
+from contact_residuals.contacts.sampling import sample_surface_contacts
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.localization import (
-    ContactLocalizer,
-    line_of_action,
-    localize_contact,
-    localize_log,
-    sample_surface_contacts,
-)
 
 BOX_URDF = """<?xml version="1.0"?>
 <robot name="boxes">
@@ -207,7 +204,7 @@ def test_localize_log_keys(talos: cr.RobotModel) -> None:
 def test_monte_carlo_mujoco_few(talos: cr.RobotModel) -> None:
     """A few random pushes simulated in MuJoCo (independent truth), noise-free."""
     pytest.importorskip("mujoco")
-    from contact_residuals import localization_benchmark as bl
+    from contact_residuals.experiments import localization_benchmark as bl
 
     loc = ContactLocalizer(talos)
     rng = np.random.default_rng(11)
@@ -226,7 +223,7 @@ def test_report_section_fig9(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import types
 
     import contact_residuals as cr
-    from contact_residuals.localization import report_section
+    from contact_residuals.experiments.localization_figure import report_section
 
     def save_figure(fig, filename):  # type: ignore[no-untyped-def]
         fig.savefig(tmp_path / filename)
@@ -292,7 +289,7 @@ def test_clustered_cast_equals_brute_force(talos: cr.RobotModel) -> None:
 
 def test_fused_fit_of_every_body_equals_least_squares(talos: cr.RobotModel) -> None:
     """One tree pass gives each body's weighted wrench fit; numpy's lstsq per body agrees."""
-    from contact_residuals.localization import _fused_all_kernel
+    from contact_residuals.contacts.fused_search import fused_all_kernel
 
     loc = ContactLocalizer(talos)
     rng = np.random.default_rng(4)
@@ -309,7 +306,7 @@ def test_fused_fit_of_every_body_equals_least_squares(talos: cr.RobotModel) -> N
     we, wi = rng.uniform(0.5, 2.0, 6), rng.uniform(0.5, 2.0, n)
     nb = n + 1
     N, rhs, cost, W = np.zeros((nb, 6, 6)), np.zeros((nb, 6)), np.zeros(nb), np.zeros((nb, 6))
-    _fused_all_kernel(
+    fused_all_kernel(
         np.ascontiguousarray(talos.tree_int[:, 0]),
         loc.ancestors,
         posed.joint_axes,
@@ -381,7 +378,7 @@ def test_entry_tiers_and_effective_noise(boxes: cr.RobotModel) -> None:
 
 def test_benchmark_fall_check() -> None:
     """A run in which the base sinks or tilts is flagged at the first bad sample."""
-    from contact_residuals.localization_benchmark import fell
+    from contact_residuals.experiments.localization_benchmark import fell
 
     T = 100
     log = {

@@ -8,7 +8,7 @@ import pytest
 from conftest import robot_named
 
 import contact_residuals as cr
-from contact_residuals.model import example_robot_data_dir
+from contact_residuals.dynamics.model import example_robot_data_dir
 
 
 def test_list_and_load_bundled_robots() -> None:
@@ -35,7 +35,7 @@ def test_tree_arrays_match_pinocchio() -> None:
     state = cr.RobotState(q, np.zeros(robot.n), [0, 0, 0, 1], np.zeros(3), np.zeros(3))
     qp, _ = robot.pinocchio_configuration(state)
     pin.framesForwardKinematics(pm, pd, qp)
-    from contact_residuals.dynamics import floating_base_terms
+    from contact_residuals.dynamics.floating_base import floating_base_terms
 
     T = floating_base_terms(robot, state)
     for name, fr in robot.frames.items():

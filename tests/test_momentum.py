@@ -8,9 +8,9 @@ from conftest import robot_named
 from dyn_helpers import random_state, rel_err
 from random_trees import random_tree
 
-from contact_residuals.dynamics import floating_base_terms
-from contact_residuals.momentum import WORK_COLUMNS, momentum_terms_kernel
-from contact_residuals.observers import FTSensors
+from contact_residuals.dynamics.floating_base import floating_base_terms
+from contact_residuals.dynamics.momentum import WORK_COLUMNS, momentum_terms_kernel
+from contact_residuals.observers.ft_sensors import FTSensors
 
 
 def _check(robot, state, frames, rng) -> None:  # type: ignore[no-untyped-def]

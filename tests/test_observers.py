@@ -15,12 +15,10 @@ from pinsim import PointForce, SensedWrench, first_order_filter, relative_rms, s
 from random_trees import random_tree
 
 import contact_residuals as cr
-from contact_residuals.observers import (
-    ClassicalResidualObserver,
-    JointFriction,
-    ResidualObserver,
-    run_observers,
-)
+from contact_residuals.observers.batch import run_observers
+from contact_residuals.observers.classical import ClassicalResidualObserver
+from contact_residuals.observers.friction import JointFriction
+from contact_residuals.observers.residual import ResidualObserver
 
 K_INT, K_EXT = 50.0, 30.0
 FEET = ("left_sole_link", "right_sole_link")
@@ -252,7 +250,7 @@ def test_classical_residual_reproduces_the_papers_finding(talos_log) -> None:  #
 
 
 def test_classical_on_fixed_base_robot() -> None:
-    from contact_residuals.model import example_robot_data_dir
+    from contact_residuals.dynamics.model import example_robot_data_dir
 
     robot = cr.RobotModel.from_urdf(
         example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf", floating=False

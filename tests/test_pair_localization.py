@@ -8,9 +8,10 @@ from conftest import standing_state
 from test_forces import pin_point_residuals
 
 import contact_residuals as cr
-from contact_residuals import pair_localization as PL
+from contact_residuals.contacts import pair_localization as PL
+from contact_residuals.contacts.localizer import ContactLocalizer
+from contact_residuals.contacts.sampling import sample_surface_contacts
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.localization import ContactLocalizer, sample_surface_contacts
 
 
 def _state(robot: cr.RobotModel, rng: np.random.Generator) -> cr.RobotState:

@@ -16,9 +16,9 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from contact_residuals import report  # noqa: E402
 from contact_residuals.errors import ContactResidualsError  # noqa: E402
-from contact_residuals.reference_filter import first_order_filter  # noqa: E402
+from contact_residuals.experiments import report, report_sections  # noqa: E402
+from contact_residuals.observers.reference_filter import first_order_filter  # noqa: E402
 
 DURATION = 2.5  # the force starts at 1 s
 FILES = (
@@ -35,7 +35,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 def _fake_section(ctx: report.ReportContext) -> dict[str, Any]:
     """An optional section in the protocol's shape (writes one small figure)."""
-    plt = report._pyplot()
+    plt = report_sections.pyplot()
     fig, ax = plt.subplots(figsize=(3, 2))
     ax.plot(ctx.time, ctx.estimate["r_int"][:, 0])
     name = ctx.save_figure(fig, "fig9_fake.png")
@@ -180,7 +180,7 @@ def test_bad_arguments(tmp_path: Path) -> None:
 
 
 def test_demo_scenario_other_robot() -> None:
-    from contact_residuals.model import load_robot
+    from contact_residuals.dynamics.model import load_robot
 
     g1 = load_robot("g1")
     sc = report.demo_scenario(g1, report.DEMO_ROBOTS["g1"], 3.0)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from contact_residuals import spatial as sp
+from contact_residuals.dynamics import spatial as sp
 
 
 def _random_pose(rng: np.random.Generator) -> pin.SE3:

@@ -11,8 +11,8 @@ from dyn_helpers import random_state, rel_err
 from random_trees import random_tree
 
 import contact_residuals as cr
-from contact_residuals.dynamics import _algorithm2, _joint_transforms
-from contact_residuals.virtual_model import (
+from contact_residuals.dynamics.floating_base import algorithm2_kernel, joint_transforms_kernel
+from contact_residuals.dynamics.virtual_model import (
     classical_terms_kernel,
     classical_work_shape,
     fixed_base_terms,
@@ -38,8 +38,8 @@ def _pin_virtual_model(robot: cr.RobotModel):  # type: ignore[no-untyped-def]
 def _H_of(ti, tf, q):  # type: ignore[no-untyped-def]
     nb = ti.shape[0]
     E, r = np.zeros((nb, 9)), np.zeros((nb, 3))
-    _joint_transforms(ti, tf, q, E, r)
-    return _algorithm2(ti, tf, E, r, np.zeros(nb - 1))[0]
+    joint_transforms_kernel(ti, tf, q, E, r)
+    return algorithm2_kernel(ti, tf, E, r, np.zeros(nb - 1))[0]
 
 
 @pytest.mark.parametrize("name", ["talos", "g1"])
@@ -71,7 +71,7 @@ def test_virtual_coordinates_reproduce_base_motion() -> None:
     R = Rz @ Ry @ Rx
     assert np.allclose(R, pin.Quaternion(state.base_quaternion).matrix(), atol=1e-12)
     # the kinetic energy of both parametrizations is the same
-    from contact_residuals.dynamics import floating_base_terms
+    from contact_residuals.dynamics.floating_base import floating_base_terms
 
     Tfb = floating_base_terms(robot, state)
     T = fixed_base_terms(virtual_joint_model(robot), state)
@@ -133,7 +133,7 @@ def test_compact_classical_kernel_matches_matrices() -> None:
 
 
 def test_fixed_base_robot_against_pinocchio() -> None:
-    from contact_residuals.model import example_robot_data_dir
+    from contact_residuals.dynamics.model import example_robot_data_dir
 
     urdf = example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf"
     robot = cr.RobotModel.from_urdf(urdf, floating=False)

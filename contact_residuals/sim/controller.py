@@ -28,8 +28,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import RobotModel
 
 __all__ = [
     "ControllerSpec",

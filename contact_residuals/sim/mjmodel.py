@@ -26,8 +26,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.model import RobotModel, resolve_package_uri
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import RobotModel, resolve_package_uri
 
 __all__ = [
     "MujocoRobot",

@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import RobotModel
 from contact_residuals.sim.mjmodel import MujocoRobot, build_mujoco_model
 
 __all__ = ["render_snapshot", "set_state"]

@@ -343,7 +343,7 @@ def parse_scenario(
     robot = None
     joints: tuple[str, ...] | None = None
     if check_robot:
-        from contact_residuals.model import load_robot
+        from contact_residuals.dynamics.model import load_robot
 
         robot = load_robot(data["robot"])
         joints = robot.joint_names

@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.spatial import spatial_inertia
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.spatial import spatial_inertia
 
 __all__ = [
     "RobotModel",

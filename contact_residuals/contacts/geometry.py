@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.model import CollisionGeometry, RobotModel
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import CollisionGeometry, RobotModel
 
 __all__ = [
     "RobotGeometry",

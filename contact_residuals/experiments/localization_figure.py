@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from contact_residuals.geometry import robot_geometry
-from contact_residuals.localization import contact_localizer
-from contact_residuals.state import RobotState
+from contact_residuals.contacts.geometry import robot_geometry
+from contact_residuals.contacts.localizer import contact_localizer
+from contact_residuals.dynamics.state import RobotState
 
-__all__ = ["localization_section"]
+__all__ = ["report_section"]
 
 
 #: links the illustrative push is drawn on (a push through the arm towards the torso makes
@@ -29,11 +29,11 @@ CALIBRATION_S, HOLD_S = 0.5, 0.8
 
 def _push_log(robot: Any, seed: int = 3) -> tuple[Any, Any, Any]:
     """Simulate one push on the standing robot; return (log, estimate residuals, contact)."""
-    from contact_residuals.estimation import run_on_log
-    from contact_residuals.io import log_from_dict
-    from contact_residuals.localization import sample_surface_contacts
-    from contact_residuals.localization_benchmark import identifiable
-    from contact_residuals.observers import ResidualObserver
+    from contact_residuals.contacts.sampling import sample_surface_contacts
+    from contact_residuals.experiments.localization_benchmark import identifiable
+    from contact_residuals.io.log import log_from_dict
+    from contact_residuals.observers.residual import ResidualObserver
+    from contact_residuals.pipeline.estimation import run_on_log
     from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
 
     locz = contact_localizer(robot)
@@ -65,7 +65,7 @@ def _push_log(robot: Any, seed: int = 3) -> tuple[Any, Any, Any]:
     return log, R, contact
 
 
-def localization_section(ctx: Any) -> dict[str, Any]:
+def report_section(ctx: Any) -> dict[str, Any]:
     """Fig. 9 and localization metrics (the demo's ``localization`` section)."""
     import matplotlib
 

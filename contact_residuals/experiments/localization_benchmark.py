@@ -36,16 +36,23 @@ from typing import Any
 
 import numpy as np
 
-from contact_residuals.localization import (
-    ContactLocalizer,
-    SampledContact,
-    localize_log,
-    sample_surface_contacts,
-)
-from contact_residuals.model import RobotModel, load_robot
-from contact_residuals.observers import ResidualObserver, run_observers
+from contact_residuals.contacts.localizer import ContactLocalizer
+from contact_residuals.contacts.log_localization import localize_log
+from contact_residuals.contacts.sampling import SampledContact, sample_surface_contacts
+from contact_residuals.dynamics.model import RobotModel, load_robot
+from contact_residuals.observers.batch import run_observers
+from contact_residuals.observers.residual import ResidualObserver
 
 Array = np.ndarray
+
+
+__all__ = [
+    "identifiable",
+    "fell",
+    "time_queries",
+    "run_localization_benchmark",
+    "main",
+]
 
 
 def identifiable(loc: ContactLocalizer, posed: Any, c: SampledContact) -> bool:
@@ -218,7 +225,7 @@ def _evaluate_pairs(
     hold: float,
     window: float,
 ) -> dict[str, list[Any]]:
-    from contact_residuals.detection import ContactDetector
+    from contact_residuals.contacts.detection import ContactDetector
 
     time_ = log["time"]
     dt = float(np.median(np.diff(time_)))
@@ -285,7 +292,7 @@ def time_queries(
     """Median/p90 time of one localization query on synthetic residuals (pose included):
     the query the benchmark runs (noise levels given: every body's fused fit, its own line
     cast) and the paper's (``paper_``: one line from r_ext, candidates ranked by r_int)."""
-    from contact_residuals.state import RobotState
+    from contact_residuals.dynamics.state import RobotState
 
     rng = np.random.default_rng(seed)
     state = RobotState(

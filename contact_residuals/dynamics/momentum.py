@@ -33,8 +33,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from contact_residuals import _kernels as K
-from contact_residuals.dynamics import GRAVITY
+from contact_residuals.dynamics import kernels as K
+from contact_residuals.dynamics.floating_base import GRAVITY
 
 __all__ = ["momentum_terms_kernel", "WORK_COLUMNS"]
 

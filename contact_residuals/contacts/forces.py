@@ -23,12 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from contact_residuals.dynamics import FloatingBaseTerms
+from contact_residuals.dynamics.floating_base import FloatingBaseTerms
+from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.dynamics.spatial import quaternion_to_rotation, skew
+from contact_residuals.dynamics.state import check_vector
+from contact_residuals.dynamics.virtual_model import FixedBaseTerms, wrench_generalized_force
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import RobotModel
-from contact_residuals.spatial import quaternion_to_rotation, skew
-from contact_residuals.state import check_vector
-from contact_residuals.virtual_model import FixedBaseTerms, wrench_generalized_force
 
 __all__ = [
     "SingleContactForce",

@@ -14,22 +14,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from contact_residuals.dynamics import floating_base_terms
-from contact_residuals.model import RobotModel, load_robot
-from contact_residuals.momentum import WORK_COLUMNS, momentum_terms_kernel
-from contact_residuals.observers import (
-    ClassicalResidualObserver,
-    ResidualObserver,
-    run_observers,
-)
-from contact_residuals.state import RobotState
-from contact_residuals.virtual_model import (
+from contact_residuals.dynamics.floating_base import floating_base_terms
+from contact_residuals.dynamics.model import RobotModel, load_robot
+from contact_residuals.dynamics.momentum import WORK_COLUMNS, momentum_terms_kernel
+from contact_residuals.dynamics.state import RobotState
+from contact_residuals.dynamics.virtual_model import (
     classical_terms_kernel,
     classical_work_shape,
     fixed_base_terms,
     virtual_coordinates,
     virtual_joint_model,
 )
+from contact_residuals.observers.batch import run_observers
+from contact_residuals.observers.classical import ClassicalResidualObserver
+from contact_residuals.observers.residual import ResidualObserver
 
 __all__ = ["median_time", "interleaved_times", "bench_calls", "bench_batch", "run"]
 

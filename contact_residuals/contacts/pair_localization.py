@@ -30,23 +30,20 @@ family of solutions that only the priors separate.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from contact_residuals import _kernels as K
-from contact_residuals.localization import (
-    PairLocalization,
-    _buried,
-    _cast_kernel,
-    _choose_entry_kernel,
-    _line_of_action_kernel,
+from contact_residuals.contacts.localization import SingleContactLocalizer
+from contact_residuals.contacts.raycast import (
+    PosedRobot,
+    cast_kernel,
+    choose_entry_kernel,
+    is_buried,
+    line_of_action_kernel,
 )
-
-if TYPE_CHECKING:
-    from contact_residuals.localization import ContactLocalizer, PosedRobot
+from contact_residuals.contacts.results import PairLocalization
+from contact_residuals.dynamics import kernels as K
 
 __all__ = ["SurfaceCloud", "surface_cloud", "localize_pair"]
 
@@ -82,7 +79,7 @@ DENSE_SPACING = 0.015  # m
 COARSE_SPACING = 0.05  # m
 
 
-def surface_cloud(localizer: ContactLocalizer, seed: int = 0) -> SurfaceCloud:
+def surface_cloud(localizer: SingleContactLocalizer, seed: int = 0) -> SurfaceCloud:
     """Sample the cloud of every body with geometry (see the module docstring)."""
     geo = localizer.geometry
     nb = localizer.robot.n + 1
@@ -117,8 +114,8 @@ def surface_cloud(localizer: ContactLocalizer, seed: int = 0) -> SurfaceCloud:
         only[b] = True
         keep = []
         for i in range(P.shape[0]):
-            cnt = _cast_kernel(R0, p0, P[i], -Nn[i], only, geo.packed, ht, hg, hc)
-            if not _buried(min(cnt, ht.size), ht, hg, 0.0, parity):
+            cnt = cast_kernel(R0, p0, P[i], -Nn[i], only, geo.packed, ht, hg, hc)
+            if not is_buried(min(cnt, ht.size), ht, hg, 0.0, parity):
                 keep.append(i)
             if len(keep) == m:
                 break
@@ -349,7 +346,7 @@ def _refit_line(p_other, WA_other, WA_c, we, y, M9, x9):  # type: ignore[no-unty
     w = np.empty(6)
     for a in range(6):
         w[a] = x9[3 + a]
-    return _line_of_action_kernel(w)
+    return line_of_action_kernel(w)
 
 
 @njit(cache=True)
@@ -450,7 +447,7 @@ def _tangent_refine(p1, n1, p2, n2, we, WA1, WA2, y, iterations):  # type: ignor
 
 
 def _canonical(
-    loc: ContactLocalizer,
+    loc: SingleContactLocalizer,
     posed: PosedRobot,
     bodies: tuple[int, int],
     pts: list[Array],
@@ -474,7 +471,7 @@ def _canonical(
     J = 0.5 * r * r
     out: list[Array] = []
     geoms: list[int] = []
-    log_ref = float(loc._fused_params[5])
+    log_ref = float(loc.fused_params[5])
     for c in range(2):
         fc = f[3 * c : 3 * c + 3]
         fn = float(np.linalg.norm(fc))
@@ -484,24 +481,24 @@ def _canonical(
             geoms.append(-1)
             continue
         d = fc / fn
-        cnt = loc._cast(posed, pts[c], d, loc.body_ok)
-        h, tier, score = _choose_entry_kernel(
-            cnt, loc._t, loc._g, loc._c, geo.geom_body, bodies[c], loc.cos_cone,
-            loc.cos_push, loc.clearance, loc._geom_prior, loc._prior_mode, loc._parity,
+        cnt = loc.cast_into_buffers(posed, pts[c], d, loc.body_ok)
+        h, tier, score = choose_entry_kernel(
+            cnt, loc.hit_t, loc.hit_geom, loc.hit_cos, geo.geom_body, bodies[c], loc.cos_cone,
+            loc.cos_push, loc.clearance, loc.geom_prior, loc.prior_mode, loc.parity,
         )  # fmt: skip
         if h < 0:
             J += 2.0 * loc.TIER_PENALTY[2]
             out.append(pts[c])
             geoms.append(-1)
             continue
-        J += loc.TIER_PENALTY[tier] + (log_ref - np.log(score) if loc._prior_mode == 0 else 0.0)
-        out.append(pts[c] + loc._t[h] * d)
-        geoms.append(int(loc._g[h]))
+        J += loc.TIER_PENALTY[tier] + (log_ref - np.log(score) if loc.prior_mode == 0 else 0.0)
+        out.append(pts[c] + loc.hit_t[h] * d)
+        geoms.append(int(loc.hit_geom[h]))
     return float(J), out, geoms
 
 
 def _alternate(
-    loc: ContactLocalizer,
+    loc: SingleContactLocalizer,
     posed: PosedRobot,
     bodies: tuple[int, int],
     clouds: list[tuple[Array, Array, NDArray[np.int64]]],
@@ -528,13 +525,13 @@ def _alternate(
             p, d, fn = _refit_line(pts[o], WA[bodies[o]], WA[bodies[c]], we, y, M9, x9)
             if not fn >= loc.min_force:
                 continue
-            cnt = loc._cast(posed, p, d, loc.body_ok)
-            h, _, _ = _choose_entry_kernel(
-                cnt, loc._t, loc._g, loc._c, geo.geom_body, bodies[c], loc.cos_cone,
-                loc.cos_push, loc.clearance, loc._geom_prior, loc._prior_mode, loc._parity,
+            cnt = loc.cast_into_buffers(posed, p, d, loc.body_ok)
+            h, _, _ = choose_entry_kernel(
+                cnt, loc.hit_t, loc.hit_geom, loc.hit_cos, geo.geom_body, bodies[c], loc.cos_cone,
+                loc.cos_push, loc.clearance, loc.geom_prior, loc.prior_mode, loc.parity,
             )  # fmt: skip
             if h >= 0:
-                q = p + loc._t[h] * d
+                q = p + loc.hit_t[h] * d
             else:
                 q = clouds[c][0][int(_nearest_to_line(clouds[c][0], p, d))].copy()
             moved = max(moved, float(np.linalg.norm(q - pts[c])))
@@ -559,11 +556,12 @@ def _alternate(
 
 
 def localize_pair(
-    loc: ContactLocalizer,
+    loc: SingleContactLocalizer,
     posed: PosedRobot,
     r_int: Array,
     r_ext: Array,
     noise_std: Array,
+    cloud: SurfaceCloud,
     *,
     top: int = 8,
     keep: int = 3,
@@ -572,18 +570,16 @@ def localize_pair(
     max_pairs: int = 200,
 ) -> PairLocalization:
     """Two unknown contacts at a posed state (module docstring); ``noise_std`` (n + 6,)
-    already floored by the localizer. See :meth:`ContactLocalizer.localize_pair`."""
+    already floored by the localizer; ``cloud``: the localizer's :func:`surface_cloud`.
+    See :meth:`ContactLocalizer.localize_pair`."""
     n = loc.robot.n
-    cloud = loc.surface_cloud
     wi = 1.0 / noise_std[:n]
     we = 1.0 / noise_std[n:]
     y = np.concatenate([we * r_ext, wi * r_int])
     nb = n + 1
     WA = np.zeros((nb, n, 6))
     _weighted_systems(loc.ancestors, posed.joint_axes, posed.G, wi, WA)
-    ok = np.array(
-        [b for b in loc._ok_bodies if cloud.start[b + 1] > cloud.start[b]], dtype=np.int64
-    )
+    ok = np.array([b for b in loc.ok_bodies if cloud.start[b + 1] > cloud.start[b]], dtype=np.int64)
     m = ok.size
     lb = np.zeros(m * (m - 1) // 2)
     _lower_bounds(ok, WA, we, y, lb)
@@ -647,8 +643,8 @@ def localize_pair(
         localized=True,
         reason="",
         links=(
-            str(loc._link_of_geom[geoms[0]]),
-            str(loc._link_of_geom[geoms[1]]),
+            str(loc.link_of_geom[geoms[0]]),
+            str(loc.link_of_geom[geoms[1]]),
         ),
         bodies=np.array([b1, b2], dtype=np.int64),
         points_world=P @ posed.world_R_base.T + posed.base_position,

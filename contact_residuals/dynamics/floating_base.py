@@ -21,11 +21,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from contact_residuals import _kernels as K
+from contact_residuals.dynamics import kernels as K
+from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.dynamics.spatial import motion_transform, skew
+from contact_residuals.dynamics.state import RobotState
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import RobotModel
-from contact_residuals.spatial import motion_transform, skew
-from contact_residuals.state import RobotState
 
 __all__ = [
     "GRAVITY",
@@ -58,21 +58,21 @@ def _gravity_in_base(quat):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _joint_transforms(ti, tf, q, E, r):  # type: ignore[no-untyped-def]
+def joint_transforms_kernel(ti, tf, q, E, r):  # type: ignore[no-untyped-def]
     """iX_λ(i) = X_J(q_i) X_T(i) for all bodies (Alg. 1/2, lines 3-5), compact (E, r)."""
     for i in range(1, ti.shape[0]):
         K.jcalc(ti, tf, i, q[i - 1], E[i], r[i])
 
 
 @njit(cache=True)
-def _motion_matrices(E, r, Xup):  # type: ignore[no-untyped-def]
+def motion_matrices_kernel(E, r, Xup):  # type: ignore[no-untyped-def]
     """6×6 iX_λ of compact transforms (for the matrix routines of the virtual model)."""
     for i in range(1, E.shape[0]):
         Xup[i] = motion_transform(E[i].reshape(3, 3), r[i])
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
-def _algorithm1(ti, tf, E, r, dq, v0, a0_vp):  # type: ignore[no-untyped-def]
+def algorithm1_kernel(ti, tf, E, r, dq, v0, a0_vp):  # type: ignore[no-untyped-def]
     """Alg. 1: joint-level bias force Ĉ (n,) and composite bias force p̂0c (6,), in F0.
 
     Args:
@@ -114,7 +114,7 @@ def _algorithm1(ti, tf, E, r, dq, v0, a0_vp):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
-def _algorithm2(ti, tf, E, r, dq):  # type: ignore[no-untyped-def]
+def algorithm2_kernel(ti, tf, E, r, dq):  # type: ignore[no-untyped-def]
     """Alg. 2: H, F, I0c and their time derivatives Ḣ, Ḟ, İ0c (F and I0c in F0).
 
     Composite inertias are kept as 10 parameters (m, m c, Ī): line 11's ``Xᵀ I^c X`` and line
@@ -355,10 +355,10 @@ def floating_base_terms(robot: RobotModel, state: RobotState) -> FloatingBaseTer
     nb = robot.n + 1
     E = np.zeros((nb, 9))
     r = np.zeros((nb, 3))
-    _joint_transforms(ti, tf, state.q, E, r)
+    joint_transforms_kernel(ti, tf, state.q, E, r)
     a0_vp = -gravity_in_base(state.base_quaternion)
-    C_hat, p0c = _algorithm1(ti, tf, E, r, state.dq, state.v0, a0_vp)
-    H, Hd, F, Fd, I0c, I0cd = _algorithm2(ti, tf, E, r, state.dq)
+    C_hat, p0c = algorithm1_kernel(ti, tf, E, r, state.dq, state.v0, a0_vp)
+    H, Hd, F, Fd, I0c, I0cd = algorithm2_kernel(ti, tf, E, r, state.dq)
     H_fb, H_fb_dot, C_fb, G = _floating_projection(H, Hd, F, Fd, I0c, I0cd, C_hat, p0c)
     R0, p0, S0 = _base_kinematics(ti, tf, E, r)
     return FloatingBaseTerms(

@@ -20,18 +20,18 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from contact_residuals import _kernels as K
-from contact_residuals.dynamics import (
+from contact_residuals.dynamics import kernels as K
+from contact_residuals.dynamics.floating_base import (
     GRAVITY,
-    _algorithm1,
-    _algorithm2,
-    _joint_transforms,
-    _motion_matrices,
+    algorithm1_kernel,
+    algorithm2_kernel,
+    joint_transforms_kernel,
+    motion_matrices_kernel,
 )
+from contact_residuals.dynamics.model import JOINT_PRISMATIC, JOINT_REVOLUTE, RobotModel
+from contact_residuals.dynamics.spatial import quaternion_to_rotation
+from contact_residuals.dynamics.state import RobotState
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.model import JOINT_PRISMATIC, JOINT_REVOLUTE, RobotModel
-from contact_residuals.spatial import quaternion_to_rotation
-from contact_residuals.state import RobotState
 
 __all__ = [
     "VirtualJointModel",
@@ -205,15 +205,15 @@ def fixed_base_terms(
     Xup = np.zeros((nb, 6, 6))
     E = np.zeros((nb, 9))
     r = np.zeros((nb, 3))
-    _joint_transforms(ti, tf, q, E, r)
-    _motion_matrices(E, r, Xup)
+    joint_transforms_kernel(ti, tf, q, E, r)
+    motion_matrices_kernel(E, r, Xup)
     ag = np.zeros(6)
     if gravity_world is None:
         ag[5] = -GRAVITY
     else:
         ag = np.asarray(gravity_world, dtype=float)
-    H, Hd, _, _, _, _ = _algorithm2(ti, tf, E, r, dq)
-    g, _ = _algorithm1(ti, tf, E, r, np.zeros(nb - 1), np.zeros(6), -ag)
+    H, Hd, _, _, _, _ = algorithm2_kernel(ti, tf, E, r, dq)
+    g, _ = algorithm1_kernel(ti, tf, E, r, np.zeros(nb - 1), np.zeros(6), -ag)
     C = coriolis_matrix(ti, tf, q, dq)
     return FixedBaseTerms(H=H, H_dot=Hd, C=C, g=g, q=q, dq=dq, Xup=Xup, tree_int=ti, tree_float=tf)
 

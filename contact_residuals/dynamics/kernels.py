@@ -13,6 +13,39 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+__all__ = [
+    "FASTMATH",
+    "REVOLUTE",
+    "PRISMATIC",
+    "OFF_S",
+    "OFF_ET",
+    "OFF_RT",
+    "OFF_I",
+    "cross",
+    "rot",
+    "rot_t",
+    "xmotion",
+    "xforce_t",
+    "crm",
+    "crf",
+    "inertia_mul",
+    "joint_motion",
+    "dot6",
+    "add6",
+    "scale6",
+    "load6",
+    "store6",
+    "jcalc",
+    "quat_to_rot",
+    "inertia_params",
+    "params_transform_t",
+    "params_transform_t_rate",
+    "params_mul",
+    "params_add",
+    "params_matrix",
+    "cholesky_solve",
+]
+
 # IEEE-safe fast-math subset: fused multiply-add and reassociation, but NaN/Inf stay
 # meaningful (the observers test their inputs for non-finite values).
 FASTMATH = {"contract", "reassoc", "nsz", "arcp"}

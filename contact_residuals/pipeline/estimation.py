@@ -14,14 +14,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from contact_residuals.io import RobotLog
-from contact_residuals.model import RobotModel
-from contact_residuals.observers import (
-    ClassicalResidualObserver,
-    JointFriction,
-    ResidualObserver,
-    run_observers,
-)
+from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.io.log import RobotLog
+from contact_residuals.observers.batch import run_observers
+from contact_residuals.observers.classical import ClassicalResidualObserver
+from contact_residuals.observers.friction import JointFriction
+from contact_residuals.observers.residual import ResidualObserver
 
 __all__ = ["estimate_log", "run_on_log", "torque_hold_of"]
 
@@ -147,7 +145,7 @@ def estimate_log(
             )
             out["r_classical"] = run_on_log(obs_c, log, chunk=CHUNK // 10, progress=bar.update)
     if localize:
-        from contact_residuals import localization
+        from contact_residuals.contacts.log_localization import localize_log
 
-        out.update(localization.localize_log(robot, log, out, progress=progress))
+        out.update(localize_log(robot, log, out, progress=progress))
     return out

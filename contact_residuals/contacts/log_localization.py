@@ -1,0 +1,179 @@
+"""Detection and single-contact localization at every sample of a log (the ``estimate
+--localize`` keys of DESIGN.md), from residual arrays: residuals averaged over the flagged
+samples of a window, noise levels from the detector's calibration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from contact_residuals.contacts.detection import ContactDetector, DetectorConfig
+from contact_residuals.contacts.localizer import ContactLocalizer, contact_localizer
+from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.errors import ContactResidualsError
+
+Array = NDArray[np.float64]
+
+__all__ = ["localize_log"]
+
+
+def _log_arrays(log: Any) -> dict[str, Any]:
+    if isinstance(log, Mapping):
+        return dict(log)
+    keys = ("time", "q", "base_quaternion", "base_position")
+    return {k: getattr(log, k) for k in keys}
+
+
+def localize_log(
+    robot: RobotModel,
+    log: Any,
+    r_int: ArrayLike | Mapping[str, Any],
+    r_ext: ArrayLike | None = None,
+    *,
+    contact_detected: ArrayLike | None = None,
+    detector: ContactDetector | None = None,
+    detector_config: DetectorConfig | None = None,
+    window: float = 0.15,
+    subtract_bias: bool = True,
+    use_noise_weights: bool = True,
+    localizer: ContactLocalizer | None = None,
+    progress: bool | Callable[[int], object] | None = None,
+    samples: ArrayLike | None = None,
+) -> dict[str, NDArray[Any]]:
+    """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
+
+    Detection (:mod:`detection`) runs on ``[r_int, r_ext]`` calibrated on the log's first
+    ``calibration_time`` (contact-free). At each flagged sample the residuals are averaged
+    over the flagged samples of the last ``window`` seconds (at most back to the onset) and,
+    with ``subtract_bias``, the calibration mean (model error) is removed; the detector's
+    calibration standard deviations weight the fused per-body fit and the refinement
+    (``use_noise_weights``). Averaging 150 samples divides white residual noise by ≈ 12
+    (the K = 50 s⁻¹ external residual carries several newtons of per-sample noise from the
+    base-velocity noise). On 150 MuJoCo pushes under the standard noise profile (fused
+    search of :meth:`ContactLocalizer.localize_posed`): within 2 cm 98.0 % with a 20 ms
+    window, 99.3 % with 80 ms and 150 ms (median error 0.9, 0.7, 0.5 mm); the price of a
+    long window is a lag of ``window/2`` on moving contacts and a line that settles only
+    ``window`` after the onset.
+
+    Args:
+        robot: the robot.
+        log: a :class:`~contact_residuals.io.RobotLog` or a mapping with ``time``, ``q``,
+            ``base_quaternion`` and optionally ``base_position``.
+        r_int: (T, n) internal residual, or an estimate mapping with ``r_int``,
+            ``r_ext_moment`` and ``r_ext_force`` (then ``r_ext`` is omitted).
+        r_ext: (T, 6) [moment; force] in F0.
+        contact_detected: precomputed flags (T,); default: detect.
+        detector, detector_config: a calibrated detector, or the config to calibrate one.
+        window: averaging window, s (0: per-sample residuals).
+        subtract_bias: remove the detector's calibration bias before localizing.
+        use_noise_weights: weight by the calibration noise levels.
+        localizer: a configured :class:`ContactLocalizer` (default: cached one).
+        progress: True for a progress bar on stderr, or a callable given the number of
+            localized samples every 1000.
+        samples: localize only at these sample indices (default: every flagged sample);
+            detection still covers every sample.
+
+    Returns:
+        ``contact_detected`` (T,) bool, ``contact_link`` (T,) str, ``contact_point_world``,
+        ``contact_force_world`` (T, 3) (NaN when none), plus ``contact_body`` (T,) int
+        (−1 when none) and ``contact_ambiguity`` (T,).
+    """
+    a = _log_arrays(log)
+    time = np.asarray(a["time"], dtype=float)
+    T = time.shape[0]
+    n = robot.n
+    if isinstance(r_int, Mapping):
+        est = r_int
+        try:
+            ri = np.asarray(est["r_int"], dtype=float)
+            re = np.hstack([est["r_ext_moment"], est["r_ext_force"]]).astype(float)
+        except KeyError as exc:
+            raise ContactResidualsError(f"estimate is missing key {exc.args[0]!r}") from None
+    else:
+        if r_ext is None:
+            raise ContactResidualsError("r_ext is required with an r_int array")
+        ri = np.asarray(r_int, dtype=float)
+        re = np.asarray(r_ext, dtype=float)
+    bar = None
+    report: Callable[[int], object] | None = None
+    if progress is True:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(desc="localization", unit="sample", file=sys.stderr, leave=False)
+        report = bar.update
+    elif callable(progress):
+        report = progress
+    if ri.shape != (T, n) or re.shape != (T, 6):
+        raise ContactResidualsError(f"r_int and r_ext must be ({T}, {n}) and ({T}, 6)")
+    X = np.hstack([ri, re])
+    if detector is None and (contact_detected is None or subtract_bias or use_noise_weights):
+        detector = ContactDetector.calibrate(X, time, detector_config)
+    if contact_detected is None:
+        assert detector is not None
+        flags = detector.run(X)
+    else:
+        flags = np.asarray(contact_detected, bool)
+    if flags.shape != (T,):
+        raise ContactResidualsError(f"contact_detected must have shape ({T},)")
+    loc = localizer or contact_localizer(robot)
+    bias = detector.bias if (subtract_bias and detector is not None) else np.zeros(n + 6)
+    noise = None
+    if use_noise_weights and detector is not None:
+        dt = float(np.median(np.diff(time))) if T > 1 else 1e-3
+        m_avg = max(1, int(round(window / dt)))
+        # the detector's σ is of its own moving average; scale to this window's average
+        s = detector.sigma * np.sqrt(detector.config.smoothing / m_avg)
+        noise = np.maximum(s, 1e-6 * np.maximum(np.abs(detector.on), 1e-3))
+    link = np.full(T, "", dtype=object)
+    body = np.full(T, -1, dtype=np.int64)
+    point = np.full((T, 3), np.nan)
+    force = np.full((T, 3), np.nan)
+    amb = np.full(T, np.nan)
+    q = np.asarray(a["q"], dtype=float)
+    quat = np.asarray(a["base_quaternion"], dtype=float)
+    pos = a.get("base_position")
+    pos = None if pos is None else np.asarray(pos, dtype=float)
+    c = np.cumsum(np.vstack([np.zeros((1, n + 6)), X]), axis=0)
+    todo = np.ones(T, dtype=bool)
+    if samples is not None:
+        todo[:] = False
+        todo[np.asarray(samples, dtype=np.int64)] = True
+    onset = -1
+    done = 0
+    for k in range(T):
+        if not flags[k]:
+            onset = -1
+            continue
+        if onset < 0:
+            onset = k
+        if not todo[k]:
+            continue
+        k0 = min(k, max(onset, int(np.searchsorted(time, time[k] - window, side="right"))))
+        xm = (c[k + 1] - c[k0]) / (k + 1 - k0) - bias
+        posed = loc.pose_arrays(q[k], quat[k], None if pos is None else pos[k])
+        res = loc.localize_posed(posed, xm[:n], xm[n:], noise)
+        force[k] = res.force_world
+        if res.localized:
+            link[k] = res.link
+            body[k] = res.body
+            point[k] = res.point_world
+            amb[k] = res.ambiguity
+        done += 1
+        if report is not None and done % 1000 == 0:
+            report(1000)
+    if bar is not None:
+        bar.close()
+    return {
+        "contact_detected": flags,
+        "contact_link": link.astype(str),
+        "contact_point_world": point,
+        "contact_force_world": force,
+        "contact_body": body,
+        "contact_ambiguity": amb,
+    }
