@@ -1,5 +1,5 @@
 """Monte-Carlo benchmark of contact detection and localization (see
-contact_residuals/localization_benchmark.py).
+contact_residuals/experiments/localization_benchmark.py).
 
 Usage: python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]
 """

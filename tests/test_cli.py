@@ -441,7 +441,7 @@ def test_demo_wiring(
 def test_estimate_end_to_end(
     tmp_path: Path, robot: RobotModel, good_log: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """With the real estimator (skipped until contact_residuals.estimation exists)."""
+    """With the real estimator (skipped until contact_residuals.pipeline.estimation exists)."""
     pytest.importorskip("contact_residuals.pipeline.estimation")
     out = tmp_path / "est.npz"
     argv = ["estimate", str(good_log), "--robot", "talos", "--out", str(out), "--no-classical"]

@@ -358,7 +358,7 @@ def classical_contact_forces(
 
     Args:
         robot: the floating-base robot.
-        terms: :func:`~contact_residuals.virtual_model.fixed_base_terms` of
+        terms: :func:`~contact_residuals.dynamics.virtual_model.fixed_base_terms` of
             ``virtual_joint_model(robot)`` at the sample (its root frame is the world).
         r_classical: classical residual (n + 6,), virtual joints first (eq. 7).
         contacts: ``(frame name, point in that frame)`` pairs.

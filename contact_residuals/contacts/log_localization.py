@@ -61,7 +61,7 @@ def localize_log(
 
     Args:
         robot: the robot.
-        log: a :class:`~contact_residuals.io.RobotLog` or a mapping with ``time``, ``q``,
+        log: a :class:`~contact_residuals.io.log.RobotLog` or a mapping with ``time``, ``q``,
             ``base_quaternion`` and optionally ``base_position``.
         r_int: (T, n) internal residual, or an estimate mapping with ``r_int``,
             ``r_ext_moment`` and ``r_ext_force`` (then ``r_ext`` is omitted).

@@ -71,7 +71,7 @@ class PairLocalization:
         links, bodies: per contact (2,).
         points_world, points_base, forces_world, forces_base: (2, 3).
         mismatch: ``sqrt(r² + 2·penalties)``, r the weighted residual of eq. 20 at the two
-            points (see :mod:`contact_residuals.pair_localization`).
+            points (see :mod:`contact_residuals.contacts.pair_localization`).
         second_mismatch: the same for the best other body pair (a lower bound when that
             pair was not searched).
     """

@@ -10,7 +10,7 @@ with ``H_fb = H − Fᵀ I0c⁻¹ F`` and ``C_fb = C_hat − Fᵀ I0c⁻¹ p0c``
 the free-floating robot (base velocity v0 in F0) is ``M = [[I0c, F], [Fᵀ, H]]``.
 
 :func:`floating_base_terms` returns the matrices (tests, force estimation, localization);
-the residual observers use the O(n) product kernels of :mod:`contact_residuals.momentum`.
+the residual observers use the O(n) product kernels of :mod:`contact_residuals.dynamics.momentum`.
 """
 
 from __future__ import annotations

@@ -121,7 +121,7 @@ class ReportContext:
         robot_name: the bundled robot name (``"talos"``, ``"g1"``...).
         scenario: the simulated scenario (after the robot substitution and ``duration``).
         log: the simulated log, with ground truth (``log.truth``).
-        estimate: :func:`~contact_residuals.estimation.estimate_log` output (``r_int``,
+        estimate: :func:`~contact_residuals.pipeline.estimation.estimate_log` output (``r_int``,
             ``r_ext_force``, ``r_ext_moment``, ``r_classical``).
         out_dir: the output folder (exists); sections write their PNGs there.
         progress: whether progress bars are wanted.

@@ -48,7 +48,7 @@ def run_on_log(
     chunk: int = 0,
     progress: Any = None,
 ) -> NDArray[np.float64]:
-    """:func:`~contact_residuals.observers.run_observers` on the arrays of a robot log."""
+    """:func:`~contact_residuals.observers.batch.run_observers` on the arrays of a robot log."""
     return run_observers(
         observer,
         log.time,
