@@ -5,7 +5,8 @@ collision surface, force 10-50 N within 30° of the inward normal, held for ``ho
 separated by a quiet gap, simulated sequentially in long MuJoCo runs (chunks of
 ``chunk`` contacts, the robot re-standing at each chunk start); residuals from
 :class:`~contact_residuals.observers.ResidualObserver` (``run_observers``), detection and
-localization from :func:`~contact_residuals.contacts.log_localization.localize_log`. The same runs are
+localization from :func:`~contact_residuals.contacts.log_localization.localize_log`. The same
+runs are
 evaluated noise-free and with the standard noise profile of DESIGN.md added to the logged
 measurements (the controller ran on the true state). Then random pairs of simultaneous
 contacts are localized with :meth:`ContactLocalizer.localize_pair`.

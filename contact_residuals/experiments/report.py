@@ -12,8 +12,8 @@ force on the right shoulder of a standing humanoid), runs the three residuals on
 * ``metrics.json`` and ``index.html`` (all figures and the metrics, relative image paths).
 
 Every comparison is against the ground truth passed through the residuals' own first-order
-filter ṙ = K (truth − r) (:mod:`contact_residuals.observers.reference_filter`), computed here without
-the observers.
+filter ṙ = K (truth − r) (:mod:`contact_residuals.observers.reference_filter`), computed
+here without the observers.
 
 Section protocol (for extensions such as Fig. 9 localization or Figs. 5-6 admittance): the
 report is a list of *sections*, functions ``section(ctx: ReportContext) -> dict`` returning::

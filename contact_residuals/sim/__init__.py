@@ -1,8 +1,8 @@
 """MuJoCo simulation of a standing robot with unknown external forces and independent truth.
 
 The simulator imports the same URDF as the estimator, but its dynamics and ground truth come
-from MuJoCo only (dependency rule: ``sim`` uses :mod:`contact_residuals.dynamics.model` for names and
-frames, never ``dynamics`` or ``observers``).
+from MuJoCo only (dependency rule: ``sim`` uses :mod:`contact_residuals.dynamics.model` for
+names and frames, never the rest of ``dynamics`` or ``observers``).
 
 Typical use::
 
