@@ -1,8 +1,8 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``benchmark``, ``list-robots``. Every error
-a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a traceback
-and never a partly written output file (outputs are written atomically, after validation).
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``inspect``, ``benchmark``, ``list-robots``.
+Every error a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a
+traceback and never a partly written output file (outputs are written atomically, after validation).
 Unexpected failures print one ``internal error:`` line (exit status 1); ``--debug`` shows the
 traceback.
 """
@@ -237,7 +237,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     out = check_output_path(args.out, [args.log])
     gain_int = parse_gains(args.gain_int, "--gain-int") if args.gain_int is not None else None
     gain_ext = parse_gains(args.gain_ext, "--gain-ext") if args.gain_ext is not None else None
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
     log = read_log(args.log, robot)
     kwargs: dict[str, Any] = {}
     if gain_int is not None:
@@ -257,6 +257,14 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     )
     write_estimate(out, _as_mapping(result, "estimate_log"))
     print(f"wrote {out} ({len(log)} samples, {robot.n} joints)")
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .model import load_robot
+    from .model_validation import model_report
+
+    print(model_report(load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)))
     return 0
 
 
@@ -308,6 +316,9 @@ def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------- parser
+_ALLOW_HELP = "keep inertias that violate the triangle inequality (with a warning)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands as in DESIGN.md "Command line")."""
     common = _Parser(add_help=False)
@@ -383,7 +394,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-classical", action="store_true", help="skip the (slower) classical residual"
     )
     p.add_argument("--localize", action="store_true", help="localize single contacts")
+    p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser("inspect", parents=[common], help="report and validate a robot model")
+    p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="robot to inspect")
+    p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.set_defaults(func=_cmd_inspect)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")
     p.add_argument("--robot", default="talos", help="bundled robot name (default: talos)")

@@ -117,6 +117,8 @@ def _primitive(kind: str, size: Array) -> tuple[Array, NDArray[np.int64]]:
 def geometry_mesh(geom: CollisionGeometry) -> tuple[Array, NDArray[np.int64]]:
     """Vertices (in the geometry's own frame, scale and up_axis applied) and faces."""
     if geom.kind == "mesh":
+        if geom.mesh_error:
+            raise ContactResidualsError(geom.mesh_error)
         V, Fc = _cached_mesh_file(geom.mesh_path)
         if np.prod(geom.mesh_scale) < 0:
             # a mirroring scale (Talos's right limbs reuse the left meshes with y → −y)

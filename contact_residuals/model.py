@@ -23,7 +23,7 @@ import sys
 import sysconfig
 import warnings
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -32,6 +32,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ContactResidualsError
+from .model_validation import (
+    ModelWarning,
+    check_body_inertias,
+    check_parsed_model,
+    parser_problems,
+    raise_or_warn,
+    run_capturing_stderr,
+    validate_urdf_xml,
+)
 from .spatial import spatial_inertia
 
 __all__ = [
@@ -43,6 +52,8 @@ __all__ = [
     "robot_urdf_path",
     "robot_info",
     "example_robot_data_dir",
+    "package_uri_candidates",
+    "resolve_package_uri",
     "JOINT_REVOLUTE",
     "JOINT_PRISMATIC",
 ]
@@ -129,10 +140,22 @@ def robot_urdf_path(name: str) -> Path:
     return example_robot_data_dir() / robot_info(name).urdf
 
 
-def load_robot(name: str) -> RobotModel:
-    """Load a bundled robot by name (see :func:`list_robots`), or a URDF given by path."""
+def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
+    """Load a bundled robot by name (see :func:`list_robots`), a URDF given by path, or a
+    calibrated robot directory holding ``robot.urdf``.
+
+    Args:
+        name: robot name, URDF path or directory.
+        allow_inconsistent: keep inertia inconsistencies with a warning (see
+            :meth:`RobotModel.from_urdf`).
+    """
     if name.lower() not in ROBOTS and (name.endswith(".urdf") or os.sep in name):
-        return RobotModel.from_urdf(name)
+        path = Path(name)
+        if path.is_dir():
+            if not (path / "robot.urdf").is_file():
+                raise ContactResidualsError(f"robot directory {path} has no robot.urdf")
+            path = path / "robot.urdf"
+        return RobotModel.from_urdf(path, allow_inconsistent=allow_inconsistent)
     entry = robot_info(name)
     root = example_robot_data_dir()
     return RobotModel.from_urdf(
@@ -140,6 +163,7 @@ def load_robot(name: str) -> RobotModel:
         name=name.lower(),
         srdf=root / entry.srdf if entry.srdf else None,
         feet=entry.feet,
+        allow_inconsistent=allow_inconsistent,
     )
 
 
@@ -173,8 +197,9 @@ class CollisionGeometry:
         link_R_geom, link_p_geom: placement of the geometry in the *link* frame (URDF origin).
         body_R_geom, body_p_geom: the same placement in the moving body's frame.
         size: box (x, y, z); cylinder/capsule (radius, length); sphere (radius,).
-        mesh_path: resolved absolute mesh path ('' for primitives).
+        mesh_path: resolved absolute mesh path ('' for primitives and missing meshes).
         mesh_scale: mesh scale (3,).
+        mesh_error: why a mesh was not found (every place tried), '' when found.
     """
 
     link: str
@@ -187,6 +212,7 @@ class CollisionGeometry:
     size: Array
     mesh_path: str
     mesh_scale: Array
+    mesh_error: str = ""
 
 
 def _rpy_to_matrix(rpy: Array) -> Array:
@@ -204,32 +230,73 @@ def _floats(text: str | None, default: list[float]) -> Array:
     return np.array([float(t) for t in text.split()], dtype=float)
 
 
-def resolve_package_uri(uri: str, urdf_path: Path) -> str:
-    """Resolve ``package://NAME/rest`` (or ``file://``/relative) to an absolute path.
+def package_uri_candidates(uri: str, urdf_path: Path) -> list[Path]:
+    """Every path ``uri`` may denote, in the order they are tried.
 
-    ``NAME`` is looked for in the URDF's ancestor folders, ``ROS_PACKAGE_PATH`` and the
-    example-robot-data install.
+    ``package://NAME/REST`` is looked for as ROS tools do, in this order: the URDF's ancestor
+    folders (a folder called NAME, or one holding NAME), every entry of ``ROS_PACKAGE_PATH``
+    (the entry itself called NAME, or holding NAME), ``PREFIX/share/NAME`` for every entry of
+    ``AMENT_PREFIX_PATH``, and the installed example-robot-data (its ``share`` folder is a
+    package root, its ``robots`` folder too for URDFs naming ``package://talos_data/...``).
+    ``file://`` and relative paths have one candidate (relative to the URDF's folder).
     """
     if uri.startswith("file://"):
-        return uri[len("file://") :]
+        return [Path(uri[len("file://") :])]
     if not uri.startswith("package://"):
         p = Path(uri)
-        return str(p if p.is_absolute() else (urdf_path.parent / p).resolve())
-    rest = uri[len("package://") :]
-    pkg, _, rel = rest.partition("/")
-    roots: list[Path] = list(urdf_path.resolve().parents)
-    roots += [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+        return [p if p.is_absolute() else (urdf_path.parent / p).resolve()]
+    pkg, _, rel = uri[len("package://") :].partition("/")
+    out: list[Path] = []
+
+    def inside(root: Path) -> None:
+        if root.name == pkg:
+            out.append(root / rel)
+        out.append(root / pkg / rel)
+
+    for folder in urdf_path.resolve().parents:
+        inside(folder)
+    for entry in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+        if entry:
+            inside(Path(entry))
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            out.append(Path(prefix) / "share" / pkg / rel)
     try:
-        roots.append(example_robot_data_dir())
+        robots = example_robot_data_dir()
+        out += [robots.parent.parent / pkg / rel, robots / pkg / rel]
     except ContactResidualsError:
         pass
-    for root in roots:
-        if root.name == pkg and (root / rel).exists():
-            return str(root / rel)
-        cand = root / pkg / rel
-        if cand.exists():
-            return str(cand)
-    return str(roots[0] / pkg / rel) if roots else rest
+    return list(dict.fromkeys(out))  # unique, in order
+
+
+def resolve_package_uri(uri: str, urdf_path: Path) -> str:
+    """Resolve ``package://NAME/REST`` (or ``file://``/relative) to an existing file.
+
+    Args:
+        uri: a URDF mesh ``filename``.
+        urdf_path: the URDF file (its folder and ancestors are package roots).
+
+    Returns:
+        The absolute path of the first existing candidate (see :func:`package_uri_candidates`).
+
+    Raises:
+        ContactResidualsError: no candidate exists; the message lists every place tried.
+    """
+    if not uri:
+        raise ContactResidualsError(f"URDF {urdf_path}: a mesh has an empty filename")
+    cands = package_uri_candidates(uri, Path(urdf_path))
+    for c in cands:
+        if c.is_file():
+            return str(c)
+    hint = (
+        " (set ROS_PACKAGE_PATH to the folder holding the package, or install it)"
+        if uri.startswith("package://")
+        else ""
+    )
+    raise ContactResidualsError(
+        f"mesh {uri} of URDF {urdf_path} not found; tried {len(cands)} place"
+        f"{'s' if len(cands) > 1 else ''}: {', '.join(str(c) for c in cands)}{hint}"
+    )
 
 
 def _parse_urdf_xml(path: Path) -> ET.Element:
@@ -292,6 +359,7 @@ class RobotModel:
     srdf_path: str | None = None
     feet: tuple[str, str] = ("", "")
     _pin_model: Any = field(default=None, repr=False)
+    validation_warnings: tuple[str, ...] = ()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -303,8 +371,9 @@ class RobotModel:
         name: str | None = None,
         srdf: str | os.PathLike[str] | None = None,
         feet: tuple[str, str] = ("", ""),
+        allow_inconsistent: bool = False,
     ) -> RobotModel:
-        """Build the tree of a URDF.
+        """Build the tree of a URDF, validated (see :mod:`model_validation`).
 
         Args:
             path: URDF file. ``package://`` mesh paths are resolved (see
@@ -315,43 +384,63 @@ class RobotModel:
             name: model name (default: the URDF's robot name).
             srdf: optional SRDF with named postures (``group_state``).
             feet: names of the two sole frames, for simulation and F/T defaults.
+            allow_inconsistent: keep inertia inconsistencies (a triangle inequality or an
+                inertia without mass beyond round-off) and warn once (:class:`ModelWarning`);
+                they are listed in :attr:`validation_warnings`.
 
         Raises:
-            ContactResidualsError: missing/unparsable file, fixed-base URDF where a floating
-                one is required, or an unsupported joint type.
+            ContactResidualsError: missing/unparsable file, invalid model (one line listing
+                every problem, including what the C++ URDF parser reported), fixed-base URDF
+                where a floating one is required, or an unsupported joint type.
         """
         urdf = Path(path)
         if not urdf.is_file():
             raise ContactResidualsError(f"URDF file not found: {urdf}")
         xml = _parse_urdf_xml(urdf)
+        problems = validate_urdf_xml(xml)
+        pin = _pinocchio()
+
+        def build() -> Any:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                if floating:
+                    return pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+                return pin.buildModelFromUrdf(str(urdf))
+
+        pm, said, exc = run_capturing_stderr(build)  # the C++ parser prints to fd 2
+        parser_errors, parser_warnings = parser_problems(said)
+        if exc is not None and not parser_errors:
+            text = str(exc).strip()
+            parser_errors = [text.splitlines()[0] if text else type(exc).__name__]
+        if any(not p.keepable for p in problems) or parser_errors:
+            raise_or_warn(urdf, problems, parser_errors)
+        assert pm is not None
+        parser_errors = check_parsed_model(
+            xml, float(sum(Y.mass for Y in pm.inertias)), pm.njoints - (2 if floating else 1)
+        )
         root_link = _urdf_root_link(xml, urdf)
-        for j in xml.findall("joint"):
-            jt = j.get("type", "")
-            if jt not in ("revolute", "continuous", "prismatic", "fixed"):
-                raise ContactResidualsError(
-                    f"URDF {urdf}: joint {j.get('name')!r} has unsupported type {jt!r} "
-                    "(supported: revolute, continuous, prismatic, fixed)"
-                )
         if floating and root_link == "world":
             raise ContactResidualsError(
                 f"URDF {urdf} is fixed to the world (root link 'world'); a floating-base robot "
                 "is required here (use RobotModel.from_urdf(path, floating=False) for a "
                 "fixed-base arm)"
             )
-        pin = _pinocchio()
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                if floating:
-                    pm = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
-                else:
-                    pm = pin.buildModelFromUrdf(str(urdf))
-        except (RuntimeError, ValueError) as exc:
-            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ContactResidualsError(f"URDF {urdf} could not be parsed: {msg}") from None
-        return cls._from_pinocchio(
+        model = cls._from_pinocchio(
             pm, urdf, xml, root_link, floating, name or str(xml.get("name", urdf.stem)), srdf, feet
         )
+        bodies = [root_link, *model.joint_names]
+        problems += check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
+        kept = raise_or_warn(
+            urdf, problems, parser_errors, allow_inconsistent=allow_inconsistent, stacklevel=3
+        )
+        kept += [f"URDF parser: {w}" for w in parser_warnings]
+        if parser_warnings:
+            warnings.warn(
+                f"URDF {urdf}: the URDF parser warned: {'; '.join(parser_warnings)}",
+                ModelWarning,
+                stacklevel=2,
+            )
+        return replace(model, validation_warnings=tuple(kept))
 
     @classmethod
     def _from_pinocchio(
@@ -629,7 +718,7 @@ def _collision_geometry(
             g = geom[0]
             kind = g.tag
             size = np.zeros(0)
-            mesh_path = ""
+            mesh_path = mesh_error = ""
             scale = np.ones(3)
             if kind == "box":
                 size = _floats(g.get("size"), [0, 0, 0])
@@ -638,7 +727,10 @@ def _collision_geometry(
             elif kind == "sphere":
                 size = np.array([float(g.get("radius", 0))])
             elif kind == "mesh":
-                mesh_path = resolve_package_uri(g.get("filename", ""), urdf)
+                try:
+                    mesh_path = resolve_package_uri(g.get("filename", ""), urdf)
+                except ContactResidualsError as exc:  # reported when the mesh is needed
+                    mesh_error = f"link {lname!r}: collision {exc}"
                 scale = _floats(g.get("scale"), [1, 1, 1])
                 if scale.size == 1:
                     scale = np.repeat(scale, 3)
@@ -656,6 +748,7 @@ def _collision_geometry(
                     size=size,
                     mesh_path=mesh_path,
                     mesh_scale=scale,
+                    mesh_error=mesh_error,
                 )
             )
     return out

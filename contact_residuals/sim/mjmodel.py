@@ -270,6 +270,8 @@ def foot_contact_shapes(robot: RobotModel) -> list[FootShape]:
         pts = []
         for g in geoms:
             if g.kind == "mesh":
+                if g.mesh_error:
+                    raise ContactResidualsError(g.mesh_error)
                 V = mesh_vertices(g.mesh_path, g.mesh_scale)
             elif g.kind == "box":
                 h = g.size / 2
@@ -317,8 +319,11 @@ def _add_visuals(spec: Any, xml: ET.Element, urdf: Path, info: dict[str, Any]) -
             g = geom_el[0]
             kw: dict[str, Any] = {}
             if g.tag == "mesh":
-                path = resolve_package_uri(g.get("filename", ""), urdf)
-                if not path.lower().endswith((".stl", ".obj")) or not Path(path).exists():
+                try:
+                    path = resolve_package_uri(g.get("filename", ""), urdf)
+                except ContactResidualsError:
+                    path = ""  # a missing visual mesh is only not drawn
+                if not path.lower().endswith((".stl", ".obj")):
                     skipped += 1
                     continue
                 scale = _floats(g.get("scale"), [1, 1, 1])
