@@ -74,6 +74,7 @@ class RobotEntry:
     posture: str | None = None
     feet: tuple[str, str] = ("", "")
     description: str = ""
+    robot_name: str = ""  # the URDF's <robot name>: a copied URDF is recognised by it
 
 
 ROBOTS: dict[str, RobotEntry] = {
@@ -83,6 +84,7 @@ ROBOTS: dict[str, RobotEntry] = {
         "half_sitting",
         ("left_sole_link", "right_sole_link"),
         "PAL Robotics TALOS, reduced model (32 joints, 90 kg)",
+        "talos",
     ),
     "icub": RobotEntry(
         "icub_description/robots/icub_reduced.urdf",
@@ -90,6 +92,7 @@ ROBOTS: dict[str, RobotEntry] = {
         "half_sitting",
         ("l_sole", "r_sole"),
         "IIT iCub, reduced model (29 joints, 28 kg)",
+        "iCub",
     ),
     "g1": RobotEntry(
         "g1_description/urdf/g1_29dof_rev_1_0.urdf",
@@ -97,6 +100,7 @@ ROBOTS: dict[str, RobotEntry] = {
         None,
         ("left_ankle_roll_link", "right_ankle_roll_link"),
         "Unitree G1, 29 DoF (33 kg)",
+        "g1_29dof_rev_1_0",
     ),
     "romeo": RobotEntry(
         "romeo_description/urdf/romeo.urdf",
@@ -104,6 +108,7 @@ ROBOTS: dict[str, RobotEntry] = {
         "half_sitting",
         ("l_sole", "r_sole"),
         "Aldebaran Romeo (55 joints, massless fingers)",
+        "romeo",
     ),
 }
 
@@ -155,7 +160,7 @@ def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
             if not (path / "robot.urdf").is_file():
                 raise ContactResidualsError(f"robot directory {path} has no robot.urdf")
             path = path / "robot.urdf"
-        return RobotModel.from_urdf(path, allow_inconsistent=allow_inconsistent)
+        return _as_bundled(RobotModel.from_urdf(path, allow_inconsistent=allow_inconsistent))
     entry = robot_info(name)
     root = example_robot_data_dir()
     return RobotModel.from_urdf(
@@ -165,6 +170,16 @@ def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
         feet=entry.feet,
         allow_inconsistent=allow_inconsistent,
     )
+
+
+def _as_bundled(robot: RobotModel) -> RobotModel:
+    """A URDF copied from a bundled robot (same ``<robot name>``, with its sole frames) keeps
+    the bundled robot's name, feet and SRDF postures (e.g. an edited ``talos_reduced.urdf``)."""
+    for key, entry in ROBOTS.items():
+        if entry.robot_name == robot.name and all(f in robot.frames for f in entry.feet):
+            srdf = example_robot_data_dir() / entry.srdf if entry.srdf else None
+            return replace(robot, name=key, feet=entry.feet, srdf_path=str(srdf) if srdf else None)
+    return robot
 
 
 @dataclass(frozen=True)

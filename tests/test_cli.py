@@ -494,3 +494,33 @@ def test_benchmark_localization_command(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "error:" in proc.stderr
+
+
+def test_simulate_and_localize_on_a_copied_urdf(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 15: a Talos URDF copied elsewhere finds its meshes (no ROS_PACKAGE_PATH)."""
+    from contact_residuals.model import robot_urdf_path
+
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    urdf = tmp_path / "edited" / "talos_reduced.urdf"
+    urdf.parent.mkdir()
+    urdf.write_text(robot_urdf_path("talos").read_text())
+    scenario = tmp_path / "push.toml"
+    scenario.write_text(
+        f'robot = "{urdf}"\nduration = 1.4\n[[forces]]\nlink = "arm_right_4_link"\n'
+        'point = [0.0, 0.0, 0.0]\nprofile = "step"\nvalue = [30.0, 0.0, 0.0]\nt0 = 1.1\n'
+    )
+    log, est = tmp_path / "log.npz", tmp_path / "est.npz"
+    rc, _, err = run_main(["simulate", str(scenario), "--out", str(log), "--no-progress"], capsys)
+    assert rc == 0, err
+    argv = ["estimate", str(log), "--robot", str(urdf), "--out", str(est), "--localize"]
+    rc, _, err = run_main([*argv, "--no-classical", "--no-progress"], capsys)
+    assert rc == 0, err
+    with np.load(est, allow_pickle=False) as e:
+        detected, links = e["contact_detected"], e["contact_link"]
+        time = e["time"]
+    assert not detected[time < 1.1].any() and detected[time > 1.2].all()
+    # the pushed point is arm_right_4_joint's origin: on arm_right_4_link or its parent
+    assert set(links[time > 1.2]) <= {"arm_right_4_link", "arm_right_3_link"}
