@@ -309,14 +309,14 @@ def _check_joint(j: ET.Element, where: str, links: set[str], out: list[ModelProb
             out.append(ModelProblem(where, f"{tag} link {name!r} does not exist"))
     _origin(j, "", where, out)
     axis_el = j.find("axis")
-    if jt != "fixed" and axis_el is not None:
+    if axis_el is not None:  # parsed for fixed joints too; must be non-zero where it moves
         axis = _vector(axis_el.get("xyz"), "axis", where, out)
         if axis_el.get("xyz") is None:
             out.append(ModelProblem(where, "axis has no xyz"))
-        elif axis is not None and float(np.linalg.norm(axis)) < 1e-12:
+        elif jt != "fixed" and axis is not None and float(np.linalg.norm(axis)) < 1e-12:
             out.append(ModelProblem(where, f"axis {axis_el.get('xyz')!r} is zero"))
     lim = j.find("limit")
-    if lim is not None and jt != "fixed":
+    if lim is not None:
         vals = {}
         for k in ("lower", "upper", "effort", "velocity"):
             if lim.get(k) is not None:
