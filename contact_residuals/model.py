@@ -429,7 +429,8 @@ class RobotModel:
             parser_errors = [text.splitlines()[0] if text else type(exc).__name__]
         if any(not p.keepable for p in problems) or parser_errors:
             raise_or_warn(urdf, problems, parser_errors)
-        assert pm is not None
+        if pm is None:  # pragma: no cover - Pinocchio raised, so parser_errors was not empty
+            raise ContactResidualsError(f"URDF {urdf} could not be parsed")
         parser_errors = check_parsed_model(
             xml, float(sum(Y.mass for Y in pm.inertias)), pm.njoints - (2 if floating else 1)
         )
