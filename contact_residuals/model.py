@@ -444,7 +444,11 @@ class RobotModel:
         model = cls._from_pinocchio(
             pm, urdf, xml, root_link, floating, name or str(xml.get("name", urdf.stem)), srdf, feet
         )
-        bodies = [root_link, *model.joint_names]
+        body_link: dict[int, str] = {}
+        for fr in model.frames.values():
+            if fr.kind == "link":
+                body_link.setdefault(fr.body, fr.name)
+        bodies = [body_link.get(b, f"#{b}") for b in range(model.nbodies)]
         problems += check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
         kept = raise_or_warn(
             urdf, problems, parser_errors, allow_inconsistent=allow_inconsistent, stacklevel=3
