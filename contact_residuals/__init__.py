@@ -21,13 +21,8 @@ from contact_residuals.dynamics.floating_base import (
     floating_base_terms,
     floating_jacobian_transpose,
 )
-from contact_residuals.dynamics.model import (
-    CollisionGeometry,
-    Frame,
-    RobotModel,
-    list_robots,
-    load_robot,
-)
+from contact_residuals.dynamics.model import CollisionGeometry, Frame, RobotModel, load_robot
+from contact_residuals.dynamics.robot_files import list_robots
 from contact_residuals.dynamics.state import RobotState
 from contact_residuals.dynamics.virtual_model import fixed_base_terms, virtual_joint_model
 from contact_residuals.errors import ContactResidualsError

@@ -1,8 +1,8 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``benchmark``, ``list-robots``. Every error
-a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a traceback
-and never a partly written output file (outputs are written atomically, after validation).
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``inspect``, ``benchmark``, ``list-robots``.
+Every error a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a
+traceback and never a partly written output file (outputs are written atomically, after validation).
 Unexpected failures print one ``internal error:`` line (exit status 1); ``--debug`` shows the
 traceback.
 """
@@ -176,7 +176,7 @@ def _as_mapping(result: Any, what: str) -> Mapping[str, Any]:
 
 # ---------------------------------------------------------------------------- commands
 def _cmd_list_robots(args: argparse.Namespace) -> int:
-    from contact_residuals.dynamics.model import list_robots, robot_info
+    from contact_residuals.dynamics.robot_files import list_robots, robot_info
 
     for name in list_robots():
         print(f"{name:8s} {robot_info(name).description}")
@@ -187,7 +187,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ContactResidualsError(f"--out {out} exists and is not a directory")
-    from contact_residuals.dynamics.model import robot_info
+    from contact_residuals.dynamics.robot_files import robot_info
 
     if not args.robot.endswith(".urdf") and os.sep not in args.robot:
         robot_info(args.robot)  # unknown name → clear error before any work
@@ -240,7 +240,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     out = check_output_path(args.out, [args.log])
     gain_int = parse_gains(args.gain_int, "--gain-int") if args.gain_int is not None else None
     gain_ext = parse_gains(args.gain_ext, "--gain-ext") if args.gain_ext is not None else None
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
     log = read_log(args.log, robot)
     kwargs: dict[str, Any] = {}
     if gain_int is not None:
@@ -263,8 +263,16 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from contact_residuals.dynamics.inspection import model_report
+    from contact_residuals.dynamics.model import load_robot
+
+    print(model_report(load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)))
+    return 0
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from contact_residuals.dynamics.model import robot_info
+    from contact_residuals.dynamics.robot_files import robot_info
 
     if not args.robot.endswith(".urdf") and os.sep not in args.robot:
         robot_info(args.robot)
@@ -274,7 +282,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
-    from contact_residuals.dynamics.model import robot_info
+    from contact_residuals.dynamics.robot_files import robot_info
 
     robot_info(args.robot)
     out = None
@@ -311,6 +319,9 @@ def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------- parser
+_ALLOW_HELP = "keep inertias that violate the triangle inequality (with a warning)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (subcommands as in DESIGN.md "Command line")."""
     common = _Parser(add_help=False)
@@ -386,7 +397,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-classical", action="store_true", help="skip the (slower) classical residual"
     )
     p.add_argument("--localize", action="store_true", help="localize single contacts")
+    p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser("inspect", parents=[common], help="report and validate a robot model")
+    p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="robot to inspect")
+    p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.set_defaults(func=_cmd_inspect)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")
     p.add_argument("--robot", default="talos", help="bundled robot name (default: talos)")

@@ -250,7 +250,7 @@ def test_classical_residual_reproduces_the_papers_finding(talos_log) -> None:  #
 
 
 def test_classical_on_fixed_base_robot() -> None:
-    from contact_residuals.dynamics.model import example_robot_data_dir
+    from contact_residuals.dynamics.robot_files import example_robot_data_dir
 
     robot = cr.RobotModel.from_urdf(
         example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf", floating=False

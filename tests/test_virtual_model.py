@@ -133,7 +133,7 @@ def test_compact_classical_kernel_matches_matrices() -> None:
 
 
 def test_fixed_base_robot_against_pinocchio() -> None:
-    from contact_residuals.dynamics.model import example_robot_data_dir
+    from contact_residuals.dynamics.robot_files import example_robot_data_dir
 
     urdf = example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf"
     robot = cr.RobotModel.from_urdf(urdf, floating=False)

@@ -13,13 +13,8 @@ from contact_residuals.dynamics.floating_base import (
     floating_jacobian_transpose,
     gravity_in_base,
 )
-from contact_residuals.dynamics.model import (
-    CollisionGeometry,
-    Frame,
-    RobotModel,
-    list_robots,
-    load_robot,
-)
+from contact_residuals.dynamics.model import CollisionGeometry, Frame, RobotModel, load_robot
+from contact_residuals.dynamics.robot_files import list_robots
 from contact_residuals.dynamics.state import RobotState
 from contact_residuals.dynamics.virtual_model import (
     FixedBaseTerms,

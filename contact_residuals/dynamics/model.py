@@ -19,11 +19,9 @@ elements, placed relative to the *link* frame and then to its body).
 from __future__ import annotations
 
 import os
-import sys
-import sysconfig
 import warnings
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -31,108 +29,56 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.robot_files import (
+    ROBOTS,
+    example_robot_data_dir,
+    resolve_package_uri,
+    robot_info,
+)
 from contact_residuals.dynamics.spatial import spatial_inertia
+from contact_residuals.dynamics.validation import (
+    ModelWarning,
+    check_body_inertias,
+    check_parsed_model,
+    parser_problems,
+    raise_or_warn,
+    run_capturing_stderr,
+    validate_urdf_xml,
+)
 from contact_residuals.errors import ContactResidualsError
+
+Array = NDArray[np.float64]
 
 __all__ = [
     "RobotModel",
     "Frame",
     "CollisionGeometry",
     "load_robot",
-    "list_robots",
-    "robot_urdf_path",
-    "robot_info",
-    "example_robot_data_dir",
     "JOINT_REVOLUTE",
     "JOINT_PRISMATIC",
 ]
-
-Array = NDArray[np.float64]
 
 JOINT_BASE = 0
 JOINT_REVOLUTE = 1
 JOINT_PRISMATIC = 2
 
 
-@dataclass(frozen=True)
-class RobotEntry:
-    """A bundled robot from example-robot-data."""
+def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
+    """Load a bundled robot by name (see :func:`list_robots`), a URDF given by path, or a
+    calibrated robot directory holding ``robot.urdf``.
 
-    urdf: str
-    srdf: str | None = None
-    posture: str | None = None
-    feet: tuple[str, str] = ("", "")
-    description: str = ""
-
-
-ROBOTS: dict[str, RobotEntry] = {
-    "talos": RobotEntry(
-        "talos_data/robots/talos_reduced.urdf",
-        "talos_data/srdf/talos.srdf",
-        "half_sitting",
-        ("left_sole_link", "right_sole_link"),
-        "PAL Robotics TALOS, reduced model (32 joints, 90 kg)",
-    ),
-    "icub": RobotEntry(
-        "icub_description/robots/icub_reduced.urdf",
-        "icub_description/srdf/icub.srdf",
-        "half_sitting",
-        ("l_sole", "r_sole"),
-        "IIT iCub, reduced model (29 joints, 28 kg)",
-    ),
-    "g1": RobotEntry(
-        "g1_description/urdf/g1_29dof_rev_1_0.urdf",
-        None,
-        None,
-        ("left_ankle_roll_link", "right_ankle_roll_link"),
-        "Unitree G1, 29 DoF (33 kg)",
-    ),
-    "romeo": RobotEntry(
-        "romeo_description/urdf/romeo.urdf",
-        "romeo_description/srdf/romeo.srdf",
-        "half_sitting",
-        ("l_sole", "r_sole"),
-        "Aldebaran Romeo (55 joints, massless fingers)",
-    ),
-}
-
-
-def example_robot_data_dir() -> Path:
-    """The ``robots/`` folder installed by the example-robot-data wheel (cmeel prefix)."""
-    candidates = [Path(p) for p in sys.path if p] + [Path(sysconfig.get_paths()["purelib"])]
-    for c in candidates:
-        d = c / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
-        if d.is_dir():
-            return d
-    raise ContactResidualsError(
-        "example-robot-data is not installed (pip install example-robot-data)"
-    )
-
-
-def list_robots() -> list[str]:
-    """Names accepted by :func:`load_robot`."""
-    return sorted(ROBOTS)
-
-
-def robot_info(name: str) -> RobotEntry:
-    """The registry entry of a bundled robot (URDF, SRDF, standing posture, feet)."""
-    key = name.lower()
-    if key not in ROBOTS:
-        raise ContactResidualsError(
-            f"unknown robot {name!r}; bundled robots: {', '.join(list_robots())}"
-        )
-    return ROBOTS[key]
-
-
-def robot_urdf_path(name: str) -> Path:
-    """Absolute path of a bundled robot's URDF."""
-    return example_robot_data_dir() / robot_info(name).urdf
-
-
-def load_robot(name: str) -> RobotModel:
-    """Load a bundled robot by name (see :func:`list_robots`), or a URDF given by path."""
+    Args:
+        name: robot name, URDF path or directory.
+        allow_inconsistent: keep inertia inconsistencies with a warning (see
+            :meth:`RobotModel.from_urdf`).
+    """
     if name.lower() not in ROBOTS and (name.endswith(".urdf") or os.sep in name):
-        return RobotModel.from_urdf(name)
+        path = Path(name)
+        if path.is_dir():
+            if not (path / "robot.urdf").is_file():
+                raise ContactResidualsError(f"robot directory {path} has no robot.urdf")
+            path = path / "robot.urdf"
+        return _as_bundled(RobotModel.from_urdf(path, allow_inconsistent=allow_inconsistent))
     entry = robot_info(name)
     root = example_robot_data_dir()
     return RobotModel.from_urdf(
@@ -140,7 +86,18 @@ def load_robot(name: str) -> RobotModel:
         name=name.lower(),
         srdf=root / entry.srdf if entry.srdf else None,
         feet=entry.feet,
+        allow_inconsistent=allow_inconsistent,
     )
+
+
+def _as_bundled(robot: RobotModel) -> RobotModel:
+    """A URDF copied from a bundled robot (same ``<robot name>``, with its sole frames) keeps
+    the bundled robot's name, feet and SRDF postures (e.g. an edited ``talos_reduced.urdf``)."""
+    for key, entry in ROBOTS.items():
+        if entry.robot_name == robot.name and all(f in robot.frames for f in entry.feet):
+            srdf = example_robot_data_dir() / entry.srdf if entry.srdf else None
+            return replace(robot, name=key, feet=entry.feet, srdf_path=str(srdf) if srdf else None)
+    return robot
 
 
 @dataclass(frozen=True)
@@ -173,8 +130,9 @@ class CollisionGeometry:
         link_R_geom, link_p_geom: placement of the geometry in the *link* frame (URDF origin).
         body_R_geom, body_p_geom: the same placement in the moving body's frame.
         size: box (x, y, z); cylinder/capsule (radius, length); sphere (radius,).
-        mesh_path: resolved absolute mesh path ('' for primitives).
+        mesh_path: resolved absolute mesh path ('' for primitives and missing meshes).
         mesh_scale: mesh scale (3,).
+        mesh_error: why a mesh was not found (every place tried), '' when found.
     """
 
     link: str
@@ -187,6 +145,7 @@ class CollisionGeometry:
     size: Array
     mesh_path: str
     mesh_scale: Array
+    mesh_error: str = ""
 
 
 def _rpy_to_matrix(rpy: Array) -> Array:
@@ -202,34 +161,6 @@ def _floats(text: str | None, default: list[float]) -> Array:
     if text is None:
         return np.array(default, dtype=float)
     return np.array([float(t) for t in text.split()], dtype=float)
-
-
-def resolve_package_uri(uri: str, urdf_path: Path) -> str:
-    """Resolve ``package://NAME/rest`` (or ``file://``/relative) to an absolute path.
-
-    ``NAME`` is looked for in the URDF's ancestor folders, ``ROS_PACKAGE_PATH`` and the
-    example-robot-data install.
-    """
-    if uri.startswith("file://"):
-        return uri[len("file://") :]
-    if not uri.startswith("package://"):
-        p = Path(uri)
-        return str(p if p.is_absolute() else (urdf_path.parent / p).resolve())
-    rest = uri[len("package://") :]
-    pkg, _, rel = rest.partition("/")
-    roots: list[Path] = list(urdf_path.resolve().parents)
-    roots += [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
-    try:
-        roots.append(example_robot_data_dir())
-    except ContactResidualsError:
-        pass
-    for root in roots:
-        if root.name == pkg and (root / rel).exists():
-            return str(root / rel)
-        cand = root / pkg / rel
-        if cand.exists():
-            return str(cand)
-    return str(roots[0] / pkg / rel) if roots else rest
 
 
 def _parse_urdf_xml(path: Path) -> ET.Element:
@@ -292,6 +223,7 @@ class RobotModel:
     srdf_path: str | None = None
     feet: tuple[str, str] = ("", "")
     _pin_model: Any = field(default=None, repr=False)
+    validation_warnings: tuple[str, ...] = ()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -303,8 +235,9 @@ class RobotModel:
         name: str | None = None,
         srdf: str | os.PathLike[str] | None = None,
         feet: tuple[str, str] = ("", ""),
+        allow_inconsistent: bool = False,
     ) -> RobotModel:
-        """Build the tree of a URDF.
+        """Build the tree of a URDF, validated (see :mod:`~contact_residuals.dynamics.validation`).
 
         Args:
             path: URDF file. ``package://`` mesh paths are resolved (see
@@ -315,43 +248,68 @@ class RobotModel:
             name: model name (default: the URDF's robot name).
             srdf: optional SRDF with named postures (``group_state``).
             feet: names of the two sole frames, for simulation and F/T defaults.
+            allow_inconsistent: keep inertia inconsistencies (a triangle inequality or an
+                inertia without mass beyond round-off) and warn once (:class:`ModelWarning`);
+                they are listed in :attr:`validation_warnings`.
 
         Raises:
-            ContactResidualsError: missing/unparsable file, fixed-base URDF where a floating
-                one is required, or an unsupported joint type.
+            ContactResidualsError: missing/unparsable file, invalid model (one line listing
+                every problem, including what the C++ URDF parser reported), fixed-base URDF
+                where a floating one is required, or an unsupported joint type.
         """
         urdf = Path(path)
         if not urdf.is_file():
             raise ContactResidualsError(f"URDF file not found: {urdf}")
         xml = _parse_urdf_xml(urdf)
+        problems = validate_urdf_xml(xml)
+        pin = _pinocchio()
+
+        def build() -> Any:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                if floating:
+                    return pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+                return pin.buildModelFromUrdf(str(urdf))
+
+        pm, said, exc = run_capturing_stderr(build)  # the C++ parser prints to fd 2
+        parser_errors, parser_warnings = parser_problems(said)
+        if exc is not None and not parser_errors:
+            text = str(exc).strip()
+            parser_errors = [text.splitlines()[0] if text else type(exc).__name__]
+        if any(not p.keepable for p in problems) or parser_errors:
+            raise_or_warn(urdf, problems, parser_errors)
+        if pm is None:  # pragma: no cover - Pinocchio raised, so parser_errors was not empty
+            raise ContactResidualsError(f"URDF {urdf} could not be parsed")
+        parser_errors = check_parsed_model(
+            xml, float(sum(Y.mass for Y in pm.inertias)), pm.njoints - (2 if floating else 1)
+        )
         root_link = _urdf_root_link(xml, urdf)
-        for j in xml.findall("joint"):
-            jt = j.get("type", "")
-            if jt not in ("revolute", "continuous", "prismatic", "fixed"):
-                raise ContactResidualsError(
-                    f"URDF {urdf}: joint {j.get('name')!r} has unsupported type {jt!r} "
-                    "(supported: revolute, continuous, prismatic, fixed)"
-                )
         if floating and root_link == "world":
             raise ContactResidualsError(
                 f"URDF {urdf} is fixed to the world (root link 'world'); a floating-base robot "
                 "is required here (use RobotModel.from_urdf(path, floating=False) for a "
                 "fixed-base arm)"
             )
-        pin = _pinocchio()
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                if floating:
-                    pm = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
-                else:
-                    pm = pin.buildModelFromUrdf(str(urdf))
-        except (RuntimeError, ValueError) as exc:
-            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ContactResidualsError(f"URDF {urdf} could not be parsed: {msg}") from None
-        return cls._from_pinocchio(
+        model = cls._from_pinocchio(
             pm, urdf, xml, root_link, floating, name or str(xml.get("name", urdf.stem)), srdf, feet
         )
+        body_link: dict[int, str] = {}
+        for fr in model.frames.values():
+            if fr.kind == "link":
+                body_link.setdefault(fr.body, fr.name)
+        bodies = [body_link.get(b, f"#{b}") for b in range(model.nbodies)]
+        problems += check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
+        kept = raise_or_warn(
+            urdf, problems, parser_errors, allow_inconsistent=allow_inconsistent, stacklevel=3
+        )
+        kept += [f"URDF parser: {w}" for w in parser_warnings]
+        if parser_warnings:
+            warnings.warn(
+                f"URDF {urdf}: the URDF parser warned: {'; '.join(parser_warnings)}",
+                ModelWarning,
+                stacklevel=2,
+            )
+        return replace(model, validation_warnings=tuple(kept))
 
     @classmethod
     def _from_pinocchio(
@@ -629,7 +587,7 @@ def _collision_geometry(
             g = geom[0]
             kind = g.tag
             size = np.zeros(0)
-            mesh_path = ""
+            mesh_path = mesh_error = ""
             scale = np.ones(3)
             if kind == "box":
                 size = _floats(g.get("size"), [0, 0, 0])
@@ -638,7 +596,10 @@ def _collision_geometry(
             elif kind == "sphere":
                 size = np.array([float(g.get("radius", 0))])
             elif kind == "mesh":
-                mesh_path = resolve_package_uri(g.get("filename", ""), urdf)
+                try:
+                    mesh_path = resolve_package_uri(g.get("filename", ""), urdf)
+                except ContactResidualsError as exc:  # reported when the mesh is needed
+                    mesh_error = f"link {lname!r}: collision {exc}"
                 scale = _floats(g.get("scale"), [1, 1, 1])
                 if scale.size == 1:
                     scale = np.repeat(scale, 3)
@@ -656,6 +617,7 @@ def _collision_geometry(
                     size=size,
                     mesh_path=mesh_path,
                     mesh_scale=scale,
+                    mesh_error=mesh_error,
                 )
             )
     return out

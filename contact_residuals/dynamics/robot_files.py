@@ -1,0 +1,180 @@
+"""Where robot files are: the robots bundled with example-robot-data (URDF, SRDF, standing
+posture, feet) and the resolution of ``package://NAME/...`` URIs the way ROS users expect
+(the URDF's ancestors, ``ROS_PACKAGE_PATH``, ``AMENT_PREFIX_PATH/share``, the installed
+example-robot-data).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import sysconfig
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from contact_residuals.errors import ContactResidualsError
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "ROBOTS",
+    "RobotEntry",
+    "list_robots",
+    "robot_urdf_path",
+    "robot_info",
+    "example_robot_data_dir",
+    "package_uri_candidates",
+    "resolve_package_uri",
+]
+
+
+@dataclass(frozen=True)
+class RobotEntry:
+    """A bundled robot from example-robot-data."""
+
+    urdf: str
+    srdf: str | None = None
+    posture: str | None = None
+    feet: tuple[str, str] = ("", "")
+    description: str = ""
+    robot_name: str = ""  # the URDF's <robot name>: a copied URDF is recognised by it
+
+
+ROBOTS: dict[str, RobotEntry] = {
+    "talos": RobotEntry(
+        "talos_data/robots/talos_reduced.urdf",
+        "talos_data/srdf/talos.srdf",
+        "half_sitting",
+        ("left_sole_link", "right_sole_link"),
+        "PAL Robotics TALOS, reduced model (32 joints, 90 kg)",
+        "talos",
+    ),
+    "icub": RobotEntry(
+        "icub_description/robots/icub_reduced.urdf",
+        "icub_description/srdf/icub.srdf",
+        "half_sitting",
+        ("l_sole", "r_sole"),
+        "IIT iCub, reduced model (29 joints, 28 kg)",
+        "iCub",
+    ),
+    "g1": RobotEntry(
+        "g1_description/urdf/g1_29dof_rev_1_0.urdf",
+        None,
+        None,
+        ("left_ankle_roll_link", "right_ankle_roll_link"),
+        "Unitree G1, 29 DoF (33 kg)",
+        "g1_29dof_rev_1_0",
+    ),
+    "romeo": RobotEntry(
+        "romeo_description/urdf/romeo.urdf",
+        "romeo_description/srdf/romeo.srdf",
+        "half_sitting",
+        ("l_sole", "r_sole"),
+        "Aldebaran Romeo (55 joints, massless fingers)",
+        "romeo",
+    ),
+}
+
+
+def example_robot_data_dir() -> Path:
+    """The ``robots/`` folder installed by the example-robot-data wheel (cmeel prefix)."""
+    candidates = [Path(p) for p in sys.path if p] + [Path(sysconfig.get_paths()["purelib"])]
+    for c in candidates:
+        d = c / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+        if d.is_dir():
+            return d
+    raise ContactResidualsError(
+        "example-robot-data is not installed (pip install example-robot-data)"
+    )
+
+
+def list_robots() -> list[str]:
+    """Names accepted by :func:`load_robot`."""
+    return sorted(ROBOTS)
+
+
+def robot_info(name: str) -> RobotEntry:
+    """The registry entry of a bundled robot (URDF, SRDF, standing posture, feet)."""
+    key = name.lower()
+    if key not in ROBOTS:
+        raise ContactResidualsError(
+            f"unknown robot {name!r}; bundled robots: {', '.join(list_robots())}"
+        )
+    return ROBOTS[key]
+
+
+def robot_urdf_path(name: str) -> Path:
+    """Absolute path of a bundled robot's URDF."""
+    return example_robot_data_dir() / robot_info(name).urdf
+
+
+def package_uri_candidates(uri: str, urdf_path: Path) -> list[Path]:
+    """Every path ``uri`` may denote, in the order they are tried.
+
+    ``package://NAME/REST`` is looked for as ROS tools do, in this order: the URDF's ancestor
+    folders (a folder called NAME, or one holding NAME), every entry of ``ROS_PACKAGE_PATH``
+    (the entry itself called NAME, or holding NAME), ``PREFIX/share/NAME`` for every entry of
+    ``AMENT_PREFIX_PATH``, and the installed example-robot-data (its ``share`` folder is a
+    package root, its ``robots`` folder too for URDFs naming ``package://talos_data/...``).
+    ``file://`` and relative paths have one candidate (relative to the URDF's folder).
+    """
+    if uri.startswith("file://"):
+        return [Path(uri[len("file://") :])]
+    if not uri.startswith("package://"):
+        p = Path(uri)
+        return [p if p.is_absolute() else (urdf_path.parent / p).resolve()]
+    pkg, _, rel = uri[len("package://") :].partition("/")
+    out: list[Path] = []
+
+    def inside(root: Path) -> None:
+        if root.name == pkg:
+            out.append(root / rel)
+        out.append(root / pkg / rel)
+
+    for folder in urdf_path.resolve().parents:
+        inside(folder)
+    for entry in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+        if entry:
+            inside(Path(entry))
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            out.append(Path(prefix) / "share" / pkg / rel)
+    try:
+        robots = example_robot_data_dir()
+        out += [robots.parent.parent / pkg / rel, robots / pkg / rel]
+    except ContactResidualsError:
+        pass
+    return list(dict.fromkeys(out))  # unique, in order
+
+
+def resolve_package_uri(uri: str, urdf_path: Path) -> str:
+    """Resolve ``package://NAME/REST`` (or ``file://``/relative) to an existing file.
+
+    Args:
+        uri: a URDF mesh ``filename``.
+        urdf_path: the URDF file (its folder and ancestors are package roots).
+
+    Returns:
+        The absolute path of the first existing candidate (see :func:`package_uri_candidates`).
+
+    Raises:
+        ContactResidualsError: no candidate exists; the message lists every place tried.
+    """
+    if not uri:
+        raise ContactResidualsError(f"URDF {urdf_path}: a mesh has an empty filename")
+    cands = package_uri_candidates(uri, Path(urdf_path))
+    for c in cands:
+        if c.is_file():
+            return str(c)
+    hint = (
+        " (set ROS_PACKAGE_PATH to the folder holding the package, or install it)"
+        if uri.startswith("package://")
+        else ""
+    )
+    raise ContactResidualsError(
+        f"mesh {uri} of URDF {urdf_path} not found; tried {len(cands)} place"
+        f"{'s' if len(cands) > 1 else ''}: {', '.join(str(c) for c in cands)}{hint}"
+    )
