@@ -246,6 +246,17 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     if gain_ext is not None:
         _check_gain_count(gain_ext, "--gain-ext", 6, "one per wrench channel")
         kwargs["gain_external"] = gain_ext
+    if args.noise is not None:
+        kwargs["noise"] = args.noise
+    if args.observer is not None:
+        kwargs["observer"] = args.observer
+    if args.observer == "kalman" and args.noise is None:
+        # the Kalman gains need a noise model: the log's metadata, else estimated from the log
+        from .noise_model import resolve_noise
+
+        kwargs["noise"] = resolve_noise(None, log, robot.joint_names, log.ft_frames)
+    if args.calibration != "noise":
+        kwargs["calibration"] = args.calibration
     estimate_log = _require("contact_residuals.estimation", "estimate_log", "estimation")
     result = estimate_log(
         robot,
@@ -304,6 +315,24 @@ def _cmd_benchmark_localization(args: argparse.Namespace) -> int:
 
         with atomic_output(out) as tmp:
             tmp.write_text(text + "\n")
+    return 0
+
+
+def _cmd_benchmark_noise(args: argparse.Namespace) -> int:
+    out = None
+    if args.json:
+        from .io import check_output_path
+
+        out = check_output_path(args.json)
+    run = _require("contact_residuals.noise_benchmark", "run_noise_benchmark", "the benchmark")
+    table = _require("contact_residuals.noise_benchmark", "format_table", "the benchmark")
+    res = run(seeds=args.seeds, quick=args.quick, progress=_progress(args))
+    print(table(res))
+    if out is not None:
+        from .io import atomic_output
+
+        with atomic_output(out) as tmp:
+            tmp.write_text(json.dumps(res, indent=2, default=float) + "\n")
     return 0
 
 
@@ -383,6 +412,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-classical", action="store_true", help="skip the (slower) classical residual"
     )
     p.add_argument("--localize", action="store_true", help="localize single contacts")
+    p.add_argument(
+        "--observer",
+        choices=("first-order", "kalman"),
+        default=None,
+        help="residual observer (default: kalman with --noise, else first-order)",
+    )
+    p.add_argument(
+        "--noise",
+        metavar="standard|FILE.toml",
+        default=None,
+        help="sensor noise model; selects the Kalman observer with gains from it",
+    )
+    p.add_argument(
+        "--calibration",
+        choices=("noise", "window"),
+        default="noise",
+        help="detection thresholds from the propagated noise (default) or the first second",
+    )
     p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")
@@ -400,6 +447,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed")
     p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
     p.set_defaults(func=_cmd_benchmark_localization)
+
+    p = sub.add_parser(
+        "benchmark-noise",
+        parents=[common],
+        help="plain first-order observer at its best gain vs the best option, standard noise",
+    )
+    p.add_argument("--seeds", type=_nonnegative_int, default=3, help="seeds per robot")
+    p.add_argument("--quick", action="store_true", help="a short run (tests)")
+    p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
+    p.set_defaults(func=_cmd_benchmark_noise)
 
     p = sub.add_parser("list-robots", parents=[common], help="list the bundled robots")
     p.set_defaults(func=_cmd_list_robots)

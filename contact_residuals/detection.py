@@ -34,6 +34,7 @@ __all__ = [
     "detection_delay",
     "contact_intervals",
     "false_detections",
+    "starts_in_contact",
 ]
 
 Array = NDArray[np.float64]
@@ -178,6 +179,31 @@ class ContactDetector:
         on = np.maximum.reduce([cfg.n_sigma * sigma, 1.2 * dev, floor, np.full_like(bias, 1e-9)])
         return cls(bias, sigma, on, cfg.off_ratio * on, cfg)
 
+    @classmethod
+    def from_noise(
+        cls,
+        sigma: ArrayLike,
+        config: DetectorConfig | None = None,
+        bias: ArrayLike | None = None,
+    ) -> ContactDetector:
+        """Thresholds from the propagated noise, no calibration window needed.
+
+        ``on_c = max(n_sigma σ_c, floor_c)``: ``sigma`` is the per-channel noise std of the
+        *smoothed* residuals (propagated from the sensor noise through the observer and the
+        moving average, e.g. :func:`~contact_residuals.observer_kalman.observer_noise_std`),
+        ``floor`` the model-error floor. Nothing is estimated from the signals, so a log that
+        starts in contact cannot raise its own thresholds.
+        """
+        cfg = config or DetectorConfig()
+        cfg.check()
+        s = np.asarray(sigma, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise ContactResidualsError("noise sigma must be finite and >= 0 per channel")
+        b = np.zeros_like(s) if bias is None else np.asarray(bias, dtype=float).reshape(-1)
+        floor = np.broadcast_to(np.asarray(cfg.floor, dtype=float), s.shape)
+        on = np.maximum.reduce([cfg.n_sigma * s, floor, np.full_like(s, 1e-9)])
+        return cls(b, s, on, cfg.off_ratio * on, cfg)
+
     def reset(self) -> None:
         """Forget the history (flag off, empty smoothing buffer)."""
         m = self.config.smoothing
@@ -318,3 +344,12 @@ def false_detections(flags: ArrayLike, time: ArrayLike, quiet: list[tuple[float,
         if k < t.size and f[k] and t[k] < t1 and not np.any((t[rise] >= t0) & (t[rise] < t1)):
             count += 1
     return count
+
+
+def starts_in_contact(flags: ArrayLike, config: DetectorConfig | None = None) -> bool:
+    """True when the contact flag is up as early as the detector allows (the first sample
+    after the warm-up ``ignore_first`` + ``min_on`` + ``smoothing``): the log starts in contact."""
+    cfg = config or DetectorConfig()
+    f = np.asarray(flags, dtype=bool).reshape(-1)
+    k = cfg.ignore_first + cfg.min_on + cfg.smoothing
+    return bool(f.size > k and f[k])

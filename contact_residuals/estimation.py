@@ -8,6 +8,7 @@ localization, ``contact_detected``, ``contact_link``, ``contact_point_world``,
 
 from __future__ import annotations
 
+import json
 import sys
 from typing import Any
 
@@ -16,6 +17,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from .io import RobotLog
 from .model import RobotModel
+from .detection import DetectorConfig
+from .noise_model import SensorNoise, momentum_noise, resolve_noise
+from .observer_kalman import (
+    KalmanResidualObserver,
+    make_observer,
+    observer_noise_std,
+    run_kalman_observer,
+)
 from .observers import ClassicalResidualObserver, JointFriction, ResidualObserver, run_observers
 
 __all__ = ["estimate_log", "run_on_log", "torque_hold_of"]
@@ -40,12 +49,27 @@ def torque_hold_of(log: RobotLog) -> str:
 
 
 def run_on_log(
-    observer: ResidualObserver | ClassicalResidualObserver,
+    observer: ResidualObserver | ClassicalResidualObserver | KalmanResidualObserver,
     log: RobotLog,
     chunk: int = 0,
     progress: Any = None,
 ) -> NDArray[np.float64]:
-    """:func:`~contact_residuals.observers.run_observers` on the arrays of a robot log."""
+    """:func:`~contact_residuals.observers.run_observers` on the arrays of a robot log
+    (:func:`~contact_residuals.observer_kalman.run_kalman_observer` for the Kalman one)."""
+    if isinstance(observer, KalmanResidualObserver):
+        return run_kalman_observer(
+            observer,
+            log.time,
+            log.q,
+            log.dq,
+            log.base_quaternion,
+            log.base_angular_velocity,
+            log.base_linear_velocity,
+            log.tau_motor,
+            log.ft_force,
+            log.ft_moment,
+            progress=progress,
+        )[0]
     return run_observers(
         observer,
         log.time,
@@ -83,6 +107,9 @@ def estimate_log(
     torque_hold: str | None = None,
     wrench_hold: str | None = None,
     gain_classical: float | ArrayLike | None = None,
+    observer: str | None = None,
+    noise: str | SensorNoise | None = None,
+    calibration: str = "noise",
 ) -> dict[str, NDArray[Any]]:
     """Internal, external (and classical) residuals of every sample of a log.
 
@@ -100,6 +127,13 @@ def estimate_log(
         wrench_hold: the same for the F/T wrenches (default: as torque_hold).
         gain_classical: gain of the classical residual (default: gain_internal when it is a
             scalar, else 50).
+        observer: "first-order" (the paper's residual at the given gains) or "kalman"
+            (:mod:`observer_kalman`, gains from the noise model); default: "kalman" when
+            ``noise`` is given, else "first-order".
+        noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
+            log's metadata noise, else levels estimated from the log, serve detection only.
+        calibration: detection thresholds from the propagated noise ("noise") or from the
+            log's first second ("window", refused with a warning when it holds a contact).
 
     Returns:
         The estimate dictionary (DESIGN.md keys).
@@ -107,11 +141,16 @@ def estimate_log(
     hold = torque_hold or torque_hold_of(log)
     dt = log.dt
     T, n = len(log), robot.n
-    obs = ResidualObserver(
+    kind = observer or ("kalman" if noise is not None else "first-order")
+    sensor_noise = resolve_noise(noise, log, robot.joint_names, log.ft_frames)
+    m_noise = momentum_noise(robot, log.state(0), sensor_noise, log.ft_frames)
+    obs = make_observer(
+        kind,
         robot,
         dt,
-        gain_internal,
-        gain_external,
+        noise=m_noise,
+        gain_internal=gain_internal,
+        gain_external=gain_external,
         ft_frames=log.ft_frames,
         friction=friction,
         torque_hold=hold,
@@ -141,8 +180,27 @@ def estimate_log(
                 wrench_hold=wrench_hold or hold,
             )
             out["r_classical"] = run_on_log(obs_c, log, chunk=CHUNK // 10, progress=bar.update)
+    smoothing = DetectorConfig().smoothing
+    sigma = observer_noise_std(obs, m_noise, smoothing)
+    out["residual_noise_std"] = observer_noise_std(obs, m_noise)
+    out["metadata"] = np.array(
+        json.dumps(
+            {
+                "observer": kind,
+                "noise_model": sensor_noise.as_dict(),
+                "gains_L1": obs.L1.tolist() if isinstance(obs, KalmanResidualObserver) else None,
+                "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
+            }
+        )
+    )
     if localize:
         from . import localization
 
-        out.update(localization.localize_log(robot, log, out, progress=progress))
+        loc = localization.localize_log(
+            robot, log, out, progress=progress, residual_noise=sigma, calibration=calibration
+        )
+        out.update(loc)
+        meta = json.loads(str(out["metadata"][()]))
+        meta["starts_in_contact"] = bool(loc["starts_in_contact"])
+        out["metadata"] = np.array(json.dumps(meta))
     return out

@@ -39,6 +39,7 @@ __all__ = [
     "classical_contact_forces",
     "contact_point_in_base",
     "DEFAULT_RCOND",
+    "weighted_point_force",
 ]
 
 Array = NDArray[np.float64]
@@ -403,3 +404,47 @@ def classical_contact_forces(
         smallest_singular_value=smin,
         rank=rank,
     )
+
+
+def weighted_point_force(
+    joint_axes: ArrayLike,
+    G: ArrayLike,
+    ancestors: ArrayLike,
+    point_F0: ArrayLike,
+    r_int: ArrayLike,
+    r_ext: ArrayLike,
+    noise_std: ArrayLike,
+) -> tuple[Array, Array]:
+    """Eq. 20 for one point force from both residuals, weighted by their noise.
+
+    Solves ``[r_int; r_ext] = [J_fbᵀ X; X] f`` with ``X = [p×; 1]`` (6×3) and
+    ``J_fbᵀ = mask ⊙ J_0ᵀ − Fᵀ I0c⁻¹`` (eq. 9) by least squares weighted by ``1/σ``;
+    the covariance of the estimate is ``(Aᵀ Σ⁻¹ A)⁻¹`` (independent channel noise).
+
+    Args:
+        joint_axes: joint motion axes in F0, the columns of J_0 (6, n).
+        G: Fᵀ I0c⁻¹ (n, 6).
+        ancestors: mask of the joints that move the contact body (n,) bool.
+        point_F0: contact point in F0 (3,).
+        r_int: internal residual (n,); r_ext: external residual [moment; force] in F0 (6,).
+        noise_std: noise std of the n + 6 residual channels (r_int, then r_ext), > 0.
+
+    Returns:
+        ``(force_F0 (3,), covariance_F0 (3, 3))``.
+    """
+    S = np.asarray(joint_axes, dtype=float)
+    n = S.shape[1]
+    p = _vec("point_F0", point_F0, 3)
+    X = np.vstack([skew(p), np.eye(3)])
+    mask = np.asarray(ancestors, dtype=bool).reshape(n)
+    JT = S.T * mask[:, None] - np.asarray(G, dtype=float)
+    A = np.vstack([JT @ X, X])
+    b = np.concatenate([_vec("r_int", r_int, n), _vec("r_ext", r_ext, 6)])
+    sigma = _vec("noise_std", noise_std, n + 6)
+    if np.any(sigma <= 0):
+        raise ContactResidualsError("noise_std must be positive")
+    Aw, bw = A / sigma[:, None], b / sigma
+    N = Aw.T @ Aw
+    cov = np.linalg.inv(N)
+    f = cov @ (Aw.T @ bw)
+    return f, cov

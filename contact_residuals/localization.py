@@ -52,6 +52,7 @@ the last ``window`` seconds of samples flagged as in contact (see its docstring)
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -61,7 +62,8 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
-from .detection import ContactDetector, DetectorConfig
+from .detection import ContactDetector, DetectorConfig, starts_in_contact
+from .forces import weighted_point_force
 from .errors import ContactResidualsError
 from .geometry import RobotGeometry, robot_geometry
 from .model import RobotModel
@@ -1345,8 +1347,19 @@ def localize_log(
     localizer: ContactLocalizer | None = None,
     progress: bool | Callable[[int], object] | None = None,
     samples: ArrayLike | None = None,
+    residual_noise: ArrayLike | None = None,
+    calibration: str = "noise",
 ) -> dict[str, NDArray[Any]]:
     """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
+
+    With ``residual_noise`` (noise std of the residuals after the detector's smoothing,
+    propagated from the sensor noise) the thresholds come from it (no calibration window,
+    no bias): a log that starts in contact is flagged from its start (``starts_in_contact``
+    and a warning), and later changes are still detected. Without it, the window
+    calibration of the first ``calibration_time`` is used; it warns when the window looks
+    contaminated. The force at a localized contact is the noise-weighted least squares of
+    both residuals at the found point (:func:`~contact_residuals.forces.weighted_point_force`),
+    its covariance in ``contact_force_covariance_world``.
 
     Detection (:mod:`detection`) runs on ``[r_int, r_ext]`` calibrated on the log's first
     ``calibration_time`` (contact-free). At each flagged sample the residuals are averaged
@@ -1415,7 +1428,7 @@ def localize_log(
         raise ContactResidualsError(f"r_int and r_ext must be ({T}, {n}) and ({T}, 6)")
     X = np.hstack([ri, re])
     if detector is None and (contact_detected is None or subtract_bias or use_noise_weights):
-        detector = ContactDetector.calibrate(X, time, detector_config)
+        detector = _detector(X, time, detector_config, residual_noise, calibration)
     if contact_detected is None:
         assert detector is not None
         flags = detector.run(X)
@@ -1437,6 +1450,7 @@ def localize_log(
     point = np.full((T, 3), np.nan)
     force = np.full((T, 3), np.nan)
     amb = np.full(T, np.nan)
+    force_cov = np.full((T, 3, 3), np.nan)
     q = np.asarray(a["q"], dtype=float)
     quat = np.asarray(a["base_quaternion"], dtype=float)
     pos = a.get("base_position")
@@ -1461,6 +1475,14 @@ def localize_log(
         posed = loc.pose_arrays(q[k], quat[k], None if pos is None else pos[k])
         res = loc.localize_posed(posed, xm[:n], xm[n:], noise)
         force[k] = res.force_world
+        if res.localized and noise is not None:
+            sig = loc.effective_noise(noise, xm[:n], xm[n:])
+            f_F0, cov_F0 = weighted_point_force(
+                posed.joint_axes, posed.G, loc.ancestors[res.body], res.point_base,
+                xm[:n], xm[n:], sig,
+            )  # fmt: skip
+            force[k] = posed.world_R_base @ f_F0
+            force_cov[k] = posed.world_R_base @ cov_F0 @ posed.world_R_base.T
         if res.localized:
             link[k] = res.link
             body[k] = res.body
@@ -1471,6 +1493,13 @@ def localize_log(
             report(1000)
     if bar is not None:
         bar.close()
+    start = starts_in_contact(flags, detector.config if detector is not None else None)
+    if start:
+        warnings.warn(
+            "the log starts in contact: residuals are above the noise thresholds from its "
+            "first samples (flagged from the start)",
+            stacklevel=2,
+        )
     return {
         "contact_detected": flags,
         "contact_link": link.astype(str),
@@ -1478,7 +1507,38 @@ def localize_log(
         "contact_force_world": force,
         "contact_body": body,
         "contact_ambiguity": amb,
+        "contact_force_covariance_world": force_cov,
+        "starts_in_contact": np.array(bool(start)),
     }
+
+
+def _detector(
+    X: Array,
+    time: Array,
+    config: DetectorConfig | None,
+    residual_noise: ArrayLike | None,
+    calibration: str,
+) -> ContactDetector:
+    """Noise-based detector when the residual noise is known (``calibration="noise"``), else
+    the window calibration; a window whose mean is above the noise thresholds (a contact in
+    it) is refused with a warning and the noise thresholds are used."""
+    if calibration not in ("noise", "window"):
+        raise ContactResidualsError(f"calibration must be 'noise' or 'window', got {calibration!r}")
+    if residual_noise is None:
+        return ContactDetector.calibrate(X, time, config)
+    det_noise = ContactDetector.from_noise(residual_noise, config)
+    if calibration == "noise":
+        return det_noise
+    det = ContactDetector.calibrate(X, time, config)
+    bad = np.abs(det.bias) > det_noise.on
+    if np.any(bad):
+        warnings.warn(
+            f"the calibration window is not contact-free ({int(bad.sum())} residual channels "
+            "above the noise thresholds): using the noise thresholds",
+            stacklevel=3,
+        )
+        return det_noise
+    return det
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ __all__ = [
     "ClassicalResidualObserver",
     "FTSensors",
     "run_observers",
+    "observer_step",
 ]
 
 Array = NDArray[np.float64]
@@ -299,6 +300,9 @@ def _observer_step(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work):  # type: ig
     return OK
 
 
+observer_step = _observer_step  # public name of the compiled step (observer_kalman reuses it)
+
+
 def observer_work_shape(n: int) -> tuple[int, int]:
     """Shape of the scratch array of :func:`_observer_step` (n + 1 body rows + 1 row)."""
     return (n + 2, max(WORK_COLUMNS, 7 * n + 36))
@@ -493,6 +497,11 @@ class ResidualObserver:
         self._st[S_MISC, M_HOLD_TAU], self._st[S_MISC, M_HOLD_FT] = self._hold
         self._st[S_MISC, M_T_PREV] = np.nan
         self._st[S_MISC, M_DT_NOMINAL] = self.dt
+
+    @property
+    def kernel_arrays(self) -> tuple[NDArray[np.int64], Array, Array, Array]:
+        """``(ci, cf, state, work)`` of :func:`observer_step` (for observers built on it)."""
+        return self._ci, self._cf, self._st, self._work
 
     @property
     def r_int(self) -> Array:

@@ -1,0 +1,331 @@
+"""Per-channel sensor noise: given (standard profile, TOML file, log metadata) or estimated
+from the log itself, and its propagation to the momenta and inputs of the residuals.
+
+A :class:`SensorNoise` holds Gaussian per-sample standard deviations of every measured
+channel. :func:`estimate_noise` reads them off a log: the third difference
+``x_k+3 − 3 x_k+2 + 3 x_k+1 − x_k`` of white noise of std σ has std σ √20, while a smooth
+signal sampled at 1 kHz contributes ~dt³ x⃛ to it; its median absolute deviation (×1.4826)
+is unaffected by the few samples where a contact starts or stops, so the estimate holds on
+a log that contains (or starts in) contact.
+
+:func:`momentum_noise` propagates the noise to what the observers see (eq. 11, 16), at one
+representative state: the measured momenta ``p_int = H_fb q̇`` and ``h0 = I0c v0 + F q̇``
+(per-sample noise σ_p, from q̇ and v0 noise) and the integrands' known inputs
+(``τ − τ_μ + τ̄_c`` and ``f̄_sum``, per-sample noise σ_u, from τ and F/T noise).
+Channels: the n joints, then the 6 external ones [moment; force] in F0.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .dynamics import floating_base_terms
+from .errors import ContactResidualsError
+from .model import RobotModel
+from .observers import FTSensors
+from .state import RobotState
+
+__all__ = [
+    "STANDARD_PROFILE",
+    "SensorNoise",
+    "MomentumNoise",
+    "standard_noise",
+    "noise_from_mapping",
+    "read_noise_file",
+    "noise_from_metadata",
+    "estimate_noise",
+    "robust_sigma",
+    "momentum_noise",
+    "resolve_noise",
+]
+
+Array = NDArray[np.float64]
+
+#: The standard noise profile of DESIGN.md (per-sample Gaussian standard deviations, 1 kHz).
+STANDARD_PROFILE: dict[str, float] = {
+    "q": 1e-4,
+    "dq": 1e-3,
+    "tau_motor": 0.05,
+    "ft_force": 0.5,
+    "ft_moment": 0.05,
+    "base_angular_velocity": 1e-3,
+    "base_linear_velocity": 1e-3,
+}
+JOINT_KEYS = ("q", "dq", "tau_motor")
+FT_KEYS = ("ft_force", "ft_moment")
+BASE_KEYS = ("base_angular_velocity", "base_linear_velocity")
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Per-sample Gaussian noise standard deviations of a log's channels.
+
+    Attributes:
+        q, dq, tau_motor: per joint (n,), rad, rad/s, N·m.
+        ft_force, ft_moment: per sensor and axis (k, 3), N, N·m (sensor frames).
+        base_angular_velocity, base_linear_velocity: per axis (3,), rad/s, m/s (F0).
+        source: where the levels come from ("standard", a file, "metadata", "estimated").
+    """
+
+    q: Array
+    dq: Array
+    tau_motor: Array
+    ft_force: Array
+    ft_moment: Array
+    base_angular_velocity: Array
+    base_linear_velocity: Array
+    source: str = ""
+
+    @property
+    def n(self) -> int:
+        return int(self.dq.shape[0])
+
+    @property
+    def k(self) -> int:
+        return int(self.ft_force.shape[0])
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-serializable levels (lists), for metadata."""
+        out: dict[str, Any] = {key: getattr(self, key).tolist() for key in STANDARD_PROFILE}
+        out["source"] = self.source
+        return out
+
+
+def _shape_of(key: str, n: int, k: int) -> tuple[int, ...]:
+    if key in JOINT_KEYS:
+        return (n,)
+    if key in FT_KEYS:
+        return (k, 3)
+    return (3,)
+
+
+def standard_noise(n: int, k: int) -> SensorNoise:
+    """The DESIGN.md standard profile for n joints and k F/T sensors."""
+    levels = {key: np.full(_shape_of(key, n, k), v) for key, v in STANDARD_PROFILE.items()}
+    return SensorNoise(**levels, source="standard")
+
+
+def noise_from_mapping(
+    config: Mapping[str, Any],
+    joint_names: Sequence[str],
+    ft_frames: Sequence[str],
+    source: str = "mapping",
+) -> SensorNoise:
+    """Noise levels from a mapping (a TOML file's content or a log's ``metadata["noise"]``).
+
+    Keys are the log keys of :data:`STANDARD_PROFILE`; a value is one number for every
+    channel, a list (one per joint / sensor axis / base axis), or, for the joint keys, a table
+    ``{joint_name: σ}`` and for the F/T keys ``{frame: σ}``. ``profile = "standard"`` starts
+    from the standard profile (default: every level 0); unknown keys are errors.
+    """
+    n, k = len(joint_names), len(ft_frames)
+    allowed = {"profile", "source", *STANDARD_PROFILE}
+    unknown = set(config) - allowed
+    if unknown:
+        raise ContactResidualsError(f"noise: unknown key {sorted(unknown)[0]!r}")
+    profile = config.get("profile", "zero")
+    if profile not in ("standard", "zero"):
+        raise ContactResidualsError(f"noise: profile must be 'standard' or 'zero', got {profile!r}")
+    base = standard_noise(n, k) if profile == "standard" else None
+    levels: dict[str, Array] = {}
+    for key in STANDARD_PROFILE:
+        shape = _shape_of(key, n, k)
+        arr = getattr(base, key).copy() if base is not None else np.zeros(shape)
+        value = config.get(key)
+        if value is None:
+            levels[key] = arr
+            continue
+        if isinstance(value, Mapping):
+            names = list(joint_names) if key in JOINT_KEYS else list(ft_frames)
+            if key in BASE_KEYS:
+                raise ContactResidualsError(f"noise: {key} must be a number or 3 numbers")
+            for name, sigma in value.items():
+                if name not in names:
+                    raise ContactResidualsError(f"noise: {key} names unknown {name!r}")
+                arr[names.index(name)] = _level(key, sigma)
+        else:
+            try:
+                v = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ContactResidualsError(f"noise: {key} must be numeric") from None
+            if v.ndim == 0:
+                arr[...] = _level(key, float(v))
+            elif key in FT_KEYS and v.shape == (k,):
+                arr[...] = v[:, None]
+            elif v.shape == shape:
+                arr[...] = v
+            else:
+                raise ContactResidualsError(
+                    f"noise: {key} must be one number or have shape {shape}, got {v.shape}"
+                )
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ContactResidualsError(f"noise: {key} must be finite and >= 0")
+        levels[key] = arr
+    return SensorNoise(**levels, source=str(config.get("source", source)))
+
+
+def _level(key: str, sigma: Any) -> float:
+    try:
+        s = float(sigma)
+    except (TypeError, ValueError):
+        raise ContactResidualsError(f"noise: {key} must be numeric") from None
+    if not (np.isfinite(s) and s >= 0):
+        raise ContactResidualsError(f"noise: {key} must be finite and >= 0, got {sigma!r}")
+    return s
+
+
+def read_noise_file(
+    path: str | Path, joint_names: Sequence[str], ft_frames: Sequence[str]
+) -> SensorNoise:
+    """Noise levels from a TOML file (keys as :func:`noise_from_mapping`, top level or in a
+    ``[noise]`` table)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise ContactResidualsError(f"cannot read noise file {str(p)!r}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ContactResidualsError(f"noise file {str(p)!r}: {exc}") from None
+    table = data.get("noise", data)
+    if not isinstance(table, Mapping):
+        raise ContactResidualsError(f"noise file {str(p)!r}: [noise] must be a table")
+    return noise_from_mapping(table, joint_names, ft_frames, source=str(p))
+
+
+def noise_from_metadata(
+    metadata: Mapping[str, Any], joint_names: Sequence[str], ft_frames: Sequence[str]
+) -> SensorNoise | None:
+    """The noise a log's metadata declares (``metadata["noise"]``, as ``simulate`` writes it),
+    or None when it declares none."""
+    table = metadata.get("noise")
+    if not isinstance(table, Mapping) or not table:
+        return None
+    return noise_from_mapping(table, joint_names, ft_frames, source="metadata")
+
+
+def robust_sigma(x: ArrayLike, axis: int = 0) -> Array:
+    """White-noise std of each channel of ``x`` along ``axis`` from its third difference
+    (median absolute deviation, robust to steps and the onset of a contact)."""
+    a = np.asarray(x, dtype=float)
+    if a.shape[axis] < 8:
+        raise ContactResidualsError("noise estimation needs at least 8 samples")
+    d3 = np.diff(a, n=3, axis=axis)
+    med = np.median(d3, axis=axis, keepdims=True)
+    mad = np.median(np.abs(d3 - med), axis=axis)
+    return np.asarray(1.4826 * mad / np.sqrt(20.0), dtype=np.float64)
+
+
+def estimate_noise(log: Any) -> SensorNoise:
+    """Per-channel noise levels estimated from a log's own high-frequency content.
+
+    Args:
+        log: a :class:`~contact_residuals.io.RobotLog` (or any object with the log arrays
+            ``q``, ``dq``, ``tau_motor`` (T, n), ``ft_force``, ``ft_moment`` (T, k, 3),
+            ``base_angular_velocity``, ``base_linear_velocity`` (T, 3)).
+
+    Returns:
+        The estimated levels (``source = "estimated"``).
+    """
+    levels = {key: robust_sigma(getattr(log, key)) for key in STANDARD_PROFILE}
+    return SensorNoise(**levels, source="estimated")
+
+
+@dataclass(frozen=True)
+class MomentumNoise:
+    """Noise of the observers' inputs per channel (n joints, then [moment; force] in F0).
+
+    Attributes:
+        sigma_p: per-sample std of the measured momentum (H_fb q̇ and h0) (n + 6,).
+        sigma_u: per-sample std of the known input rate (τ − τ_μ + τ̄_c, f̄_sum) (n + 6,).
+        lever: per channel, the generalized force of a unit force at a typical point
+            (RMS over the bodies of the floating Jacobian rows; 1 for the force channels),
+            m or 1 (n + 6,), used to scale a reference contact force to every channel.
+    """
+
+    sigma_p: Array
+    sigma_u: Array
+    lever: Array
+
+
+def momentum_noise(
+    robot: RobotModel, state: RobotState, noise: SensorNoise, ft_frames: Sequence[str]
+) -> MomentumNoise:
+    """Propagate sensor noise to the observers' momenta and inputs at one state (eq. 9-11, 16).
+
+    Args:
+        robot: the robot.
+        state: a representative state (e.g. the first sample of the log).
+        noise: sensor noise levels (n joints, k sensors in ``ft_frames`` order).
+        ft_frames: URDF frames of the F/T sensors.
+
+    Returns:
+        Per-channel noise of the measured momentum and of the known inputs (diagonal of their
+        covariance; cross-channel correlations are neglected).
+    """
+    n = robot.n
+    sensors = FTSensors.at(robot, ft_frames)
+    if noise.n != n or noise.k != sensors.k:
+        raise ContactResidualsError(
+            f"noise model has {noise.n} joints and {noise.k} F/T sensors, expected {n} and "
+            f"{sensors.k}"
+        )
+    terms = floating_base_terms(robot, state)
+    var_dq = noise.dq**2
+    var_p = np.empty(n + 6)
+    var_p[:n] = (terms.H_fb**2) @ var_dq
+    var_v0 = np.concatenate([noise.base_angular_velocity, noise.base_linear_velocity]) ** 2
+    var_p[n:] = (terms.I0c**2) @ var_v0 + (terms.F**2) @ var_dq
+    var_u = np.zeros(n + 6)
+    var_u[:n] = noise.tau_motor**2
+    for s in range(sensors.k):
+        b = int(sensors.bodies[s])
+        # sensor wrench [m; f] (sensor frame) → body → F0: 0X*_b bX*_s
+        X_bs = sensors.body_X_sensor[s].reshape(6, 6)
+        R = terms.body_R[b]
+        X_0b = np.zeros((6, 6))
+        X_0b[:3, :3] = R
+        X_0b[3:, 3:] = R
+        p = terms.body_p[b]
+        px = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+        X_0b[:3, 3:] = px @ R
+        X = X_0b @ X_bs
+        var_w = np.concatenate([noise.ft_moment[s], noise.ft_force[s]]) ** 2
+        JT = terms.wrench_jacobian_transpose(b) @ X
+        var_u[:n] += (JT**2) @ var_w
+        var_u[n:] += (X**2) @ var_w
+    lever = np.ones(n + 6)
+    jt2 = np.zeros(n)
+    m2 = np.zeros(3)
+    for b in range(1, n + 1):
+        JT = terms.point_jacobian_transpose(b, terms.body_p[b])
+        jt2 += (JT**2).sum(axis=1) / 3.0
+        m2 += terms.body_p[b] ** 2
+    lever[:n] = np.sqrt(jt2 / n)
+    lever[n : n + 3] = np.sqrt(m2 / n)
+    return MomentumNoise(np.sqrt(var_p), np.sqrt(var_u), np.maximum(lever, 1e-3))
+
+
+def resolve_noise(
+    spec: str | SensorNoise | None,
+    log: Any,
+    joint_names: Sequence[str],
+    ft_frames: Sequence[str],
+) -> SensorNoise:
+    """The noise model of a log: ``"standard"``, a TOML path, a :class:`SensorNoise`, or
+    (None) the log's metadata when it declares one, else estimated from the log."""
+    if isinstance(spec, SensorNoise):
+        return spec
+    if spec == "standard":
+        return standard_noise(len(joint_names), len(ft_frames))
+    if spec:
+        return read_noise_file(spec, joint_names, ft_frames)
+    meta = getattr(log, "metadata", {}) or {}
+    declared = noise_from_metadata(meta, joint_names, ft_frames)
+    return declared if declared is not None else estimate_noise(log)

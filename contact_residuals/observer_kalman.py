@@ -1,0 +1,429 @@
+"""Kalman-type momentum observer with a disturbance model (after Wahrburg et al. 2018).
+
+The first-order residual (eq. 11, 16) differentiates the measured momentum: its output is
+``K/(s + K)`` of ``ṗ − β − τ_m``, so the white noise of ``p = M ν`` (from the q̇ and v0
+noise) passes through with gain K at all frequencies (σ_r ≈ K σ_p). Here every channel c of
+``p = [H_fb q̇; h0]`` (n joints, then [moment; force] in F0) is a two-state linear system
+
+    p_k = p_k−1 + dt (β̄_k + ū_k + d_k−1),     d_k = d_k−1 + w_k,     y_k = p_k + v_k
+
+(β̄: trapezoid of the state-dependent integrand, ū: the motor torque / known-contact inputs
+held as the first-order residual holds them, d: the unknown generalized force, a random walk)
+and a steady-state Kalman filter estimates ``[p, d]``; ``d̂`` is the residual. Its transfer
+from the momentum noise rolls off as 1/ω above its bandwidth (a second-order filter of the
+derivative), so at the same bandwidth it passes far less noise; with ``L1 = 1`` and
+``L2 = (1 − e^{−K dt}) / dt`` it *is* the first-order residual (test of the noise-free limit).
+
+Gains from a noise model (:func:`kalman_gains`): measurement noise ``R = σ_p²`` and input noise
+``(dt σ_u)²`` from :func:`~contact_residuals.noise_model.momentum_noise`; the disturbance is
+modelled as a random walk whose variance grows like that of contacts of a reference size
+``F_ref · lever_c`` (N at a typical point, per channel) occurring once every ``interval``
+seconds: ``Var(w) = (F_ref lever_c)² dt / interval``. The discrete algebraic Riccati equation
+gives the steady-state gains (one 2×2 DARE per channel, solved once).
+
+The update reuses the first-order observer's compiled step (momenta, integrands and input
+checks: :func:`~contact_residuals.observers.observer_step`) and adds O(n) flops: its cost is
+≈ 1.05 × the first-order update, with no allocation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ContactResidualsError
+from .model import RobotModel
+from .noise_model import MomentumNoise, SensorNoise, momentum_noise
+from .observers import (
+    M_DT,
+    M_HOLD_FT,
+    M_HOLD_TAU,
+    M_INIT,
+    M_T_PREV,
+    OK,
+    S_MISC,
+    S_R,
+    JointFriction,
+    ResidualObserver,
+    ResidualOutput,
+    observer_step,
+)
+from .state import RobotState
+
+__all__ = [
+    "OBSERVERS",
+    "KalmanResidualObserver",
+    "kalman_gains",
+    "first_order_as_kalman",
+    "residual_noise_std",
+    "make_observer",
+    "run_kalman_observer",
+    "observer_noise_std",
+]
+
+Array = NDArray[np.float64]
+
+OBSERVERS = ("first-order", "kalman")
+
+# rows of the Kalman state: p̂, d̂, gains L1, L2, previous β, motor input, known wrench
+K_P, K_D, K_L1, K_L2, K_B, K_T, K_W = 0, 1, 2, 3, 4, 5, 6
+KALMAN_ROWS = 7
+
+#: default reference contact (N) and its mean interval (s) of the disturbance model
+CONTACT_FORCE = 20.0
+CONTACT_INTERVAL = 1.0
+#: lower bounds of the per-sample noise in the gain design (a noise-free log still needs a
+#: finite bandwidth): momentum (N·s or N·m·s) and input (N or N·m)
+SIGMA_P_FLOOR = 1e-6
+SIGMA_U_FLOOR = 1e-4
+
+
+def kalman_gains(
+    noise: MomentumNoise,
+    dt: float,
+    contact_force: float = CONTACT_FORCE,
+    contact_interval: float = CONTACT_INTERVAL,
+) -> tuple[Array, Array]:
+    """Steady-state Kalman gains ``(L1, L2)`` (n + 6 each) from the noise model (module doc).
+
+    Args:
+        noise: per-channel momentum and input noise.
+        dt: sample period, s.
+        contact_force: reference contact force of the disturbance model, N.
+        contact_interval: mean time between such contacts, s.
+    """
+    if not (dt > 0 and contact_force > 0 and contact_interval > 0):
+        raise ContactResidualsError("dt, contact_force and contact_interval must be positive")
+    A = np.array([[1.0, dt], [0.0, 1.0]])
+    C = np.array([[1.0, 0.0]])
+    m = noise.sigma_p.shape[0]
+    L1, L2 = np.empty(m), np.empty(m)
+    for c in range(m):
+        sp = max(float(noise.sigma_p[c]), SIGMA_P_FLOOR)
+        su = max(float(noise.sigma_u[c]), SIGMA_U_FLOOR)
+        # scale the channel so that R = 1 (the DARE is solved in well-conditioned units)
+        qd = (contact_force * noise.lever[c]) ** 2 * dt / contact_interval
+        Q = np.diag([(dt * su / sp) ** 2, qd / sp**2])
+        P = scipy.linalg.solve_discrete_are(A.T, C.T, Q, np.eye(1))
+        L = P @ C.T / (P[0, 0] + 1.0)
+        L1[c], L2[c] = L[0, 0], L[1, 0]
+    return L1, L2
+
+
+def first_order_as_kalman(gain: ArrayLike, dt: float, m: int) -> tuple[Array, Array]:
+    """The gains with which the Kalman update equals the first-order residual of gain K."""
+    K = np.broadcast_to(np.asarray(gain, dtype=float), (m,))
+    return np.ones(m), (1.0 - np.exp(-K * dt)) / dt
+
+
+def residual_noise_std(
+    L1: ArrayLike,
+    L2: ArrayLike,
+    noise: MomentumNoise,
+    dt: float,
+    smoothing: int = 1,
+    samples: int = 4000,
+) -> Array:
+    """Per-channel std of the residual's noise, propagated through the observer's linear
+    filter (impulse responses to the momentum noise σ_p and input noise σ_u), optionally
+    after a causal moving average of ``smoothing`` samples (as the detector applies).
+
+    Works for both observers (first-order: :func:`first_order_as_kalman` gains).
+    """
+    l1 = np.asarray(L1, dtype=float)
+    l2 = np.asarray(L2, dtype=float)
+    m = l1.shape[0]
+    # impulse responses of d̂ to a unit measurement (y) and a unit input (u) at k = 0
+    hy = np.zeros((samples, m))
+    hu = np.zeros((samples, m))
+    for h, imp_y, imp_u in ((hy, 1.0, 0.0), (hu, 0.0, 1.0)):
+        p = np.zeros(m)
+        d = np.zeros(m)
+        for k in range(samples):
+            y = imp_y if k == 0 else 0.0
+            u = imp_u if k == 0 else 0.0
+            e = y - (p + dt * (u + d))
+            p = p + dt * (u + d) + l1 * e
+            d = d + l2 * e
+            h[k] = d
+    if smoothing > 1:
+        w = np.ones(smoothing) / smoothing
+        hy = np.apply_along_axis(lambda x: np.convolve(x, w)[:samples], 0, hy)
+        hu = np.apply_along_axis(lambda x: np.convolve(x, w)[:samples], 0, hu)
+    var = (hy**2).sum(axis=0) * noise.sigma_p**2 + (hu**2).sum(axis=0) * (noise.sigma_u * dt) ** 2
+    return np.asarray(np.sqrt(var), dtype=np.float64)
+
+
+@njit(cache=True)
+def _kalman_update(kst, st, scratch, n, warm, dt):  # type: ignore[no-untyped-def]
+    """One steady-state Kalman step of every channel (module docstring) from the momenta and
+    integrands the first-order step left in ``scratch``."""
+    m = n + 6
+    o = 3 * n + 18
+    wt = 0.0 if st[S_MISC, M_HOLD_TAU] == 1.0 else 0.5
+    ww = 0.0 if st[S_MISC, M_HOLD_FT] == 1.0 else 0.5
+    for c in range(m):
+        p = scratch[o + c]
+        beta = scratch[o + m + c]
+        wrench = scratch[o + 2 * m + c]
+        tau = scratch[o + 3 * m + c] if c < n else 0.0
+        if warm:
+            kst[K_P, c] = p
+            kst[K_D, c] = 0.0
+        else:
+            u = 0.5 * (beta + kst[K_B, c])
+            u += ww * wrench + (1.0 - ww) * kst[K_W, c]
+            if c < n:
+                u += wt * tau + (1.0 - wt) * kst[K_T, c]
+            p_pred = kst[K_P, c] + dt * (u + kst[K_D, c])
+            e = p - p_pred
+            kst[K_P, c] = p_pred + kst[K_L1, c] * e
+            kst[K_D, c] += kst[K_L2, c] * e
+        kst[K_B, c] = beta
+        kst[K_W, c] = wrench
+        kst[K_T, c] = tau
+
+
+@njit(cache=True)
+def kalman_step(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work, kst):  # type: ignore[no-untyped-def]
+    """First-order step (inputs, momenta, checks) then the Kalman update; returns a status."""
+    warm = st[S_MISC, M_INIT] == 0.0
+    status = observer_step(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work)
+    if status != OK:
+        return status
+    n = ci[0] - 1
+    _kalman_update(kst, st, work[n + 1], n, warm, st[S_MISC, M_DT])
+    return OK
+
+
+@njit(cache=True)
+def _run_kalman_batch(ci, cf, time, q, dq, base, tau, ftf, ftm, st, work, kst, r_out, r1_out):  # type: ignore[no-untyped-def]
+    """Kalman (r_out) and first-order (r1_out) residuals of every sample; −1 or bad sample."""
+    for k in range(time.shape[0]):
+        status = kalman_step(
+            ci, cf, q[k], dq[k], base[k], tau[k], ftf[k], ftm[k], time[k], st, work, kst
+        )
+        if status != OK:
+            return k * 8 + status
+        r_out[k] = kst[K_D]
+        r1_out[k] = st[S_R]
+    return -1
+
+
+class KalmanResidualObserver:
+    """Internal and external residuals by a steady-state Kalman filter on the momentum.
+
+    Same ``update``/output as :class:`~contact_residuals.observers.ResidualObserver`
+    (``r_int`` (n,), ``r_ext`` (6,) [moment; force] in F0). ``first_order`` holds the
+    first-order residual of gain ``gain_first_order`` computed in the same pass.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        dt: float,
+        L1: ArrayLike,
+        L2: ArrayLike,
+        ft_frames: Sequence[str] = (),
+        friction: JointFriction | None = None,
+        torque_hold: str = "trapezoid",
+        wrench_hold: str | None = None,
+        gain_first_order: float = 50.0,
+    ) -> None:
+        """Create the observer with explicit gains (see :meth:`from_noise`).
+
+        Args:
+            robot: floating-base robot.
+            dt: nominal sample period, s (the gains are designed for it).
+            L1, L2: Kalman gains per channel (n + 6 each; scalars broadcast).
+            ft_frames, friction, torque_hold, wrench_hold: as ResidualObserver.
+            gain_first_order: gain of the first-order residual computed alongside.
+        """
+        self.first_order = ResidualObserver(
+            robot,
+            dt,
+            gain_first_order,
+            gain_first_order,
+            ft_frames=ft_frames,
+            friction=friction,
+            torque_hold=torque_hold,
+            wrench_hold=wrench_hold,
+        )
+        n = robot.n
+        self.robot, self.n, self.dt = robot, n, float(dt)
+        self.sensors = self.first_order.sensors
+        self.L1 = _gains("L1", L1, n + 6, upper=2.0)
+        self.L2 = _gains("L2", L2, n + 6, upper=2.0 / dt)
+        self._kst = np.zeros((KALMAN_ROWS, n + 6))
+        self._kst[K_L1] = self.L1
+        self._kst[K_L2] = self.L2
+        r = self._kst[K_D]
+        self._out = ResidualOutput(r[:n], r[n:], r[n + 3 :], r[n : n + 3])
+        self.noise: MomentumNoise | None = None
+        self._no_ft = np.zeros((0, 3))
+
+    @classmethod
+    def from_noise(
+        cls,
+        robot: RobotModel,
+        dt: float,
+        noise: SensorNoise | MomentumNoise,
+        state: RobotState | None = None,
+        ft_frames: Sequence[str] = (),
+        contact_force: float = CONTACT_FORCE,
+        contact_interval: float = CONTACT_INTERVAL,
+        **options: Any,
+    ) -> KalmanResidualObserver:
+        """Gains from a noise model (:func:`kalman_gains`), propagated at ``state`` (default:
+        the robot's zero configuration)."""
+        if isinstance(noise, SensorNoise):
+            if state is None:
+                state = RobotState(
+                    np.zeros(robot.n), np.zeros(robot.n), np.array([0, 0, 0, 1.0]),
+                    np.zeros(3), np.zeros(3),
+                )  # fmt: skip
+            noise = momentum_noise(robot, state, noise, ft_frames)
+        L1, L2 = kalman_gains(noise, dt, contact_force, contact_interval)
+        obs = cls(robot, dt, L1, L2, ft_frames=ft_frames, **options)
+        obs.noise = noise
+        return obs
+
+    @property
+    def kernel_arrays(self) -> tuple[Any, ...]:
+        return (*self.first_order.kernel_arrays, self._kst)
+
+    def reset(self) -> None:
+        """Forget the history: the next update is a warm start with r = 0."""
+        self.first_order.reset()
+        self._kst[[K_P, K_D, K_B, K_T, K_W]] = 0.0
+
+    @property
+    def r_int(self) -> Array:
+        return self._out.r_int
+
+    @property
+    def r_ext(self) -> Array:
+        return self._out.r_ext
+
+    def update(
+        self,
+        state: RobotState,
+        tau_motor: Array,
+        ft_wrenches: tuple[Array, Array] | None = None,
+        t: float | None = None,
+    ) -> ResidualOutput:
+        """Process one sample (arguments and errors as ResidualObserver.update)."""
+        ci, cf, st, work = self.first_order.kernel_arrays
+        ftf, ftm = (self._no_ft, self._no_ft) if ft_wrenches is None else ft_wrenches
+        try:
+            status = kalman_step(
+                ci, cf, state.q, state.dq, state.packed_base, tau_motor, ftf, ftm,
+                np.nan if t is None else t, st, work, self._kst,
+            )  # fmt: skip
+        except Exception:  # not float arrays: let the first-order observer name the problem
+            status = -1
+        if status != OK:
+            self.first_order.update(state, tau_motor, ft_wrenches, t)  # raises the error
+            raise ContactResidualsError("invalid observer input")
+        self._out.time = st[S_MISC, M_T_PREV]
+        return self._out
+
+
+def _gains(name: str, value: ArrayLike, m: int, upper: float) -> Array:
+    g = np.broadcast_to(np.asarray(value, dtype=float), (m,)).copy()
+    if not np.all(np.isfinite(g)) or np.any(g <= 0) or np.any(g > upper):
+        raise ContactResidualsError(f"Kalman gain {name} must be in (0, {upper:g}]")
+    return g
+
+
+def run_kalman_observer(
+    observer: KalmanResidualObserver,
+    time: Array,
+    q: Array,
+    dq: Array,
+    base_quaternion: Array,
+    base_angular_velocity: Array,
+    base_linear_velocity: Array,
+    tau_motor: Array,
+    ft_force: Array,
+    ft_moment: Array,
+    progress: Callable[[int], object] | None = None,
+) -> tuple[Array, Array]:
+    """Batch run (as :func:`~contact_residuals.observers.run_observers`): the Kalman and the
+    first-order residuals, (T, n + 6) each ``[r_int | r_ext]``."""
+    observer.reset()
+    T = int(np.shape(time)[0])
+
+    def c(a: ArrayLike) -> Array:
+        return np.ascontiguousarray(a, dtype=float)
+
+    quat = c(base_quaternion)
+    base = np.ascontiguousarray(
+        np.concatenate([quat, c(base_angular_velocity), c(base_linear_velocity)], axis=1)
+    )
+    if base.shape != (T, 10):
+        raise ContactResidualsError("base arrays must be (T, 4), (T, 3) and (T, 3)")
+    norms = np.linalg.norm(quat, axis=1)
+    if np.any(np.abs(norms - 1.0) > 1e-3):
+        raise ContactResidualsError("base_quaternion must have unit norm")
+    base[:, :4] /= norms[:, None]
+    k_ft = observer.sensors.k
+    ftf, ftm = c(ft_force), c(ft_moment)
+    if ftf.shape != (T, k_ft, 3) or ftm.shape != (T, k_ft, 3):
+        raise ContactResidualsError(f"ft_force and ft_moment must have shape ({T}, {k_ft}, 3)")
+    ci, cf, st, work, kst = observer.kernel_arrays
+    m = observer.n + 6
+    r_out, r1_out = np.zeros((T, m)), np.zeros((T, m))
+    bad = _run_kalman_batch(
+        ci, cf, c(time), c(q), c(dq), base, c(tau_motor), ftf, ftm, st, work, kst, r_out, r1_out
+    )
+    if bad >= 0:
+        raise ContactResidualsError(f"invalid input (NaN, size or time) at sample {bad // 8}")
+    if progress is not None:
+        progress(T)
+    return r_out, r1_out
+
+
+def make_observer(
+    kind: str,
+    robot: RobotModel,
+    dt: float,
+    *,
+    noise: SensorNoise | MomentumNoise | None = None,
+    state: RobotState | None = None,
+    gain_internal: float | ArrayLike = 50.0,
+    gain_external: float | ArrayLike = 50.0,
+    ft_frames: Sequence[str] = (),
+    **options: Any,
+) -> ResidualObserver | KalmanResidualObserver:
+    """``"first-order"`` (the paper's residual at the given gains) or ``"kalman"`` (gains
+    from ``noise``, required)."""
+    if kind == "first-order":
+        return ResidualObserver(robot, dt, gain_internal, gain_external, ft_frames, **options)
+    if kind == "kalman":
+        if noise is None:
+            raise ContactResidualsError("the kalman observer needs a noise model (--noise)")
+        return KalmanResidualObserver.from_noise(
+            robot, dt, noise, state, ft_frames=ft_frames, **options
+        )
+    raise ContactResidualsError(f"observer must be one of {', '.join(OBSERVERS)}, got {kind!r}")
+
+
+def observer_noise_std(
+    observer: ResidualObserver | KalmanResidualObserver,
+    noise: MomentumNoise,
+    smoothing: int = 1,
+) -> Array:
+    """Propagated per-channel noise std of an observer's residuals (n + 6,)."""
+    m = observer.n + 6
+    if isinstance(observer, KalmanResidualObserver):
+        L1, L2 = observer.L1, observer.L2
+    else:
+        K = np.concatenate([observer.gain_internal, observer.gain_external])
+        L1, L2 = first_order_as_kalman(K, observer.dt, m)
+    return residual_noise_std(L1, L2, noise, observer.dt, smoothing)
