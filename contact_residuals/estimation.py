@@ -143,7 +143,9 @@ def estimate_log(
     T, n = len(log), robot.n
     kind = observer or ("kalman" if noise is not None else "first-order")
     sensor_noise = resolve_noise(noise, log, robot.joint_names, log.ft_frames)
-    m_noise = momentum_noise(robot, log.state(0), sensor_noise, log.ft_frames)
+    m_noise = momentum_noise(
+        robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0]
+    )
     obs = make_observer(
         kind,
         robot,

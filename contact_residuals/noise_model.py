@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from .dynamics import floating_base_terms
 from .errors import ContactResidualsError
 from .model import RobotModel
+from .momentum import WORK_COLUMNS, momentum_terms_kernel
 from .observers import FTSensors
 from .state import RobotState
 
@@ -244,9 +245,10 @@ class MomentumNoise:
     Attributes:
         sigma_p: per-sample std of the measured momentum (H_fb q̇ and h0) (n + 6,).
         sigma_u: per-sample std of the known input rate (τ − τ_μ + τ̄_c, f̄_sum) (n + 6,).
-        lever: per channel, the generalized force of a unit force at a typical point
-            (RMS over the bodies of the floating Jacobian rows; 1 for the force channels),
-            m or 1 (n + 6,), used to scale a reference contact force to every channel.
+        lever: per channel, the RMS generalized force of a unit force of random direction
+            at a body origin (over the moving bodies: floating Jacobian rows, moments about
+            F0's origin, 1/√3 for the force channels), m or 1 (n + 6,), used to scale a
+            reference contact force to every channel.
     """
 
     sigma_p: Array
@@ -255,15 +257,28 @@ class MomentumNoise:
 
 
 def momentum_noise(
-    robot: RobotModel, state: RobotState, noise: SensorNoise, ft_frames: Sequence[str]
+    robot: RobotModel,
+    state: RobotState,
+    noise: SensorNoise,
+    ft_frames: Sequence[str],
+    ft_force: ArrayLike | None = None,
+    ft_moment: ArrayLike | None = None,
+    samples: int = 400,
 ) -> MomentumNoise:
     """Propagate sensor noise to the observers' momenta and inputs at one state (eq. 9-11, 16).
+
+    Monte Carlo: ``samples`` noisy copies of the sample go through the momentum kernel of
+    the observers (:func:`~contact_residuals.momentum.momentum_terms_kernel`); the std of
+    its momenta is σ_p, that of its integrands (plus the τ noise) σ_u.
 
     Args:
         robot: the robot.
         state: a representative state (e.g. the first sample of the log).
         noise: sensor noise levels (n joints, k sensors in ``ft_frames`` order).
         ft_frames: URDF frames of the F/T sensors.
+        ft_force, ft_moment: the F/T wrenches at that state (k, 3) (default: zero; the
+            foot loads matter through the q noise).
+        samples: Monte Carlo samples.
 
     Returns:
         Per-channel noise of the measured momentum and of the known inputs (diagonal of their
@@ -277,36 +292,43 @@ def momentum_noise(
             f"{sensors.k}"
         )
     terms = floating_base_terms(robot, state)
-    var_dq = noise.dq**2
-    var_p = np.empty(n + 6)
-    var_p[:n] = (terms.H_fb**2) @ var_dq
-    var_v0 = np.concatenate([noise.base_angular_velocity, noise.base_linear_velocity]) ** 2
-    var_p[n:] = (terms.I0c**2) @ var_v0 + (terms.F**2) @ var_dq
-    var_u = np.zeros(n + 6)
-    var_u[:n] = noise.tau_motor**2
-    for s in range(sensors.k):
-        b = int(sensors.bodies[s])
-        # sensor wrench [m; f] (sensor frame) → body → F0: 0X*_b bX*_s
-        X_bs = sensors.body_X_sensor[s].reshape(6, 6)
-        R = terms.body_R[b]
-        X_0b = np.zeros((6, 6))
-        X_0b[:3, :3] = R
-        X_0b[3:, 3:] = R
-        p = terms.body_p[b]
-        px = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
-        X_0b[:3, 3:] = px @ R
-        X = X_0b @ X_bs
-        var_w = np.concatenate([noise.ft_moment[s], noise.ft_force[s]]) ** 2
-        JT = terms.wrench_jacobian_transpose(b) @ X
-        var_u[:n] += (JT**2) @ var_w
-        var_u[n:] += (X**2) @ var_w
-    lever = np.ones(n + 6)
+    # Monte Carlo through the observers' own O(n) kernel at the state: every channel's
+    # noise, including what q noise does to the integrands (gravity and F/T Jacobians)
+    rng = np.random.default_rng(samples)
+    work = np.zeros((n + 1, WORK_COLUMNS))
+    out = np.zeros(3 * n + 18)
+    ftf0 = np.zeros((sensors.k, 3)) if ft_force is None else np.asarray(ft_force, dtype=float)
+    ftm0 = np.zeros((sensors.k, 3)) if ft_moment is None else np.asarray(ft_moment, dtype=float)
+    P = np.empty((samples, n + 6))
+    U = np.empty((samples, n + 6))
+    for i in range(samples):
+        q = state.q + rng.normal(0.0, 1.0, n) * noise.q
+        dq = state.dq + rng.normal(0.0, 1.0, n) * noise.dq
+        w0 = state.base_angular_velocity + rng.normal(0.0, 1.0, 3) * noise.base_angular_velocity
+        v0 = state.base_linear_velocity + rng.normal(0.0, 1.0, 3) * noise.base_linear_velocity
+        ftf = ftf0 + rng.normal(0.0, 1.0, ftf0.shape) * noise.ft_force
+        ftm = ftm0 + rng.normal(0.0, 1.0, ftm0.shape) * noise.ft_moment
+        momentum_terms_kernel(
+            robot.tree_int, robot.tree_float, q, dq, w0, v0, state.base_quaternion,
+            sensors.bodies, sensors.body_X_sensor, ftf, ftm, work, out,
+        )  # fmt: skip
+        P[i, :n] = out[:n]
+        P[i, n:] = out[2 * n : 2 * n + 6]
+        U[i, :n] = out[n : 2 * n] + out[2 * n + 12 : 3 * n + 12]
+        U[i, n:] = out[2 * n + 6 : 2 * n + 12] + out[3 * n + 12 :]
+    var_p = P.var(axis=0)
+    var_u = U.var(axis=0)
+    var_u[:n] += noise.tau_motor**2
+    # RMS generalized force of a unit force of random direction (E[f_i²] = 1/3) at a body
+    # origin, over the moving bodies: J_fbᵀ rows for the joints, (p × f)_i for the moments
+    lever = np.full(n + 6, np.sqrt(1.0 / 3.0))
     jt2 = np.zeros(n)
     m2 = np.zeros(3)
     for b in range(1, n + 1):
         JT = terms.point_jacobian_transpose(b, terms.body_p[b])
         jt2 += (JT**2).sum(axis=1) / 3.0
-        m2 += terms.body_p[b] ** 2
+        p2 = terms.body_p[b] ** 2
+        m2 += (p2.sum() - p2) / 3.0
     lever[:n] = np.sqrt(jt2 / n)
     lever[n : n + 3] = np.sqrt(m2 / n)
     return MomentumNoise(np.sqrt(var_p), np.sqrt(var_u), np.maximum(lever, 1e-3))

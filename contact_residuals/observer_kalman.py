@@ -32,7 +32,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
@@ -59,6 +58,8 @@ __all__ = [
     "OBSERVERS",
     "KalmanResidualObserver",
     "kalman_gains",
+    "design_gains",
+    "filter_riccati",
     "first_order_as_kalman",
     "residual_noise_std",
     "make_observer",
@@ -99,20 +100,98 @@ def kalman_gains(
     """
     if not (dt > 0 and contact_force > 0 and contact_interval > 0):
         raise ContactResidualsError("dt, contact_force and contact_interval must be positive")
-    A = np.array([[1.0, dt], [0.0, 1.0]])
-    C = np.array([[1.0, 0.0]])
-    m = noise.sigma_p.shape[0]
-    L1, L2 = np.empty(m), np.empty(m)
-    for c in range(m):
-        sp = max(float(noise.sigma_p[c]), SIGMA_P_FLOOR)
-        su = max(float(noise.sigma_u[c]), SIGMA_U_FLOOR)
-        # scale the channel so that R = 1 (the DARE is solved in well-conditioned units)
-        qd = (contact_force * noise.lever[c]) ** 2 * dt / contact_interval
-        Q = np.diag([(dt * su / sp) ** 2, qd / sp**2])
-        P = scipy.linalg.solve_discrete_are(A.T, C.T, Q, np.eye(1))
-        L = P @ C.T / (P[0, 0] + 1.0)
-        L1[c], L2[c] = L[0, 0], L[1, 0]
+    sp = np.maximum(noise.sigma_p, SIGMA_P_FLOOR)
+    su = np.maximum(noise.sigma_u, SIGMA_U_FLOOR)
+    m = sp.shape[0]
+    # each channel scaled so that R = 1; Q = diag((dt σ_u)², Var(w)) / σ_p²
+    Q = np.zeros((m, 2, 2))
+    Q[:, 0, 0] = (dt * su / sp) ** 2
+    Q[:, 1, 1] = (contact_force * noise.lever) ** 2 * dt / contact_interval / sp**2
+    P = filter_riccati(np.array([[1.0, dt], [0.0, 1.0]]), Q)
+    L1 = P[:, 0, 0] / (P[:, 0, 0] + 1.0)
+    L2 = P[:, 1, 0] / (P[:, 0, 0] + 1.0)
     return L1, L2
+
+
+def _responses(L1: Array, L2: Array, dt: float, samples: int) -> tuple[Array, Array, Array]:
+    """Per channel: response of d̂ to a unit step of d (samples, m), and the sums of squares
+    of its impulse responses to a unit measurement and a unit input (m,) each."""
+    m = L1.shape[0]
+    step = np.zeros((samples, m))
+    hy2, hu2 = np.zeros(m), np.zeros(m)
+    for kind in range(3):
+        p, d = np.zeros(m), np.zeros(m)
+        for k in range(samples):
+            u = dt if (kind == 2 and k == 0) else 0.0
+            y = 1.0 if (kind == 1 and k == 0) else 0.0
+            if kind == 0:  # true momentum of a unit disturbance from k = 0: p_k = k dt
+                y = (k + 1) * dt
+            e = y - (p + u + dt * d)
+            p = p + u + dt * d + L1 * e
+            d = d + L2 * e
+            if kind == 0:
+                step[k] = d
+            elif kind == 1:
+                hy2 += d * d
+            else:
+                hu2 += d * d
+    return step, hy2, hu2
+
+
+def filter_riccati(A: Array, Q: Array, iterations: int = 60) -> Array:
+    """A priori steady-state covariances P (m, 2, 2) of ``x' = A x + w`` (Cov w = Q[c]),
+    ``y = x_0 + v`` (Var v = 1), one per channel: the filter DARE
+    ``P = A P Aᵀ − A P Cᵀ (C P Cᵀ + 1)⁻¹ C P Aᵀ + Q`` by the structure-preserving doubling
+    algorithm (quadratic convergence, batched over the channels)."""
+    m = Q.shape[0]
+    Ak = np.broadcast_to(A.T, (m, 2, 2)).copy()
+    G = np.zeros((m, 2, 2))
+    G[:, 0, 0] = 1.0  # Cᵀ R⁻¹ C
+    H = Q.copy()
+    eye = np.eye(2)
+    for _ in range(iterations):
+        Winv = np.linalg.inv(eye + G @ H)
+        AW = Ak @ Winv
+        G_new = G + AW @ G @ Ak.transpose(0, 2, 1)
+        H_new = H + Ak.transpose(0, 2, 1) @ H @ Winv @ Ak
+        Ak = AW @ Ak
+        done = np.allclose(H_new, H, rtol=1e-12, atol=0.0)
+        G, H = G_new, H_new
+        if done:
+            break
+    return H
+
+
+def design_gains(
+    noise: MomentumNoise,
+    dt: float,
+    contact_force: float = CONTACT_FORCE,
+    hold: float = CONTACT_INTERVAL,
+    grid: int = 25,
+) -> tuple[Array, Array]:
+    """Gains minimizing, per channel, the expected squared error over a reference push.
+
+    The family is the steady-state Kalman gains of :func:`kalman_gains` for disturbance
+    intervals spanning 1e-3-1e3 s; per channel c the member minimizing
+    ``Σ_k (D_c (1 − s_k))² + hold/dt · σ_r,c²`` is kept: the lag error of a step
+    ``D_c = contact_force · lever_c`` held ``hold`` s (s: unit step response) plus the noise
+    variance of the residual (propagated σ_p and σ_u) over the same time. This is the pooled
+    squared error against the unfiltered truth of such a push.
+    """
+    samples = max(int(round(hold / dt)), 10)
+    m = noise.lever.shape[0]
+    intervals = np.logspace(-3, 3, grid)
+    family = [kalman_gains(noise, dt, contact_force, float(iv)) for iv in intervals]
+    L1 = np.concatenate([f[0] for f in family])
+    L2 = np.concatenate([f[1] for f in family])
+    step, hy2, hu2 = _responses(L1, L2, dt, samples)
+    D = np.tile(contact_force * noise.lever, grid)
+    sp = np.tile(np.maximum(noise.sigma_p, SIGMA_P_FLOOR), grid)
+    su = np.tile(np.maximum(noise.sigma_u, SIGMA_U_FLOOR), grid)
+    J = (D**2) * ((1.0 - step) ** 2).sum(axis=0) + samples * (hy2 * sp**2 + hu2 * su**2)
+    best = np.argmin(J.reshape(grid, m), axis=0) * m + np.arange(m)
+    L1b, L2b = L1[best], L2[best]
+    return L1b, L2b
 
 
 def first_order_as_kalman(gain: ArrayLike, dt: float, m: int) -> tuple[Array, Array]:
@@ -155,7 +234,7 @@ def residual_noise_std(
         w = np.ones(smoothing) / smoothing
         hy = np.apply_along_axis(lambda x: np.convolve(x, w)[:samples], 0, hy)
         hu = np.apply_along_axis(lambda x: np.convolve(x, w)[:samples], 0, hu)
-    var = (hy**2).sum(axis=0) * noise.sigma_p**2 + (hu**2).sum(axis=0) * (noise.sigma_u * dt) ** 2
+    var = (hy**2).sum(axis=0) * noise.sigma_p**2 + (hu**2).sum(axis=0) * noise.sigma_u**2
     return np.asarray(np.sqrt(var), dtype=np.float64)
 
 
@@ -288,7 +367,7 @@ class KalmanResidualObserver:
                     np.zeros(3), np.zeros(3),
                 )  # fmt: skip
             noise = momentum_noise(robot, state, noise, ft_frames)
-        L1, L2 = kalman_gains(noise, dt, contact_force, contact_interval)
+        L1, L2 = design_gains(noise, dt, contact_force, contact_interval)
         obs = cls(robot, dt, L1, L2, ft_frames=ft_frames, **options)
         obs.noise = noise
         return obs
