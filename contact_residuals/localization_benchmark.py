@@ -131,28 +131,48 @@ def _noisy(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     return out
 
 
-def _residuals(robot: RobotModel, log: dict[str, Any]) -> tuple[Array, Array]:
-    obs = ResidualObserver(
-        robot,
-        float(np.median(np.diff(log["time"]))),
-        50.0,
-        50.0,
-        ft_frames=[str(f) for f in log["ft_frames"]],
-        torque_hold="previous",
+def _residuals(robot: RobotModel, log: dict[str, Any], noisy: bool) -> tuple[Array, Array, Array]:
+    """r_int, r_ext and the propagated noise std of the smoothed residuals (detection):
+    the Kalman observer with the standard-noise model on noisy logs, the first-order one
+    (K = 50 s⁻¹, zero noise: thresholds at the model-error floor) on noise-free logs."""
+    from .detection import DetectorConfig
+    from .io import log_from_dict
+    from .noise_model import momentum_noise, noise_from_mapping, standard_noise
+    from .observer_kalman import (
+        KalmanResidualObserver,
+        observer_noise_std,
+        run_kalman_observer,
     )
-    R = run_observers(
-        obs,
-        log["time"],
-        log["q"],
-        log["dq"],
-        log["base_quaternion"],
-        log["base_angular_velocity"],
-        log["base_linear_velocity"],
-        log["tau_motor"],
-        log["ft_force"],
-        log["ft_moment"],
-    )
-    return R[:, : robot.n], R[:, robot.n :]
+
+    ft = [str(f) for f in log["ft_frames"]]
+    lg = log_from_dict(log, robot)
+    nz = standard_noise(robot.n, len(ft)) if noisy else noise_from_mapping({}, robot.joint_names, ft)
+    mn = momentum_noise(robot, lg.state(0), nz, ft, lg.ft_force[0], lg.ft_moment[0])
+    dt = float(np.median(np.diff(log["time"])))
+    obs: ResidualObserver | KalmanResidualObserver
+    if noisy:
+        obs = KalmanResidualObserver.from_noise(robot, dt, mn, ft_frames=ft, torque_hold="previous")
+        R, _ = run_kalman_observer(
+            obs, *(log[k] for k in ("time", "q", "dq", "base_quaternion")),
+            log["base_angular_velocity"], log["base_linear_velocity"], log["tau_motor"],
+            log["ft_force"], log["ft_moment"],
+        )  # fmt: skip
+    else:
+        obs = ResidualObserver(robot, dt, 50.0, 50.0, ft_frames=ft, torque_hold="previous")
+        R = run_observers(
+            obs,
+            log["time"],
+            log["q"],
+            log["dq"],
+            log["base_quaternion"],
+            log["base_angular_velocity"],
+            log["base_linear_velocity"],
+            log["tau_motor"],
+            log["ft_force"],
+            log["ft_moment"],
+        )
+    sigma = observer_noise_std(obs, mn, DetectorConfig().smoothing)
+    return R[:, : robot.n], R[:, robot.n :], sigma
 
 
 def _true_point_world(
@@ -177,10 +197,12 @@ def _evaluate_single(
 ) -> dict[str, list[Any]]:
     time_ = log["time"]
     dt = float(np.median(np.diff(time_)))
-    ri, re = _residuals(robot, log)
+    ri, re, sigma = _residuals(robot, log, log is not clean)
     ends = [int(round((t0 + hold) / dt)) - 1 for t0 in onsets]
     t_q0 = time.perf_counter()
-    est = localize_log(robot, log, ri, re, window=window, samples=ends, localizer=loc)
+    est = localize_log(
+        robot, log, ri, re, window=window, samples=ends, localizer=loc, residual_noise=sigma
+    )
     t_total = time.perf_counter() - t_q0
     flags = est["contact_detected"]
     rows: dict[str, list[Any]] = {k: [] for k in ("err", "link", "body", "ferr", "delay", "fd")}
@@ -222,9 +244,9 @@ def _evaluate_pairs(
 
     time_ = log["time"]
     dt = float(np.median(np.diff(time_)))
-    ri, re = _residuals(robot, log)
+    ri, re, sigma = _residuals(robot, log, log is not clean)
     X = np.hstack([ri, re])
-    det = ContactDetector.calibrate(X, time_)
+    det = ContactDetector.from_noise(sigma)
     m = max(1, int(round(window / dt)))
     noise = np.maximum(det.sigma * np.sqrt(det.config.smoothing / m), 1e-6)
     rows: dict[str, list[Any]] = {"ok": [], "err": [], "bodies": [], "t": [], "determined": []}
@@ -386,8 +408,9 @@ def run_localization_benchmark(
         while done < total:
             cnt = min(chunk, total - done)
             clean, events, onsets, ident = _sim_chunk(
-                model, loc, rng, cnt, kind == "pairs", hold, gap, 1.0, bodies
-            )
+                model, loc, rng, cnt, kind == "pairs", hold, gap, float(rng.uniform(0.2, 1.0)),
+                bodies,
+            )  # fmt: skip
             fall = fell(clean)
             if fall is not None:
                 # not "a push on the standing robot": run other pushes instead, report it

@@ -36,7 +36,7 @@ from .noise_model import momentum_noise, standard_noise
 from .observer_kalman import KalmanResidualObserver, observer_noise_std, run_kalman_observer
 from .observers import ResidualObserver, run_observers
 
-__all__ = ["GAINS", "run_noise_benchmark", "format_table", "main"]
+__all__ = ["GAINS", "run_noise_benchmark", "format_table", "time_updates", "main"]
 
 Array = np.ndarray
 
@@ -173,6 +173,53 @@ def _quiet(robot: RobotModel, duration: float, rng: np.random.Generator) -> int:
     return int(np.sum(np.diff(np.concatenate([[False], flags]).astype(np.int8)) == 1))
 
 
+def time_updates(robot: RobotModel, rounds: int = 15) -> dict[str, float]:
+    """Median µs per streaming update of both observers and of pin.crba + nonLinearEffects,
+    interleaved in one run, and the median per-round ratio Kalman / first-order."""
+    import pinocchio as pin
+
+    from .benchmarking import interleaved_times
+    from .state import RobotState
+
+    frames = [f for f in robot.feet if f]
+    k, n = len(frames), robot.n
+    rng = np.random.default_rng(0)
+    quat = rng.normal(size=4)
+    state = RobotState(
+        robot.reference_posture() + 0.1 * rng.normal(size=n), rng.normal(size=n),
+        quat / np.linalg.norm(quat), rng.normal(size=3), rng.normal(size=3),
+    )  # fmt: skip
+    fo = ResidualObserver(robot, 1e-3, 50.0, 50.0, ft_frames=frames)
+    mn = momentum_noise(robot, state, standard_noise(n, k), frames)
+    kal = KalmanResidualObserver.from_noise(robot, 1e-3, mn, ft_frames=frames)
+    ft = (np.zeros((k, 3)), np.zeros((k, 3)))
+    tau = np.zeros(n)
+    pm = robot.pinocchio_model
+    pd = pm.createData()
+    q, v = robot.pinocchio_configuration(state)
+    clock = [0.0, 0.0]
+
+    def upd_fo() -> None:
+        clock[0] += 1e-3
+        fo.update(state, tau, ft, t=clock[0])
+
+    def upd_kal() -> None:
+        clock[1] += 1e-3
+        kal.update(state, tau, ft, t=clock[1])
+
+    def crba_nle() -> None:
+        pin.crba(pm, pd, q)
+        pin.nonLinearEffects(pm, pd, q, v)
+
+    t = interleaved_times({"fo": upd_fo, "kalman": upd_kal, "pin": crba_nle}, rounds=rounds)
+    return {
+        "first_order_us": float(np.median(t["fo"]) * 1e6),
+        "kalman_us": float(np.median(t["kalman"]) * 1e6),
+        "crba_nle_us": float(np.median(t["pin"]) * 1e6),
+        "kalman_over_first_order": float(np.median(t["kalman"] / t["fo"])),
+    }
+
+
 def run_noise_benchmark(
     robots: tuple[str, ...] = ("talos", "g1"),
     seeds: int = 3,
@@ -185,7 +232,7 @@ def run_noise_benchmark(
     from .sim import simulate
 
     if quick:
-        seeds, quiet_duration, hold = 1, 2.0, 0.5
+        robots, seeds, quiet_duration, hold = robots[:1], 1, 1.0, 0.5
     results: dict[str, Any] = {"gains": list(GAINS), "robots": {}}
     pooled: dict[str, Any] = _new_acc()
     for name in robots:
@@ -206,6 +253,7 @@ def run_noise_benchmark(
         acc["quiet_duration"] = quiet_duration
         results["robots"][name] = _summary(acc)
         _merge(pooled, acc)
+        results["robots"][name]["timing"] = time_updates(robot, rounds=5 if quick else 15)
     results["all"] = _summary(pooled)
     return results
 
@@ -265,6 +313,13 @@ def format_table(res: dict[str, Any]) -> str:
         f"{'':8} {'metric':8} {'first-order best (K)':>22} {'kalman':>8} {'ratio':>6}",
     ]
     for name, r in [*res["robots"].items(), ("all", res["all"])]:
+        if "timing" in r:
+            tm = r["timing"]
+            lines.append(
+                f"{name:8} update: first-order {tm['first_order_us']:.1f} µs, kalman "
+                f"{tm['kalman_us']:.1f} µs ({tm['kalman_over_first_order']:.2f} ×), "
+                f"pin.crba + nonLinearEffects {tm['crba_nle_us']:.1f} µs"
+            )
         for m in METRICS:
             fo = r["first_order_best"][m]
             lines.append(

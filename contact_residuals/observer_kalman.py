@@ -76,7 +76,7 @@ K_P, K_D, K_L1, K_L2, K_B, K_T, K_W = 0, 1, 2, 3, 4, 5, 6
 KALMAN_ROWS = 7
 
 #: default reference contact (N) and its mean interval (s) of the disturbance model
-CONTACT_FORCE = 20.0
+CONTACT_FORCE = 30.0
 CONTACT_INTERVAL = 1.0
 #: lower bounds of the per-sample noise in the gain design (a noise-free log still needs a
 #: finite bandwidth): momentum (N·s or N·m·s) and input (N or N·m)

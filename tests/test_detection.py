@@ -79,3 +79,85 @@ def test_floor_and_config_errors() -> None:
     with pytest.raises(ContactResidualsError, match="NaN"):
         det.run(np.full((10, 4), np.nan))
     assert np.isnan(detection_delay(np.zeros(t.size, bool), t, 2.0))
+
+
+def test_noise_thresholds_flag_a_signal_that_starts_in_contact() -> None:
+    """From the propagated noise: no calibration window, a contact present from the start is
+    flagged from the start, its release and a later push are detected."""
+    from contact_residuals.detection import starts_in_contact
+
+    rng = np.random.default_rng(4)
+    t = np.arange(5000) * 1e-3
+    sigma = np.array([0.05, 0.1, 1.0])
+    x = rng.normal(0, sigma, size=(t.size, 3))
+    x[t < 1.0, 2] += 20.0  # in contact when the log starts, released at 1 s
+    x[(t >= 3.0) & (t < 4.0), 1] += 3.0  # a later push
+    cfg = DetectorConfig(smoothing=1)
+    det = ContactDetector.from_noise(sigma, cfg)
+    np.testing.assert_allclose(det.on, np.maximum(cfg.n_sigma * sigma, cfg.floor))
+    flags = det.run(x)
+    assert starts_in_contact(flags, cfg)
+    assert flags[(t > 0.1) & (t < 1.0)].all()
+    assert not flags[(t > 1.1) & (t < 3.0)].any()
+    assert 0.0 <= detection_delay(flags, t, 3.0) < 0.01
+    assert not flags[t > 4.1].any()
+    # the window calibration is contaminated by the same start: it misses the first contact
+    det_w = ContactDetector.calibrate(x, t, cfg)
+    assert not det_w.run(x)[(t > 0.1) & (t < 1.0)].all()
+    with pytest.raises(ContactResidualsError):
+        ContactDetector.from_noise([0.1, -1.0], cfg)
+
+
+def test_log_starting_in_contact_warns_and_is_flagged(talos) -> None:  # type: ignore[no-untyped-def]
+    """MuJoCo log whose push starts at 0.02 s: estimate --localize flags it from the start,
+    says so (warning + metadata), even when asked for the (contaminated) window."""
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from noise_helpers import noisy, push_log
+
+    from contact_residuals.estimation import estimate_log
+    from contact_residuals.io import log_from_dict
+
+    clean = push_log("talos", t0=0.02, duration=1.4, force=(0.0, 20.0, 0.0))
+    log = log_from_dict(noisy(clean, seed=5), talos)
+    for calibration in ("noise", "window"):
+        with pytest.warns(UserWarning) as rec:
+            est = estimate_log(
+                talos, log, classical=False, localize=True, noise="standard",
+                calibration=calibration,
+            )  # fmt: skip
+        text = " ".join(str(w.message) for w in rec)
+        assert "starts in contact" in text
+        if calibration == "window":
+            assert "not contact-free" in text
+        assert json.loads(str(est["metadata"][()]))["starts_in_contact"]
+        flags = est["contact_detected"]
+        assert flags[log.time > 0.1].all()
+        # (the push acts at a joint origin, inside the geometry: only the chain is known)
+        assert set(est["contact_link"][log.time > 0.3]) <= {"arm_right_3_link", "arm_right_4_link"}
+        f = est["contact_force_world"][-1]
+        assert np.linalg.norm(f - clean["truth_contact_forces_world"][-1, 0]) < 0.12 * 20.0
+        cov = est["contact_force_covariance_world"][-1]
+        assert np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_no_false_detection_on_contact_free_noisy_log(talos) -> None:  # type: ignore[no-untyped-def]
+    import sys
+    import warnings
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from noise_helpers import noisy, push_log
+
+    from contact_residuals.estimation import estimate_log
+    from contact_residuals.io import log_from_dict
+
+    clean = push_log("talos", t0=0.5, duration=4.0, force=(0.0, 0.0, 0.0))
+    log = log_from_dict(noisy(clean, seed=6), talos)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        est = estimate_log(talos, log, classical=False, localize=True, noise="standard")
+    assert not est["contact_detected"].any()
