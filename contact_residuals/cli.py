@@ -1,6 +1,7 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``benchmark``, ``list-robots``. Every error
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``benchmark``, ``benchmark-localization``,
+``benchmark-noise``, ``list-robots``. Every error
 a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a traceback
 and never a partly written output file (outputs are written atomically, after validation).
 Unexpected failures print one ``internal error:`` line (exit status 1); ``--debug`` shows the

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .detection import DetectorConfig
 from .io import RobotLog
 from .model import RobotModel
-from .detection import DetectorConfig
 from .noise_model import SensorNoise, momentum_noise, resolve_noise
 from .observer_kalman import (
     KalmanResidualObserver,

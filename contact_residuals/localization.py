@@ -63,8 +63,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
 from .detection import ContactDetector, DetectorConfig, starts_in_contact
-from .forces import weighted_point_force
 from .errors import ContactResidualsError
+from .forces import weighted_point_force
 from .geometry import RobotGeometry, robot_geometry
 from .model import RobotModel
 from .spatial import quaternion_to_rotation

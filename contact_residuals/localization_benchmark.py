@@ -146,31 +146,21 @@ def _residuals(robot: RobotModel, log: dict[str, Any], noisy: bool) -> tuple[Arr
 
     ft = [str(f) for f in log["ft_frames"]]
     lg = log_from_dict(log, robot)
-    nz = standard_noise(robot.n, len(ft)) if noisy else noise_from_mapping({}, robot.joint_names, ft)
+    nz = (
+        standard_noise(robot.n, len(ft)) if noisy else noise_from_mapping({}, robot.joint_names, ft)
+    )
     mn = momentum_noise(robot, lg.state(0), nz, ft, lg.ft_force[0], lg.ft_moment[0])
     dt = float(np.median(np.diff(log["time"])))
+    keys = ("time", "q", "dq", "base_quaternion", "base_angular_velocity")
+    keys2 = ("base_linear_velocity", "tau_motor", "ft_force", "ft_moment")
+    arrays = [log[k] for k in (*keys, *keys2)]
     obs: ResidualObserver | KalmanResidualObserver
     if noisy:
         obs = KalmanResidualObserver.from_noise(robot, dt, mn, ft_frames=ft, torque_hold="previous")
-        R, _ = run_kalman_observer(
-            obs, *(log[k] for k in ("time", "q", "dq", "base_quaternion")),
-            log["base_angular_velocity"], log["base_linear_velocity"], log["tau_motor"],
-            log["ft_force"], log["ft_moment"],
-        )  # fmt: skip
+        R = run_kalman_observer(obs, *arrays)[0]  # type: ignore[misc]
     else:
         obs = ResidualObserver(robot, dt, 50.0, 50.0, ft_frames=ft, torque_hold="previous")
-        R = run_observers(
-            obs,
-            log["time"],
-            log["q"],
-            log["dq"],
-            log["base_quaternion"],
-            log["base_angular_velocity"],
-            log["base_linear_velocity"],
-            log["tau_motor"],
-            log["ft_force"],
-            log["ft_moment"],
-        )
+        R = run_observers(obs, *arrays)  # type: ignore[misc]
     sigma = observer_noise_std(obs, mn, DetectorConfig().smoothing)
     return R[:, : robot.n], R[:, robot.n :], sigma
 

@@ -17,7 +17,7 @@ Channels: the n joints, then the 6 external ones [moment; force] in F0.
 
 from __future__ import annotations
 
-import tomllib
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +32,11 @@ from .model import RobotModel
 from .momentum import WORK_COLUMNS, momentum_terms_kernel
 from .observers import FTSensors
 from .state import RobotState
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 __all__ = [
     "STANDARD_PROFILE",

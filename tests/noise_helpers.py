@@ -39,7 +39,9 @@ def push_log(
     return simulate(sc, robot=cr.load_robot(robot_name))
 
 
-def noisy(log: dict[str, Any], seed: int = 0, scale: dict[str, Any] | None = None) -> dict[str, Any]:
+def noisy(
+    log: dict[str, Any], seed: int = 0, scale: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """The log with the standard noise profile (per key, optionally scaled) added."""
     from contact_residuals.sim import STANDARD_NOISE
 

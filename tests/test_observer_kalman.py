@@ -48,7 +48,9 @@ def test_first_order_gains_reproduce_the_first_order_residual(talos) -> None:  #
     lg = log_from_dict(log, talos)
     kal.reset()
     for k in range(0, 400):
-        out = kal.update(lg.state(k), lg.tau_motor[k], (lg.ft_force[k], lg.ft_moment[k]), lg.time[k])
+        out = kal.update(
+            lg.state(k), lg.tau_motor[k], (lg.ft_force[k], lg.ft_moment[k]), lg.time[k]
+        )
     np.testing.assert_allclose(out.r_int, Rk[399, : talos.n], atol=1e-12)
     np.testing.assert_allclose(out.r_ext, Rk[399, talos.n :], atol=1e-12)
 
@@ -148,3 +150,31 @@ def test_doubling_riccati_matches_scipy() -> None:
     for c in range(5):
         ref = scipy.linalg.solve_discrete_are(A.T, C.T, Q[c], np.eye(1))
         np.testing.assert_allclose(P[c], ref, rtol=1e-6)
+
+
+def test_cli_estimate_observer_and_noise(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from contact_residuals.cli import main
+    from contact_residuals.io import read_estimate, write_log
+
+    log = noisy(push_log("talos", t0=0.3, duration=0.8), seed=7)
+    lp = tmp_path / "log.npz"
+    write_log(lp, log)
+    base = ["estimate", str(lp), "--robot", "talos", "--no-classical"]
+    for extra, kind, source in (
+        (["--noise", "standard"], "kalman", "standard"),
+        (["--observer", "kalman"], "kalman", "metadata"),
+        ([], "first-order", "metadata"),
+    ):
+        out = tmp_path / f"est_{kind}_{len(extra)}.npz"
+        assert main([*base, "--out", str(out), *extra]) == 0
+        meta = json.loads(str(read_estimate(out)["metadata"][()]))
+        assert meta["observer"] == kind and meta["noise_model"]["source"] == source
+    noise_file = tmp_path / "noise.toml"
+    noise_file.write_text("dq = -1\n")
+    out = tmp_path / "bad.npz"
+    capsys.readouterr()
+    assert main([*base, "--out", str(out), "--noise", str(noise_file)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: noise") and not out.exists()
