@@ -30,6 +30,8 @@ from .observers import ClassicalResidualObserver, JointFriction, ResidualObserve
 __all__ = ["estimate_log", "run_on_log", "torque_hold_of"]
 
 CHUNK = 2000
+#: averaging window of the localized force on the Kalman residuals, s (localization: 0.15)
+KALMAN_FORCE_WINDOW = 0.03
 
 
 def torque_hold_of(log: RobotLog) -> str:
@@ -199,7 +201,13 @@ def estimate_log(
         from . import localization
 
         loc = localization.localize_log(
-            robot, log, out, progress=progress, residual_noise=sigma, calibration=calibration
+            robot,
+            log,
+            out,
+            progress=progress,
+            residual_noise=sigma,
+            calibration=calibration,
+            force_window=KALMAN_FORCE_WINDOW if kind == "kalman" else None,
         )
         out.update(loc)
         meta = json.loads(str(out["metadata"][()]))

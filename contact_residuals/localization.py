@@ -1349,6 +1349,7 @@ def localize_log(
     samples: ArrayLike | None = None,
     residual_noise: ArrayLike | None = None,
     calibration: str = "noise",
+    force_window: float | None = None,
 ) -> dict[str, NDArray[Any]]:
     """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
 
@@ -1359,7 +1360,8 @@ def localize_log(
     calibration of the first ``calibration_time`` is used; it warns when the window looks
     contaminated. The force at a localized contact is the noise-weighted least squares of
     both residuals at the found point (:func:`~contact_residuals.forces.weighted_point_force`),
-    its covariance in ``contact_force_covariance_world``.
+    its covariance in ``contact_force_covariance_world``, from residuals averaged over
+    ``force_window`` (default: ``window``; the low-noise Kalman residuals need less).
 
     Detection (:mod:`detection`) runs on ``[r_int, r_ext]`` calibrated on the log's first
     ``calibration_time`` (contact-free). At each flagged sample the residuals are averaged
@@ -1476,10 +1478,15 @@ def localize_log(
         res = loc.localize_posed(posed, xm[:n], xm[n:], noise)
         force[k] = res.force_world
         if res.localized and noise is not None:
-            sig = loc.effective_noise(noise, xm[:n], xm[n:])
+            xf = xm
+            if force_window is not None:
+                t_f = time[k] - force_window
+                k0f = min(k, max(onset, int(np.searchsorted(time, t_f, side="right"))))
+                xf = (c[k + 1] - c[k0f]) / (k + 1 - k0f) - bias
+            sig = loc.effective_noise(noise, xf[:n], xf[n:])
             f_F0, cov_F0 = weighted_point_force(
                 posed.joint_axes, posed.G, loc.ancestors[res.body], res.point_base,
-                xm[:n], xm[n:], sig,
+                xf[:n], xf[n:], sig,
             )  # fmt: skip
             force[k] = posed.world_R_base @ f_F0
             force_cov[k] = posed.world_R_base @ cov_F0 @ posed.world_R_base.T

@@ -11,7 +11,8 @@ measurements. Figures are relative RMS errors over the contact intervals of all 
 first-order observer is evaluated at every gain of ``GAINS`` and the best gain per figure
 is reported (searched on the same logs, which favours it). The best option also reports the
 force at the localized contact (:func:`~contact_residuals.localization.localize_log`,
-sampled every 10 ms from 0.15 s after the onset), the detection delay of every step push,
+localization window 150 ms, force window 30 ms, sampled every 10 ms from 50 ms after the
+onset; next to it eq. 19 from the same Kalman r_ext), the detection delay of every step push,
 and false detections on contact-free logs (60 s by default).
 
 Usage: ``python benchmarks/bench_noise.py [--seeds 3] [--quick]`` or
@@ -43,6 +44,11 @@ Array = np.ndarray
 #: gains searched for the plain first-order observer, 1/s
 GAINS = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 70.0, 100.0)
 METRICS = ("r_int", "force", "moment")
+#: residual averaging windows (s) of the localization and of the localized force (as
+#: ``estimate`` uses them with the Kalman observer), first evaluated sample after the onset
+LOC_WINDOW = 0.15
+FORCE_WINDOW = 0.03
+LOC_START = 0.05
 
 
 def _standing(robot: RobotModel, duration: float, forces: tuple[Any, ...] = ()) -> Any:
@@ -138,20 +144,32 @@ def _one_push(
     sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
     dt = 1e-3
     k_on, k_off = int(round(t0 / dt)), int(round((t0 + hold) / dt))
-    samples = np.arange(k_on + 150, k_off, 10)
+    samples = np.arange(k_on + int(round(LOC_START / dt)), k_off, 10)
     est = localize_log(
-        robot, log, Rk[:, :n], Rk[:, n:], residual_noise=sigma, samples=samples, localizer=loc
-    )
+        robot, log, Rk[:, :n], Rk[:, n:], residual_noise=sigma, samples=samples, localizer=loc,
+        window=LOC_WINDOW, force_window=FORCE_WINDOW,
+    )  # fmt: skip
     flags = est["contact_detected"]
     f_true = clean["truth_contact_forces_world"][samples, 0]
     f_est = np.nan_to_num(est["contact_force_world"][samples], nan=0.0)
     acc["loc_force"] += [float(((f_est - f_true) ** 2).sum()), float((f_true**2).sum())]
+    f19 = _eq19_world(log, Rk, samples, n)
+    acc["eq19_force"] += [float(((f19 - f_true) ** 2).sum()), 0.0]
     acc["localized"] += [int(np.sum(est["contact_link"][samples] == c.link)), samples.size]
     on = np.flatnonzero(flags & sel)
     if kind == "step":
         acc["delay"].append(float(time_[on[0]] - t0) if on.size else np.inf)
     rise = np.flatnonzero(np.diff(np.concatenate([[False], flags]).astype(np.int8)) == 1)
     acc["false"] += int(np.sum(time_[rise] < t0 - 1e-9)) + int(np.sum(time_[rise] > t0 + hold))
+
+
+def _eq19_world(log: dict[str, Any], R: Array, samples: Array, n: int) -> Array:
+    """Eq. 19 (r_ext force only, rotated to the world) at the samples, for comparison."""
+    from .spatial import quaternion_to_rotation
+
+    return np.array(
+        [quaternion_to_rotation(log["base_quaternion"][k]) @ R[k, n + 3 :] for k in samples]
+    )
 
 
 def _quiet(robot: RobotModel, duration: float, rng: np.random.Generator) -> int:
@@ -263,6 +281,7 @@ def _new_acc() -> dict[str, Any]:
         "fo": {K: np.zeros((3, 2)) for K in GAINS},
         "best": np.zeros((3, 2)),
         "loc_force": np.zeros(2),
+        "eq19_force": np.zeros(2),
         "localized": np.zeros(2),
         "delay": [],
         "false": 0,
@@ -276,6 +295,7 @@ def _merge(a: dict[str, Any], b: dict[str, Any]) -> None:
         a["fo"][K] += b["fo"][K]
     a["best"] += b["best"]
     a["loc_force"] += b["loc_force"]
+    a["eq19_force"] += b["eq19_force"]
     a["localized"] += b["localized"]
     a["delay"] += b["delay"]
     a["false"] += b["false"]
@@ -297,6 +317,7 @@ def _summary(acc: dict[str, Any]) -> dict[str, Any]:
         "kalman": {m: float(best[i]) for i, m in enumerate(METRICS)},
         "ratio": {m: float(best[i] / best_fo[m]["rel_rms"]) for i, m in enumerate(METRICS)},
         "localized_force_rel_rms": float(np.sqrt(acc["loc_force"][0] / acc["loc_force"][1])),
+        "eq19_force_rel_rms": float(np.sqrt(acc["eq19_force"][0] / acc["loc_force"][1])),
         "localized_link_fraction": float(acc["localized"][0] / max(acc["localized"][1], 1)),
         "detection_delay_ms_median": float(np.median(delay) * 1e3) if delay.size else np.nan,
         "detection_delay_ms_max": float(np.max(delay) * 1e3) if delay.size else np.nan,
@@ -327,7 +348,8 @@ def format_table(res: dict[str, Any]) -> str:
                 f" {100 * r['kalman'][m]:7.1f} % {r['ratio'][m]:6.2f}"
             )
         lines.append(
-            f"{name:8} localized force {100 * r['localized_force_rel_rms']:.1f} %, right link "
+            f"{name:8} localized force {100 * r['localized_force_rel_rms']:.1f} % "
+            f"(eq. 19 from the Kalman r_ext: {100 * r['eq19_force_rel_rms']:.1f} %), right link "
             f"{100 * r['localized_link_fraction']:.1f} %, step detection delay median / max "
             f"{r['detection_delay_ms_median']:.0f} / {r['detection_delay_ms_max']:.0f} ms, "
             f"false detections {r['false_detections_push_logs']} (push logs), "

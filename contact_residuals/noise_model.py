@@ -239,6 +239,9 @@ def estimate_noise(log: Any) -> SensorNoise:
     Returns:
         The estimated levels (``source = "estimated"``).
     """
+    if np.shape(log.dq)[0] < 8:  # too short to tell: no noise
+        zero = {key: np.zeros(np.shape(getattr(log, key))[1:]) for key in STANDARD_PROFILE}
+        return SensorNoise(**zero, source="estimated (log too short: 0)")
     levels = {key: robust_sigma(getattr(log, key)) for key in STANDARD_PROFILE}
     return SensorNoise(**levels, source="estimated")
 
