@@ -18,6 +18,7 @@ Channels: the n joints, then the 6 external ones [moment; force] in F0.
 from __future__ import annotations
 
 import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -349,7 +350,8 @@ def resolve_noise(
     ft_frames: Sequence[str],
 ) -> SensorNoise:
     """The noise model of a log: ``"standard"``, a TOML path, a :class:`SensorNoise`, or
-    (None) the log's metadata when it declares one, else estimated from the log."""
+    (None) the log's metadata when it declares one (raised, with a warning, where the log
+    is noisier than declared), else estimated from the log."""
     if isinstance(spec, SensorNoise):
         return spec
     if spec == "standard":
@@ -358,4 +360,23 @@ def resolve_noise(
         return read_noise_file(spec, joint_names, ft_frames)
     meta = getattr(log, "metadata", {}) or {}
     declared = noise_from_metadata(meta, joint_names, ft_frames)
-    return declared if declared is not None else estimate_noise(log)
+    estimated = estimate_noise(log)
+    if declared is None:
+        return estimated
+    # a log's metadata may understate its noise (noise added after the recording)
+    floor = {"q": 1e-6, "dq": 1e-5, "tau_motor": 1e-3, "ft_force": 1e-2, "ft_moment": 1e-3}
+    levels: dict[str, Array] = {}
+    louder = []
+    for key in STANDARD_PROFILE:
+        d, e = getattr(declared, key), getattr(estimated, key)
+        if np.any(e > 2.0 * d + floor.get(key, 1e-5)):
+            louder.append(key)
+        levels[key] = np.maximum(d, e) if key in louder else d
+    if louder:
+        warnings.warn(
+            f"the log's metadata declares less noise than the log shows ({', '.join(louder)}):"
+            " using the levels estimated from the log",
+            stacklevel=2,
+        )
+        return SensorNoise(**levels, source="metadata+estimated")
+    return declared

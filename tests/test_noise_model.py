@@ -87,6 +87,12 @@ def test_mapping_file_and_metadata(tmp_path, talos) -> None:  # type: ignore[no-
     assert noise_from_metadata({}, names, frames) is None
     assert resolve_noise("standard", log, names, log.ft_frames).source == "standard"
     assert resolve_noise(None, log, names, log.ft_frames).source == "metadata"
+    # noise added after the recording: the metadata understates it (warning, estimated)
+    loud = log_from_dict(noisy(push_log("talos", t0=0.3, duration=1.2), seed=1), talos)
+    with pytest.warns(UserWarning, match="declares less noise"):
+        rn = resolve_noise(None, loud, names, loud.ft_frames)
+    assert rn.source == "metadata+estimated"
+    np.testing.assert_allclose(rn.dq, 1e-3, rtol=0.2)
 
 
 def test_momentum_noise_matches_the_analytic_propagation(talos) -> None:  # type: ignore[no-untyped-def]

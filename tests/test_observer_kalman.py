@@ -77,8 +77,9 @@ def test_noise_free_kalman_tracks_mujoco_truth(robot_name: str, link: str) -> No
 
 
 def test_lower_noise_at_lower_lag_than_first_order(talos) -> None:  # type: ignore[no-untyped-def]
-    """Standard noise, step push: the Kalman residual's force beats the first-order one at
-    every gain of a grid, in noise (std of noisy − clean) at a lag no larger than K = 20's."""
+    """Standard noise, step push: the Kalman residual's force has far less noise (std of
+    noisy − clean) than the first-order one of the same rise time, and beats the first-order
+    one at every gain of a grid against the unfiltered truth."""
     clean = push_log("talos", t0=0.3, duration=1.3)
     log = noisy(clean, seed=2)
     ft = [str(f) for f in log["ft_frames"]]
@@ -98,10 +99,12 @@ def test_lower_noise_at_lower_lag_than_first_order(talos) -> None:  # type: igno
         fx = R[:, n + 3]
         return float(t[np.argmax((t >= 0.3) & (fx >= 0.63 * truth[-1, n + 3]))] - 0.3)
 
-    fo20 = cr.ResidualObserver(talos, 1e-3, 20.0, 20.0, ft_frames=ft, torque_hold="previous")
-    R20, R20c = run_observers(fo20, *observer_args(log)), run_observers(fo20, *observer_args(clean))
-    assert rise(Rk0) <= rise(R20c) + 1e-3
-    assert (Rk - Rk0)[:, f].std() < 0.6 * (R20 - R20c)[:, f].std()
+    # the first-order residual with the same rise time (63 % after 1/K) is much noisier
+    K_eq = 1.0 / rise(Rk0)
+    fo = cr.ResidualObserver(talos, 1e-3, K_eq, K_eq, ft_frames=ft, torque_hold="previous")
+    R1, R1c = run_observers(fo, *observer_args(log)), run_observers(fo, *observer_args(clean))
+    assert abs(rise(R1c) - rise(Rk0)) < 0.3 * rise(Rk0) + 2e-3
+    assert (Rk - Rk0)[:, f].std() < 0.4 * (R1 - R1c)[:, f].std()
     for K in (10.0, 20.0, 30.0, 50.0, 100.0):
         fo = cr.ResidualObserver(talos, 1e-3, K, K, ft_frames=ft, torque_hold="previous")
         assert rel(Rk) < 0.8 * rel(run_observers(fo, *observer_args(log)))
@@ -154,6 +157,7 @@ def test_doubling_riccati_matches_scipy() -> None:
 
 def test_cli_estimate_observer_and_noise(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
     import json
+    import warnings
 
     from contact_residuals.cli import main
     from contact_residuals.io import read_estimate, write_log
@@ -164,11 +168,13 @@ def test_cli_estimate_observer_and_noise(tmp_path, capsys) -> None:  # type: ign
     base = ["estimate", str(lp), "--robot", "talos", "--no-classical"]
     for extra, kind, source in (
         (["--noise", "standard"], "kalman", "standard"),
-        (["--observer", "kalman"], "kalman", "metadata"),
-        ([], "first-order", "metadata"),
+        (["--observer", "kalman"], "kalman", "metadata+estimated"),
+        ([], "first-order", "metadata+estimated"),
     ):
         out = tmp_path / f"est_{kind}_{len(extra)}.npz"
-        assert main([*base, "--out", str(out), *extra]) == 0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the log is noisier than its metadata says
+            assert main([*base, "--out", str(out), *extra]) == 0
         meta = json.loads(str(read_estimate(out)["metadata"][()]))
         assert meta["observer"] == kind and meta["noise_model"]["source"] == source
     noise_file = tmp_path / "noise.toml"
