@@ -3,9 +3,11 @@
 Random single contacts on the standing robot (random link, random reachable point on its
 collision surface, force 10-50 N within 30° of the inward normal, held for ``hold`` s), each
 separated by a quiet gap, simulated sequentially in long MuJoCo runs (chunks of
-``chunk`` contacts, the robot re-standing at each chunk start); residuals from
-:class:`~contact_residuals.observers.ResidualObserver` (``run_observers``), detection and
-localization from :func:`~contact_residuals.localization.localize_log`. The same runs are
+``chunk`` contacts, the robot re-standing at each chunk start, the first push at a random
+time in 0.2-1 s); residuals from the Kalman observer with the standard-noise model on the
+noisy logs and the first-order one (K = 50 s⁻¹) on the noise-free ones, detection with
+thresholds from the propagated noise (no contact-free window) and localization from
+:func:`~contact_residuals.localization.localize_log`. The same runs are
 evaluated noise-free and with the standard noise profile of DESIGN.md added to the logged
 measurements (the controller ran on the true state). Then random pairs of simultaneous
 contacts are localized with :meth:`ContactLocalizer.localize_pair`.

@@ -14,12 +14,13 @@ from the momentum noise rolls off as 1/ω above its bandwidth (a second-order fi
 derivative), so at the same bandwidth it passes far less noise; with ``L1 = 1`` and
 ``L2 = (1 − e^{−K dt}) / dt`` it *is* the first-order residual (test of the noise-free limit).
 
-Gains from a noise model (:func:`kalman_gains`): measurement noise ``R = σ_p²`` and input noise
-``(dt σ_u)²`` from :func:`~contact_residuals.noise_model.momentum_noise`; the disturbance is
-modelled as a random walk whose variance grows like that of contacts of a reference size
-``F_ref · lever_c`` (N at a typical point, per channel) occurring once every ``interval``
-seconds: ``Var(w) = (F_ref lever_c)² dt / interval``. The discrete algebraic Riccati equation
-gives the steady-state gains (one 2×2 DARE per channel, solved once).
+Gains from a noise model (:func:`design_gains`): measurement noise ``R = σ_p²`` and input
+noise ``σ_u²`` per channel from :func:`~contact_residuals.noise_model.momentum_noise`; the
+disturbance is a random walk, and the family of its intensities (``(F_ref lever_c)² / interval``,
+steady-state gains of the discrete Riccati equation, solved by doubling) is searched per
+channel for the member that minimizes the expected squared error against the unfiltered truth
+of a reference push (a step of ``F_ref = 30 N`` at a typical point, ``lever_c``, held 1 s):
+the lag of its step response plus the propagated noise variance over the hold.
 
 The update reuses the first-order observer's compiled step (momenta, integrands and input
 checks: :func:`~contact_residuals.observers.observer_step`) and adds O(n) flops: its cost is
@@ -78,6 +79,8 @@ KALMAN_ROWS = 7
 #: default reference contact (N) and its mean interval (s) of the disturbance model
 CONTACT_FORCE = 30.0
 CONTACT_INTERVAL = 1.0
+#: hold time of the reference push of the gain design, s
+REFERENCE_HOLD = 1.0
 #: lower bounds of the per-sample noise in the gain design (a noise-free log still needs a
 #: finite bandwidth): momentum (N·s or N·m·s) and input (N or N·m)
 SIGMA_P_FLOOR = 1e-6
@@ -166,7 +169,7 @@ def design_gains(
     noise: MomentumNoise,
     dt: float,
     contact_force: float = CONTACT_FORCE,
-    hold: float = CONTACT_INTERVAL,
+    hold: float = REFERENCE_HOLD,
     grid: int = 25,
 ) -> tuple[Array, Array]:
     """Gains minimizing, per channel, the expected squared error over a reference push.
@@ -355,11 +358,12 @@ class KalmanResidualObserver:
         state: RobotState | None = None,
         ft_frames: Sequence[str] = (),
         contact_force: float = CONTACT_FORCE,
-        contact_interval: float = CONTACT_INTERVAL,
+        hold: float = REFERENCE_HOLD,
         **options: Any,
     ) -> KalmanResidualObserver:
-        """Gains from a noise model (:func:`kalman_gains`), propagated at ``state`` (default:
-        the robot's zero configuration)."""
+        """Gains from a noise model (:func:`design_gains` for a reference push of
+        ``contact_force`` N held ``hold`` s), the noise propagated at ``state`` (default:
+        the robot's zero configuration) when a SensorNoise is given."""
         if isinstance(noise, SensorNoise):
             if state is None:
                 state = RobotState(
@@ -367,7 +371,7 @@ class KalmanResidualObserver:
                     np.zeros(3), np.zeros(3),
                 )  # fmt: skip
             noise = momentum_noise(robot, state, noise, ft_frames)
-        L1, L2 = design_gains(noise, dt, contact_force, contact_interval)
+        L1, L2 = design_gains(noise, dt, contact_force, hold)
         obs = cls(robot, dt, L1, L2, ft_frames=ft_frames, **options)
         obs.noise = noise
         return obs
