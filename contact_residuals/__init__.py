@@ -10,6 +10,8 @@ from .errors import ContactResidualsError
 from .forces import classical_contact_forces, contact_forces, single_contact_force
 from .localization import ContactLocalizer, Localization, localize_contact
 from .model import CollisionGeometry, Frame, RobotModel, list_robots, load_robot
+from .noise_model import SensorNoise, estimate_noise, standard_noise
+from .observer_kalman import KalmanResidualObserver
 from .observers import (
     ClassicalResidualObserver,
     JointFriction,
@@ -28,13 +30,16 @@ __all__ = [
     "FloatingBaseTerms",
     "Frame",
     "JointFriction",
+    "KalmanResidualObserver",
     "Localization",
     "ResidualObserver",
     "ResidualOutput",
     "RobotModel",
     "RobotState",
+    "SensorNoise",
     "classical_contact_forces",
     "contact_forces",
+    "estimate_noise",
     "fixed_base_terms",
     "floating_base_terms",
     "floating_jacobian_transpose",
@@ -43,6 +48,7 @@ __all__ = [
     "localize_contact",
     "run_observers",
     "single_contact_force",
+    "standard_noise",
     "virtual_joint_model",
 ]
 
