@@ -29,6 +29,8 @@ from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.classical import ClassicalResidualObserver
 from contact_residuals.observers.friction import JointFriction
+from contact_residuals.observers.kalman import KalmanResidualObserver
+from contact_residuals.observers.noise import SensorNoise, estimate_noise, standard_noise
 from contact_residuals.observers.residual import ResidualObserver, ResidualOutput
 
 __all__ = [
@@ -39,13 +41,16 @@ __all__ = [
     "FloatingBaseTerms",
     "Frame",
     "JointFriction",
+    "KalmanResidualObserver",
     "Localization",
     "ResidualObserver",
     "ResidualOutput",
     "RobotModel",
     "RobotState",
+    "SensorNoise",
     "classical_contact_forces",
     "contact_forces",
+    "estimate_noise",
     "fixed_base_terms",
     "floating_base_terms",
     "floating_jacobian_transpose",
@@ -54,6 +59,7 @@ __all__ = [
     "localize_contact",
     "run_observers",
     "single_contact_force",
+    "standard_noise",
     "virtual_joint_model",
 ]
 

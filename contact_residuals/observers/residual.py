@@ -262,6 +262,11 @@ class ResidualObserver:
         self._st[S_MISC, M_DT_NOMINAL] = self.dt
 
     @property
+    def kernel_arrays(self) -> tuple[NDArray[np.int64], Array, Array, Array]:
+        """``(ci, cf, state, work)`` of :func:`observer_step_kernel` (for observers built on it)."""
+        return self._ci, self._cf, self._st, self._work
+
+    @property
     def r_int(self) -> Array:
         return self._out.r_int
 
