@@ -9,6 +9,7 @@ localization, ``contact_detected``, ``contact_link``, ``contact_point_world``,
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 import numpy as np
@@ -18,7 +19,7 @@ from .io import RobotLog
 from .model import RobotModel
 from .observers import ClassicalResidualObserver, JointFriction, ResidualObserver, run_observers
 
-__all__ = ["estimate_log", "run_on_log", "torque_hold_of"]
+__all__ = ["estimate_log", "estimate_chunks", "run_on_log", "torque_hold_of"]
 
 CHUNK = 2000
 
@@ -44,6 +45,7 @@ def run_on_log(
     log: RobotLog,
     chunk: int = 0,
     progress: Any = None,
+    resume: bool = False,
 ) -> NDArray[np.float64]:
     """:func:`~contact_residuals.observers.run_observers` on the arrays of a robot log."""
     return run_observers(
@@ -60,6 +62,7 @@ def run_on_log(
         base_position=log.base_position,
         chunk=chunk,
         progress=progress,
+        resume=resume,
     )
 
 
@@ -146,3 +149,86 @@ def estimate_log(
 
         out.update(localization.localize_log(robot, log, out, progress=progress))
     return out
+
+
+def _with_previous(prev: RobotLog, log: RobotLog) -> RobotLog:
+    """``log`` preceded by the last sample of ``prev`` (the overlap of a resumed run)."""
+
+    def cat(a: NDArray[Any] | None, b: NDArray[Any] | None) -> Any:
+        return None if a is None or b is None else np.concatenate([a[-1:], b])
+
+    return RobotLog(
+        time=cat(prev.time, log.time),
+        joint_names=log.joint_names,
+        q=cat(prev.q, log.q),
+        dq=cat(prev.dq, log.dq),
+        tau_motor=cat(prev.tau_motor, log.tau_motor),
+        base_quaternion=cat(prev.base_quaternion, log.base_quaternion),
+        base_angular_velocity=cat(prev.base_angular_velocity, log.base_angular_velocity),
+        base_linear_velocity=cat(prev.base_linear_velocity, log.base_linear_velocity),
+        ft_frames=log.ft_frames,
+        ft_force=cat(prev.ft_force, log.ft_force),
+        ft_moment=cat(prev.ft_moment, log.ft_moment),
+        base_position=cat(prev.base_position, log.base_position),
+    )
+
+
+def estimate_chunks(
+    robot: RobotModel,
+    chunks: Iterable[tuple[int, RobotLog]],
+    gain_internal: float | ArrayLike = 50.0,
+    gain_external: float | ArrayLike = 50.0,
+    classical: bool = True,
+    friction: JointFriction | None = None,
+    torque_hold: str = "trapezoid",
+    wrench_hold: str | None = None,
+    gain_classical: float | ArrayLike | None = None,
+) -> Iterator[dict[str, NDArray[Any]]]:
+    """:func:`estimate_log` on a log given as consecutive chunks, in memory of one chunk.
+
+    Args:
+        robot: the robot (chunks in its joint order).
+        chunks: (segment, chunk) pairs as yielded by ``io_bags.iter_bag``; a new segment
+            restarts the observers (warm start), chunks of one segment continue them.
+        gain_internal, gain_external, classical, friction, torque_hold, wrench_hold,
+        gain_classical: as :func:`estimate_log`.
+
+    Yields:
+        One estimate dictionary per chunk (``time``, ``r_int``, ``r_ext_force``,
+        ``r_ext_moment``, ``r_classical`` when classical), equal to the rows of
+        :func:`estimate_log` on the joined segment.
+    """
+    n = robot.n
+    obs: ResidualObserver | None = None
+    obs_c: ClassicalResidualObserver | None = None
+    prev: RobotLog | None = None
+    segment = None
+    if gain_classical is None:
+        g = np.asarray(gain_internal, dtype=float)
+        gain_classical = float(g) if g.ndim == 0 else 50.0
+    for seg, log in chunks:
+        if obs is None:
+            dt = log.dt if len(log) > 1 else 1e-3
+            hold = dict(torque_hold=torque_hold, wrench_hold=wrench_hold or torque_hold)
+            obs = ResidualObserver(
+                robot, dt, gain_internal, gain_external, ft_frames=log.ft_frames,
+                friction=friction, **hold,
+            )  # fmt: skip
+            if classical:
+                obs_c = ClassicalResidualObserver(
+                    robot, dt, gain_classical, ft_frames=log.ft_frames, friction=friction, **hold
+                )
+        resume = prev is not None and seg == segment
+        run = _with_previous(prev, log) if resume and prev is not None else log
+        s = 1 if resume else 0
+        R = run_on_log(obs, run, chunk=CHUNK, resume=resume)[s:]
+        out: dict[str, NDArray[Any]] = {
+            "time": log.time.copy(),
+            "r_int": R[:, :n],
+            "r_ext_moment": R[:, n : n + 3],
+            "r_ext_force": R[:, n + 3 :],
+        }
+        if obs_c is not None:
+            out["r_classical"] = run_on_log(obs_c, run, chunk=CHUNK // 10, resume=resume)[s:]
+        prev, segment = log, seg
+        yield out

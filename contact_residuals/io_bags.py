@@ -806,7 +806,6 @@ def _chunk(
                     "source": "rosbag",
                     "time_origin_ns": int(st.t0),
                     "stamp": mapping.stamp,
-                    "tau_motor_hold": "trapezoid",
                 }
             )
         )

@@ -774,10 +774,13 @@ def run_observers(
     base_position: Array | None = None,
     chunk: int = 0,
     progress: Callable[[int], object] | None = None,
+    resume: bool = False,
 ) -> Array:
     """Run an observer over arrays of T samples in compiled code (batch mode).
 
-    The observer is reset first; the first sample is its warm start. Arrays are in the
+    The observer is reset first; the first sample is its warm start. With ``resume`` it is not
+    reset and sample 0 must be the last sample of the previous call (it only gives dt; its
+    output row is zero), so a long log can be run in consecutive overlapping chunks. Arrays are in the
     robot's joint order; F/T arrays are (T, k, 3) in the observer's ``ft_frames`` order;
     times must increase strictly (the log reader checks it).
 
@@ -791,12 +794,14 @@ def run_observers(
         base_position: (T, 3) world, optional (the classical virtual coordinates use it).
         chunk: samples per compiled call (0: all), for progress reporting.
         progress: called with the number of samples done after each chunk.
+        resume: continue from the previous call (see above).
 
     Returns:
         (T, n + 6) ``[r_int | r_ext]`` for a :class:`ResidualObserver` (r_ext as
         [moment; force] in F0), or (T, nv) for a :class:`ClassicalResidualObserver`.
     """
-    observer.reset()
+    if not resume:
+        observer.reset()
     T = int(np.shape(time)[0])
 
     def c(a: ArrayLike) -> Array:
@@ -824,7 +829,7 @@ def run_observers(
         r_out = np.zeros((T, observer.n + 6))
     else:
         r_out = np.zeros((T, observer.nv))
-    for k0 in range(0, T, step):
+    for k0 in range(1 if resume else 0, T, step):
         k1 = min(T, k0 + step)
         if isinstance(observer, ResidualObserver):
             bad = _run_batch(
