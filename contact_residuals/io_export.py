@@ -4,15 +4,15 @@ Topics of an exported estimate (prefix ``/contact_residuals``; stamps = estimate
 ``metadata.time_origin_ns`` when the log came from a bag, so they line up with the robot's
 own topics):
 
-| topic | type | content |
-|---|---|---|
-| ``/r_int`` | sensor_msgs/JointState | ``effort`` = r_int (N·m), ``name`` = joint names |
-| ``/r_ext`` | geometry_msgs/WrenchStamped | r_ext force and moment, frame = the base link (F0) |
-| ``/r_classical`` | sensor_msgs/JointState | classical residual, 6 virtual joints then the joints |
-| ``/contact/detected`` | std_msgs/Bool | detection flag |
-| ``/contact/wrench`` | geometry_msgs/WrenchStamped | detected force in the world frame, moment p×f about its origin (zero when none) |
-| ``/contact/point`` | geometry_msgs/PointStamped | contact point, world frame (only while detected) |
-| ``/contact/marker`` | visualization_msgs/MarkerArray | an arrow ending at the contact point, length 1 cm/N (DELETE when none) |
+- ``/r_int`` (sensor_msgs/JointState): ``effort`` = r_int (N·m), ``name`` = joint names;
+- ``/r_ext`` (geometry_msgs/WrenchStamped): r_ext force and moment, frame = base link (F0);
+- ``/r_classical`` (sensor_msgs/JointState): classical residual, virtual_0..5 then the joints;
+- ``/contact/detected`` (std_msgs/Bool): the detection flag;
+- ``/contact/wrench`` (geometry_msgs/WrenchStamped): detected force in the world frame, moment
+  p × f about the world origin (zeros when none);
+- ``/contact/point`` (geometry_msgs/PointStamped): contact point, world (only while detected);
+- ``/contact/marker`` (visualization_msgs/MarkerArray): an arrow ending at the contact point,
+  1 cm per N (action DELETE when none).
 
 Every output is written to a temporary file and renamed into place only when complete
 (:func:`~contact_residuals.io.atomic_output`): a failure leaves no partial file.
