@@ -149,8 +149,11 @@ class NpzEstimateWriter:
                 with z.open(f"{key}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array(f, value, allow_pickle=False)
             for key, (dtype, tail) in self._meta.items():
-                header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False}
-                header["shape"] = (self._rows, *tail)
+                header: dict[str, Any] = {
+                    "descr": np.lib.format.dtype_to_descr(dtype),
+                    "fortran_order": False,
+                    "shape": (self._rows, *tail),
+                }
                 with z.open(f"{key}.npy", "w", force_zip64=True) as f:
                     np.lib.format.write_array_header_2_0(f, header)
                     with open(self._dir / f"{key}.raw", "rb") as src:
