@@ -1,6 +1,7 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``benchmark``, ``list-robots``. Every error
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``import``, ``export``, ``benchmark``,
+``list-robots``. Every error
 a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a traceback
 and never a partly written output file (outputs are written atomically, after validation).
 Unexpected failures print one ``internal error:`` line (exit status 1); ``--debug`` shows the
@@ -230,15 +231,61 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _read_source(args: argparse.Namespace, robot: Any) -> Any:
+    """The log of ``args.log``: an npz log, a CSV file or (with --map) a bag, in memory."""
+    from .io_bags import is_bag, read_bag, read_mapping
+    from .io_csv import is_csv, read_csv
+
+    if is_bag(args.log):
+        if not getattr(args, "map", None):
+            raise ContactResidualsError(f"{args.log} is a bag: give its topics with --map MAP.toml")
+        return read_bag(args.log, robot, read_mapping(args.map))
+    if is_csv(args.log):
+        return read_csv(args.log, robot)
+    from .io import read_log
+
+    return read_log(args.log, robot)
+
+
+def _estimate_bag_stream(args: argparse.Namespace, robot: Any, out: Path, **kwargs: Any) -> int:
+    """``estimate BAG``: chunk by chunk (memory of one chunk), progress in messages."""
+    from tqdm import tqdm
+
+    from .estimation import estimate_chunks
+    from .io_bags import bag_message_count, iter_bag, read_mapping
+    from .io_export import estimate_writer
+
+    mapping = read_mapping(args.map)
+    bar = tqdm(total=bag_message_count(args.log, mapping), unit="msg", desc="bag",
+               file=sys.stderr, disable=not _progress(args), leave=False)  # fmt: skip
+    T = 0
+    with bar:
+        chunks = iter_bag(args.log, robot, mapping, progress=bar.update)
+        first = next(chunks)
+        meta = first[1].extra.get("metadata")
+
+        def all_chunks() -> Any:
+            yield first
+            yield from chunks
+
+        with estimate_writer(out, robot.joint_names, robot.root_link, meta) as w:
+            for est in estimate_chunks(robot, all_chunks(), classical=not args.no_classical,
+                                       **kwargs):  # fmt: skip
+                w.write(est)
+                T += est["time"].shape[0]
+    print(f"wrote {out} ({T} samples, {robot.n} joints)")
+    return 0
+
+
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from .io import check_output_path, read_log, write_estimate
+    from .io import check_output_path, write_estimate
+    from .io_bags import is_bag
     from .model import load_robot
 
     out = check_output_path(args.out, [args.log])
     gain_int = parse_gains(args.gain_int, "--gain-int") if args.gain_int is not None else None
     gain_ext = parse_gains(args.gain_ext, "--gain-ext") if args.gain_ext is not None else None
     robot = load_robot(args.robot)
-    log = read_log(args.log, robot)
     kwargs: dict[str, Any] = {}
     if gain_int is not None:
         _check_gain_count(gain_int, "--gain-int", robot.n, f"one per joint of {robot.name}")
@@ -246,17 +293,61 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     if gain_ext is not None:
         _check_gain_count(gain_ext, "--gain-ext", 6, "one per wrench channel")
         kwargs["gain_external"] = gain_ext
+    if is_bag(args.log) and args.map and not args.localize:
+        return _estimate_bag_stream(args, robot, out, **kwargs)
+    log = _read_source(args, robot)
     estimate_log = _require("contact_residuals.estimation", "estimate_log", "estimation")
-    result = estimate_log(
-        robot,
-        log,
-        classical=not args.no_classical,
-        localize=args.localize,
-        progress=_progress(args),
-        **kwargs,
+    result = dict(
+        _as_mapping(
+            estimate_log(
+                robot,
+                log,
+                classical=not args.no_classical,
+                localize=args.localize,
+                progress=_progress(args),
+                **kwargs,
+            ),
+            "estimate_log",
+        )
     )
-    write_estimate(out, _as_mapping(result, "estimate_log"))
+    if "time_origin_ns" in log.metadata:
+        result["metadata"] = log.extra["metadata"]
+    if out.suffix == ".mcap":
+        from .io_export import export_estimate
+
+        export_estimate(result, out, robot.root_link)
+    else:
+        write_estimate(out, result)
     print(f"wrote {out} ({len(log)} samples, {robot.n} joints)")
+    return 0
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from .io import check_output_path, write_log
+    from .io_bags import read_bag_segments, read_mapping
+    from .io_csv import is_csv, write_csv
+    from .model import load_robot
+
+    out = check_output_path(args.out, [args.bag])
+    robot = load_robot(args.robot)
+    segments = read_bag_segments(args.bag, robot, read_mapping(args.map))
+    for i, log in enumerate(segments):
+        dest = out if len(segments) == 1 else out.with_name(f"{out.stem}-{i + 1}{out.suffix}")
+        (write_csv if is_csv(dest) else write_log)(dest, log)
+        print(f"wrote {dest} ({len(log)} samples, {robot.n} joints)")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .io import check_output_path, read_estimate
+    from .io_export import export_estimate
+    from .model import load_robot
+
+    out = check_output_path(args.out, [args.estimate])
+    robot = load_robot(args.robot)
+    est = read_estimate(args.estimate, robot)
+    export_estimate(est, out, robot.root_link, world_frame=args.world_frame)
+    print(f"wrote {out} ({est['time'].shape[0]} samples)")
     return 0
 
 
@@ -362,11 +453,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("estimate", parents=[common], help="estimate contacts from a robot log")
-    p.add_argument("log", metavar="LOG.npz", help="robot log")
+    p.add_argument("log", metavar="LOG.npz|BAG|CSV", help="robot log, ROS bag or CSV file")
+    p.add_argument("--map", metavar="MAP.toml", default=None, help="topic mapping of a bag")
     p.add_argument(
         "--robot", required=True, metavar="NAME|URDF", help="bundled robot name or URDF path"
     )
-    p.add_argument("--out", required=True, metavar="EST.npz", help="output estimate")
+    p.add_argument("--out", required=True, metavar="EST.npz|EST.mcap", help="output estimate")
     p.add_argument(
         "--gain-int",
         metavar="K",
@@ -384,6 +476,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--localize", action="store_true", help="localize single contacts")
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser("import", parents=[common], help="convert a ROS bag into a robot log")
+    p.add_argument("bag", metavar="BAG", help=".mcap/.db3 file or rosbag2 directory")
+    p.add_argument("--robot", required=True, metavar="NAME|URDF", help="robot name or URDF")
+    p.add_argument("--map", required=True, metavar="MAP.toml", help="topic mapping")
+    p.add_argument("--out", required=True, metavar="LOG.npz|LOG.csv", help="output log")
+    p.set_defaults(func=_cmd_import)
+
+    p = sub.add_parser("export", parents=[common], help="write an estimate as an MCAP bag")
+    p.add_argument("estimate", metavar="EST.npz", help="estimate file")
+    p.add_argument("--robot", required=True, metavar="NAME|URDF", help="robot name or URDF")
+    p.add_argument("--out", required=True, metavar="EST.mcap", help="output bag")
+    p.add_argument("--world-frame", default="world", help="frame of the contact topics")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")
     p.add_argument("--robot", default="talos", help="bundled robot name (default: talos)")
