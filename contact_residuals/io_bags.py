@@ -649,11 +649,11 @@ def _iterate(
                 f"decoded as {conn.msgtype}: {_line(exc)}"
             ) from None
         stamp = _stamp(msg, receive, mode)
+        if st.t0 is None and topic == mapping.joint_states:
+            st.t0 = stamp
         when = _fmt_time(stamp, st.t0)
         if topic == mapping.joint_states:
             row = dec.joint(msg, topic, when)
-            if st.t0 is None:
-                st.t0 = stamp
             target, msgtype = js, JOINT_STATE
         else:
             target, msgtype = others[topic]
