@@ -215,6 +215,16 @@ def read_csv(path: PathLike, robot: RobotModel | None = None) -> RobotLog:
     if len(imu) > 1:
         raise ContactResidualsError(f"CSV {p}: columns for several IMU frames: {', '.join(imu)}")
 
+    known = {f"{pre}/{j}" for pre in ("q", "dq", "tau") for j in joints} | {"time"}
+    known |= {f"ft/{f}/{w}_{c}" for f in ft for w in ("force", "moment") for c in _XYZ}
+    imu_keys = ("angular_velocity", "linear_acceleration")
+    known |= {f"imu/{f}/{w}_{c}" for f in imu for w in imu_keys for c in _XYZ}
+    known |= {f"base/{n}_{c}" for n, comps in _BASE.values() for c in comps}
+    skipped = {f"{pre}/{j}" for pre in ("q", "dq", "tau") for j in _lacking(joints, names)}
+    for c in names:
+        if c not in known and c not in skipped:
+            raise ContactResidualsError(f"CSV {p}: unknown column {c!r}")
+
     def cols(wanted: list[str]) -> NDArray[np.float64]:
         for w in wanted:
             if w not in index:
@@ -244,15 +254,6 @@ def read_csv(path: PathLike, robot: RobotModel | None = None) -> RobotLog:
             raise ContactResidualsError(
                 f"CSV {p}: IMU frame {frame!r} is not a frame of robot {robot.name!r}"
             )
-    known = {f"{pre}/{j}" for pre in ("q", "dq", "tau") for j in joints} | {"time"}
-    known |= {f"ft/{f}/{w}_{c}" for f in ft for w in ("force", "moment") for c in _XYZ}
-    imu_keys = ("angular_velocity", "linear_acceleration")
-    known |= {f"imu/{f}/{w}_{c}" for f in imu for w in imu_keys for c in _XYZ}
-    known |= {f"base/{n}_{c}" for n, comps in _BASE.values() for c in comps}
-    skipped = {f"{pre}/{j}" for pre in ("q", "dq", "tau") for j in _lacking(joints, names)}
-    for c in names:
-        if c not in known and c not in skipped:
-            raise ContactResidualsError(f"CSV {p}: unknown column {c!r}")
     if meta is not None:
         data["metadata"] = json.dumps(meta)
     try:

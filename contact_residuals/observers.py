@@ -780,8 +780,8 @@ def run_observers(
 
     The observer is reset first; the first sample is its warm start. With ``resume`` it is not
     reset and sample 0 must be the last sample of the previous call (it only gives dt; its
-    output row is zero), so a long log can be run in consecutive overlapping chunks. Arrays are in the
-    robot's joint order; F/T arrays are (T, k, 3) in the observer's ``ft_frames`` order;
+    output row is zero), so a long log can be run in consecutive overlapping chunks. Arrays
+    are in the robot's joint order; F/T arrays are (T, k, 3) in the observer's ``ft_frames`` order;
     times must increase strictly (the log reader checks it).
 
     Args:

@@ -20,7 +20,9 @@ T_ = TS.types
 
 
 def _time(ns: int) -> Any:
-    return T_["builtin_interfaces/msg/Time"](sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+    return T_["builtin_interfaces/msg/Time"](
+        sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000)
+    )
 
 
 def _header(ns: int, frame: str) -> Any:
@@ -136,9 +138,8 @@ def write_bag(
     ts = stamps(imu_rate)
     w0 = _interp(t, ts, log["base_angular_velocity"])
     qu = _interp(t, ts, log["base_quaternion"])
-    v_world = np.array(
-        [quat_to_matrix(q) @ v for q, v in zip(log["base_quaternion"], log["base_linear_velocity"])]
-    )
+    quats, vels = log["base_quaternion"], log["base_linear_velocity"]
+    v_world = np.array([quat_to_matrix(q) @ v for q, v in zip(quats, vels, strict=True)])
     a_world = np.gradient(v_world, t, axis=0) + np.array([0.0, 0.0, 9.81])
     a_w = _interp(t, ts, a_world)
     for k in range(ts.shape[0]):

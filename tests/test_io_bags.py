@@ -113,9 +113,7 @@ def test_streaming_equals_in_memory(tmp_path: Path) -> None:
         assert len(parts) > 1 and {s for s, _ in parts} == {0}
         assert max(len(c) for _, c in parts) <= chunk
         np.testing.assert_array_equal(np.concatenate([c.time for _, c in parts]), full.time)
-        np.testing.assert_array_equal(
-            np.concatenate([c.ft_force for _, c in parts]), full.ft_force
-        )
+        np.testing.assert_array_equal(np.concatenate([c.ft_force for _, c in parts]), full.ft_force)
         est = list(estimate_chunks(robot(), iter(parts)))
         for k in KEYS:
             np.testing.assert_array_equal(np.concatenate([e[k] for e in est]), ref[k])
@@ -155,6 +153,7 @@ def test_hold_and_gaps(tmp_path: Path) -> None:
     split = parse_mapping({**_as_dict(m), "time": {"on_gap": "split"}})
     segs = read_bag_segments(p, robot(), split)
     assert [len(s) for s in segs] == [500, 1400]
+
     # 80 ms without odometry: its samples are dropped, the log split around them
     def drop_odom(msg: Any, k: int) -> Any:
         return None if 1200 <= k < 1280 else msg
@@ -162,7 +161,9 @@ def test_hold_and_gaps(tmp_path: Path) -> None:
     p, m = bag(tmp_path, "gap2", overrides={"/odom": drop_odom})
     with pytest.raises(ContactResidualsError, match=r"topic /odom: no message within 0.05 s"):
         read_bag(p, robot(), m)
-    segs = read_bag_segments(p, robot(), parse_mapping({**_as_dict(m), "time": {"on_gap": "split"}}))
+    segs = read_bag_segments(
+        p, robot(), parse_mapping({**_as_dict(m), "time": {"on_gap": "split"}})
+    )
     assert len(segs) == 2 and sum(len(s) for s in segs) < 2000
     assert segs[1].time[0] - segs[0].time[-1] > 0.05
 
@@ -246,7 +247,9 @@ def test_export_with_contact_reads_with_mcap_library(tmp_path: Path) -> None:
     est["contact_link"] = np.where(est["contact_detected"], "arm_right_1_link", "")
     pts = np.where(est["contact_detected"][:, None], 1.0, np.nan) * np.array([0.1, -0.2, 1.3])
     est["contact_point_world"] = pts
-    est["contact_force_world"] = np.where(est["contact_detected"][:, None], 1.0, np.nan) * np.full(3, 20.0)
+    est["contact_force_world"] = np.where(est["contact_detected"][:, None], 1.0, np.nan) * np.full(
+        3, 20.0
+    )
     est["metadata"] = '{"time_origin_ns": 1700000000000000000}'
     out = export_estimate(est, tmp_path / "e.mcap", robot().root_link)
     counts: dict[str, int] = {}
@@ -292,7 +295,9 @@ def _bad_cli(
 ) -> None:
     mp = mapping_file(tmp_path, m)
     for cmd, out in (("import", tmp_path / "o.npz"), ("estimate", tmp_path / "o.mcap")):
-        rc, _, err = run([cmd, str(p), "--robot", "talos", "--map", str(mp), "--out", str(out)], capsys)
+        rc, _, err = run(
+            [cmd, str(p), "--robot", "talos", "--map", str(mp), "--out", str(out)], capsys
+        )
         assert rc == 2, err
         lines = err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], err
@@ -342,7 +347,11 @@ def test_nan_in_message(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 
     p, _ = bag(tmp_path, overrides={"/ft/right_sole_link": nan})
     _bad_cli(
-        tmp_path, capsys, p, _m(), "topic /ft/right_sole_link: NaN in wrench.force at t = 0.700000 s"
+        tmp_path,
+        capsys,
+        p,
+        _m(),
+        "topic /ft/right_sole_link: NaN in wrench.force at t = 0.700000 s",
     )
 
 
@@ -351,7 +360,9 @@ def test_joints_robot_lacks_or_misses(tmp_path: Path, capsys: pytest.CaptureFixt
     m = {**_m(), "joints": {"extra": "error"}}
     mp = mapping_file(tmp_path, _m())
     mp.write_text(mp.read_text() + '[joints]\nextra = "error"\n')
-    rc, _, err = run(["import", str(p), "--robot", "talos", "--map", str(mp), "--out", "x.npz"], capsys)
+    rc, _, err = run(
+        ["import", str(p), "--robot", "talos", "--map", str(mp), "--out", "x.npz"], capsys
+    )
     assert rc == 2 and "lacks at t = 0.000000 s" in err and "finger_joint" in err
     del m
 
