@@ -25,8 +25,10 @@ backwards or repeated, wrong type, a truncated file) is a one-line
 
 from __future__ import annotations
 
+import copy
 import json
 import math
+import struct
 import sys
 import warnings
 from collections.abc import Callable, Iterator, Mapping
@@ -237,46 +239,187 @@ def read_mapping(path: str | Path) -> BagMapping:
 
 # ---------------------------------------------------------------------------- topic decoding
 class _Topic:
-    """Decoded messages of one topic: int64 stamps (ns) and float rows, growing buffers."""
+    """Decoded messages of one topic: int64 stamps (ns) and float rows in robot order.
 
-    def __init__(self, topic: str, width: int) -> None:
+    Rows arrive as tuples of message values plus a column map (``cols``) that puts them into
+    robot order; they are turned into arrays (and checked for NaN) a block at a time.
+    """
+
+    def __init__(self, topic: str, width: int, msgtype: str, n: int) -> None:
         self.topic = topic
         self.width = width
+        self.msgtype = msgtype
+        self.n = n
         self.stamps: list[int] = []
-        self.rows: list[Array] = []
+        self.pending: list[Any] = []
+        self.cols: NDArray[np.intp] | None = None
+        self.blocks: list[Array] = []
         self.last = -(2**62)
         self.count = 0
         self.period_ns = 0
-        self._arr: tuple[NDArray[np.int64], Array] | None = None
+        self.t0: int | None = None
 
-    def push(self, stamp: int, row: Array, t0: int | None) -> None:
+    def push(self, stamp: int, values: Any, cols: NDArray[np.intp], t0: int | None) -> None:
         if stamp <= self.last:
             how = "repeats" if stamp == self.last else "goes backwards"
             raise ContactResidualsError(
                 f"topic {self.topic}: stamp {_fmt_time(stamp, t0)} {how} "
                 f"(previous message at {_fmt_time(self.last, t0)})"
             )
+        if cols is not self.cols:
+            self._flush()
+            self.cols = cols
         self.last = stamp
         self.count += 1
         self.stamps.append(stamp)
-        self.rows.append(row)
-        self._arr = None
+        self.pending.append(values)
+        self.t0 = t0
+
+    def _flush(self) -> None:
+        if not self.pending:
+            return
+        assert self.cols is not None
+        v = np.array(self.pending, dtype=np.float64)[:, self.cols]
+        self.pending = []
+        bad = ~np.isfinite(v)
+        if bad.any():
+            r, c = (int(x) for x in np.argwhere(bad)[0])
+            k = len(self.stamps) - v.shape[0] + r
+            what = "NaN" if np.isnan(v[r, c]) else "Inf"
+            raise ContactResidualsError(
+                f"topic {self.topic}: {what} in {_nan_field(self.msgtype, c, self.n)} at "
+                f"{_fmt_time(self.stamps[k], self.t0)}"
+            )
+        if self.msgtype == ODOMETRY:
+            off = np.abs(np.linalg.norm(v[:, 3:7], axis=1) - 1.0) > 1e-3
+            if off.any():
+                r = int(np.argmax(off))
+                k = len(self.stamps) - v.shape[0] + r
+                raise ContactResidualsError(
+                    f"topic {self.topic}: pose.orientation at {_fmt_time(self.stamps[k], self.t0)}"
+                    f" has norm {np.linalg.norm(v[r, 3:7]):.6g}, expected a unit quaternion"
+                )
+        self.blocks.append(v)
 
     def arrays(self) -> tuple[NDArray[np.int64], Array]:
-        if self._arr is None:
-            s = np.array(self.stamps, dtype=np.int64)
-            v = np.array(self.rows, dtype=np.float64).reshape(len(self.rows), self.width)
-            self._arr = (s, v)
-            if s.shape[0] >= 3 and self.period_ns == 0:
-                self.period_ns = int(np.median(np.diff(s)))
-        return self._arr
+        self._flush()
+        if len(self.blocks) != 1:
+            v = np.concatenate(self.blocks) if self.blocks else np.zeros((0, self.width))
+            self.blocks = [v]
+        s = np.array(self.stamps, dtype=np.int64)
+        if s.shape[0] >= 3 and self.period_ns == 0:
+            self.period_ns = int(np.median(np.diff(s)))
+        return s, self.blocks[0]
 
     def drop_before(self, keep_from: int) -> None:
-        """Forget messages before index ``keep_from``."""
+        """Forget messages before index ``keep_from`` (after :meth:`arrays`)."""
         if keep_from > 0:
             del self.stamps[:keep_from]
-            del self.rows[:keep_from]
-            self._arr = None
+            self.blocks = [self.blocks[0][keep_from:]]
+
+
+class _Layout:
+    """Byte layout of one kind of message, learned from rosbags and verified on a message.
+
+    rosbags decodes the first message of each layout (names, frame ids, string lengths);
+    the float fields of the following messages with the same strings and length are read at
+    the byte offsets found by serializing a probe with rosbags (``struct``). The layout is
+    used only if it reproduces rosbags' decoding of that first message exactly.
+    """
+
+    def __init__(self, raw: bytes, key_end: int, fmt: str, gaps: tuple[tuple[int, int], ...]):
+        self.length = len(raw)
+        self.key_end = key_end
+        self.key = bytes(raw[12:key_end])
+        self.gaps = gaps
+        self.gap_bytes = tuple(bytes(raw[a:b]) for a, b in gaps)
+        self.struct = struct.Struct(fmt)
+
+    def match(self, raw: bytes) -> bool:
+        if len(raw) != self.length or raw[12 : self.key_end] != self.key:
+            return False
+        return all(raw[a:b] == g for (a, b), g in zip(self.gaps, self.gap_bytes, strict=True))
+
+
+def _attr(obj: Any, path: str) -> Any:
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _set_attr(obj: Any, path: str, value: Any) -> None:
+    *head, last = path.split(".")
+    for part in head:
+        obj = getattr(obj, part)
+    setattr(obj, last, value)
+
+
+#: Float fields read for each message type, in row order.
+_SCALARS = {
+    IMU: [f"{f}.{c}" for f in ("angular_velocity", "linear_acceleration") for c in "xyz"],
+    ODOMETRY: [f"pose.pose.position.{c}" for c in "xyz"]
+    + [f"pose.pose.orientation.{c}" for c in "xyzw"]
+    + [f"twist.twist.{f}.{c}" for f in ("angular", "linear") for c in "xyz"],
+    WRENCH: [f"wrench.{f}.{c}" for f in ("force", "torque") for c in "xyz"],
+}
+
+
+def _learn_layout(ts: Any, msg: Any, raw: bytes, msgtype: str) -> _Layout | None:
+    """A verified :class:`_Layout` for messages like ``msg`` (``raw``), or None."""
+    if len(raw) < 16 or raw[1] != 1:  # little-endian CDR only
+        return None
+    probe = copy.deepcopy(msg)
+    sentinel = 1.2345678901234567e7
+    if msgtype == JOINT_STATE:
+        m = len(msg.name)
+        seqs = ("position", "velocity", "effort")
+        for i, f in enumerate(seqs):
+            setattr(probe, f, sentinel + i * m + np.arange(m, dtype=np.float64))
+        paths: list[str] = []
+    else:
+        paths = _SCALARS[msgtype]
+        for i, f in enumerate(paths):
+            _set_attr(probe, f, sentinel + i)
+        m = len(paths)
+    pb = bytes(ts.serialize_cdr(probe, msgtype))
+    if len(pb) != len(raw):
+        return None
+    offsets = []
+    total = 3 * m if msgtype == JOINT_STATE else m
+    for i in range(total):
+        k = pb.find(struct.pack("<d", sentinel + i))
+        if k < 0 or pb.find(struct.pack("<d", sentinel + i), k + 1) >= 0:
+            return None
+        offsets.append(k)
+    if offsets != sorted(offsets):
+        return None
+    fmt, pos = "<4xiI", 12
+    for k in offsets:
+        fmt += f"{k - pos}xd" if k > pos else "d"
+        pos = k + 8
+    if msgtype == JOINT_STATE:
+        key_end = offsets[0] if m else len(raw)
+        gaps = tuple((offsets[j * m - 1] + 8, offsets[j * m]) for j in (1, 2)) if m else ()
+    else:
+        key_end = 16 + len(msg.header.frame_id.encode()) + 1
+        if msgtype == ODOMETRY:
+            d = key_end - 4
+            d += -d % 4
+            key_end = d + 4 + 4 + len(msg.child_frame_id.encode()) + 1
+        gaps = ()
+    layout = _Layout(raw, key_end, fmt, gaps)
+    values = layout.struct.unpack_from(raw)[2:]
+    if msgtype == JOINT_STATE:
+        expect = np.concatenate([np.asarray(getattr(msg, f), dtype=np.float64) for f in seqs])
+    else:
+        expect = np.array([float(_attr(msg, f)) for f in paths])
+    got = np.array(values, dtype=np.float64)
+    if got.shape != expect.shape or not np.array_equal(got, expect, equal_nan=True):
+        return None
+    st = msg.header.stamp
+    if layout.struct.unpack_from(raw)[:2] != (st.sec, st.nanosec):
+        return None
+    return layout
 
 
 def _fmt_time(stamp: int, t0: int | None) -> str:
@@ -303,6 +446,8 @@ class _Decoder:
         self._perm: NDArray[np.intp] | None = None
         self.warned: set[str] = set()
         self.frames: dict[str, str] = {}
+        self._cols: NDArray[np.intp] = np.zeros(0, dtype=np.intp)
+        self._cols_key: tuple[int, int] = (-1, -1)
 
     def joint_perm(self, names: list[str], topic: str, when: str) -> NDArray[np.intp]:
         if self._names is not None and names == self._names:
@@ -355,22 +500,24 @@ class _Decoder:
             self.frames[topic] = name
         return name
 
-    def joint(self, msg: Any, topic: str, when: str) -> Array:
+    def joint(self, msg: Any, topic: str, when: str) -> tuple[Array, NDArray[np.intp]]:
+        """Values (position, velocity, effort in message order) and their robot-order map."""
         names = list(msg.name)
         perm = self.joint_perm(names, topic, when)
         m = len(names)
-        row = np.empty(3 * self.n)
-        for j, (field_name, arr) in enumerate(
-            (("position", msg.position), ("velocity", msg.velocity), ("effort", msg.effort))
-        ):
-            a = np.asarray(arr, dtype=np.float64)
+        parts = []
+        for field_name in ("position", "velocity", "effort"):
+            a = np.asarray(getattr(msg, field_name), dtype=np.float64)
             if a.shape[0] != m:
                 raise ContactResidualsError(
                     f"topic {topic}: {field_name} has {a.shape[0]} values for {m} joint names "
                     f"at {when}"
                 )
-            row[j * self.n : (j + 1) * self.n] = a[perm]
-        return row
+            parts.append(a)
+        if self._cols_key != (m, id(perm)):
+            self._cols = np.concatenate([perm, perm + m, perm + 2 * m])
+            self._cols_key = (m, id(perm))
+        return np.concatenate(parts), self._cols
 
     def imu(self, msg: Any, topic: str) -> Array:
         self.frame(topic, self.mapping.imu_frame, msg.header.frame_id, "IMU")
@@ -612,26 +759,28 @@ def _iterate(
 ) -> Iterator[tuple[int, RobotLog]]:
     dec = _Decoder(robot, mapping)
     n = robot.n
-    js = _Topic(mapping.joint_states, 3 * n)
-    others: dict[str, tuple[_Topic, str]] = {}
+    js = _Topic(mapping.joint_states, 3 * n, JOINT_STATE, n)
+    others: dict[str, _Topic] = {}
     if mapping.imu:
-        others[mapping.imu] = (_Topic(mapping.imu, 6), IMU)
+        others[mapping.imu] = _Topic(mapping.imu, 6, IMU, n)
     if mapping.odometry:
-        others[mapping.odometry] = (_Topic(mapping.odometry, 13), ODOMETRY)
-    ft_frame = dict(mapping.ft)
+        others[mapping.odometry] = _Topic(mapping.odometry, 13, ODOMETRY, n)
     for topic, _ in mapping.ft:
-        others[topic] = (_Topic(topic, 6), WRENCH)
+        others[topic] = _Topic(topic, 6, WRENCH, n)
     st = _State()
-    deserialize = reader.typestore.deserialize_cdr if reader.is2 else reader.deserialize
+    ts = reader.typestore
     all_conns = [c for cs in conns.values() for c in cs]
-    mode = mapping.stamp
+    receive_mode = mapping.stamp == "receive"
+    ident = {w: np.arange(w, dtype=np.intp) for w in (6, 13)}
+    layouts: dict[int, _Layout | None] = {}
+    layouts_cols: dict[int, NDArray[np.intp]] = {}
     done = 0
     topic = ""
     receive = 0
     it = reader.messages(connections=all_conns)
     while True:
         try:
-            item = next(it)
+            conn, receive, raw = next(it)
         except StopIteration:
             break
         except Exception as exc:  # truncated file, bad chunk, sqlite error, ...
@@ -639,57 +788,80 @@ def _iterate(
             raise ContactResidualsError(
                 f"bag {path} is truncated or corrupt {where}: {_line(exc)}"
             ) from None
-        conn, receive, raw = item
         topic = conn.topic
-        try:
-            msg = deserialize(raw, conn.msgtype)
-        except Exception as exc:
-            raise ContactResidualsError(
-                f"topic {topic}: message at {_fmt_time(receive, None)} (log time) cannot be "
-                f"decoded as {conn.msgtype}: {_line(exc)}"
-            ) from None
-        stamp = _stamp(msg, receive, mode)
-        if st.t0 is None and topic == mapping.joint_states:
-            st.t0 = stamp
-        when = _fmt_time(stamp, st.t0)
-        if topic == mapping.joint_states:
-            row = dec.joint(msg, topic, when)
-            target, msgtype = js, JOINT_STATE
-        else:
-            target, msgtype = others[topic]
-            if msgtype == IMU:
-                row = dec.imu(msg, topic)
-            elif msgtype == ODOMETRY:
-                row = dec.odometry(msg, topic, when)
-            else:
-                row = dec.wrench(msg, topic, ft_frame[topic])
-        if not np.isfinite(row).all():
-            col = int(np.flatnonzero(~np.isfinite(row))[0])
-            what = "NaN" if np.isnan(row[col]) else "Inf"
-            raise ContactResidualsError(
-                f"topic {topic}: {what} in {_nan_field(msgtype, col, n)} at {when}"
-            )
-        target.push(stamp, row, st.t0)
+        target = js if topic == mapping.joint_states else others[topic]
         done += 1
-        if progress is not None and done >= 2000:
+        layout = layouts.get(conn.id)
+        if layout is not None and reader.is2 and layout.match(raw):
+            # same strings and sizes as a verified message: read the floats directly
+            values = layout.struct.unpack_from(raw)
+            stamp = receive if receive_mode else values[0] * 1_000_000_000 + values[1]
+            target.push(stamp, values[2:], layouts_cols[conn.id], st.t0)
+        else:
+            values_arr, cols, stamp, msg = _slow(
+                reader, conn, raw, receive, receive_mode, st, dec, mapping, target, ident
+            )
+            target.push(stamp, values_arr, cols, st.t0)
+            if reader.is2:
+                layouts[conn.id] = _learn_layout(ts, msg, raw, conn.msgtype)
+                layouts_cols[conn.id] = cols
+        if progress is not None and done >= 5000:
             progress(done)
             done = 0
-        if len(js.stamps) >= chunk + 1 and topic == mapping.joint_states:
+        if target is js and len(js.stamps) >= chunk + 1:
             yield from _emit(st, js, others, dec, mapping, robot, final=False)
     if progress is not None and done:
         progress(done)
     if js.count == 0:
         raise ContactResidualsError(f"topic {mapping.joint_states}: no message in bag {path}")
-    for t, (topic_obj, _) in others.items():
+    for t, topic_obj in others.items():
         if topic_obj.count == 0:
             raise ContactResidualsError(f"topic {t}: no message in bag {path}")
     yield from _emit(st, js, others, dec, mapping, robot, final=True)
 
 
+def _slow(
+    reader: Any,
+    conn: Any,
+    raw: bytes,
+    receive: int,
+    receive_mode: bool,
+    st: _State,
+    dec: _Decoder,
+    mapping: BagMapping,
+    target: _Topic,
+    ident: dict[int, NDArray[np.intp]],
+) -> tuple[Array, NDArray[np.intp], int, Any]:
+    """Decode one message with rosbags and check its names and frames."""
+    topic = conn.topic
+    try:
+        msg = reader.deserialize(raw, conn.msgtype)
+    except Exception as exc:
+        raise ContactResidualsError(
+            f"topic {topic}: message at {_fmt_time(receive, None)} (log time) cannot be "
+            f"decoded as {conn.msgtype}: {_line(exc)}"
+        ) from None
+    stamp = _stamp(msg, receive, "receive" if receive_mode else "header")
+    if st.t0 is None and topic == mapping.joint_states:
+        st.t0 = stamp
+    when = _fmt_time(stamp, st.t0)
+    msgtype = target.msgtype
+    if msgtype == JOINT_STATE:
+        values, cols = dec.joint(msg, topic, when)
+        return values, cols, stamp, msg
+    if msgtype == IMU:
+        row = dec.imu(msg, topic)
+    elif msgtype == ODOMETRY:
+        row = dec.odometry(msg, topic, when)
+    else:
+        row = dec.wrench(msg, topic, dict(mapping.ft)[topic])
+    return row, ident[row.shape[0]], stamp, msg
+
+
 def _emit(
     st: _State,
     js: _Topic,
-    others: dict[str, tuple[_Topic, str]],
+    others: dict[str, _Topic],
     dec: _Decoder,
     mapping: BagMapping,
     robot: RobotModel,
@@ -706,7 +878,7 @@ def _emit(
         # a sample is resolved once every topic has a message at or after it, or once it is
         # more than max_gap older than the newest joint state (then it is held or a gap)
         limit = int(t_js[-2])
-        for topic_obj, _ in others.values():
+        for topic_obj in others.values():
             limit = min(limit, max(int(topic_obj.last), int(t_js[-1]) - max_gap_ns - 1))
     N = int(np.searchsorted(t_js, limit, side="right"))
     if N == 0:
@@ -715,7 +887,8 @@ def _emit(
     ok = np.ones(N, dtype=bool)
     cols: dict[str, Array] = {}
     first_bad: list[tuple[int, str]] = []
-    for topic, (topic_obj, msgtype) in others.items():
+    for topic, topic_obj in others.items():
+        msgtype = topic_obj.msgtype
         s, vals = topic_obj.arrays()
         hold = min(topic_obj.period_ns or max_gap_ns, max_gap_ns)
         quat = slice(3, 7) if msgtype == ODOMETRY else None
@@ -759,7 +932,7 @@ def _emit(
     st.pending_break = bool(not ok[-1])
     # forget consumed joint samples and the messages no longer needed for interpolation
     js.drop_before(N)
-    for topic_obj, _ in others.values():
+    for topic_obj in others.values():
         s, _vals = topic_obj.arrays()
         k_keep = int(np.searchsorted(s, int(t[-1]), side="right")) - 1
         topic_obj.drop_before(max(0, k_keep - 1))
