@@ -484,8 +484,13 @@ class _Decoder:
         self._perm = np.array([index[s] for s in self.robot.joint_names], dtype=np.intp)
         return self._perm
 
-    def frame(self, topic: str, given: str | None, header_frame: str, what: str) -> str:
+    def frame(self, topic: str, given: str | None, header_frame: str, what: str, when: str) -> str:
         name = self.frames.get(topic)
+        if name is not None and given is None and header_frame != name:
+            raise ContactResidualsError(
+                f"topic {topic}: header.frame_id changes from {name!r} to {header_frame!r} at "
+                f"{when} (give the {what} frame in the mapping if it is a renaming)"
+            )
         if name is None:
             name = given or header_frame
             if not name:
@@ -519,8 +524,8 @@ class _Decoder:
             self._cols_key = (m, id(perm))
         return np.concatenate(parts), self._cols
 
-    def imu(self, msg: Any, topic: str) -> Array:
-        self.frame(topic, self.mapping.imu_frame, msg.header.frame_id, "IMU")
+    def imu(self, msg: Any, topic: str, when: str) -> Array:
+        self.frame(topic, self.mapping.imu_frame, msg.header.frame_id, "IMU", when)
         w, a = msg.angular_velocity, msg.linear_acceleration
         return np.array([w.x, w.y, w.z, a.x, a.y, a.z])
 
@@ -542,8 +547,8 @@ class _Decoder:
             )
         return row
 
-    def wrench(self, msg: Any, topic: str, given: str | None) -> Array:
-        self.frame(topic, given, msg.header.frame_id, "F/T")
+    def wrench(self, msg: Any, topic: str, given: str | None, when: str) -> Array:
+        self.frame(topic, given, msg.header.frame_id, "F/T", when)
         f, m = msg.wrench.force, msg.wrench.torque
         return np.array([f.x, f.y, f.z, m.x, m.y, m.z])
 
@@ -850,11 +855,11 @@ def _slow(
         values, cols = dec.joint(msg, topic, when)
         return values, cols, stamp, msg
     if msgtype == IMU:
-        row = dec.imu(msg, topic)
+        row = dec.imu(msg, topic, when)
     elif msgtype == ODOMETRY:
         row = dec.odometry(msg, topic, when)
     else:
-        row = dec.wrench(msg, topic, dict(mapping.ft)[topic])
+        row = dec.wrench(msg, topic, dict(mapping.ft)[topic], when)
     return row, ident[row.shape[0]], stamp, msg
 
 

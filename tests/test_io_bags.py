@@ -120,11 +120,37 @@ def test_streaming_equals_in_memory(tmp_path: Path) -> None:
 
 
 def test_joint_order_and_extra_joints(tmp_path: Path) -> None:
-    p, m = bag(tmp_path, extra_joint="finger_joint", seed=5)
+    """Joints matched by name, also when the order and the frame ids change mid-bag (a new
+    byte layout: decoded by rosbags again, then read at its own offsets)."""
+
+    def reorder(msg: Any, k: int) -> Any:
+        if k >= 1000:
+            msg.name, msg.position, msg.velocity, msg.effort = (
+                list(msg.name)[::-1],
+                msg.position[::-1].copy(),
+                msg.velocity[::-1].copy(),
+                msg.effort[::-1].copy(),
+            )
+        return msg
+
+    def new_frame(msg: Any, k: int) -> Any:
+        if k >= 700:
+            msg.header.frame_id = "a_much_longer_frame_name"
+        return msg
+
+    ov = {"/joint_states": reorder, "/imu": new_frame}
+    p, m = bag(tmp_path, extra_joint="finger_joint", seed=5, overrides=ov)
     with pytest.warns(UserWarning, match="finger_joint"):
         log = read_bag(p, robot(), m)
     assert log.joint_names == robot().joint_names
     np.testing.assert_array_equal(log.tau_motor, sim_log()["tau_motor"])
+    np.testing.assert_array_equal(log.dq, sim_log()["dq"])
+    # without an [imu] frame in the mapping, the header frame must be a robot frame
+    m2 = parse_mapping({**_as_dict(m), "imu": {}})
+    with pytest.raises(
+        ContactResidualsError, match="'base_link' to 'a_much_longer_frame_name' at t = 0.700"
+    ):
+        read_bag(p, robot(), m2)
 
 
 def test_slerp_between_odometry_messages(tmp_path: Path) -> None:
