@@ -179,6 +179,12 @@ def test_hold_and_gaps(tmp_path: Path) -> None:
     split = parse_mapping({**_as_dict(m), "time": {"on_gap": "split"}})
     segs = read_bag_segments(p, robot(), split)
     assert [len(s) for s in segs] == [500, 1400]
+    mp = mapping_file(tmp_path, {**write_bag_mapping(), "time": {"on_gap": "split"}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        argv = ["import", str(p), "--robot", "talos", "--map", str(mp)]
+        assert main([*argv, "--out", str(tmp_path / "log.npz")]) == 0
+    assert [len(read_log(tmp_path / f"log-{i}.npz")) for i in (1, 2)] == [500, 1400]
 
     # 80 ms without odometry: its samples are dropped, the log split around them
     def drop_odom(msg: Any, k: int) -> Any:
