@@ -725,6 +725,7 @@ class _State:
     segment: int = 0
     pending_break: bool = False  # the last resolved sample was dropped (split mode)
     any_emitted: bool = False
+    started: bool = False  # a sample was covered by every topic (no more leading trim)
 
 
 def iter_bag(
@@ -915,20 +916,33 @@ def _emit(
     t, v = t_js[:N], v_js[:N]
     ok = np.ones(N, dtype=bool)
     cols: dict[str, Array] = {}
-    first_bad: list[tuple[int, str]] = []
+    covs: dict[str, NDArray[np.bool_]] = {}
     for topic, topic_obj in others.items():
         msgtype = topic_obj.msgtype
         s, vals = topic_obj.arrays()
         hold = min(topic_obj.period_ns or max_gap_ns, max_gap_ns)
         quat = slice(3, 7) if msgtype == ODOMETRY else None
-        cols[topic], cov = _resample(t, s, vals, max_gap_ns, hold, quat)
-        if not cov.all():
-            first_bad.append((int(np.flatnonzero(~cov)[0]), topic))
-            ok &= cov
+        cols[topic], covs[topic] = _resample(t, s, vals, max_gap_ns, hold, quat)
+        ok &= covs[topic]
+    # joint states before every topic has started, or after one has ended, are trimmed
+    lead = 0 if st.started else (int(np.argmax(ok)) if ok.any() else N)
+    trail = N - int(np.argmax(ok[::-1])) if final and ok.any() else N
+    if lead or trail < N:
+        late = [tp for tp, c in covs.items() if not c[: max(lead, 1)].all()]
+        early = [tp for tp, c in covs.items() if not c[trail:].all()]
+        if lead:
+            _warn_trim(st, lead, t, 0, late, "before")
+        if trail < N:
+            _warn_trim(st, N - trail, t, trail, early, "after")
+    bad = ~ok
+    bad[:lead] = False
+    bad[trail:] = False  # only holes inside the log are gaps
+    first_bad = [(int(np.argmax(bad & ~c)), tp) for tp, c in covs.items() if (bad & ~c).any()]
     prev = np.empty(N, dtype=np.int64)
     prev[1:] = t[:-1]
     prev[0] = st.emitted_last if st.emitted_last is not None else t[0]
     jgap = (t - prev) > max_gap_ns
+    jgap[:lead] = False
     if mapping.on_gap == "error" and (first_bad or jgap.any()):
         cand = []
         if first_bad:
@@ -954,11 +968,12 @@ def _emit(
         )
     # a kept sample starts a new segment after a joint gap or a dropped sample
     prev_dropped = np.empty(N, dtype=bool)
-    prev_dropped[1:] = ~ok[:-1]
+    prev_dropped[1:] = bad[:-1]
     prev_dropped[0] = st.pending_break
     starts = jgap | prev_dropped
     st.emitted_last = int(t[-1])
-    st.pending_break = bool(not ok[-1])
+    st.pending_break = bool(bad[-1])
+    st.started = st.started or lead < N
     # forget consumed joint samples and the messages no longer needed for interpolation
     js.drop_before(N)
     for topic_obj in others.values():
@@ -976,6 +991,17 @@ def _emit(
         sub = idx[lo:hi]
         yield st.segment, _chunk(st, robot, dec, mapping, t[sub], v[sub], cols, sub)
     st.any_emitted = True
+
+
+def _warn_trim(
+    st: _State, count: int, t: NDArray[np.int64], k0: int, topics: list[str], where: str
+) -> None:
+    span = (int(t[k0 + count - 1]) - int(t[k0])) * 1e-9
+    warnings.warn(
+        f"dropping {count} joint-state sample(s) ({span:.3f} s from "
+        f"{_fmt_time(int(t[k0]), st.t0)}) {where} the messages of topic(s) {', '.join(topics)}",
+        stacklevel=3,
+    )
 
 
 def _chunk(

@@ -172,6 +172,18 @@ def test_hold_and_gaps(tmp_path: Path) -> None:
     log = read_bag(p, robot(), m)
     assert len(log) == 2000
     np.testing.assert_allclose(log.ft_force[-1, 0], sim_log()["ft_force"][-2, 0], rtol=1e-12)
+    # topics that start later / end earlier than the joint states: those samples are trimmed
+    def late(msg: Any, k: int) -> Any:
+        return None if k < 30 else msg
+
+    def early(msg: Any, k: int) -> Any:
+        return None if k >= 1980 else msg
+
+    p, m = bag(tmp_path, "trim", overrides={"/imu": late, "/ft/right_sole_link": early})
+    with pytest.warns(UserWarning, match=r"dropping 29 joint-state sample.* topic\(s\) /imu"):
+        log = read_bag(p, robot(), m)
+    assert len(log) == 2000 - 29 - 19
+    np.testing.assert_array_equal(log.q, sim_log()["q"][29:1981])
     # 100 ms without joint states: an error naming the topic and time, or two segments
     p, m = bag(tmp_path, "gap", drop=tuple(range(500, 600)))
     with pytest.raises(ContactResidualsError, match=r"/joint_states: gap of 0.101.*t = 0.600"):
