@@ -13,7 +13,9 @@ Resampling of a topic with stamps s_i at a joint-state time t, s_i <= t < s_{i+1
   most one period of the topic (its median stamp interval);
 - a longer hole, or joint states more than ``max_gap`` apart, is a gap: a one-line error
   (``on_gap = "error"``, the default) or the log is split there (``on_gap = "split"``: the
-  uncovered joint samples are dropped and the next samples start a new segment).
+  uncovered joint samples are dropped and the next samples start a new segment);
+- joint states before every topic has started, or after one has ended, are dropped with a
+  warning (a hole inside the log is a gap, its ends are not).
 
 Time is relative to the first joint-state stamp (``metadata.time_origin_ns`` keeps it), so
 float64 keeps sub-nanosecond resolution for hours. Joints are matched by name: joints the robot
