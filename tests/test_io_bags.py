@@ -172,6 +172,7 @@ def test_hold_and_gaps(tmp_path: Path) -> None:
     log = read_bag(p, robot(), m)
     assert len(log) == 2000
     np.testing.assert_allclose(log.ft_force[-1, 0], sim_log()["ft_force"][-2, 0], rtol=1e-12)
+
     # topics that start later / end earlier than the joint states: those samples are trimmed
     def late(msg: Any, k: int) -> Any:
         return None if k < 30 else msg
