@@ -181,8 +181,13 @@ def test_hold_and_gaps(tmp_path: Path) -> None:
         return None if k >= 1980 else msg
 
     p, m = bag(tmp_path, "trim", overrides={"/imu": late, "/ft/right_sole_link": early})
-    with pytest.warns(UserWarning, match=r"dropping 29 joint-state sample.* topic\(s\) /imu"):
+    with pytest.warns(UserWarning) as rec:
         log = read_bag(p, robot(), m)
+    texts = [str(w.message) for w in rec]
+    assert any("dropping 29 " in w and "before the messages of topic(s) /imu" in w for w in texts)
+    assert any(
+        "dropping 19 " in w and "after the messages of topic(s) /ft/right" in w for w in texts
+    )
     assert len(log) == 2000 - 29 - 19
     np.testing.assert_array_equal(log.q, sim_log()["q"][29:1981])
     # 100 ms without joint states: an error naming the topic and time, or two segments
