@@ -43,6 +43,7 @@ __all__ = [
     "robot_urdf_path",
     "robot_info",
     "example_robot_data_dir",
+    "visual_geometry",
     "JOINT_REVOLUTE",
     "JOINT_PRISMATIC",
 ]
@@ -609,8 +610,15 @@ class RobotModel:
         return q, v
 
 
+def visual_geometry(robot: RobotModel) -> tuple[CollisionGeometry, ...]:
+    """The ``<visual>`` elements of the robot's URDF, placed like :attr:`RobotModel.collision`
+    (package:// mesh paths resolved; URDF materials are not read)."""
+    urdf = Path(robot.urdf_path)
+    return tuple(_collision_geometry(_parse_urdf_xml(urdf), urdf, robot.frames, "visual"))
+
+
 def _collision_geometry(
-    xml: ET.Element, urdf: Path, frames: dict[str, Frame]
+    xml: ET.Element, urdf: Path, frames: dict[str, Frame], tag: str = "collision"
 ) -> list[CollisionGeometry]:
     out: list[CollisionGeometry] = []
     for link in xml.findall("link"):
@@ -618,7 +626,7 @@ def _collision_geometry(
         fr = frames.get(lname)
         if fr is None:
             continue
-        for col in link.findall("collision"):
+        for col in link.findall(tag):
             org = col.find("origin")
             xyz = _floats(org.get("xyz") if org is not None else None, [0, 0, 0])
             rpy = _floats(org.get("rpy") if org is not None else None, [0, 0, 0])
