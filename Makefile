@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean chromium
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -16,7 +16,13 @@ $(STAMP): $(BIN)/python pyproject.toml
 demo: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/contact-residuals demo --robot talos --out out/demo
 
-test: $(STAMP)
+# tests/test_view.py opens the 3-D view in the system's headless Chromium (Debian package,
+# driven by playwright; no browser download)
+chromium:
+	@command -v chromium >/dev/null 2>&1 || \
+		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; }
+
+test: $(STAMP) chromium
 	MUJOCO_GL=egl $(BIN)/python -m pytest
 
 lint: $(STAMP)

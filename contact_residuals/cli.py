@@ -1,10 +1,10 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``benchmark``, ``list-robots``. Every error
-a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a traceback
-and never a partly written output file (outputs are written atomically, after validation).
-Unexpected failures print one ``internal error:`` line (exit status 1); ``--debug`` shows the
-traceback.
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``view``, ``benchmark``, ``list-robots``.
+Every error a user can cause ends with ``error: <one line>`` on stderr and exit status 2,
+never a traceback and never a partly written output file (outputs are written atomically,
+after validation). Unexpected failures print one ``internal error:`` line (exit status 1);
+``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
@@ -263,6 +263,20 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    view_files = _require("contact_residuals.experiments.view", "view_files", "the 3-D view")
+    summary = view_files(
+        args.log,
+        args.estimate,
+        args.robot,
+        args.out,
+        rate=args.rate,
+        max_faces=args.max_faces or None,
+    )
+    print(summary.text())
+    return 0
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.model import robot_info
 
@@ -387,6 +401,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--localize", action="store_true", help="localize single contacts")
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser(
+        "view", parents=[common], help="write an offline interactive 3-D view (HTML) of an estimate"
+    )
+    p.add_argument("log", metavar="LOG.npz", help="robot log")
+    p.add_argument("--estimate", required=True, metavar="EST.npz", help="its estimate")
+    p.add_argument(
+        "--robot", required=True, metavar="NAME|URDF", help="bundled robot name or URDF path"
+    )
+    p.add_argument("--out", required=True, metavar="VIEW.html", help="output page")
+    p.add_argument(
+        "--rate", type=_positive_float, default=50.0, help="frames per second of log time (50)"
+    )
+    p.add_argument(
+        "--max-faces",
+        type=_nonnegative_int,
+        default=20000,
+        help="triangle budget of the robot's meshes, 0 for no decimation (20000)",
+    )
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")
     p.add_argument("--robot", default="talos", help="bundled robot name (default: talos)")

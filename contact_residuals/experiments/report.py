@@ -19,6 +19,7 @@ Section protocol (for extensions such as Fig. 9 localization or Figs. 5-6 admitt
 report is a list of *sections*, functions ``section(ctx: ReportContext) -> dict`` returning::
 
     {"figures": [(filename, caption), ...],   # PNGs the section wrote into ctx.out_dir
+     "pages": [(filename, caption), ...],     # optional: HTML pages there, embedded
      "metrics": {...},                        # JSON-serializable, stored under the name
      "title": "...", "text": "..."}           # optional, shown in index.html
 
@@ -100,6 +101,7 @@ RUN_LAST = frozenset({"snapshot"})
 OPTIONAL_SECTIONS: tuple[tuple[str, str], ...] = (
     ("localization", "contact_residuals.experiments.localization_figure"),
     ("control", "contact_residuals.experiments.admittance_report"),
+    ("view", "contact_residuals.experiments.view"),
 )
 
 
@@ -375,6 +377,13 @@ def _html(
         parts.append(f"<h2>{esc(str(res.get('title') or name))}</h2>")
         if res.get("text"):
             parts.append(f"<p>{esc(str(res['text']))}</p>")
+        for fname, caption in res.get("pages", []):  # HTML pages beside index.html
+            parts.append(
+                f'<figure><iframe src="{esc(str(fname))}" title="{esc(str(fname))}" '
+                'style="width:100%;height:1100px;border:1px solid #ddd"></iframe>'
+                f'<figcaption><a href="{esc(str(fname))}">{esc(str(fname))}</a> (full page): '
+                f"{esc(str(caption))}</figcaption></figure>"
+            )
         for fname, caption in res.get("figures", []):
             parts.append(
                 f'<figure><img src="{esc(str(fname))}" alt="{esc(str(fname))}">'

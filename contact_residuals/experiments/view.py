@@ -52,6 +52,7 @@ __all__ = [
     "write_view",
     "view_files",
     "check_estimate_of_log",
+    "frame_samples",
     "report_section",
     "VIEW_RATE",
     "MAX_FACES",
@@ -189,7 +190,7 @@ class _Blob:
         return base64.b64encode(b"".join(self.parts)).decode("ascii")
 
 
-def _frame_samples(time: Array, rate: float) -> NDArray[np.int64]:
+def frame_samples(time: Array, rate: float) -> NDArray[np.int64]:
     """Indices of the samples nearest to a ``rate`` grid over the log (no duplicates)."""
     t = np.arange(time[0], time[-1] + 0.5 / rate, 1.0 / rate)
     k = np.rint(np.interp(t, time, np.arange(len(time)))).astype(np.int64)
@@ -239,7 +240,7 @@ def _view_data(
 ) -> tuple[dict[str, Any], _Blob, bytes, MeshStats]:
     time = np.asarray(log.time, dtype=float)
     T = len(time)
-    k = _frame_samples(time, rate)
+    k = frame_samples(time, rate)
     nb = robot.n + 1
     R, P = body_poses_world(robot, log.q[k], log.base_quaternion[k], _base_position(log, est)[k])
     blob = _Blob()
@@ -420,7 +421,9 @@ def _plots(
         active = (np.linalg.norm(fw, axis=2) > 1e-9).any(axis=1).astype(float)
         flag.append(_series(blob, "p_active", active, "true contact", c["truth"], dash=True))
     r_int = np.asarray(est["r_int"], dtype=float)
-    order = np.argsort(-np.abs(r_int).max(axis=0))[:TOP_JOINTS] if r_int.size else []
+    order: list[int] = []
+    if r_int.size:
+        order = [int(j) for j in np.argsort(-np.abs(r_int).max(axis=0))[:TOP_JOINTS]]
     tau = log.truth.get("truth_tau_int")
     joints: list[dict[str, Any]] = []
     for i, j in enumerate(order):
@@ -432,7 +435,7 @@ def _plots(
                 _series(blob, f"p_tau_{j}", np.asarray(tau)[idx, j], f"true ({name})", color,
                         dash=True, width=1.0, legend=False)
             )  # fmt: skip
-    plots = [
+    plots: list[dict[str, Any]] = [
         {"id": "force", "title": "contact force", "unit": "N", "series": force},
         {"id": "flag", "title": "detection", "unit": "", "series": flag, "ymin": -0.1,
          "ymax": 1.1, "height": 70},
@@ -589,7 +592,9 @@ def view_files(
         check_estimate_of_log(log, est, f"estimate {estimate_path}")
     except ContactResidualsError as exc:
         raise ContactResidualsError(f"{one_line(exc)} (log {log_path})") from None
-    options.setdefault("title", f"{model.name}: {Path(estimate_path).name} on {Path(log_path).name}")
+    options.setdefault(
+        "title", f"{model.name}: {Path(estimate_path).name} on {Path(log_path).name}"
+    )
     return write_view(model, log, est, path, **options)
 
 
@@ -604,7 +609,7 @@ def report_section(ctx: Any) -> dict[str, Any]:
 
     est = dict(ctx.estimate)
     if not all(key in est for key in LOCALIZATION_KEYS):
-        frames = _frame_samples(np.asarray(ctx.log.time, dtype=float), VIEW_RATE)
+        frames = frame_samples(np.asarray(ctx.log.time, dtype=float), VIEW_RATE)
         est.update(localize_log(ctx.robot, ctx.log, est, samples=frames))
     summary = write_view(
         ctx.robot,

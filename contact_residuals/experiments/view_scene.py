@@ -34,8 +34,8 @@ __all__ = [
     "meshcat_bundle",
 ]
 
-#: meshes with fewer triangles than this are never decimated
-MIN_DECIMATED_FACES = 200
+#: meshes are never decimated below this many triangles
+MIN_DECIMATED_FACES = 60
 
 
 @dataclass(frozen=True)
@@ -114,11 +114,12 @@ def robot_body_meshes(
     Every URDF ``<visual>`` (the ``<collision>`` elements when there is none) is read with
     its scale (mirroring scales keep outward normals), placed in its moving body's frame
     and, when the robot has more than ``max_faces`` triangles, every mesh is decimated by
-    the same ratio (quadric edge collapse; meshes under 200 triangles are kept).
+    the same ratio (quadric edge collapse; none below 60 triangles).
 
     Args:
         robot: the model.
-        max_faces: triangle budget of the whole robot (None: no decimation).
+        max_faces: triangle budget of the whole robot, a target: every mesh keeps at least
+            60 triangles (None: no decimation).
 
     Returns:
         The meshes (one per body that has geometry) and their statistics.
@@ -132,7 +133,10 @@ def robot_body_meshes(
         source, geoms = "collision", robot.collision
     tri = [_geometry_triangles(g, source) for g in geoms]
     faces_in = int(sum(len(F) for _, F in tri))
-    keep = 1.0 if not max_faces or faces_in <= max_faces else max_faces / faces_in
+    small = sum(len(F) for _, F in tri if len(F) <= MIN_DECIMATED_FACES)
+    keep = 1.0
+    if max_faces and faces_in > max_faces:
+        keep = max(max_faces - small, 0) / max(faces_in - small, 1)
     per_body: dict[int, tuple[list[Array], list[NDArray[np.int64]]]] = {}
     for g, (V, F) in zip(geoms, tri, strict=True):
         V, F = _decimate(V, F, keep)
