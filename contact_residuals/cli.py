@@ -417,8 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-faces",
         type=_nonnegative_int,
-        default=20000,
-        help="triangle budget of the robot's meshes, 0 for no decimation (20000)",
+        default=12000,
+        help="triangle budget of the robot's meshes, 0 for no decimation (12000)",
     )
     p.set_defaults(func=_cmd_view)
 

@@ -61,7 +61,7 @@ __all__ = [
 #: Frames per second of the view (the log is decimated to it).
 VIEW_RATE = 50.0
 #: Triangle budget of the robot's meshes.
-MAX_FACES = 20000
+MAX_FACES = 12000
 #: Samples per plotted series.
 PLOT_POINTS = 2000
 #: Joints whose internal residual is plotted (the largest |r_int|).

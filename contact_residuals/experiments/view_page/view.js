@@ -40,10 +40,11 @@
   const software = softwareGL();
   let viewer;
   try {
-    const renderer = new MeshCat.THREE.WebGLRenderer({ antialias: !software, alpha: true });
+    const renderer = new MeshCat.THREE.WebGLRenderer({ antialias: !software, alpha: false });
     paneEl.appendChild(renderer.domElement);
     viewer = new MeshCat.Viewer(paneEl, false, renderer); // no animation loop: ours below
-    viewer.hide_background(); // the pane's CSS gradient shows through
+    viewer.hide_background(); // no full-screen background quad: a clear colour
+    renderer.setClearColor(0xe6e8ec);
   } catch (err) {
     status.textContent = "3-D view unavailable (WebGL): " + err;
     throw err;
