@@ -79,6 +79,25 @@
       material: node(["meshcat", "robot", "b" + b, "<object>"]).material,
     };
   });
+  if (software) {
+    // a matcap (shading looked up from the view-space normal, no lights) costs the software
+    // renderer about a sixth less per frame than MeshCat's lit Lambert material
+    const c = document.createElement("canvas");
+    c.width = c.height = 128;
+    const g = c.getContext("2d");
+    const gr = g.createRadialGradient(50, 44, 4, 64, 64, 66);
+    gr.addColorStop(0, "#ffffff");
+    gr.addColorStop(0.55, "#c4c4c4");
+    gr.addColorStop(1, "#585858");
+    g.fillStyle = gr;
+    g.fillRect(0, 0, 128, 128);
+    const matcap = new MeshCat.THREE.CanvasTexture(c);
+    for (const body of bodies) {
+      const mesh = node(["meshcat", "robot", "b" + body.b, "<object>"]);
+      body.material = new MeshCat.THREE.MeshMatcapMaterial({ matcap: matcap });
+      mesh.material = body.material;
+    }
+  }
   const points = meta.points.map(function (p) {
     return { node: node(["meshcat", "markers", p.name]), at: arr(p.at) };
   });
@@ -402,8 +421,8 @@
     g.font = "bold 12px system-ui, sans-serif";
     const title = p.spec.title + (p.spec.unit ? " (" + p.spec.unit + ")" : "");
     g.fillText(title, M.left, 14);
+    let x = M.left + g.measureText(title).width + 30;
     g.font = "11px system-ui, sans-serif";
-    let x = M.left + g.measureText(title).width + 40;
     for (const s of p.series) {
       if (!s.legend) continue;
       g.strokeStyle = s.color;
