@@ -264,7 +264,8 @@
       readout.textContent = describe(f);
       drawCursors(frameTime[f]);
     }
-    clock.textContent = "t = " + fmt(tNow, 3) + " s / " + fmt(tEnd, 2) + " s";
+    const text = "t = " + fmt(tNow, 2) + " s / " + fmt(tEnd, 2) + " s";
+    if (clock.textContent !== text) clock.textContent = text;
   }
 
   function seek(t) {
@@ -354,7 +355,7 @@
 
   function drawBack(p) {
     const dpr = window.devicePixelRatio || 1;
-    const w = plotsEl.clientWidth || 800;
+    const w = p.canvas.clientWidth || plotsEl.clientWidth || 800; // CSS pixels
     p.w = w;
     for (const c of [p.canvas, p.back]) {
       c.width = Math.round(w * dpr);
@@ -439,25 +440,29 @@
     }
   }
 
+  // the time cursor is one element over all plots, moved by the compositor (redrawing the
+  // plots' canvases at every frame costs a software renderer a few ms per frame)
+  const cursor = document.createElement("div");
+  cursor.id = "cursor";
+  plotsEl.appendChild(cursor);
   function drawCursors(t) {
-    for (const p of plots) {
-      const g = p.canvas.getContext("2d");
-      g.setTransform(1, 0, 0, 1, 0, 0);
-      g.drawImage(p.back, 0, 0);
-      const dpr = window.devicePixelRatio || 1;
-      g.setTransform(dpr, 0, 0, dpr, 0, 0);
-      const x = xOf(p, t, p.w);
-      g.strokeStyle = "#111";
-      g.lineWidth = 1.2;
-      g.beginPath();
-      g.moveTo(x, M.top - 2);
-      g.lineTo(x, p.height - M.bottom + 2);
-      g.stroke();
-    }
+    if (!plots.length) return;
+    const x = plots[0].canvas.offsetLeft + xOf(plots[0], t, plots[0].w);
+    cursor.style.transform = "translateX(" + x.toFixed(1) + "px)";
   }
 
   function layoutPlots() {
-    for (const p of plots) drawBack(p);
+    for (const p of plots) {
+      drawBack(p);
+      const g = p.canvas.getContext("2d");
+      g.drawImage(p.back, 0, 0);
+    }
+    if (plots.length) {
+      const first = plots[0].canvas, lastPlot = plots[plots.length - 1].canvas;
+      cursor.style.top = first.offsetTop + M.top - 2 + "px";
+      cursor.style.height = lastPlot.offsetTop + lastPlot.offsetHeight - M.bottom -
+        first.offsetTop - M.top + 4 + "px";
+    }
     drawCursors(frameTime[Math.max(current, 0)]);
   }
 
