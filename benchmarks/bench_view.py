@@ -9,6 +9,7 @@ Usage: ``python benchmarks/bench_view.py [LOG.npz EST.npz]`` (default: simulate 
 from __future__ import annotations
 
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -42,49 +43,55 @@ def main() -> None:
     out = tmp / "view.html"
     exe = Path(sys.executable).with_name("contact-residuals")
     cmd = [str(exe), "view", str(log), "--estimate", str(est), "--robot", "talos", "--out"]
-    walls = []
+    walls, cpus = [], []
     for _ in range(3):
         t0 = time.perf_counter()
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run([*cmd, str(out)], check=True, stdout=subprocess.DEVNULL)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         walls.append(time.perf_counter() - t0)
-    print(f"view command (10 s log, new process): median {statistics.median(walls):.2f} s "
-          f"of {', '.join(f'{w:.2f}' for w in walls)}")  # fmt: skip
+        cpus.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
+    print(
+        f"view command (10 s log, new process): median {statistics.median(walls):.2f} s wall "
+        f"({', '.join(f'{w:.2f}' for w in walls)}), {statistics.median(cpus):.2f} s CPU"
+    )
     print(f"page size: {out.stat().st_size / 1e6:.2f} MB")
 
     from playwright.sync_api import sync_playwright
 
     chromium = shutil.which("chromium")
-    loads, readies, fps, renders = [], [], [], []
+    loads, readies = [], []
+    fps: dict[str, list[float]] = {"adaptive": [], "full-resolution": []}
+    resolution: list[float] = []
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium)
         for _ in range(3):
-            ctx = browser.new_context(viewport={"width": 1280, "height": 900}, offline=True)
-            page = ctx.new_page()
-            t0 = time.perf_counter()
-            page.goto(out.as_uri())
-            page.wait_for_function("window.viewReady === true", timeout=30000)
-            loads.append(time.perf_counter() - t0)
-            readies.append(page.evaluate("window.viewPage.stats().readyMs") / 1000)
-            page.evaluate("window.viewPage.play()")
-            page.wait_for_timeout(500)
-            r0 = page.evaluate("window.viewPage.stats().renders")
-            t0 = time.perf_counter()
-            page.evaluate("window.viewPage.resetStats()")
-            page.wait_for_timeout(5000)
-            s = page.evaluate("window.viewPage.stats()")
-            renders.append((s["renders"] - r0) / (time.perf_counter() - t0))
-            fps.append(s["fps"])
-            ctx.close()
+            for mode, values in fps.items():
+                ctx = browser.new_context(viewport={"width": 1280, "height": 900}, offline=True)
+                page = ctx.new_page()
+                t0 = time.perf_counter()
+                page.goto(out.as_uri() + ("" if mode == "adaptive" else "?full-resolution"))
+                page.wait_for_function("window.viewReady === true", timeout=30000)
+                loads.append(time.perf_counter() - t0)
+                readies.append(page.evaluate("window.viewPage.stats().readyMs") / 1000)
+                page.evaluate("window.viewPage.play()")
+                page.wait_for_timeout(3000)  # the adaptive resolution settles
+                page.evaluate("window.viewPage.resetStats()")
+                page.wait_for_timeout(5000)
+                s = page.evaluate("window.viewPage.stats()")
+                values.append(s["fps"])
+                if mode == "adaptive":
+                    resolution.append(s["resolution"])
+                ctx.close()
         browser.close()
     print(
         f"page load (goto to ready, headless Chromium, offline): median "
         f"{statistics.median(loads):.2f} s (in-page ready at {statistics.median(readies):.2f} s)"
     )
-    print(
-        f"playing at 1x: median {statistics.median(fps):.1f} animation frames/s, "
-        f"{statistics.median(renders):.1f} renders/s (runs: "
-        f"{', '.join(f'{f:.1f}' for f in fps)})"
-    )
+    for mode, values in fps.items():
+        runs = ", ".join(f"{f:.1f}" for f in values)
+        print(f"playing at 1x, {mode}: median {statistics.median(values):.1f} frames/s ({runs})")
+    print(f"adaptive resolution while playing: {', '.join(f'{r:g}' for r in resolution)}")
     print(f"load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")  # fmt: skip
 
 

@@ -278,6 +278,7 @@ def _view_data(
         est_links = ["", *sorted(set(link.tolist()) - {""})]
         code = np.array([est_links.index(s) for s in link.tolist()], dtype=float)
         blob.add("est_link", code)
+        blob.add("est_detected", det)
         markers += [
             Marker("est_point", "point", COLORS["estimate"], 0.022),
             Marker("est_force", "arrow", COLORS["estimate"], 0.009),

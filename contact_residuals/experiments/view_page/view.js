@@ -113,6 +113,7 @@
     };
   });
   const estLink = meta.has_localization ? arr("est_link") : null;
+  const estDetected = meta.has_localization ? arr("est_detected") : null;
   const c0 = meta.robot_rgb;
   const c1 = meta.hot_rgb;
 
@@ -230,7 +231,7 @@
         parts.push("estimate: " + meta.est_links[estLink[f]] + ", |f| = " +
           fmt(Math.hypot(v[k], v[k + 1], v[k + 2]), 1) + " N");
       } else {
-        parts.push("estimate: no contact");
+        parts.push(estDetected[f] ? "estimate: detected, not localized" : "estimate: no contact");
       }
     } else {
       parts.push("estimate without localization (estimate --localize)");
@@ -279,6 +280,7 @@
   function setPlaying(on) {
     playing = on;
     last = null;
+    intervals = [];
     playBtn.innerHTML = on ? "&#10074;&#10074; pause" : "&#9654; play";
     if (on && tNow >= tEnd) tNow = tStart;
   }
@@ -506,15 +508,42 @@
   })();
 
   // ------------------------------------------------------------------ loop and statistics
-  const stats = { renders: 0, playFrames: [], readyMs: null };
+  const stats = { renders: 0, playFrames: [], readyMs: null, resolution: () => 1 };
   function render() {
     viewer.render();
     stats.renders++;
   }
 
+  // Adaptive resolution on software renderers: while playing below 30 frames/s the canvas
+  // renders at 3/4, then 1/2 of its pixels; a paused view renders at full resolution.
+  const fullRatio = window.devicePixelRatio || 1;
+  const adaptive = software && !/[?&]full-resolution\b/.test(location.search);
+  let playRatio = 1;
+  let intervals = [];
+  function setRatio(r) {
+    if (viewer.renderer.getPixelRatio() !== r) {
+      viewer.renderer.setPixelRatio(r);
+      viewer.set_3d_pane_size();
+    }
+  }
+  function adapt(now) {
+    if (!adaptive || last === null) return;
+    intervals.push(now - last);
+    if (intervals.length < 20) return;
+    const mean = intervals.reduce((a, b) => a + b, 0) / intervals.length;
+    intervals = [];
+    if (mean > 1000 / 30 && playRatio > 0.5) {
+      playRatio -= 0.25;
+      setRatio(fullRatio * playRatio);
+    }
+  }
+  stats.resolution = () => viewer.renderer.getPixelRatio() / fullRatio;
+
   function loop(now) {
     requestAnimationFrame(loop);
+    setRatio(playing ? fullRatio * playRatio : fullRatio);
     if (playing) {
+      adapt(now);
       if (last !== null) tNow += ((now - last) / 1000) * speed;
       last = now;
       if (tNow > tEnd) tNow = tStart; // loop
@@ -562,7 +591,8 @@
       const t = stats.playFrames;
       const n = t.length;
       const fps = n > 1 ? (1000 * (n - 1)) / (t[n - 1] - t[0]) : null;
-      return { readyMs: stats.readyMs, renders: stats.renders, playFrames: n, fps: fps };
+      return { readyMs: stats.readyMs, renders: stats.renders, playFrames: n, fps: fps,
+        resolution: stats.resolution() };
     },
     resetStats: () => {
       stats.playFrames = [];
