@@ -18,11 +18,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 
 def _inputs(tmp: Path) -> tuple[Path, Path]:
     from contact_residuals.contacts.log_localization import localize_log
     from contact_residuals.dynamics.model import load_robot
-    from contact_residuals.experiments.view import VIEW_RATE, frame_samples
+    from contact_residuals.experiments.view import VIEW_RATE, frame_samples, plot_samples
     from contact_residuals.io.estimate import write_estimate
     from contact_residuals.io.log import log_from_dict, write_log
     from contact_residuals.pipeline.estimation import estimate_log
@@ -31,7 +33,8 @@ def _inputs(tmp: Path) -> tuple[Path, Path]:
     robot = load_robot("talos")
     log = log_from_dict(simulate(load_scenario("shoulder-sine"), robot=robot), robot)
     est = dict(estimate_log(robot, log, classical=False, progress=False))
-    est.update(localize_log(robot, log, est, samples=frame_samples(log.time, VIEW_RATE)))
+    shown = np.union1d(frame_samples(log.time, VIEW_RATE), plot_samples(len(log)))
+    est.update(localize_log(robot, log, est, samples=shown))
     write_log(tmp / "log.npz", log)
     write_estimate(tmp / "est.npz", est)
     return tmp / "log.npz", tmp / "est.npz"

@@ -53,6 +53,7 @@ __all__ = [
     "view_files",
     "check_estimate_of_log",
     "frame_samples",
+    "plot_samples",
     "report_section",
     "VIEW_RATE",
     "MAX_FACES",
@@ -195,6 +196,11 @@ def frame_samples(time: Array, rate: float) -> NDArray[np.int64]:
     t = np.arange(time[0], time[-1] + 0.5 / rate, 1.0 / rate)
     k = np.rint(np.interp(t, time, np.arange(len(time)))).astype(np.int64)
     return np.unique(np.clip(k, 0, len(time) - 1))
+
+
+def plot_samples(T: int) -> NDArray[np.int64]:
+    """Indices of the samples the plots show (at most :data:`PLOT_POINTS`, evenly spread)."""
+    return np.unique(np.rint(np.linspace(0, T - 1, min(T, PLOT_POINTS))).astype(np.int64))
 
 
 def _rotations_to_quaternions(R: Array) -> Array:
@@ -400,7 +406,7 @@ def _plots(
     """The plots under the 3-D view: series decimated to :data:`PLOT_POINTS` samples."""
     time = np.asarray(log.time, dtype=float)
     T = len(time)
-    idx = np.unique(np.rint(np.linspace(0, T - 1, min(T, PLOT_POINTS))).astype(np.int64))
+    idx = plot_samples(T)
     blob.add("plot_time", time[idx])
     c = COLORS
     force: list[dict[str, Any]] = []
@@ -604,14 +610,16 @@ def report_section(ctx: Any) -> dict[str, Any]:
     """The demo report's 3-D view (``view.html`` beside ``index.html``).
 
     The demo's estimate has no localization: the contact is detected on the whole log and
-    localized at the view's frames only (``localize_log(samples=...)``).
+    localized at the samples the page shows only (its frames and plot points,
+    ``localize_log(samples=...)``).
     """
     from contact_residuals.contacts.log_localization import localize_log
 
     est = dict(ctx.estimate)
     if not all(key in est for key in LOCALIZATION_KEYS):
-        frames = frame_samples(np.asarray(ctx.log.time, dtype=float), VIEW_RATE)
-        est.update(localize_log(ctx.robot, ctx.log, est, samples=frames))
+        time = np.asarray(ctx.log.time, dtype=float)
+        shown = np.union1d(frame_samples(time, VIEW_RATE), plot_samples(len(time)))
+        est.update(localize_log(ctx.robot, ctx.log, est, samples=shown))
     summary = write_view(
         ctx.robot,
         ctx.log,
