@@ -527,7 +527,7 @@ def _corrupt(data: dict[str, Any], draw: Any) -> None:
         i = draw(st.integers(0, a.size - 1))
         b.flat[i] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
         data[key] = b
-    elif op == "shuffle_time" and "time" in data:
+    elif op == "shuffle_time" and "time" in data and np.ndim(data["time"]) >= 1:
         data["time"] = np.asarray(data["time"])[::-1].copy()
     elif op == "dup_time" and "time" in data and np.asarray(data["time"]).dtype.kind == "f":
         t = np.array(data["time"], dtype=float)
