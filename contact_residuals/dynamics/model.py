@@ -54,6 +54,7 @@ __all__ = [
     "Frame",
     "CollisionGeometry",
     "load_robot",
+    "visual_geometry",
     "JOINT_REVOLUTE",
     "JOINT_PRISMATIC",
 ]
@@ -567,8 +568,15 @@ class RobotModel:
         return q, v
 
 
+def visual_geometry(robot: RobotModel) -> tuple[CollisionGeometry, ...]:
+    """The ``<visual>`` elements of the robot's URDF, placed like :attr:`RobotModel.collision`
+    (package:// mesh paths resolved; URDF materials are not read)."""
+    urdf = Path(robot.urdf_path)
+    return tuple(_collision_geometry(_parse_urdf_xml(urdf), urdf, robot.frames, "visual"))
+
+
 def _collision_geometry(
-    xml: ET.Element, urdf: Path, frames: dict[str, Frame]
+    xml: ET.Element, urdf: Path, frames: dict[str, Frame], tag: str = "collision"
 ) -> list[CollisionGeometry]:
     out: list[CollisionGeometry] = []
     for link in xml.findall("link"):
@@ -576,7 +584,7 @@ def _collision_geometry(
         fr = frames.get(lname)
         if fr is None:
             continue
-        for col in link.findall("collision"):
+        for col in link.findall(tag):
             org = col.find("origin")
             xyz = _floats(org.get("xyz") if org is not None else None, [0, 0, 0])
             rpy = _floats(org.get("rpy") if org is not None else None, [0, 0, 0])
