@@ -23,7 +23,7 @@ import sys
 import sysconfig
 import warnings
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -36,6 +36,9 @@ from .spatial import spatial_inertia
 
 __all__ = [
     "RobotModel",
+    "RobotCalibration",
+    "CALIBRATION_FILE",
+    "CALIBRATED_URDF",
     "Frame",
     "CollisionGeometry",
     "load_robot",
@@ -130,7 +133,10 @@ def robot_urdf_path(name: str) -> Path:
 
 
 def load_robot(name: str) -> RobotModel:
-    """Load a bundled robot by name (see :func:`list_robots`), or a URDF given by path."""
+    """Load a bundled robot by name (see :func:`list_robots`), a URDF given by path, or a
+    calibrated robot directory (``robot.urdf`` + ``calibration.toml``, DESIGN.md)."""
+    if name.lower() not in ROBOTS and Path(name).is_dir():
+        return RobotModel.from_urdf(name)
     if name.lower() not in ROBOTS and (name.endswith(".urdf") or os.sep in name):
         return RobotModel.from_urdf(name)
     entry = robot_info(name)
@@ -141,6 +147,73 @@ def load_robot(name: str) -> RobotModel:
         srdf=root / entry.srdf if entry.srdf else None,
         feet=entry.feet,
     )
+
+
+CALIBRATION_FILE = "calibration.toml"
+CALIBRATED_URDF = "robot.urdf"
+
+
+@dataclass(frozen=True)
+class RobotCalibration:
+    """Joint friction and F/T offsets of a calibrated robot directory (``calibration.toml``).
+
+    Attributes:
+        viscous, coulomb: (n,) friction τ_μ = viscous q̇ + coulomb tanh(q̇ / velocity_scale).
+        velocity_scale: rad/s.
+        ft_offsets: F/T frame → (force (3,), moment (3,)) offsets in the sensor frame, to be
+            subtracted from the measured wrenches.
+        path: the file read ('' when built in memory).
+    """
+
+    viscous: Array
+    coulomb: Array
+    velocity_scale: float
+    ft_offsets: dict[str, tuple[Array, Array]]
+    path: str = ""
+
+
+def _read_calibration(path: Path, joint_names: tuple[str, ...]) -> RobotCalibration:
+    """Parse the friction and F/T offsets of ``calibration.toml`` (the fit report is ignored)."""
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        msg = " ".join(str(exc).split())
+        raise ContactResidualsError(f"calibration file {path} cannot be read: {msg}") from None
+
+    def vec(x: Any, size: int, where: str) -> Array:
+        a = np.asarray(x, dtype=float) if isinstance(x, list) else np.zeros(0)
+        if a.shape != (size,) or not np.all(np.isfinite(a)):
+            raise ContactResidualsError(f"{path}: {where} must be a list of {size} numbers")
+        return a
+
+    n = len(joint_names)
+    visc, coul = np.zeros(n), np.zeros(n)
+    fr = doc.get("friction", {})
+    scale = float(fr.get("velocity_scale", 1e-3)) if isinstance(fr, dict) else 1e-3
+    joints = fr.get("joints", {}) if isinstance(fr, dict) else {}
+    for jn, v in joints.items() if isinstance(joints, dict) else []:
+        if jn not in joint_names:
+            raise ContactResidualsError(f"{path}: friction of unknown joint {jn!r}")
+        if not isinstance(v, dict):
+            raise ContactResidualsError(f"{path}: friction.joints.{jn} must be a table")
+        j = joint_names.index(jn)
+        visc[j] = float(v.get("viscous", 0.0))
+        coul[j] = float(v.get("coulomb", 0.0))
+    if np.any(visc < 0) or np.any(coul < 0) or not scale > 0:
+        raise ContactResidualsError(f"{path}: friction must be non-negative, velocity_scale > 0")
+    offsets: dict[str, tuple[Array, Array]] = {}
+    for i, ft in enumerate(doc.get("ft_sensor", [])):
+        if not isinstance(ft, dict) or not isinstance(ft.get("frame"), str):
+            raise ContactResidualsError(f"{path}: ft_sensor[{i}] needs a 'frame'")
+        offsets[ft["frame"]] = (
+            vec(ft.get("force_offset"), 3, f"ft_sensor[{i}].force_offset"),
+            vec(ft.get("moment_offset"), 3, f"ft_sensor[{i}].moment_offset"),
+        )
+    return RobotCalibration(visc, coul, scale, offsets, str(path))
 
 
 @dataclass(frozen=True)
@@ -291,6 +364,7 @@ class RobotModel:
     root_link: str
     srdf_path: str | None = None
     feet: tuple[str, str] = ("", "")
+    calibration: RobotCalibration | None = None
     _pin_model: Any = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ construction
@@ -307,8 +381,10 @@ class RobotModel:
         """Build the tree of a URDF.
 
         Args:
-            path: URDF file. ``package://`` mesh paths are resolved (see
-                :func:`resolve_package_uri`).
+            path: URDF file, or a calibrated robot directory: its ``robot.urdf`` is loaded and
+                ``calibration.toml`` (friction, F/T offsets) becomes :attr:`calibration`; the
+                robot name, SRDF and feet are taken from the file's ``[robot]`` table.
+                ``package://`` mesh paths are resolved (see :func:`resolve_package_uri`).
             floating: if True (default) the root link is the floating base F0. A URDF that is
                 fixed to the world (root link ``world``) is refused. If False, the root link is
                 fixed and ``S``/``X_T`` describe a fixed-base manipulator.
@@ -321,6 +397,8 @@ class RobotModel:
                 one is required, or an unsupported joint type.
         """
         urdf = Path(path)
+        if urdf.is_dir():
+            return cls._from_directory(urdf, floating)
         if not urdf.is_file():
             raise ContactResidualsError(f"URDF file not found: {urdf}")
         xml = _parse_urdf_xml(urdf)
@@ -352,6 +430,41 @@ class RobotModel:
         return cls._from_pinocchio(
             pm, urdf, xml, root_link, floating, name or str(xml.get("name", urdf.stem)), srdf, feet
         )
+
+    @classmethod
+    def _from_directory(cls, folder: Path, floating: bool) -> RobotModel:
+        """A calibrated robot directory (DESIGN.md): robot.urdf + calibration.toml."""
+        urdf, cal = folder / CALIBRATED_URDF, folder / CALIBRATION_FILE
+        if not urdf.is_file() or not cal.is_file():
+            raise ContactResidualsError(
+                f"{folder} is not a calibrated robot directory (needs {CALIBRATED_URDF} and "
+                f"{CALIBRATION_FILE})"
+            )
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # pragma: no cover
+            import tomli as tomllib
+        try:
+            head = tomllib.loads(cal.read_text(encoding="utf-8")).get("robot", {})
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            msg = " ".join(str(exc).split())
+            raise ContactResidualsError(f"calibration file {cal} cannot be read: {msg}") from None
+        head = head if isinstance(head, dict) else {}
+        feet = head.get("feet", ["", ""])
+        srdf = head.get("srdf") or None
+        model = cls.from_urdf(
+            urdf,
+            floating=floating,
+            name=str(head.get("name", "")) or None,
+            srdf=srdf if srdf and Path(srdf).is_file() else None,
+            feet=(str(feet[0]), str(feet[1]))
+            if isinstance(feet, list) and len(feet) == 2
+            else ("", ""),
+        )
+        calib = _read_calibration(cal, model.joint_names)
+        for f in calib.ft_offsets:
+            model.frame(f)  # unknown frame → clear error
+        return replace(model, calibration=calib)
 
     @classmethod
     def _from_pinocchio(

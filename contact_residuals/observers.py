@@ -49,6 +49,7 @@ __all__ = [
     "ResidualOutput",
     "ClassicalResidualObserver",
     "FTSensors",
+    "default_friction",
     "run_observers",
 ]
 
@@ -114,11 +115,25 @@ class FTSensors:
         frames: URDF frame of each sensor (k,).
         bodies: moving body of each sensor (k,).
         body_X_sensor: force transforms body_X*_sensor, row-major (k, 36).
+        force_offset, moment_offset: (k, 3) offsets of a calibrated robot
+            (``robot.calibration``), subtracted from the measured wrenches (zeros otherwise).
     """
 
     frames: tuple[str, ...]
     bodies: NDArray[np.int64]
     body_X_sensor: Array
+    force_offset: Array | None = None
+    moment_offset: Array | None = None
+
+    @property
+    def has_offsets(self) -> bool:
+        return self.force_offset is not None and self.moment_offset is not None
+
+    def corrected(self, forces: Array, moments: Array) -> tuple[Array, Array]:
+        """Measured wrenches (..., k, 3) minus the sensor offsets (new arrays when offset)."""
+        if self.force_offset is None or self.moment_offset is None:
+            return forces, moments
+        return forces - self.force_offset, moments - self.moment_offset
 
     @classmethod
     def at(cls, robot: RobotModel, frames: Sequence[str] | str) -> FTSensors:
@@ -134,6 +149,17 @@ class FTSensors:
             E = fr.body_R_frame
             r_sensor_to_body = -fr.body_R_frame.T @ fr.body_p_frame
             X[s] = force_transform(E, r_sensor_to_body).reshape(36)
+        cal = robot.calibration
+        if cal is not None and any(f in cal.ft_offsets for f in frames):
+            zero = (np.zeros(3), np.zeros(3))
+            off = [cal.ft_offsets.get(f, zero) for f in frames]
+            return cls(
+                tuple(frames),
+                bodies,
+                X,
+                np.array([o[0] for o in off], dtype=float).reshape(-1, 3),
+                np.array([o[1] for o in off], dtype=float).reshape(-1, 3),
+            )
         return cls(tuple(frames), bodies, X)
 
     @property
@@ -374,6 +400,14 @@ def _check_ft(
     return np.asarray(ftf, dtype=float), np.asarray(ftm, dtype=float)
 
 
+def default_friction(robot: RobotModel, friction: JointFriction | None) -> JointFriction | None:
+    """``friction``, or the calibrated friction of ``robot`` (``robot.calibration``) if None."""
+    cal = robot.calibration
+    if friction is None and cal is not None:
+        return JointFriction(cal.viscous, cal.coulomb, cal.velocity_scale)
+    return friction
+
+
 def _friction_array(n: int, friction: JointFriction | None) -> Array:
     fric = np.zeros((3, n))
     fric[2] = 1.0
@@ -447,8 +481,10 @@ class ResidualObserver:
             dt: nominal sample period (s), used when ``update`` gets no timestamp.
             gain_internal: K_int, scalar or per joint (n,), 1/s.
             gain_external: K_ext, scalar or per channel (6,) [moment; force], 1/s.
-            ft_frames: URDF frames of the F/T sensors whose wrenches ``update`` receives.
-            friction: optional joint friction model τ_μ.
+            ft_frames: URDF frames of the F/T sensors whose wrenches ``update`` receives
+                (a calibrated robot's sensor offsets are subtracted from them).
+            friction: optional joint friction model τ_μ (default: the calibrated robot's,
+                ``robot.calibration``, else none).
             torque_hold: how the motor torque acts between samples: "trapezoid" (measured
                 torques, linear in between) or "previous" (a command held from sample k−1
                 to sample k, as simulators apply it).
@@ -469,6 +505,7 @@ class ResidualObserver:
         self.gain_internal = _gain_vector("gain_internal", gain_internal, n)
         self.gain_external = _gain_vector("gain_external", gain_external, 6)
         self.sensors = FTSensors.at(robot, ft_frames)
+        friction = default_friction(robot, friction)
         self.friction = friction
         self.torque_hold = torque_hold
         self.wrench_hold = wrench_hold or torque_hold
@@ -486,6 +523,8 @@ class ResidualObserver:
         r = self._st[S_R]
         self._out = ResidualOutput(r[:n], r[n:], r[n + 3 :], r[n : n + 3])
         self._no_ft = np.zeros((0, 3))
+        self._ftf_buf = np.zeros((self.sensors.k, 3))
+        self._ftm_buf = np.zeros((self.sensors.k, 3))
 
     def reset(self) -> None:
         """Forget the history: the next update is a warm start with r = 0."""
@@ -526,6 +565,8 @@ class ResidualObserver:
             ContactResidualsError: wrong sizes, NaN/Inf, or a timestamp that does not increase.
         """
         ftf, ftm = (self._no_ft, self._no_ft) if ft_wrenches is None else ft_wrenches
+        if self.sensors.has_offsets and ft_wrenches is not None:
+            ftf, ftm = self._offset_corrected(ftf, ftm)
         tt = np.nan if t is None else t
         try:
             status = _observer_step(
@@ -559,6 +600,16 @@ class ResidualObserver:
             self._raise(status, state, tau_motor, ftf, ftm, t)
         self._out.time = self._st[S_MISC, M_T_PREV]
         return self._out
+
+    def _offset_corrected(self, ftf: Any, ftm: Any) -> tuple[Any, Any]:
+        """Wrenches minus the sensor offsets, into preallocated buffers (shape errors are left
+        to the compiled step, which reports them)."""
+        k = self.sensors.k
+        if np.shape(ftf) != (k, 3) or np.shape(ftm) != (k, 3):
+            return ftf, ftm
+        np.subtract(ftf, self.sensors.force_offset, out=self._ftf_buf)
+        np.subtract(ftm, self.sensors.moment_offset, out=self._ftm_buf)
+        return self._ftf_buf, self._ftm_buf
 
     def _raise(self, status: int, state: RobotState, tau: Any, ftf: Any, ftm: Any, t: Any) -> None:
         k = self.sensors.k
@@ -623,6 +674,7 @@ class ClassicalResidualObserver:
         self.nv = robot.n + self.offset
         self.gain = _gain_vector("gain", gain, self.nv)
         self.sensors = FTSensors.at(robot, ft_frames)
+        friction = default_friction(robot, friction)
         self.friction = friction
         self._hold = (
             _hold_code("torque_hold", torque_hold),
@@ -660,6 +712,7 @@ class ClassicalResidualObserver:
         """Process one sample (arguments as :meth:`ResidualObserver.update`); returns r."""
         dt, t = _check_dt(t, self._t_prev, self.dt)
         ftf, ftm = _check_ft(self.sensors, ft_wrenches, self._no_ft)
+        ftf, ftm = self.sensors.corrected(ftf, ftm)
         n = self.robot.n
         if state.q.shape[0] != n or np.shape(tau_motor) != (n,):
             raise ContactResidualsError(f"state and tau_motor must have {n} joints")
@@ -819,6 +872,8 @@ def run_observers(
     k_ft = observer.sensors.k
     if ftf.shape != (T, k_ft, 3) or ftm.shape != (T, k_ft, 3):
         raise ContactResidualsError(f"ft_force and ft_moment must have shape ({T}, {k_ft}, 3)")
+    ftf, ftm = observer.sensors.corrected(ftf, ftm)  # calibrated sensor offsets
+    ftf, ftm = np.ascontiguousarray(ftf), np.ascontiguousarray(ftm)
     step = chunk if chunk > 0 else max(T, 1)
     if isinstance(observer, ResidualObserver):
         r_out = np.zeros((T, observer.n + 6))

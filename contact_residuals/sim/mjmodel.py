@@ -34,6 +34,7 @@ __all__ = [
     "GroundParams",
     "build_mujoco_model",
     "foot_contact_shapes",
+    "urdf_inertials",
     "mesh_vertices",
     "INERTIA_EPS",
 ]
@@ -153,6 +154,11 @@ def _urdf_inertials(xml: ET.Element) -> dict[str, tuple[float, Array, Array]]:
             )
         out[link.get("name", "")] = (mass, xyz, R @ I @ R.T)
     return out
+
+
+def urdf_inertials(robot: RobotModel) -> dict[str, tuple[float, Array, Array]]:
+    """Per URDF link of ``robot``: (mass, CoM in the link frame, inertia about the CoM)."""
+    return _urdf_inertials(ET.parse(robot.urdf_path).getroot())
 
 
 def _stripped_urdf(xml: ET.Element) -> str:
@@ -365,6 +371,7 @@ def build_mujoco_model(
     frictionloss: dict[str, float] | float | None = None,
     visual: bool = False,
     integrator: str = "euler",
+    inertials: dict[str, tuple[float, Array, Array]] | None = None,
 ) -> MujocoRobot:
     """Compile a MuJoCo model of ``robot`` standing on a spring-damper floor.
 
@@ -377,6 +384,8 @@ def build_mujoco_model(
         frictionloss: dry joint friction per joint name (or one value); default 0.
         visual: add visual meshes for rendering (slower to compile).
         integrator: ``"euler"`` (semi-implicit), ``"implicitfast"`` or ``"rk4"``.
+        inertials: per URDF link (mass, CoM, inertia about the CoM) replacing the URDF's
+            (a perturbed "true" robot, see :mod:`.model_error`).
 
     Returns:
         The compiled model with its index maps.
@@ -395,7 +404,7 @@ def build_mujoco_model(
     info: dict[str, Any] = {"inertia_regularized": []}
 
     # Inertials from the URDF, expressed in each link (body) frame.
-    for lname, (mass, com, I) in _urdf_inertials(xml).items():
+    for lname, (mass, com, I) in (inertials or _urdf_inertials(xml)).items():
         body = spec.body(lname)
         if body is None:
             continue

@@ -31,6 +31,17 @@ A scenario file::
     armature = 0.0             # or a table joint -> kg m²
     ground_stiffness = 2e4
 
+    [model_error]              # optional: the simulated robot differs from its URDF
+    seed = 0                   # perturbation seed
+    mass = 0.1                 # link masses x (1 + U(-0.1, 0.1))
+    com = 0.01                 # link CoMs moved by 1 cm, random direction
+    inertia = 0.1              # principal second moments x (1 + U(-0.1, 0.1))
+    viscous = 0.5              # joint friction N m s/rad (or a table joint -> value)
+    coulomb = 0.3              # N m, c tanh(dq / coulomb_velocity_scale)
+    coulomb_velocity_scale = 0.01
+    ft_force_offset = 3.0      # F/T offsets: U(-3, 3) N per component, or frame -> [x, y, z]
+    ft_moment_offset = 0.2     # N m
+
 Every user error raises :class:`~contact_residuals.errors.ContactResidualsError` with a
 one-line message naming the problem.
 """
@@ -49,6 +60,7 @@ import numpy as np
 
 from ..errors import ContactResidualsError
 from .controller import ControllerSpec
+from .model_error import ModelError
 from .profiles import PROFILE_KINDS, ForceProfile
 
 if sys.version_info >= (3, 11):
@@ -152,6 +164,7 @@ class Scenario:
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     sim: SimOptions = field(default_factory=SimOptions)
     source: str = ""
+    model_error: ModelError = field(default_factory=ModelError)
 
     @property
     def n_samples(self) -> int:
@@ -175,6 +188,18 @@ TOP_KEYS = {
     "forces",
     "noise",
     "sim",
+    "model_error",
+}
+MODEL_ERROR_KEYS = {
+    "seed",
+    "mass",
+    "com",
+    "inertia",
+    "viscous",
+    "coulomb",
+    "coulomb_velocity_scale",
+    "ft_force_offset",
+    "ft_moment_offset",
 }
 CONTROLLER_KEYS = {
     "frequency",
@@ -428,6 +453,7 @@ def parse_scenario(
         friction=_number(s.get("friction", 1.0), "sim.friction", positive=True),
         integrator=integ,
     )
+    model_error = _parse_model_error(data.get("model_error", {}), joints, seed)
     nm = data.get("name", name)
     if not isinstance(nm, str):
         raise _err("name", "must be a string")
@@ -444,6 +470,45 @@ def parse_scenario(
         noise=noise,
         sim=sim,
         source=source,
+        model_error=model_error,
+    )
+
+
+def _parse_model_error(value: Any, joints: tuple[str, ...] | None, seed: int) -> ModelError:
+    me = _check_keys(value, MODEL_ERROR_KEYS, "model_error")
+    me_seed = me.get("seed", seed)
+    if isinstance(me_seed, bool) or not isinstance(me_seed, int) or me_seed < 0:
+        raise _err("model_error.seed", f"must be a non-negative integer, got {me_seed!r}")
+
+    def per_joint(key: str) -> dict[str, float] | float:
+        v = me.get(key, 0.0)
+        if isinstance(v, dict):
+            return _joint_table(v, f"model_error.{key}", joints, nonneg=True)
+        return _number(v, f"model_error.{key}", nonneg=True)
+
+    def offsets(key: str) -> dict[str, list[float]] | float:
+        v = me.get(key, 0.0)
+        if isinstance(v, dict):
+            return {str(f): _vector(x, f"model_error.{key}.{f}").tolist() for f, x in v.items()}
+        return _number(v, f"model_error.{key}", nonneg=True)
+
+    for key in ("mass", "inertia"):
+        if _number(me.get(key, 0.0), f"model_error.{key}", nonneg=True) >= 1.0:
+            raise _err(f"model_error.{key}", "must be a relative bound below 1")
+    return ModelError(
+        seed=me_seed,
+        mass=_number(me.get("mass", 0.0), "model_error.mass", nonneg=True),
+        com=_number(me.get("com", 0.0), "model_error.com", nonneg=True),
+        inertia=_number(me.get("inertia", 0.0), "model_error.inertia", nonneg=True),
+        viscous=per_joint("viscous"),
+        coulomb=per_joint("coulomb"),
+        coulomb_velocity_scale=_number(
+            me.get("coulomb_velocity_scale", 0.01),
+            "model_error.coulomb_velocity_scale",
+            positive=True,
+        ),
+        ft_force_offset=offsets("ft_force_offset"),
+        ft_moment_offset=offsets("ft_moment_offset"),
     )
 
 

@@ -29,7 +29,8 @@ from numpy.typing import NDArray
 from ..errors import ContactResidualsError
 from ..model import RobotModel, load_robot
 from .controller import GravityCompensation, compute_gains, joint_inertias, standing_posture
-from .mjmodel import GroundParams, MujocoRobot, build_mujoco_model
+from .mjmodel import GroundParams, MujocoRobot, build_mujoco_model, urdf_inertials
+from .model_error import friction_torque, perturb_inertials
 from .scenario import Scenario, load_scenario
 
 __all__ = ["Simulator", "simulate", "StepHook", "quat_wxyz_to_xyzw"]
@@ -105,6 +106,10 @@ class Simulator:
         self.robot = robot or load_robot(scenario.robot)
         sc = scenario
         substeps = sc.sim.substeps
+        me = sc.model_error
+        self.true_inertials = (
+            perturb_inertials(urdf_inertials(self.robot), me) if me.perturbs_inertia else None
+        )
         self.mj: MujocoRobot = build_mujoco_model(
             self.robot,
             timestep=sc.dt / substeps,
@@ -114,6 +119,7 @@ class Simulator:
             frictionloss=sc.sim.frictionloss,
             visual=visual,
             integrator=sc.sim.integrator,
+            inertials=self.true_inertials,
         )
         self.model = self.mj.model
         self.data = mujoco.MjData(self.model)
@@ -145,6 +151,7 @@ class Simulator:
             if sc.controller.torque_limit
             else np.full(self.n, np.inf)
         )
+        self._friction, self._ft_offset = self._model_error_terms()
         self._M = np.zeros((self.nv, self.nv))
         self._jacp = np.zeros((3, self.nv))
         self._f6 = np.zeros(6)
@@ -153,6 +160,29 @@ class Simulator:
             self.model, self.data, self.robot, self._jv, self.mj.root_body
         )
         self.gains = compute_gains(self.robot, sc.controller, Mii, stance, art, sc.dt)
+
+    def _model_error_terms(self) -> tuple[tuple[Array, Array, float], Array]:
+        """Joint friction (viscous, Coulomb, scale) and F/T offsets (k, 2, 3) of the true robot."""
+        me = self.scenario.model_error
+        names = self.robot.joint_names
+
+        def per_joint(v: dict[str, float] | float) -> Array:
+            if isinstance(v, dict):
+                return np.array([float(v.get(n, 0.0)) for n in names])
+            return np.full(self.n, float(v))
+
+        fric = (per_joint(me.viscous), per_joint(me.coulomb), me.coulomb_velocity_scale)
+        rng = np.random.default_rng(me.seed + 7919)
+        off = np.zeros((len(self.robot.feet), 2, 3))
+        for s, frame in enumerate(self.robot.feet):
+            for c, v in enumerate((me.ft_force_offset, me.ft_moment_offset)):
+                draw = rng.uniform(-1.0, 1.0, size=3)
+                if isinstance(v, dict):
+                    if frame in v:
+                        off[s, c] = v[frame]
+                else:
+                    off[s, c] = float(v) * draw
+        return fric, off
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -385,9 +415,11 @@ class Simulator:
         tau = self.control()
         applied = self._apply_external(t)
         tau_int, f0, n0 = self._truth(applied)
-        d.ctrl[self._act] = tau
+        visc, coul, vscale = self._friction
+        d.ctrl[self._act] = tau - friction_torque(visc, coul, vscale, true["dq"])
         mujoco.mj_step2(m, d)
         ft = self._foot_wrenches()  # contacts and kinematics of t_k, forces of the step
+        ft = ft + self._ft_offset  # sensor offsets of the true robot (zero without model error)
         qacc = d.qacc[self._jv].copy()
         for _ in range(sc.sim.substeps - 1):
             mujoco.mj_step1(m, d)
@@ -511,6 +543,31 @@ class Simulator:
             },
             "model": {k: v for k, v in self.mj.info.items()},
         }
+        me = sc.model_error
+        if me != type(me)() or self.true_inertials is not None:
+            visc, coul, vscale = self._friction
+            meta["model_error"] = {
+                "seed": me.seed,
+                "mass": me.mass,
+                "com": me.com,
+                "inertia": me.inertia,
+                "friction": {
+                    "viscous": dict(zip(names, visc.tolist(), strict=True)),
+                    "coulomb": dict(zip(names, coul.tolist(), strict=True)),
+                    "velocity_scale": vscale,
+                },
+                "ft_offsets": {
+                    f: {
+                        "force": self._ft_offset[s, 0].tolist(),
+                        "moment": self._ft_offset[s, 1].tolist(),
+                    }
+                    for s, f in enumerate(self.robot.feet)
+                },
+                "inertials": {
+                    link: {"mass": m_, "com": c_.tolist(), "inertia": I_.tolist()}
+                    for link, (m_, c_, I_) in (self.true_inertials or {}).items()
+                },
+            }
         if qacc is not None and arm:
             a_tau = qacc * self.mj.armature  # torque an armature-free model would miss
             meta["armature_torque_rms"] = {
