@@ -1,8 +1,8 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``benchmark``, ``list-robots``. Every error
-a user can cause ends with ``error: <one line>`` on stderr and exit status 2, never a traceback
-and never a partly written output file (outputs are written atomically, after validation).
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``calibrate``, ``benchmark``,
+``list-robots``. Every error a user can cause ends with ``error: <one line>`` on stderr and
+exit status 2, never a traceback and never a partly written output file (outputs are written atomically, after validation).
 Unexpected failures print one ``internal error:`` line (exit status 1); ``--debug`` shows the
 traceback.
 """
@@ -260,6 +260,47 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .estimation import torque_hold_of
+    from .io import read_log
+    from .model import load_robot
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ContactResidualsError(f"--out {out} exists and is not a directory")
+    for lg in args.logs:
+        if Path(lg).resolve() == out.resolve() or out.resolve() in Path(lg).resolve().parents:
+            raise ContactResidualsError(f"--out {out} would overwrite the input {lg}")
+    calibrate = _require("contact_residuals.calibration", "calibrate", "calibration")
+    write = _require("contact_residuals.calibration", "write_calibration", "calibration")
+    robot = load_robot(args.robot)
+    logs = [read_log(lg, robot) for lg in args.logs]
+    holds = [torque_hold_of(lg) for lg in logs]
+    res = calibrate(
+        robot, logs, torque_hold=holds, window=args.window, velocity_scale=args.velocity_scale
+    )
+    write(res, out, [str(lg) for lg in args.logs])
+    n = robot.n
+    jb = float(np.sqrt(np.mean(res.floor_before[6:] ** 2))) if n else 0.0
+    ja = float(np.sqrt(np.mean(res.floor_after[6:] ** 2))) if n else 0.0
+    print(
+        f"calibrated {robot.name} on {len(logs)} log(s), {res.samples} samples: "
+        f"{res.rank} of {len(res.parameter_names)} parameter combinations identifiable"
+    )
+    print(
+        f"residual floor (window mean, RMS over joints) {jb:.4g} -> {ja:.4g} N m; "
+        f"base force {np.linalg.norm(res.floor_before[3:6]):.4g} -> "
+        f"{np.linalg.norm(res.floor_after[3:6]):.4g} N"
+    )
+    for d in res.dropped:
+        print(
+            f"dropped log {d.log + 1} {d.start:.2f}-{d.stop:.2f} s (outlier, score {d.score:.1f}; "
+            "an unexpected contact?)"
+        )
+    print(f"wrote {out}/robot.urdf and {out}/calibration.toml")
+    return 0
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from .model import robot_info
 
@@ -364,7 +405,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("estimate", parents=[common], help="estimate contacts from a robot log")
     p.add_argument("log", metavar="LOG.npz", help="robot log")
     p.add_argument(
-        "--robot", required=True, metavar="NAME|URDF", help="bundled robot name or URDF path"
+        "--robot",
+        required=True,
+        metavar="NAME|URDF|CAL_DIR",
+        help="bundled robot name, URDF path or calibrated robot directory",
     )
     p.add_argument("--out", required=True, metavar="EST.npz", help="output estimate")
     p.add_argument(
@@ -384,6 +428,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--localize", action="store_true", help="localize single contacts")
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser(
+        "calibrate",
+        parents=[common],
+        help="identify inertial parameters, friction and F/T offsets from contact-free logs",
+    )
+    p.add_argument("logs", nargs="+", metavar="LOG.npz", help="contact-free robot logs")
+    p.add_argument("--robot", required=True, metavar="NAME|URDF", help="nominal robot (the prior)")
+    p.add_argument("--out", required=True, metavar="CAL_DIR", help="calibrated robot directory")
+    p.add_argument(
+        "--window", type=_positive_float, default=0.1, help="integration window, s (0.1)"
+    )
+    p.add_argument(
+        "--velocity-scale",
+        type=_positive_float,
+        default=0.01,
+        help="Coulomb friction smoothing tanh(dq / s), rad/s (0.01)",
+    )
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")
     p.add_argument("--robot", default="talos", help="bundled robot name (default: talos)")

@@ -605,10 +605,11 @@ class ResidualObserver:
         """Wrenches minus the sensor offsets, into preallocated buffers (shape errors are left
         to the compiled step, which reports them)."""
         k = self.sensors.k
-        if np.shape(ftf) != (k, 3) or np.shape(ftm) != (k, 3):
+        f_off, m_off = self.sensors.force_offset, self.sensors.moment_offset
+        if np.shape(ftf) != (k, 3) or np.shape(ftm) != (k, 3) or f_off is None or m_off is None:
             return ftf, ftm
-        np.subtract(ftf, self.sensors.force_offset, out=self._ftf_buf)
-        np.subtract(ftm, self.sensors.moment_offset, out=self._ftm_buf)
+        np.subtract(ftf, f_off, out=self._ftf_buf)
+        np.subtract(ftm, m_off, out=self._ftm_buf)
         return self._ftf_buf, self._ftm_buf
 
     def _raise(self, status: int, state: RobotState, tau: Any, ftf: Any, ftm: Any, t: Any) -> None:

@@ -29,6 +29,7 @@ __all__ = [
     "log_cholesky_to_params",
     "params_to_log_cholesky",
     "consistency_margin",
+    "project_consistent",
     "is_physically_consistent",
     "robot_parameters",
 ]
@@ -147,6 +148,21 @@ def params_to_log_cholesky(pi: Array, eps: float = 1e-12) -> Array:
     psi[..., 6] = Un[..., 0, 2]
     psi[..., 7:10] = Un[..., :3, 3]
     return psi
+
+
+def project_consistent(pi: Array, margin: float = 1e-8) -> Array:
+    """π with J(π)'s eigenvalues raised to at least ``margin`` × trace (...,10): the nearest
+    (Frobenius in J) strictly consistent parameters; unchanged when already that far inside."""
+    J = pseudo_inertia(pi)
+    w, Q = np.linalg.eigh(J)
+    floor = margin * np.maximum(np.abs(w).sum(axis=-1), 1e-300)
+    if np.all(w[..., 0] >= floor):
+        return np.asarray(pi, dtype=float).copy()
+    w2 = np.maximum(w, floor[..., None])
+    J2 = np.einsum("...ij,...j,...kj->...ik", Q, w2, Q)
+    out = params_from_pseudo_inertia(J2)
+    ok = w[..., 0] >= floor
+    return np.where(ok[..., None], pi, out)
 
 
 def consistency_margin(pi: Array) -> Array:

@@ -44,9 +44,10 @@ from .consistency import (
     is_physically_consistent,
     log_cholesky_to_params,
     params_to_log_cholesky,
+    project_consistent,
     robot_parameters,
 )
-from .regressor import PARAM_NAMES, WindowSystem, friction_columns, window_system
+from .regressor import PARAM_NAMES, WindowSystem, window_system
 
 __all__ = [
     "CalibrationLog",
@@ -346,19 +347,25 @@ def calibrate(
     Ws = W[:, :, cols] * sigma[cols]  # prior-scaled columns
 
     keep = np.ones(nw, dtype=bool)
-    chan = _robust_scale(e0 / length[:, None])  # channel noise (mean-force units), refined below
+    # Channel noise levels (window-mean units) from a nearly full least-squares fit: a
+    # truncated fit would leave model error in the residual and call it noise.
+    chan = np.sqrt(np.mean((y / length[:, None]) ** 2, axis=0)) + 1e-12
+    _, _, z = _truncated_solve(Ws, e0, keep, chan, length, 0.0, relative=1e-10)
+    chan = _robust_scale((e0 - Ws @ z) / length[:, None])
     score = np.zeros(nw)
     for it in range(max_outlier_passes + 1):
         lam, V, z = _truncated_solve(Ws, e0, keep, chan, length, rank_threshold)
         if it == max_outlier_passes:
             break
         res = (e0 - Ws @ z) / length[:, None]  # window-mean residual, all windows
-        chan = _robust_scale(res[keep])
-        score = np.sqrt(np.mean((res / chan) ** 2, axis=1))
+        chan_new = _robust_scale(res[keep])
+        score = np.sqrt(np.mean((res / chan_new) ** 2, axis=1))
         bad = score > outlier_threshold
         bad = bad | np.roll(bad, 1) | np.roll(bad, -1)  # neighbours (partial overlap)
         new_keep = ~bad
-        if it > 0 and np.array_equal(new_keep, keep):
+        settled = np.all(np.abs(np.log(chan_new / chan)) < 0.2)
+        chan = chan_new
+        if it > 0 and np.array_equal(new_keep, keep) and settled:
             break
         keep = new_keep
         if keep.sum() < max(10, cols.size // (4 * m)):
@@ -430,7 +437,15 @@ def calibrate(
         window=float(window),
         consistency_step=consistency_step,
         samples=int(sum(len(log.time) for log in logs)),
-        extra={"eigenvalues": lam, "free_columns": cols, "theta": theta, "sigma": sigma},
+        extra={
+            "eigenvalues": lam,
+            "eigenvectors": V,
+            "free_columns": cols,
+            "theta": theta,
+            "theta_prior": theta0,
+            "sigma": sigma,
+            "kept_windows": keep,
+        },
     )
 
 
@@ -441,9 +456,11 @@ def _truncated_solve(
     chan: Array,
     length: Array,
     rank_threshold: float,
+    relative: float = 0.0,
 ) -> tuple[Array, Array, Array]:
     """Eigen-decomposition (λ, V) of the weighted, prior-scaled normal matrix over the kept
-    windows and the truncated solution z (only combinations with λ ≥ rank_threshold)."""
+    windows and the truncated solution z (only combinations with λ ≥ rank_threshold and
+    λ ≥ relative · λ_max)."""
     q = Ws.shape[2]
     wrow = 1.0 / (chan[None, :] * length[keep, None])  # (nk, m)
     A = (Ws[keep] * wrow[:, :, None]).reshape(-1, q)
@@ -451,7 +468,7 @@ def _truncated_solve(
     N = A.T @ A
     g = A.T @ b
     lam, V = np.linalg.eigh(0.5 * (N + N.T))
-    r = lam >= rank_threshold
+    r = (lam >= rank_threshold) & (lam >= relative * lam.max()) & (lam > 0)
     z = V[:, r] @ ((V[:, r].T @ g) / lam[r])
     return lam, V, z
 
@@ -490,7 +507,7 @@ def _consistent_fit(
     nb: int,
     massless: NDArray[np.bool_],
     ok: NDArray[np.bool_],
-    max_iter: int = 100,
+    max_iter: int = 30,
 ) -> Array:
     """Step 3 of the module docstring: the data cost over log-Cholesky coordinates
     (Levenberg-Marquardt; friction and offsets keep their linear coordinates)."""
@@ -524,6 +541,8 @@ def _consistent_fit(
 
     def cost(z: Array) -> float:
         d = z - z_ls
+        if not np.all(np.isfinite(d)):
+            return math.inf
         return float(d @ H @ d)
 
     def blocks(psi_: Array) -> Array:
@@ -540,23 +559,26 @@ def _consistent_fit(
     z = z_of(psi, zl)
     f = cost(z)
     damp = 1e-3
+    bc = body_cols.reshape(-1)
     nx = 10 * nbf + lin_cols.size
     for _ in range(max_iter):
         D = blocks(psi)
         # J = dz/dx: block diagonal on the bodies, identity on the linear coordinates
         g_z = H @ (z - z_ls)
-        Hb = H[np.ix_(body_cols.reshape(-1), body_cols.reshape(-1))].reshape(nbf, 10, nbf, 10)
+        # JᵀHJ with J block diagonal (D_i on body i): batched products, no n² einsum
+        Hbb = H[np.ix_(bc, bc)].reshape(nbf, 10, nbf * 10)
+        X = np.matmul(np.swapaxes(D, 1, 2), Hbb)  # (nbf, 10, nbf·10): D_iᵀ H_ij
+        X = X.reshape(nbf * 10, nbf, 10).transpose(1, 0, 2)  # (nbf_j, 10·nbf_i, 10)
+        Y = np.matmul(X, D).transpose(1, 0, 2).reshape(nbf * 10, nbf * 10)  # D_iᵀ H_ij D_j
         JHJ = np.zeros((nx, nx))
-        JHJ[: 10 * nbf, : 10 * nbf] = np.einsum("iac,iajb,jbd->icjd", D, Hb, D).reshape(
-            10 * nbf, 10 * nbf
-        )
-        Hl = H[np.ix_(body_cols.reshape(-1), lin_cols)].reshape(nbf, 10, -1)
-        cross_ = np.einsum("iac,ial->icl", D, Hl).reshape(10 * nbf, -1)
+        JHJ[: 10 * nbf, : 10 * nbf] = Y
+        Hl = H[np.ix_(bc, lin_cols)].reshape(nbf, 10, -1)
+        cross_ = np.matmul(np.swapaxes(D, 1, 2), Hl).reshape(10 * nbf, -1)
         JHJ[: 10 * nbf, 10 * nbf :] = cross_
         JHJ[10 * nbf :, : 10 * nbf] = cross_.T
         JHJ[10 * nbf :, 10 * nbf :] = H[np.ix_(lin_cols, lin_cols)]
         grad = np.concatenate(
-            [np.einsum("iac,ia->ic", D, g_z[body_cols]).reshape(-1), g_z[lin_cols]]
+            [np.matmul(np.swapaxes(D, 1, 2), g_z[body_cols][:, :, None]).reshape(-1), g_z[lin_cols]]
         )
         diag = np.diag(JHJ).copy() + 1e-12
         improved = False
@@ -568,8 +590,9 @@ def _consistent_fit(
                 continue
             psi_n = psi + step[: 10 * nbf].reshape(nbf, 10)
             zl_n = zl + step[10 * nbf :]
-            z_n = z_of(psi_n, zl_n)
-            f_n = cost(z_n)
+            with np.errstate(over="ignore", invalid="ignore"):
+                z_n = z_of(psi_n, zl_n)
+                f_n = cost(z_n)
             if f_n < f:
                 improved = True
                 rel = (f - f_n) / max(f, 1e-300)
@@ -577,8 +600,10 @@ def _consistent_fit(
                 damp = max(damp / 3, 1e-9)
                 break
             damp *= 4
-        if not improved or rel < 1e-12:
+        if not improved or rel < 1e-7:
             break
     th = theta0.copy()
     th[cols] = theta0[cols] + sigma[cols] * z
+    pis = th[: 10 * nb].reshape(nb, 10)
+    pis[bodies] = project_consistent(pis[bodies])  # at the boundary: a margin against rounding
     return th

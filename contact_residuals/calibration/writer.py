@@ -36,7 +36,7 @@ from .identification import CalibrationResult, body_links
 __all__ = ["calibrated_urdf", "calibration_toml", "write_calibration"]
 
 
-def _fmt(x: float) -> str:
+def _fmt(x: float | np.floating) -> str:
     return repr(float(x))
 
 
