@@ -2,7 +2,8 @@
 
 Subcommands: ``demo``, ``simulate``, ``estimate``, ``calibrate``, ``benchmark``,
 ``list-robots``. Every error a user can cause ends with ``error: <one line>`` on stderr and
-exit status 2, never a traceback and never a partly written output file (outputs are written atomically, after validation).
+exit status 2, never a traceback and never a partly written output file (outputs are written
+atomically, after validation).
 Unexpected failures print one ``internal error:`` line (exit status 1); ``--debug`` shows the
 traceback.
 """
