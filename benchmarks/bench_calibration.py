@@ -372,6 +372,38 @@ def main(argv: list[str] | None = None) -> int:
     print("\nfalse detections over 60 s:", res["false_detections_60s"])
     print("localization (true robot):", json.dumps(res["localization"]))
     print("total mass nominal/true/identified:", res["total_mass"])
+    b = res["bodies"]
+    dm0 = np.array([x["mass_nominal"] - x["mass_true"] for x in b])
+    dm1 = np.array([x["mass_identified"] - x["mass_true"] for x in b])
+    dc0 = np.array([x["com_err_nominal_mm"] for x in b])
+    dc1 = np.array([x["com_err_identified_mm"] for x in b])
+    print(
+        f"body masses: RMS error nominal {np.sqrt(np.mean(dm0**2)):.3f} kg, identified "
+        f"{np.sqrt(np.mean(dm1**2)):.3f} kg; CoM error median nominal {np.median(dc0):.1f} mm, "
+        f"identified {np.median(dc1):.1f} mm"
+    )
+    print("\n| body | mass nominal | true | identified | CoM err nominal / identified (mm) |")
+    print("|---|---|---|---|---|")
+    for x in b:
+        print(
+            f"| {x['link']} | {x['mass_nominal']:.3f} | {x['mass_true']:.3f} | "
+            f"{x['mass_identified']:.3f} | {x['com_err_nominal_mm']:.1f} / "
+            f"{x['com_err_identified_mm']:.1f} |"
+        )
+    fr = res["friction"]
+    print("\n| joint | viscous true / identified | Coulomb true / identified |\n|---|---|---|")
+    for j, name in enumerate(fr["joints"]):
+        print(
+            f"| {name} | {fr['viscous_true'][j]:.2f} / {fr['viscous_identified'][j]:.3f} | "
+            f"{fr['coulomb_true'][j]:.2f} / {fr['coulomb_identified'][j]:.3f} |"
+        )
+    for f, v in res["ft_offsets"].items():
+        print(
+            f"{f}: force offset true {np.round(v['true_force'], 2).tolist()} identified "
+            f"{np.round(v['identified_force'], 2).tolist()}; moment true "
+            f"{np.round(v['true_moment'], 3).tolist()} identified "
+            f"{np.round(v['identified_moment'], 3).tolist()}"
+        )
     return 0
 
 
