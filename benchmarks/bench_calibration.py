@@ -27,7 +27,6 @@ import argparse
 import json
 import sys
 import time
-import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -42,8 +41,9 @@ from contact_residuals.detection import contact_intervals
 from contact_residuals.estimation import estimate_log
 from contact_residuals.io import log_from_dict, read_log, write_log
 from contact_residuals.localization import ContactLocalizer, localize_log, sample_surface_contacts
-from contact_residuals.model import RobotCalibration, RobotModel
+from contact_residuals.model import RobotModel
 from contact_residuals.sim import ForceProfile, ForceSpec, Simulator
+from contact_residuals.sim.model_error import true_robot_model
 from contact_residuals.sim.motion import whole_body_motion
 from contact_residuals.sim.scenario import parse_scenario
 
@@ -76,50 +76,6 @@ def simulate_motion(
     log = sim.run()
     write_log(path, log)
     return log
-
-
-def true_robot(nominal: RobotModel, meta: dict[str, Any], folder: Path) -> RobotModel:
-    """The simulated robot as a model: URDF with the perturbed inertials + true friction and
-    F/T offsets (from the log's metadata)."""
-    me = meta["model_error"]
-    root = ET.parse(nominal.urdf_path).getroot()
-    for lk in root.findall("link"):
-        tr = me["inertials"].get(lk.get("name", ""))
-        ine = lk.find("inertial")
-        if tr is None or ine is None:
-            continue
-        for e in list(ine):
-            ine.remove(e)
-        ET.SubElement(ine, "origin", xyz=" ".join(repr(float(x)) for x in tr["com"]), rpy="0 0 0")
-        ET.SubElement(ine, "mass", value=repr(float(tr["mass"])))
-        I = np.array(tr["inertia"])
-        ET.SubElement(
-            ine,
-            "inertia",
-            ixx=repr(float(I[0, 0])),
-            ixy=repr(float(I[0, 1])),
-            ixz=repr(float(I[0, 2])),
-            iyy=repr(float(I[1, 1])),
-            iyz=repr(float(I[1, 2])),
-            izz=repr(float(I[2, 2])),
-        )
-    for mesh in root.iter("mesh"):
-        mesh.set(
-            "filename",
-            cr.model.resolve_package_uri(mesh.get("filename", ""), Path(nominal.urdf_path)),
-        )
-    folder.mkdir(parents=True, exist_ok=True)
-    p = folder / "true_robot.urdf"
-    p.write_text(ET.tostring(root, encoding="unicode"))
-    robot = RobotModel.from_urdf(p, name="talos", srdf=nominal.srdf_path, feet=nominal.feet)
-    fr = me["friction"]
-    cal = RobotCalibration(
-        np.array([fr["viscous"][j] for j in robot.joint_names]),
-        np.array([fr["coulomb"][j] for j in robot.joint_names]),
-        float(fr["velocity_scale"]),
-        {f: (np.array(v["force"]), np.array(v["moment"])) for f, v in me["ft_offsets"].items()},
-    )
-    return replace(robot, calibration=cal)
 
 
 def floor(robot: RobotModel, log: Any, skip: float = 0.5) -> tuple[float, float]:
@@ -275,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     write_calibration(result, out / "cal_dir", ["cal60.npz"])
     calibrated = cr.load_robot(str(out / "cal_dir"))
     meta = json.loads(str(cal_log["metadata"][()]))
-    truth = true_robot(nominal, meta, out)
+    truth = true_robot_model(nominal, meta, out)
     res["rank"] = result.rank
     res["parameters"] = len(result.parameter_names)
     res["dropped"] = [(d.start, d.stop) for d in result.dropped]

@@ -369,11 +369,11 @@ def test_consistency_holds_with_noise_and_little_data(tmp_path: Path) -> None:
 def test_outlier_contact_dropped(tmp_path: Path) -> None:
     """An unknown 20 N push during the "contact-free" log is detected, dropped and reported,
     and the fit stays right."""
-    nominal, _, log = _synthetic(tmp_path, 8, duration=2.0, contact=(1.0, 1.3))
+    nominal, _, log = _synthetic(tmp_path, 8, duration=3.0, contact=(1.2, 1.5))
     res = _calibrate(nominal, [log])
     assert len(res.dropped) == 1
     d = res.dropped[0]
-    assert d.start <= 1.0 + 1e-9 and d.stop >= 1.3 - 1e-9 and d.stop - d.start < 0.6
+    assert d.start <= 1.2 + 1e-9 and d.stop >= 1.5 - 1e-9 and d.stop - d.start < 0.6
     assert res.windows_used < res.windows_total
     np.testing.assert_allclose(res.viscous, VISC, atol=5e-3)
     np.testing.assert_allclose(res.ft_force_offset[0], F_OFF, atol=5e-3)
@@ -518,3 +518,38 @@ def test_sim_model_error_options() -> None:
             assert abs(m / m0 - 1) <= 0.1 + 1e-12
             assert abs(np.linalg.norm(c - c0) - 0.01) < 1e-12
             assert is_physically_consistent(params_from_inertia(np.array(m), c, I))
+
+
+def test_sim_true_robot_explains_its_log(talos_log: Path, tmp_path: Path) -> None:
+    """MuJoCo's perturbed robot (inertials, friction, F/T offsets) is what the log's metadata
+    says: with that model the contact-free residuals nearly vanish, with the URDF they don't."""
+    import json
+
+    from contact_residuals.io import read_log
+    from contact_residuals.sim.model_error import true_robot_model
+
+    nominal = cr.load_robot("talos")
+    log = read_log(talos_log, nominal)
+    meta = json.loads(str(log.extra["metadata"][()]))
+    true = true_robot_model(nominal, meta, tmp_path)
+
+    def rms(robot: cr.RobotModel) -> tuple[float, float]:
+        obs = cr.ResidualObserver(robot, log.dt, ft_frames=log.ft_frames, torque_hold="previous")
+        R = cr.run_observers(
+            obs,
+            log.time,
+            log.q,
+            log.dq,
+            log.base_quaternion,
+            log.base_angular_velocity,
+            log.base_linear_velocity,
+            log.tau_motor,
+            log.ft_force,
+            log.ft_moment,
+        )[log.time > 0.3]
+        return float(np.sqrt(np.mean(R[:, : robot.n] ** 2))), float(
+            np.sqrt(np.mean(np.sum(R[:, -3:] ** 2, axis=1)))
+        )
+
+    (ri_t, fe_t), (ri_n, fe_n) = rms(true), rms(nominal)
+    assert ri_t < 0.02 * ri_n and fe_t < 0.02 * fe_n, (ri_t, ri_n, fe_t, fe_n)

@@ -12,13 +12,17 @@ physically consistent (positive definite, triangle inequalities) and changes Ī 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ModelError", "perturb_inertials", "friction_torque"]
+from ..model import RobotCalibration, RobotModel, resolve_package_uri
+
+__all__ = ["ModelError", "perturb_inertials", "friction_torque", "true_robot_model"]
 
 Array = NDArray[np.float64]
 
@@ -86,3 +90,49 @@ def perturb_inertials(
 def friction_torque(viscous: Array, coulomb: Array, scale: float, dq: Array) -> Array:
     """τ_μ = b q̇ + c tanh(q̇ / s) (n,): the torque friction takes from the motors."""
     return viscous * dq + coulomb * np.tanh(dq / scale)
+
+
+def true_robot_model(nominal: RobotModel, metadata: dict[str, Any], folder: Path) -> RobotModel:
+    """The simulated ("true") robot of a log as a model, from the log's ``metadata``: the URDF
+    with the perturbed inertials (written to ``folder/true_robot.urdf``), the true joint
+    friction and F/T offsets as its :class:`~contact_residuals.model.RobotCalibration`.
+
+    For tests and benchmarks (what the residuals would be with a perfect model).
+    """
+    me = metadata["model_error"]
+    src = Path(nominal.urdf_path)
+    root = ET.parse(src).getroot()
+    for lk in root.findall("link"):
+        tr = me["inertials"].get(lk.get("name", ""))
+        ine = lk.find("inertial")
+        if tr is None or ine is None:
+            continue
+        for e in list(ine):
+            ine.remove(e)
+        ET.SubElement(ine, "origin", xyz=" ".join(repr(float(x)) for x in tr["com"]), rpy="0 0 0")
+        ET.SubElement(ine, "mass", value=repr(float(tr["mass"])))
+        I = np.asarray(tr["inertia"], dtype=float)
+        ET.SubElement(
+            ine,
+            "inertia",
+            ixx=repr(float(I[0, 0])),
+            ixy=repr(float(I[0, 1])),
+            ixz=repr(float(I[0, 2])),
+            iyy=repr(float(I[1, 1])),
+            iyz=repr(float(I[1, 2])),
+            izz=repr(float(I[2, 2])),
+        )
+    for mesh in root.iter("mesh"):
+        mesh.set("filename", resolve_package_uri(mesh.get("filename", ""), src))
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "true_robot.urdf"
+    path.write_text(ET.tostring(root, encoding="unicode"))
+    robot = RobotModel.from_urdf(path, name=nominal.name, srdf=nominal.srdf_path, feet=nominal.feet)
+    fr = me["friction"]
+    cal = RobotCalibration(
+        np.array([fr["viscous"][j] for j in robot.joint_names]),
+        np.array([fr["coulomb"][j] for j in robot.joint_names]),
+        float(fr["velocity_scale"]),
+        {f: (np.array(v["force"]), np.array(v["moment"])) for f, v in me["ft_offsets"].items()},
+    )
+    return replace(robot, calibration=cal)
