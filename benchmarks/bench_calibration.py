@@ -23,7 +23,13 @@ Usage: ``python benchmarks/bench_calibration.py [--out out/bench_calibration] [-
 
 from __future__ import annotations
 
-import argparse
+import os
+
+# One BLAS thread: on a shared, oversubscribed machine OpenBLAS's threads make a 406×406
+# eigh take seconds instead of milliseconds (set the variable to override).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
 import json
 import sys
 import time

@@ -253,7 +253,12 @@ def _synthetic(  # type: ignore[no-untyped-def]
             ),
         )
     lg = simulate(
-        true, duration, sensed=(SensedWrench("base", wrench),), torque=torque, unknown=unknown
+        true,
+        duration,
+        substeps=2,
+        sensed=(SensedWrench("base", wrench),),
+        torque=torque,
+        unknown=unknown,
     )
     tau_motor = lg.tau + VISC * lg.dq + COUL * np.tanh(lg.dq / VSCALE)
     log = SimpleNamespace(

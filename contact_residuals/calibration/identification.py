@@ -35,6 +35,7 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import cho_factor, cho_solve
 
 from ..errors import ContactResidualsError
 from ..model import RobotCalibration, RobotModel
@@ -584,7 +585,7 @@ def _consistent_fit(
         improved = False
         for _ in range(20):
             try:
-                step = -np.linalg.solve(JHJ + damp * np.diag(diag), grad)
+                step = -cho_solve(cho_factor(JHJ + damp * np.diag(diag)), grad)
             except np.linalg.LinAlgError:
                 damp *= 10
                 continue
