@@ -29,6 +29,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.calibrated import (
+    CALIBRATED_URDF,
+    CALIBRATION_FILE,
+    RobotCalibration,
+    read_calibration,
+    read_calibration_header,
+)
 from contact_residuals.dynamics.robot_files import (
     ROBOTS,
     example_robot_data_dir,
@@ -73,13 +80,10 @@ def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
         allow_inconsistent: keep inertia inconsistencies with a warning (see
             :meth:`RobotModel.from_urdf`).
     """
-    if name.lower() not in ROBOTS and (name.endswith(".urdf") or os.sep in name):
-        path = Path(name)
-        if path.is_dir():
-            if not (path / "robot.urdf").is_file():
-                raise ContactResidualsError(f"robot directory {path} has no robot.urdf")
-            path = path / "robot.urdf"
-        return _as_bundled(RobotModel.from_urdf(path, allow_inconsistent=allow_inconsistent))
+    is_path = name.endswith(".urdf") or os.sep in name or Path(name).is_dir()
+    if name.lower() not in ROBOTS and is_path:
+        robot = RobotModel.from_urdf(name, allow_inconsistent=allow_inconsistent)
+        return robot if robot.calibration is not None else _as_bundled(robot)
     entry = robot_info(name)
     root = example_robot_data_dir()
     return RobotModel.from_urdf(
@@ -223,6 +227,7 @@ class RobotModel:
     root_link: str
     srdf_path: str | None = None
     feet: tuple[str, str] = ("", "")
+    calibration: RobotCalibration | None = None
     _pin_model: Any = field(default=None, repr=False)
     validation_warnings: tuple[str, ...] = ()
 
@@ -241,8 +246,10 @@ class RobotModel:
         """Build the tree of a URDF, validated (see :mod:`~contact_residuals.dynamics.validation`).
 
         Args:
-            path: URDF file. ``package://`` mesh paths are resolved (see
-                :func:`resolve_package_uri`).
+            path: URDF file, or a calibrated robot directory: its ``robot.urdf`` is loaded and
+                ``calibration.toml`` (friction, F/T offsets) becomes :attr:`calibration`; the
+                robot name, SRDF and feet are taken from the file's ``[robot]`` table.
+                ``package://`` mesh paths are resolved (see :func:`resolve_package_uri`).
             floating: if True (default) the root link is the floating base F0. A URDF that is
                 fixed to the world (root link ``world``) is refused. If False, the root link is
                 fixed and ``S``/``X_T`` describe a fixed-base manipulator.
@@ -259,6 +266,8 @@ class RobotModel:
                 where a floating one is required, or an unsupported joint type.
         """
         urdf = Path(path)
+        if urdf.is_dir():
+            return cls._from_directory(urdf, floating, allow_inconsistent)
         if not urdf.is_file():
             raise ContactResidualsError(f"URDF file not found: {urdf}")
         xml = _parse_urdf_xml(urdf)
@@ -311,6 +320,32 @@ class RobotModel:
                 stacklevel=2,
             )
         return replace(model, validation_warnings=tuple(kept))
+
+    @classmethod
+    def _from_directory(cls, folder: Path, floating: bool, allow_inconsistent: bool) -> RobotModel:
+        """A robot directory (DESIGN.md): ``robot.urdf`` and, for a calibrated robot,
+        ``calibration.toml`` (friction and F/T offsets, name, SRDF and feet in ``[robot]``)."""
+        urdf, cal = folder / CALIBRATED_URDF, folder / CALIBRATION_FILE
+        if not urdf.is_file():
+            raise ContactResidualsError(
+                f"robot directory {folder} has no {CALIBRATED_URDF}: not a calibrated robot "
+                f"directory ({CALIBRATED_URDF} + {CALIBRATION_FILE}) nor a URDF folder"
+            )
+        if not cal.is_file():
+            return cls.from_urdf(urdf, floating=floating, allow_inconsistent=allow_inconsistent)
+        head = read_calibration_header(cal)
+        model = cls.from_urdf(
+            urdf,
+            floating=floating,
+            name=head.name,
+            srdf=head.srdf,
+            feet=head.feet,
+            allow_inconsistent=allow_inconsistent,
+        )
+        calib = read_calibration(cal, model.joint_names)
+        for f in calib.ft_offsets:
+            model.frame(f)  # unknown frame → clear error
+        return replace(model, calibration=calib)
 
     @classmethod
     def _from_pinocchio(

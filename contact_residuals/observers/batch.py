@@ -148,6 +148,8 @@ def run_observers(
     k_ft = observer.sensors.k
     if ftf.shape != (T, k_ft, 3) or ftm.shape != (T, k_ft, 3):
         raise ContactResidualsError(f"ft_force and ft_moment must have shape ({T}, {k_ft}, 3)")
+    ftf, ftm = observer.sensors.corrected(ftf, ftm)  # calibrated sensor offsets
+    ftf, ftm = np.ascontiguousarray(ftf), np.ascontiguousarray(ftm)
     step = chunk if chunk > 0 else max(T, 1)
     if isinstance(observer, ResidualObserver):
         r_out = np.zeros((T, observer.n + 6))

@@ -25,7 +25,7 @@ from contact_residuals.dynamics.virtual_model import (
     virtual_joint_model,
 )
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.observers.friction import JointFriction, friction_array
+from contact_residuals.observers.friction import JointFriction, default_friction, friction_array
 from contact_residuals.observers.ft_sensors import FTSensors, check_ft_wrenches
 from contact_residuals.observers.momentum_filter import (
     S_A,
@@ -127,6 +127,7 @@ class ClassicalResidualObserver:
         self.nv = robot.n + self.offset
         self.gain = gain_vector("gain", gain, self.nv)
         self.sensors = FTSensors.at(robot, ft_frames)
+        friction = default_friction(robot, friction)
         self.friction = friction
         self._hold = (
             hold_code("torque_hold", torque_hold),
@@ -164,6 +165,7 @@ class ClassicalResidualObserver:
         """Process one sample (arguments as :meth:`ResidualObserver.update`); returns r."""
         dt, t = check_dt(t, self._t_prev, self.dt)
         ftf, ftm = check_ft_wrenches(self.sensors, ft_wrenches, self._no_ft)
+        ftf, ftm = self.sensors.corrected(ftf, ftm)
         n = self.robot.n
         if state.q.shape[0] != n or np.shape(tau_motor) != (n,):
             raise ContactResidualsError(f"state and tau_motor must have {n} joints")

@@ -15,7 +15,7 @@ from contact_residuals.errors import ContactResidualsError
 
 Array = NDArray[np.float64]
 
-__all__ = ["JointFriction"]
+__all__ = ["JointFriction", "default_friction", "friction_array"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,14 @@ class JointFriction:
     def torque(self, dq: Array) -> Array:
         """τ_μ(q̇) (n,)."""
         return self.viscous * dq + self.coulomb * np.tanh(dq / self.velocity_scale)
+
+
+def default_friction(robot: RobotModel, friction: JointFriction | None) -> JointFriction | None:
+    """``friction``, or the calibrated friction of ``robot`` (``robot.calibration``) if None."""
+    cal = robot.calibration
+    if friction is None and cal is not None:
+        return JointFriction(cal.viscous, cal.coulomb, cal.velocity_scale)
+    return friction
 
 
 def friction_array(n: int, friction: JointFriction | None) -> Array:

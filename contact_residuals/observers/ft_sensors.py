@@ -27,11 +27,25 @@ class FTSensors:
         frames: URDF frame of each sensor (k,).
         bodies: moving body of each sensor (k,).
         body_X_sensor: force transforms body_X*_sensor, row-major (k, 36).
+        force_offset, moment_offset: (k, 3) offsets of a calibrated robot
+            (``robot.calibration``), subtracted from the measured wrenches (zeros otherwise).
     """
 
     frames: tuple[str, ...]
     bodies: NDArray[np.int64]
     body_X_sensor: Array
+    force_offset: Array | None = None
+    moment_offset: Array | None = None
+
+    @property
+    def has_offsets(self) -> bool:
+        return self.force_offset is not None and self.moment_offset is not None
+
+    def corrected(self, forces: Array, moments: Array) -> tuple[Array, Array]:
+        """Measured wrenches (..., k, 3) minus the sensor offsets (new arrays when offset)."""
+        if self.force_offset is None or self.moment_offset is None:
+            return forces, moments
+        return forces - self.force_offset, moments - self.moment_offset
 
     @classmethod
     def at(cls, robot: RobotModel, frames: Sequence[str] | str) -> FTSensors:
@@ -47,6 +61,17 @@ class FTSensors:
             E = fr.body_R_frame
             r_sensor_to_body = -fr.body_R_frame.T @ fr.body_p_frame
             X[s] = force_transform(E, r_sensor_to_body).reshape(36)
+        cal = robot.calibration
+        if cal is not None and any(f in cal.ft_offsets for f in frames):
+            zero = (np.zeros(3), np.zeros(3))
+            off = [cal.ft_offsets.get(f, zero) for f in frames]
+            return cls(
+                tuple(frames),
+                bodies,
+                X,
+                np.array([o[0] for o in off], dtype=float).reshape(-1, 3),
+                np.array([o[1] for o in off], dtype=float).reshape(-1, 3),
+            )
         return cls(tuple(frames), bodies, X)
 
     @property

@@ -405,6 +405,8 @@ class KalmanResidualObserver:
         """Process one sample (arguments and errors as ResidualObserver.update)."""
         ci, cf, st, work = self.first_order.kernel_arrays
         ftf, ftm = (self._no_ft, self._no_ft) if ft_wrenches is None else ft_wrenches
+        if self.sensors.has_offsets and ft_wrenches is not None:
+            ftf, ftm = self.first_order.offset_corrected(ftf, ftm)
         try:
             status = kalman_step(
                 ci, cf, state.q, state.dq, state.packed_base, tau_motor, ftf, ftm,
@@ -461,6 +463,8 @@ def run_kalman_observer(
     ftf, ftm = c(ft_force), c(ft_moment)
     if ftf.shape != (T, k_ft, 3) or ftm.shape != (T, k_ft, 3):
         raise ContactResidualsError(f"ft_force and ft_moment must have shape ({T}, {k_ft}, 3)")
+    ftf, ftm = observer.sensors.corrected(ftf, ftm)  # calibrated sensor offsets
+    ftf, ftm = np.ascontiguousarray(ftf), np.ascontiguousarray(ftm)
     ci, cf, st, work, kst = observer.kernel_arrays
     m = observer.n + 6
     r_out, r1_out = np.zeros((T, m)), np.zeros((T, m))

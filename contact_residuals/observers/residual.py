@@ -33,7 +33,7 @@ from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.dynamics.momentum import WORK_COLUMNS, momentum_terms_kernel
 from contact_residuals.dynamics.state import RobotState
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.observers.friction import JointFriction, friction_array
+from contact_residuals.observers.friction import JointFriction, default_friction, friction_array
 from contact_residuals.observers.ft_sensors import FTSensors
 from contact_residuals.observers.momentum_filter import (
     BAD_FT,
@@ -214,8 +214,10 @@ class ResidualObserver:
             dt: nominal sample period (s), used when ``update`` gets no timestamp.
             gain_internal: K_int, scalar or per joint (n,), 1/s.
             gain_external: K_ext, scalar or per channel (6,) [moment; force], 1/s.
-            ft_frames: URDF frames of the F/T sensors whose wrenches ``update`` receives.
-            friction: optional joint friction model τ_μ.
+            ft_frames: URDF frames of the F/T sensors whose wrenches ``update`` receives
+                (a calibrated robot's sensor offsets are subtracted from them).
+            friction: optional joint friction model τ_μ (default: the calibrated robot's,
+                ``robot.calibration``, else none).
             torque_hold: how the motor torque acts between samples: "trapezoid" (measured
                 torques, linear in between) or "previous" (a command held from sample k−1
                 to sample k, as simulators apply it).
@@ -236,6 +238,7 @@ class ResidualObserver:
         self.gain_internal = gain_vector("gain_internal", gain_internal, n)
         self.gain_external = gain_vector("gain_external", gain_external, 6)
         self.sensors = FTSensors.at(robot, ft_frames)
+        friction = default_friction(robot, friction)
         self.friction = friction
         self.torque_hold = torque_hold
         self.wrench_hold = wrench_hold or torque_hold
@@ -253,6 +256,8 @@ class ResidualObserver:
         r = self._st[S_R]
         self._out = ResidualOutput(r[:n], r[n:], r[n + 3 :], r[n : n + 3])
         self._no_ft = np.zeros((0, 3))
+        self._ftf_buf = np.zeros((self.sensors.k, 3))
+        self._ftm_buf = np.zeros((self.sensors.k, 3))
 
     def reset(self) -> None:
         """Forget the history: the next update is a warm start with r = 0."""
@@ -298,6 +303,8 @@ class ResidualObserver:
             ContactResidualsError: wrong sizes, NaN/Inf, or a timestamp that does not increase.
         """
         ftf, ftm = (self._no_ft, self._no_ft) if ft_wrenches is None else ft_wrenches
+        if self.sensors.has_offsets and ft_wrenches is not None:
+            ftf, ftm = self.offset_corrected(ftf, ftm)
         tt = np.nan if t is None else t
         try:
             status = observer_step_kernel(
@@ -331,6 +338,17 @@ class ResidualObserver:
             self._raise(status, state, tau_motor, ftf, ftm, t)
         self._out.time = self._st[S_MISC, M_T_PREV]
         return self._out
+
+    def offset_corrected(self, ftf: Any, ftm: Any) -> tuple[Any, Any]:
+        """Wrenches minus the calibrated sensor offsets, into preallocated buffers (shape
+        errors are left to the compiled step, which reports them)."""
+        k = self.sensors.k
+        f_off, m_off = self.sensors.force_offset, self.sensors.moment_offset
+        if np.shape(ftf) != (k, 3) or np.shape(ftm) != (k, 3) or f_off is None or m_off is None:
+            return ftf, ftm
+        np.subtract(ftf, f_off, out=self._ftf_buf)
+        np.subtract(ftm, m_off, out=self._ftm_buf)
+        return self._ftf_buf, self._ftm_buf
 
     def _raise(self, status: int, state: RobotState, tau: Any, ftf: Any, ftm: Any, t: Any) -> None:
         k = self.sensors.k

@@ -1,0 +1,130 @@
+"""A calibrated robot directory (DESIGN.md "Files"): ``robot.urdf`` with the identified
+inertial parameters and ``calibration.toml`` with the joint friction, the F/T sensor offsets
+and the fit report (written by :mod:`contact_residuals.calibration`).
+
+This module reads what the estimator needs of ``calibration.toml``: friction, offsets and the
+``[robot]`` table (name, SRDF, feet); the fit report is for people.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from contact_residuals.errors import ContactResidualsError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "CALIBRATED_URDF",
+    "CALIBRATION_FILE",
+    "CalibrationHeader",
+    "RobotCalibration",
+    "read_calibration",
+    "read_calibration_header",
+]
+
+Array = NDArray[np.float64]
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        msg = " ".join(str(exc).split())
+        raise ContactResidualsError(f"calibration file {path} cannot be read: {msg}") from None
+
+
+CALIBRATION_FILE = "calibration.toml"
+CALIBRATED_URDF = "robot.urdf"
+
+
+@dataclass(frozen=True)
+class RobotCalibration:
+    """Joint friction and F/T offsets of a calibrated robot directory (``calibration.toml``).
+
+    Attributes:
+        viscous, coulomb: (n,) friction τ_μ = viscous q̇ + coulomb tanh(q̇ / velocity_scale).
+        velocity_scale: rad/s.
+        ft_offsets: F/T frame → (force (3,), moment (3,)) offsets in the sensor frame, to be
+            subtracted from the measured wrenches.
+        path: the file read ('' when built in memory).
+    """
+
+    viscous: Array
+    coulomb: Array
+    velocity_scale: float
+    ft_offsets: dict[str, tuple[Array, Array]]
+    path: str = ""
+
+
+def read_calibration(path: Path, joint_names: tuple[str, ...]) -> RobotCalibration:
+    """Parse the friction and F/T offsets of ``calibration.toml`` (the fit report is ignored)."""
+    doc = _read_toml(path)
+
+    def vec(x: Any, size: int, where: str) -> Array:
+        a = np.asarray(x, dtype=float) if isinstance(x, list) else np.zeros(0)
+        if a.shape != (size,) or not np.all(np.isfinite(a)):
+            raise ContactResidualsError(f"{path}: {where} must be a list of {size} numbers")
+        return a
+
+    n = len(joint_names)
+    visc, coul = np.zeros(n), np.zeros(n)
+    fr = doc.get("friction", {})
+    scale = float(fr.get("velocity_scale", 1e-3)) if isinstance(fr, dict) else 1e-3
+    joints = fr.get("joints", {}) if isinstance(fr, dict) else {}
+    for jn, v in joints.items() if isinstance(joints, dict) else []:
+        if jn not in joint_names:
+            raise ContactResidualsError(f"{path}: friction of unknown joint {jn!r}")
+        if not isinstance(v, dict):
+            raise ContactResidualsError(f"{path}: friction.joints.{jn} must be a table")
+        j = joint_names.index(jn)
+        visc[j] = float(v.get("viscous", 0.0))
+        coul[j] = float(v.get("coulomb", 0.0))
+    if np.any(visc < 0) or np.any(coul < 0) or not scale > 0:
+        raise ContactResidualsError(f"{path}: friction must be non-negative, velocity_scale > 0")
+    offsets: dict[str, tuple[Array, Array]] = {}
+    for i, ft in enumerate(doc.get("ft_sensor", [])):
+        if not isinstance(ft, dict) or not isinstance(ft.get("frame"), str):
+            raise ContactResidualsError(f"{path}: ft_sensor[{i}] needs a 'frame'")
+        offsets[ft["frame"]] = (
+            vec(ft.get("force_offset"), 3, f"ft_sensor[{i}].force_offset"),
+            vec(ft.get("moment_offset"), 3, f"ft_sensor[{i}].moment_offset"),
+        )
+    return RobotCalibration(visc, coul, scale, offsets, str(path))
+
+
+@dataclass(frozen=True)
+class CalibrationHeader:
+    """The ``[robot]`` table of ``calibration.toml``: what the calibrated URDF does not say.
+
+    Attributes:
+        name: robot name (None: the URDF's).
+        srdf: SRDF with named postures, when the file exists.
+        feet: the two sole frames ('' when unknown).
+    """
+
+    name: str | None
+    srdf: str | None
+    feet: tuple[str, str]
+
+
+def read_calibration_header(path: Path) -> CalibrationHeader:
+    """The ``[robot]`` table of a ``calibration.toml`` (missing entries: defaults)."""
+    head = _read_toml(path).get("robot", {})
+    head = head if isinstance(head, dict) else {}
+    feet = head.get("feet", ["", ""])
+    srdf = head.get("srdf") or None
+    return CalibrationHeader(
+        str(head.get("name", "")) or None,
+        str(srdf) if srdf and Path(str(srdf)).is_file() else None,
+        (str(feet[0]), str(feet[1])) if isinstance(feet, list) and len(feet) == 2 else ("", ""),
+    )
