@@ -253,6 +253,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
         classical=not args.no_classical,
         localize=args.localize,
         progress=_progress(args),
+        base_state=args.base_state,
         **kwargs,
     )
     write_estimate(out, _as_mapping(result, "estimate_log"))
@@ -383,6 +384,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-classical", action="store_true", help="skip the (slower) classical residual"
     )
     p.add_argument("--localize", action="store_true", help="localize single contacts")
+    p.add_argument(
+        "--base-state",
+        choices=("auto", "given", "imu"),
+        default="auto",
+        help="base state: the log's (given), estimated from the IMU, encoders and feet (imu), "
+        "or estimated when the log has none (auto, default)",
+    )
     p.set_defaults(func=_cmd_estimate)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")

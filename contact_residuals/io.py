@@ -63,8 +63,19 @@ LOG_KEYS: tuple[str, ...] = (
     "ft_force",
     "ft_moment",
 )
+#: The base state keys: optional when the IMU keys are present (the base is then estimated).
+BASE_KEYS: tuple[str, ...] = ("base_quaternion", "base_angular_velocity", "base_linear_velocity")
+#: Optional IMU keys (all or none).
+IMU_KEYS: tuple[str, ...] = ("imu_frame", "imu_angular_velocity", "imu_linear_acceleration")
 #: Required keys of an estimate (``r_classical`` and the localization keys are optional).
 ESTIMATE_KEYS: tuple[str, ...] = ("time", "joint_names", "r_int", "r_ext_force", "r_ext_moment")
+#: Optional estimate keys of an estimated base state, and their widths.
+ESTIMATE_BASE_KEYS: dict[str, int] = {
+    "base_quaternion": 4,
+    "base_angular_velocity": 3,
+    "base_linear_velocity": 3,
+    "base_position": 3,
+}
 LOCALIZATION_KEYS: tuple[str, ...] = (
     "contact_detected",
     "contact_link",
@@ -78,6 +89,10 @@ _TRUTH_NUMERIC: dict[str, tuple[str | int, ...]] = {
     "truth_ext_moment_base": ("T", 3),
     "truth_contact_points_local": ("m", 3),
     "truth_contact_forces_world": ("T", "m", 3),
+    "truth_base_position": ("T", 3),
+    "truth_base_quaternion": ("T", 4),
+    "truth_base_angular_velocity": ("T", 3),
+    "truth_base_linear_velocity": ("T", 3),
 }
 
 
@@ -409,6 +424,10 @@ class RobotLog:
         ft_frames: (k,) URDF frame of each F/T sensor.
         ft_force, ft_moment: (T, k, 3) wrench of the environment on the robot, sensor frame.
         base_position: (T, 3) world position of the base, or None.
+        imu_frame: URDF frame of the IMU, or None; imu_angular_velocity (gyro),
+            imu_linear_acceleration (specific force): (T, 3) in the IMU frame, or None.
+        base_given: False when the log has no base state (the base arrays are then NaN
+            until an estimate replaces them, see ``estimation.with_base_state``).
         truth: ``truth_*`` ground-truth arrays by full key name (DESIGN.md "Ground truth").
         extra: other keys kept as-is, e.g. ``metadata`` (0-d JSON string).
     """
@@ -427,6 +446,10 @@ class RobotLog:
     base_position: Array | None = None
     truth: dict[str, NDArray[Any]] = field(default_factory=dict)
     extra: dict[str, NDArray[Any]] = field(default_factory=dict)
+    imu_frame: str | None = None
+    imu_angular_velocity: Array | None = None
+    imu_linear_acceleration: Array | None = None
+    base_given: bool = True
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -458,6 +481,8 @@ class RobotLog:
         """The :class:`RobotState` of sample ``k``."""
         if not -len(self) <= k < len(self):
             raise IndexError(f"sample {k} out of range for a log of {len(self)} samples")
+        if not self.base_given:
+            raise ContactResidualsError("the log has no base state (estimate it from the IMU)")
         return RobotState(
             self.q[k],
             self.dq[k],
@@ -486,6 +511,13 @@ class RobotLog:
             d["ft_frames"] = np.zeros(0, dtype="<U1")
         if self.base_position is not None:
             d["base_position"] = self.base_position
+        if not self.base_given:
+            for key in (*BASE_KEYS, "base_position"):
+                d.pop(key, None)
+        if self.imu_frame is not None:
+            d["imu_frame"] = np.array(self.imu_frame, dtype=str)
+            d["imu_angular_velocity"] = self.imu_angular_velocity
+            d["imu_linear_acceleration"] = self.imu_linear_acceleration
         d.update(self.truth)
         d.update(self.extra)
         return d
@@ -502,8 +534,13 @@ def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> R
     Raises:
         ContactResidualsError: one line naming the first problem found.
     """
+    imu_present = [key for key in IMU_KEYS if key in data]
+    if imu_present and len(imu_present) != len(IMU_KEYS):
+        missing = next(key for key in IMU_KEYS if key not in data)
+        raise ContactResidualsError(f"missing key {missing!r} (the IMU keys come together)")
+    base_given = any(key in data for key in BASE_KEYS) or not imu_present
     for key in LOG_KEYS:
-        if key not in data:
+        if key not in data and (base_given or key not in BASE_KEYS):
             raise ContactResidualsError(f"missing key {key!r}")
     arr = _arrays(data)
 
@@ -524,8 +561,14 @@ def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> R
         "ft_force": ((T, k, 3), "(T, k, 3)"),
         "ft_moment": ((T, k, 3), "(T, k, 3)"),
     }
-    if "base_position" in arr:
+    if "base_position" in arr and base_given:
         shapes["base_position"] = ((T, 3), "(T, 3)")
+    if imu_present:
+        shapes["imu_angular_velocity"] = ((T, 3), "(T, 3)")
+        shapes["imu_linear_acceleration"] = ((T, 3), "(T, 3)")
+    if not base_given:
+        for key in BASE_KEYS:
+            del shapes[key]
     num: dict[str, Array] = {}
     for key, (shape, sym) in shapes.items():
         a = _as_float(key, arr[key])
@@ -535,12 +578,23 @@ def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> R
         _check_finite(key, num[key], joint_names)
     for key in ("ft_force", "ft_moment"):
         _check_finite(key, num[key], ft_frames)
+    imu_frame = None
+    if imu_present:
+        for key in IMU_KEYS[1:]:
+            _check_finite(key, num[key])
+        frame = _as_str("imu_frame", arr["imu_frame"], ndim=0)
+        imu_frame = str(frame[()])
+    if not base_given:
+        num["base_quaternion"] = np.full((T, 4), np.nan)
+        num["base_angular_velocity"] = np.full((T, 3), np.nan)
+        num["base_linear_velocity"] = np.full((T, 3), np.nan)
     for key in ("base_quaternion", "base_angular_velocity", "base_linear_velocity"):
-        _check_finite(key, num[key])
+        if base_given:
+            _check_finite(key, num[key])
     if "base_position" in num:
         _check_finite("base_position", num["base_position"])
     norms = np.linalg.norm(num["base_quaternion"], axis=1)
-    bad = np.abs(norms - 1.0) > QUATERNION_TOLERANCE
+    bad = (np.abs(norms - 1.0) > QUATERNION_TOLERANCE) & base_given
     if bad.any():
         i = int(np.argmax(bad))
         raise ContactResidualsError(
@@ -563,6 +617,8 @@ def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> R
         if truth_links is not None:
             for i, lname in enumerate(truth_links):
                 _check_frame(robot, str(lname), f"truth_contact_links[{i}]")
+        if imu_frame is not None:
+            _check_frame(robot, imu_frame, "IMU frame imu_frame")
 
     return RobotLog(
         time=time,
@@ -579,6 +635,10 @@ def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> R
         base_position=num.get("base_position"),
         truth=truth,
         extra=extra,
+        imu_frame=imu_frame,
+        imu_angular_velocity=num.get("imu_angular_velocity"),
+        imu_linear_acceleration=num.get("imu_linear_acceleration"),
+        base_given=base_given,
     )
 
 
@@ -586,7 +646,7 @@ def _split_truth_extra(
     arr: Mapping[str, NDArray[Any]], T: int, n: int
 ) -> tuple[dict[str, NDArray[Any]], dict[str, NDArray[Any]]]:
     """Validate the optional ``truth_*`` keys and keep the other unknown keys as-is."""
-    known = set(LOG_KEYS) | {"base_position"}
+    known = set(LOG_KEYS) | {"base_position"} | set(IMU_KEYS)
     truth: dict[str, NDArray[Any]] = {}
     extra: dict[str, NDArray[Any]] = {}
     m: int | None = None
@@ -695,10 +755,15 @@ def validate_estimate(
     }
     if "r_classical" in out:
         shapes["r_classical"] = ((T, n + 6), "(T, n+6)")
+    for key, width in ESTIMATE_BASE_KEYS.items():
+        if key in out:
+            shapes[key] = ((T, width), f"(T, {width})")
     for key, (shape, sym) in shapes.items():
         a = _as_float(key, out[key])
         _check_shape(key, a, shape, sym)
-        _check_finite(key, a, names if key == "r_int" else None)
+        _check_finite(
+            key, a, names if key == "r_int" else None, allow_nan=key in ESTIMATE_BASE_KEYS
+        )
         out[key] = a
     present = [key for key in LOCALIZATION_KEYS if key in out]
     if present:

@@ -354,6 +354,35 @@ def _add_visuals(spec: Any, xml: ET.Element, urdf: Path, info: dict[str, Any]) -
     info["visual_skipped"] = skipped
 
 
+def _add_imu(spec: Any, robot: RobotModel, frame: str) -> None:
+    """Site ``imu`` at a URDF frame (a link, or a fixed frame placed on its link) with a
+    gyro and an accelerometer (MuJoCo: specific force, +g up at rest)."""
+    fr = robot.frame(frame)
+    body = spec.body(frame)
+    pos, R = np.zeros(3), np.eye(3)
+    if body is None:
+        # a fixed frame: MuJoCo keeps the moving body's URDF link; place the site on it
+        link = next(
+            (
+                name
+                for name in robot.link_names
+                if robot.frames[name].body == fr.body
+                and np.allclose(robot.frames[name].body_p_frame, 0.0)
+                and np.allclose(robot.frames[name].body_R_frame, np.eye(3))
+            ),
+            None,
+        )
+        body = spec.body(link) if link is not None else None
+        if body is None:
+            raise ContactResidualsError(f"IMU frame {frame!r} is not on a MuJoCo body")
+        pos, R = fr.body_p_frame, fr.body_R_frame
+    body.add_site(name="imu", pos=pos, quat=_mat2quat(R), size=[0.01, 0.0, 0.0])
+    spec.add_sensor(name="imu_gyro", type=mujoco.mjtSensor.mjSENS_GYRO,
+                    objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")  # fmt: skip
+    spec.add_sensor(name="imu_accel", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+                    objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")  # fmt: skip
+
+
 # ---------------------------------------------------------------------------- builder
 def build_mujoco_model(
     robot: RobotModel,
@@ -365,6 +394,7 @@ def build_mujoco_model(
     frictionloss: dict[str, float] | float | None = None,
     visual: bool = False,
     integrator: str = "euler",
+    imu_frame: str | None = None,
 ) -> MujocoRobot:
     """Compile a MuJoCo model of ``robot`` standing on a spring-damper floor.
 
@@ -377,6 +407,8 @@ def build_mujoco_model(
         frictionloss: dry joint friction per joint name (or one value); default 0.
         visual: add visual meshes for rendering (slower to compile).
         integrator: ``"euler"`` (semi-implicit), ``"implicitfast"`` or ``"rk4"``.
+        imu_frame: URDF frame of an IMU: a site there with MuJoCo ``gyro`` and
+            ``accelerometer`` sensors (sensordata [0:3] and [3:6], noise free).
 
     Returns:
         The compiled model with its index maps.
@@ -512,6 +544,9 @@ def build_mujoco_model(
         }
         for s in shapes
     ]
+
+    if imu_frame is not None:
+        _add_imu(spec, robot, imu_frame)
 
     if visual:
         _add_visuals(spec, xml, urdf, info)

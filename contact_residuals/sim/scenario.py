@@ -31,6 +31,20 @@ A scenario file::
     armature = 0.0             # or a table joint -> kg m²
     ground_stiffness = 2e4
 
+    [imu]                      # optional: the IMU written as imu_* keys (always simulated)
+    frame = "imu_link"         # URDF frame (default: the robot's IMU, else the root link)
+    profile = "standard"       # "standard" (DESIGN.md IMU profile) or "none"; default:
+                               # "standard" when [noise] is standard, else "none"
+    base_state = false         # write no base_* keys (a real robot measures none)
+    gyro_noise = 2e-3          # overrides: gyro_noise, gyro_bias, gyro_bias_walk,
+                               # accel_noise, accel_bias, accel_bias_walk
+
+    [[motions]]                # any number: smooth joint set-point motions
+    joint = "leg_left_4_joint"
+    amplitude = 0.3            # rad: offset = amplitude (1 − cos 2π f (t − start)) / 2
+    frequency = 0.25           # Hz
+    start = 1.0                # s (optional, default 0); stop optional
+
 Every user error raises :class:`~contact_residuals.errors.ContactResidualsError` with a
 one-line message naming the problem.
 """
@@ -65,6 +79,10 @@ __all__ = [
     "parse_scenario",
     "list_scenarios",
     "STANDARD_NOISE",
+    "STANDARD_IMU_NOISE",
+    "ImuSpec",
+    "MotionSpec",
+    "DEFAULT_IMU_FRAMES",
 ]
 
 #: The standard noise profile of DESIGN.md (Gaussian standard deviations per sample).
@@ -77,6 +95,57 @@ STANDARD_NOISE: dict[str, float] = {
     "base_angular_velocity": 1e-3,
     "base_linear_velocity": 1e-3,
 }
+
+
+#: The standard IMU profile of DESIGN.md (1 kHz): white noise per sample, bias std per log,
+#: bias random walk per √s.
+STANDARD_IMU_NOISE: dict[str, float] = {
+    "gyro_noise": 2e-3,
+    "gyro_bias": 2e-3,
+    "gyro_bias_walk": 1e-4,
+    "accel_noise": 0.02,
+    "accel_bias": 0.05,
+    "accel_bias_walk": 1e-3,
+}
+
+#: IMU frame of the bundled robots (others: the root link).
+DEFAULT_IMU_FRAMES: dict[str, str] = {"talos": "imu_link", "g1": "imu_in_pelvis"}
+
+
+@dataclass(frozen=True)
+class ImuSpec:
+    """The simulated IMU (the scenario's ``[imu]`` table).
+
+    Attributes:
+        frame: URDF frame ("" = the robot's default, see :data:`DEFAULT_IMU_FRAMES`).
+        noise: standard deviations (keys of :data:`STANDARD_IMU_NOISE`, 0 = none).
+        base_state: write the ``base_*`` keys (False: only the IMU measures the base).
+    """
+
+    frame: str = ""
+    noise: dict[str, float] = field(default_factory=lambda: dict.fromkeys(STANDARD_IMU_NOISE, 0.0))
+    base_state: bool = True
+
+
+@dataclass(frozen=True)
+class MotionSpec:
+    """A smooth set-point motion of one joint: ``a (1 − cos 2π f (t − start)) / 2`` on
+    ``[start, stop)``, zero before (the scenario's ``[[motions]]``)."""
+
+    joint: str
+    amplitude: float
+    frequency: float
+    start: float = 0.0
+    stop: float = math.inf
+
+    def __call__(self, t: float) -> float:
+        if t < self.start or t >= self.stop:
+            return 0.0
+        return (
+            0.5
+            * self.amplitude
+            * (1.0 - math.cos(2.0 * math.pi * self.frequency * (t - self.start)))
+        )
 
 
 @dataclass(frozen=True)
@@ -152,6 +221,8 @@ class Scenario:
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     sim: SimOptions = field(default_factory=SimOptions)
     source: str = ""
+    imu: ImuSpec = field(default_factory=ImuSpec)
+    motions: tuple[MotionSpec, ...] = ()
 
     @property
     def n_samples(self) -> int:
@@ -175,7 +246,11 @@ TOP_KEYS = {
     "forces",
     "noise",
     "sim",
+    "imu",
+    "motions",
 }
+IMU_KEYS = {"frame", "profile", "base_state", *STANDARD_IMU_NOISE}
+MOTION_KEYS = {"joint", "amplitude", "frequency", "start", "stop"}
 CONTROLLER_KEYS = {
     "frequency",
     "damping_ratio",
@@ -428,6 +503,49 @@ def parse_scenario(
         friction=_number(s.get("friction", 1.0), "sim.friction", positive=True),
         integrator=integ,
     )
+    imu_t = dict(_check_keys(data.get("imu", {}), IMU_KEYS, "imu"))
+    iprof = imu_t.pop("profile", prof)
+    if iprof not in ("none", "standard"):
+        raise _err("imu.profile", f"must be 'none' or 'standard', got {iprof!r}")
+    frame = imu_t.pop("frame", "")
+    if not isinstance(frame, str):
+        raise _err("imu.frame", "must be a URDF frame name")
+    if frame and robot is not None and frame not in robot.frames:
+        raise _err("imu.frame", f"unknown frame {frame!r} for robot {robot.name!r}")
+    keep_base = imu_t.pop("base_state", True)
+    if not isinstance(keep_base, bool):
+        raise _err("imu.base_state", f"must be true or false, got {keep_base!r}")
+    inoise = (
+        dict(STANDARD_IMU_NOISE) if iprof == "standard" else dict.fromkeys(STANDARD_IMU_NOISE, 0.0)
+    )
+    for k, v in imu_t.items():
+        inoise[k] = _number(v, f"imu.{k}", nonneg=True)
+    imu = ImuSpec(frame=frame, noise=inoise, base_state=keep_base)
+
+    motions_raw = data.get("motions", [])
+    if not isinstance(motions_raw, list):
+        raise _err("motions", "must be an array of tables ([[motions]])")
+    motions = []
+    for i, mt in enumerate(motions_raw):
+        where = f"motions[{i}]"
+        mt = _check_keys(mt, MOTION_KEYS, where)
+        jn = mt.get("joint")
+        if not isinstance(jn, str) or (joints is not None and jn not in joints):
+            raise _err(where, f"unknown joint {jn!r}")
+        m_start = _number(mt.get("start", 0.0), f"{where}.start", nonneg=True)
+        m_stop = _number(mt["stop"], f"{where}.stop") if "stop" in mt else math.inf
+        if m_stop <= m_start:
+            raise _err(where, f"stop ({m_stop}) must be after start ({m_start})")
+        motions.append(
+            MotionSpec(
+                jn,
+                _number(mt.get("amplitude"), f"{where}.amplitude"),
+                _number(mt.get("frequency"), f"{where}.frequency", positive=True),
+                m_start,
+                m_stop,
+            )
+        )
+
     nm = data.get("name", name)
     if not isinstance(nm, str):
         raise _err("name", "must be a string")
@@ -444,6 +562,8 @@ def parse_scenario(
         noise=noise,
         sim=sim,
         source=source,
+        imu=imu,
+        motions=tuple(motions),
     )
 
 

@@ -30,7 +30,7 @@ from ..errors import ContactResidualsError
 from ..model import RobotModel, load_robot
 from .controller import GravityCompensation, compute_gains, joint_inertias, standing_posture
 from .mjmodel import GroundParams, MujocoRobot, build_mujoco_model
-from .scenario import Scenario, load_scenario
+from .scenario import DEFAULT_IMU_FRAMES, Scenario, load_scenario
 
 __all__ = ["Simulator", "simulate", "StepHook", "quat_wxyz_to_xyzw"]
 
@@ -114,7 +114,20 @@ class Simulator:
             frictionloss=sc.sim.frictionloss,
             visual=visual,
             integrator=sc.sim.integrator,
+            imu_frame=sc.imu.frame or DEFAULT_IMU_FRAMES.get(self.robot.name, self.robot.root_link),
         )
+        self.imu_frame = sc.imu.frame or DEFAULT_IMU_FRAMES.get(
+            self.robot.name, self.robot.root_link
+        )
+        self._imu_adr = [
+            int(
+                self.mj.model.sensor_adr[
+                    mujoco.mj_name2id(self.mj.model, mujoco.mjtObj.mjOBJ_SENSOR, s)
+                ]
+            )
+            for s in ("imu_gyro", "imu_accel")
+        ]
+        self._motions = [(self.robot.joint_index(mo.joint), mo) for mo in sc.motions]
         self.model = self.mj.model
         self.data = mujoco.MjData(self.model)
         self.hook = hook
@@ -192,6 +205,20 @@ class Simulator:
         self._prev_tau = np.zeros(self.n)
         self._prev_ft = np.zeros((len(self.robot.feet), 2, 3))
         self.rng = np.random.default_rng(self.scenario.seed)
+        # the IMU draws from its own stream: the other channels' noise is unchanged by it
+        self.imu_rng = np.random.default_rng([self.scenario.seed, 12])
+        nz = self.scenario.imu.noise
+        self.imu_bias = np.concatenate(
+            [
+                self.imu_rng.normal(0.0, nz["gyro_bias"], 3)
+                if nz["gyro_bias"] > 0
+                else np.zeros(3),
+                self.imu_rng.normal(0.0, nz["accel_bias"], 3)
+                if nz["accel_bias"] > 0
+                else np.zeros(3),
+            ]
+        )
+        self.imu_bias_initial = self.imu_bias.copy()
 
     def _foot_lowest_point(self, foot: int) -> Array:
         """World point of a foot's contact geometry closest to the floor."""
@@ -369,6 +396,12 @@ class Simulator:
                 true["base_linear_velocity"], nz.base_linear_velocity
             ),
         }
+        row.update({f"truth_{k}": v for k, v in true.items() if k.startswith("base_")})
+        if self._motions:
+            qd = self.q_standing.copy()
+            for j, mo in self._motions:
+                qd[j] += mo(t)
+            self.q_desired = qd
         if self.hook is not None:
             measured = dict(row)
             measured["prev_tau_motor"] = self._prev_tau
@@ -388,6 +421,7 @@ class Simulator:
         d.ctrl[self._act] = tau
         mujoco.mj_step2(m, d)
         ft = self._foot_wrenches()  # contacts and kinematics of t_k, forces of the step
+        imu = self._imu_sample()
         qacc = d.qacc[self._jv].copy()
         for _ in range(sc.sim.substeps - 1):
             mujoco.mj_step1(m, d)
@@ -399,6 +433,8 @@ class Simulator:
         row["tau_motor"] = self._noisy(tau, nz.tau_motor)
         row["ft_force"] = self._noisy(ft[:, 0], nz.ft_force)
         row["ft_moment"] = self._noisy(ft[:, 1], nz.ft_moment)
+        row["imu_angular_velocity"] = imu[0:3]
+        row["imu_linear_acceleration"] = imu[3:6]
         row["truth_tau_int"] = tau_int
         row["truth_ext_force_base"] = f0
         row["truth_ext_moment_base"] = n0
@@ -408,6 +444,25 @@ class Simulator:
         row["_qacc"] = qacc
         row["_tau_true"] = tau
         return row
+
+    def _imu_sample(self) -> Array:
+        """Gyro and accelerometer of sample k (the gyro at t_k, the accelerometer the
+        acceleration of the step from t_k), with white noise and the drifting biases."""
+        d = self.data
+        ga, aa = self._imu_adr
+        out = np.concatenate([d.sensordata[ga : ga + 3], d.sensordata[aa : aa + 3]])
+        nz = self.scenario.imu.noise
+        rng = self.imu_rng
+        white = np.array([nz["gyro_noise"]] * 3 + [nz["accel_noise"]] * 3)
+        walk = np.array([nz["gyro_bias_walk"]] * 3 + [nz["accel_bias_walk"]] * 3)
+        out += self.imu_bias
+        if white.any():
+            out += rng.normal(0.0, 1.0, 6) * white
+        if walk.any():
+            self.imu_bias = self.imu_bias + rng.normal(0.0, 1.0, 6) * walk * np.sqrt(
+                self.scenario.dt
+            )
+        return out
 
     def run(self, progress: bool = False) -> dict[str, np.ndarray]:
         """Run the whole scenario from the current state; return the log (see module doc)."""
@@ -436,6 +491,10 @@ class Simulator:
         log.pop("_tau_true")
         log["joint_names"] = np.array(self.robot.joint_names, dtype=np.str_)
         log["ft_frames"] = np.array(self.robot.feet, dtype=np.str_)
+        log["imu_frame"] = np.array(self.imu_frame, dtype=np.str_)
+        if not self.scenario.imu.base_state:
+            for key in [k for k in log if k.startswith("base_")]:
+                del log[key]
         log["truth_contact_links"] = np.array(self._force_links, dtype=np.str_).reshape(-1)
         log["truth_contact_points_local"] = np.array(
             [p for _, p, _ in self._forces], dtype=float
@@ -465,6 +524,22 @@ class Simulator:
             "mujoco_version": mujoco.__version__,
             "seed": sc.seed,
             "noise": sc.noise.as_dict(),
+            "imu": {
+                "frame": self.imu_frame,
+                "noise": dict(sc.imu.noise),
+                "bias_initial": self.imu_bias_initial.tolist(),
+                "base_state_written": sc.imu.base_state,
+            },
+            "motions": [
+                {
+                    "joint": mo.joint,
+                    "amplitude": mo.amplitude,
+                    "frequency": mo.frequency,
+                    "start": mo.start,
+                    "stop": None if math.isinf(mo.stop) else mo.stop,
+                }
+                for mo in sc.motions
+            ],  # fmt: skip
             "armature": arm,
             "damping": sc.sim.damping or 0.0,
             "frictionloss": sc.sim.frictionloss or 0.0,

@@ -1,0 +1,411 @@
+"""Base state from an IMU at any URDF frame, the joint encoders and the loaded feet.
+
+:class:`BaseStateEstimator` is the contact-aided right-invariant EKF of Hartley, Ghaffari,
+Eustice & Grizzle, *Contact-aided invariant extended Kalman filtering for robot state
+estimation* (IJRR 2020), with two additions for humanoids with F/T-sensed flat feet:
+
+* State (on the IMU frame I, as in the reference): world_R_I, the velocity and position of
+  I's origin, the positions d_k of the stance feet (F/T frame origins), all in the world,
+  as one element of SE_{2+K}(3); the gyro and accelerometer biases (Euclidean, "imperfect"
+  InEKF). Error covariance of the right-invariant error η = X̂ X⁻¹ (15 + 3K).
+* Process model: the IMU strapdown equations driven by the gyro and the accelerometer
+  (bias-corrected), feet fixed up to a random walk, biases random walks. Φ = I + A dt +
+  A² dt²/2 with Hartley's state-independent A (except the bias columns).
+* Measurements: (1) each stance foot's position in I from the encoders, y = Rᵀ(d_k − p)
+  (right-invariant, H = [0 0 I −I]); (2) *beyond the reference*: the sole normal of the stance
+  feet in I from the encoders equals world up (level ground, flat foot): y = Rᵀ e_z, also
+  right-invariant, H = −[e_z]× on ξ_R. (2) makes roll, pitch and the horizontal
+  accelerometer bias observable: without it a 0.05 m/s² accelerometer bias is an
+  unobservable 0.3° tilt error.
+* Contacts: stance from the F/T normal force with hysteresis and a friction-cone test
+  (:mod:`.stance`); a new contact is augmented as in the reference (d = p + R s, ξ_d = ξ_p);
+  a stance foot whose position innovation fails a χ² test (slipping, rolling, wrong stance
+  flag) is not fused and is re-anchored where it is now. A lifted foot is dropped.
+
+The IMU need not be on the base: the filter runs on the IMU frame and the base state is
+obtained through the encoders (Talos's ``imu_link`` hangs on ``torso_2_link``). Outputs
+follow DESIGN.md: quaternion (x, y, z, w) world_R_base, ω0 and the velocity of F0's origin
+in F0, F0's origin in the world. Yaw and horizontal position are not observable: they
+start at the given values (default: yaw 0, the stance feet centred on the world origin,
+the lowest stance sole at z = 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba.core.errors import NumbaError
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import ContactResidualsError
+from ..model import RobotModel
+from ..spatial import quaternion_to_rotation
+from . import _filter as F
+from .kinematics import chain_bodies
+from .stance import StanceThresholds
+
+__all__ = ["BaseStateEstimator", "BaseStateNoise", "BaseStateOutput", "estimate_base_state"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BaseStateNoise:
+    """Noise model of the filter (standard deviations).
+
+    Attributes:
+        gyro: gyroscope white noise per sample at ``dt`` (rad/s).
+        accel: accelerometer white noise per sample at ``dt`` (m/s²).
+        gyro_bias_walk: gyro bias random walk (rad/s/√s).
+        accel_bias_walk: accelerometer bias random walk (m/s²/√s).
+        foot_walk: random walk of a stance foot's position (m/√s): soft ground, rolling.
+        kinematics: foot position measurement in I (m): encoder noise and model error.
+        tilt: sole-normal measurement (rad): floor slope, sole rolling in a soft floor.
+        gyro_bias: prior std of the gyro bias (rad/s); accel_bias: of the accel bias (m/s²).
+        initial_tilt, initial_yaw (rad), initial_velocity (m/s), initial_position (m):
+            prior stds of the first sample's estimate.
+    """
+
+    gyro: float = 2e-3
+    accel: float = 0.02
+    gyro_bias_walk: float = 1e-4
+    accel_bias_walk: float = 1e-3
+    foot_walk: float = 2e-3
+    kinematics: float = 1e-3
+    tilt: float = 2e-2
+    gyro_bias: float = 2e-3
+    accel_bias: float = 0.05
+    initial_tilt: float = 0.02
+    initial_yaw: float = 1e-3
+    initial_velocity: float = 0.05
+    initial_position: float = 1e-3
+
+
+@dataclass
+class BaseStateOutput:
+    """The base state after an update (views, overwritten by the next update).
+
+    Attributes:
+        base_quaternion: (4,) x, y, z, w, world_R_base.
+        base_angular_velocity: (3,) ω0 in F0.
+        base_linear_velocity: (3,) velocity of F0's origin in F0.
+        base_position: (3,) F0's origin in the world.
+        stance: (K,) feet fused in this update.
+    """
+
+    base_quaternion: Array
+    base_angular_velocity: Array
+    base_linear_velocity: Array
+    base_position: Array
+    stance: NDArray[np.bool_]
+
+
+class BaseStateEstimator:
+    """Contact-aided invariant EKF for the floating base (see the module docstring).
+
+    Args:
+        robot: the robot (floating base).
+        imu_frame: URDF link or fixed frame of the IMU (its axes and origin).
+        feet: F/T frames of the feet (z axis: sole normal into the foot); default the
+            robot's feet.
+        dt: nominal sample period (s), used when no timestamp is given and to scale the
+            per-sample IMU noise.
+        noise: the filter's noise model.
+        stance: stance thresholds (default: 10 % / 4 % of the weight, μ = 0.6).
+        level_ground: fuse the sole normals of stance feet as world up (flat feet on a
+            level floor). Turn off on slopes or stairs: roll and pitch then rest on the
+            accelerometer alone.
+        gate: χ² threshold (3 dof) on a stance foot's position innovation.
+        gate_tilt: χ² threshold (2 dof) on the sole-normal innovation (a rolling foot).
+        velocity_bandwidth: natural frequency (Hz) of the critically damped tracker on the
+            output ω0 and v0 (0: off, ω0 is then the bias-corrected gyro as in the reference).
+        initial_yaw: yaw of the base at the first sample (rad); default 0.
+        initial_position: base position at the first sample (world); default: the stance
+            feet centred on the world origin, the lowest stance sole at z = 0.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        imu_frame: str,
+        feet: Sequence[str] | None = None,
+        dt: float = 1e-3,
+        noise: BaseStateNoise | None = None,
+        stance: StanceThresholds | None = None,
+        level_ground: bool = True,
+        gate: float = 30.0,
+        gate_tilt: float = 9.0,
+        velocity_bandwidth: float = 8.0,
+        initial_yaw: float | None = None,
+        initial_position: ArrayLike | None = None,
+    ) -> None:
+        if not robot.floating:
+            raise ContactResidualsError("BaseStateEstimator needs a floating-base robot")
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ContactResidualsError(f"dt must be > 0, got {dt}")
+        feet = tuple(f for f in (robot.feet if feet is None else feet) if f)
+        if not feet:
+            raise ContactResidualsError("BaseStateEstimator needs at least one foot F/T frame")
+        if isinstance(imu_frame, str) is False:
+            raise ContactResidualsError("imu_frame must be a frame name")
+        frames = [robot.frame(imu_frame), *(robot.frame(f) for f in feet)]
+        self.robot = robot
+        self.imu_frame = imu_frame
+        self.feet = feet
+        self.k = k = len(feet)
+        self.noise = noise or BaseStateNoise()
+        self.stance_thresholds = stance or StanceThresholds.for_weight(robot.total_mass * 9.81)
+        nb = robot.nbodies
+        bodies = [fr.body for fr in frames]
+        chain = chain_bodies(robot, bodies)
+        self._ci = np.ascontiguousarray(
+            np.concatenate(
+                [
+                    [nb, k, len(chain)],
+                    robot.tree_int.reshape(-1),
+                    chain,
+                    np.array(bodies, dtype=np.int64),
+                ]
+            ).astype(np.int64)
+        )
+        nz = self.noise
+        th = self.stance_thresholds
+        par = np.zeros(F.NPAR)
+        par[F.P_GYRO], par[F.P_ACC] = nz.gyro, nz.accel
+        par[F.P_BG], par[F.P_BA] = nz.gyro_bias_walk, nz.accel_bias_walk
+        par[F.P_FOOT], par[F.P_KIN], par[F.P_TILT] = nz.foot_walk, nz.kinematics, nz.tilt
+        par[F.P_ON], par[F.P_OFF], par[F.P_MU] = th.on, th.off, th.friction
+        par[F.P_GATE], par[F.P_LEVEL], par[F.P_DT] = gate, float(level_ground), dt
+        par[F.P_GATE_TILT] = gate_tilt
+        par[F.P_WN] = 2.0 * np.pi * velocity_bandwidth
+        par[F.P_TILT0], par[F.P_V0] = nz.initial_tilt, nz.initial_velocity
+        par[F.P_BG0], par[F.P_BA0] = nz.gyro_bias, nz.accel_bias
+        par[F.P_YAW0], par[F.P_P0] = nz.initial_yaw, nz.initial_position
+        if initial_yaw is not None:
+            par[F.P_HAS_YAW], par[F.P_YAW] = 1.0, float(initial_yaw)
+        if initial_position is not None:
+            pos = np.asarray(initial_position, dtype=float)
+            if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+                raise ContactResidualsError("initial_position must be a finite 3-vector")
+            par[F.P_HAS_POS] = 1.0
+            par[F.P_POS : F.P_POS + 3] = pos
+        if not np.all(np.isfinite(par)) or np.any(par[:7] <= 0):
+            raise ContactResidualsError("noise standard deviations must be finite and > 0")
+        self._cf = np.ascontiguousarray(
+            np.concatenate(
+                [
+                    robot.tree_float.reshape(-1),
+                    np.concatenate([fr.body_R_frame.reshape(-1) for fr in frames]),
+                    np.concatenate([fr.body_p_frame.reshape(-1) for fr in frames]),
+                    par,
+                ]
+            )
+        )
+        self._xs = np.zeros(F.state_size(k))
+        self._P = np.zeros((F.error_size(k), F.error_size(k)))
+        self._work = np.zeros(F.work_shape(nb, k))
+        self._outbuf = np.zeros(F.OUT_SIZE)
+        st = 15 + 3 * k + 11
+        self._used = self._xs[st + 2 * k : st + 3 * k]
+        self._stance_bool = np.zeros(k, dtype=np.bool_)
+        self._out = BaseStateOutput(
+            self._outbuf[0:4],
+            self._outbuf[4:7],
+            self._outbuf[7:10],
+            self._outbuf[10:13],
+            self._stance_bool,
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state: the next update initializes the filter."""
+        self._xs[:] = 0.0
+        self._xs[15 + 3 * self.k + 6] = np.nan  # t_prev
+        self._P[:] = 0.0
+
+    # ------------------------------------------------------------------ state views
+    @property
+    def gyro_bias(self) -> Array:
+        """(3,) estimated gyro bias, IMU frame (rad/s)."""
+        o = 15 + 3 * self.k
+        return self._xs[o : o + 3].copy()
+
+    @property
+    def accel_bias(self) -> Array:
+        """(3,) estimated accelerometer bias, IMU frame (m/s²)."""
+        o = 15 + 3 * self.k
+        return self._xs[o + 3 : o + 6].copy()
+
+    @property
+    def covariance(self) -> Array:
+        """(15 + 3K)² covariance of [ξ_R, ξ_v, ξ_p, ξ_d1..K, ζ_g, ζ_a] (right-invariant)."""
+        return self._P.copy()
+
+    @property
+    def imu_state(self) -> tuple[Array, Array, Array]:
+        """(world_R_I (3, 3), velocity (3,), position (3,)) of the IMU frame, world."""
+        return self._xs[0:9].reshape(3, 3).copy(), self._xs[9:12].copy(), self._xs[12:15].copy()
+
+    # ------------------------------------------------------------------ update
+    def update(
+        self,
+        q: Array,
+        dq: Array,
+        gyro: Array,
+        accel: Array,
+        ft_force: Array,
+        t: float | None = None,
+    ) -> BaseStateOutput:
+        """Process one sample.
+
+        Args:
+            q, dq: joint positions and velocities (n,), robot order.
+            gyro: (3,) angular velocity of the IMU frame w.r.t. the world, IMU frame (rad/s).
+            accel: (3,) specific force of the IMU origin, IMU frame (m/s²).
+            ft_force: (K, 3) foot F/T forces (the floor on the foot), sensor frames (N).
+            t: timestamp (s); default the previous one plus the nominal dt.
+
+        Returns:
+            The base state (views, overwritten by the next update).
+
+        Raises:
+            ContactResidualsError: wrong sizes, NaN/Inf, or a timestamp that does not increase.
+        """
+        tt = np.nan if t is None else t
+        try:
+            status = F.estimator_step(
+                self._ci, self._cf, q, dq, gyro, accel, ft_force, tt,
+                self._xs, self._P, self._work, self._outbuf,
+            )  # fmt: skip
+        except (TypeError, ValueError, AttributeError, NumbaError):
+            status = F.estimator_step(
+                self._ci, self._cf,
+                _floats("q", q, 1), _floats("dq", dq, 1), _floats("gyro", gyro, 1),
+                _floats("accel", accel, 1), _floats("ft_force", ft_force, 2), float(tt),
+                self._xs, self._P, self._work, self._outbuf,
+            )  # fmt: skip
+        if status:
+            raise ContactResidualsError(_status_text(status, self.robot.n, self.k))
+        self._stance_bool[:] = self._used > 0.5
+        return self._out
+
+    def run(
+        self,
+        time: Array,
+        q: Array,
+        dq: Array,
+        gyro: Array,
+        accel: Array,
+        ft_force: Array,
+        chunk: int = 0,
+        progress: Callable[[int], object] | None = None,
+    ) -> tuple[Array, NDArray[np.bool_]]:
+        """Run over T samples in compiled code (after :meth:`reset`).
+
+        Args:
+            time: (T,) s, increasing; q, dq: (T, n); gyro, accel: (T, 3); ft_force: (T, K, 3).
+            chunk: samples per compiled call (0: all); progress: called after each chunk.
+
+        Returns:
+            (T, 13) [quaternion xyzw | ω0 (F0) | v0 (F0) | base position (world)] and the
+            (T, K) stance flags of the feet that were fused.
+        """
+        self.reset()
+        c = np.ascontiguousarray
+        time_ = c(time, dtype=float)
+        T = time_.shape[0]
+        arrs = [c(a, dtype=float) for a in (q, dq, gyro, accel, ft_force)]
+        n = self.robot.n
+        shapes = [(T, n), (T, n), (T, 3), (T, 3), (T, self.k, 3)]
+        for name, a, s in zip(("q", "dq", "gyro", "accel", "ft_force"), arrs, shapes, strict=True):
+            if a.shape != s:
+                raise ContactResidualsError(f"{name} must have shape {s}, got {a.shape}")
+        out = np.zeros((T, F.OUT_SIZE))
+        stance = np.zeros((T, self.k), dtype=np.bool_)
+        step = chunk if chunk > 0 else max(T, 1)
+        for k0 in range(0, T, step):
+            k1 = min(T, k0 + step)
+            bad = F.run_batch(
+                self._ci, self._cf, time_, *arrs, self._xs, self._P, self._work, out, stance, k0, k1
+            )
+            if bad >= 0:
+                sample, status = divmod(bad, 4)
+                raise ContactResidualsError(f"{_status_text(status, n, self.k)} at sample {sample}")
+            if progress is not None:
+                progress(k1 - k0)
+        return out, stance
+
+
+def _floats(name: str, a: ArrayLike, ndim: int) -> Array:
+    try:
+        x = np.ascontiguousarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise ContactResidualsError(f"{name} must be numeric") from None
+    if x.ndim != ndim:
+        raise ContactResidualsError(f"{name} must have {ndim} dimension(s), got shape {x.shape}")
+    return x
+
+
+def _status_text(status: int, n: int, k: int) -> str:
+    if status == F.BAD_SIZE:
+        return (
+            f"base state inputs have the wrong size (q, dq: ({n},), gyro, accel: (3,), "
+            f"ft: ({k}, 3))"
+        )
+    if status == F.BAD_TIME:
+        return "timestamps must increase strictly"
+    return "non-finite input (NaN or Inf) to the base state estimator"
+
+
+def estimate_base_state(
+    robot: RobotModel,
+    time: Array,
+    q: Array,
+    dq: Array,
+    imu_frame: str,
+    gyro: Array,
+    accel: Array,
+    ft_frames: Sequence[str],
+    ft_force: Array,
+    initial_quaternion: ArrayLike | None = None,
+    initial_position: ArrayLike | None = None,
+    **options: object,
+) -> dict[str, Array]:
+    """Base state of every sample of a log (DESIGN.md ``base_*`` keys).
+
+    Args:
+        robot: the robot; time (T,); q, dq (T, n) in robot order.
+        imu_frame: the IMU's URDF frame; gyro, accel (T, 3) in it.
+        ft_frames: the F/T frames (the feet); ft_force (T, K, 3).
+        initial_quaternion: optional (x, y, z, w): only its yaw is used (unobservable).
+        initial_position: optional base position at the first sample (world).
+        options: further :class:`BaseStateEstimator` arguments.
+
+    Returns:
+        ``base_quaternion`` (T, 4), ``base_angular_velocity``, ``base_linear_velocity``
+        (T, 3, F0), ``base_position`` (T, 3, world), ``stance`` (T, K) bool.
+    """
+    dt = float(np.median(np.diff(time))) if len(time) > 1 else 1e-3
+    yaw = None
+    if initial_quaternion is not None:
+        R = quaternion_to_rotation(np.asarray(initial_quaternion, dtype=float))
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    est = BaseStateEstimator(
+        robot,
+        imu_frame,
+        feet=list(ft_frames),
+        dt=dt,
+        initial_yaw=yaw,
+        initial_position=initial_position,
+        **options,  # type: ignore[arg-type]
+    )
+    out, stance = est.run(time, q, dq, gyro, accel, ft_force)
+    return {
+        "base_quaternion": out[:, 0:4],
+        "base_angular_velocity": out[:, 4:7],
+        "base_linear_velocity": out[:, 7:10],
+        "base_position": out[:, 10:13],
+        "stance": stance,
+    }
