@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .base_state import BaseStateEstimator
 from .dynamics import floating_base_terms
 from .model import RobotModel, load_robot
 from .momentum import WORK_COLUMNS, momentum_terms_kernel
@@ -118,7 +119,7 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
     cwork = np.zeros(classical_work_shape(n + 6))
     cout = np.zeros(3 * (n + 6))
     ag = np.array([0.0, 0.0, -9.81])
-    clock = [0.0, 0.0]
+    clock = [0.0, 0.0, 0.0]
 
     def update() -> None:
         clock[0] += 1e-3
@@ -127,6 +128,15 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
     def update_classical() -> None:
         clock[1] += 1e-3
         obs_c.update(state, tau, ft, t=clock[1])
+
+    imu = next((f for f in ("imu_link", "imu_in_pelvis") if f in robot.frames), robot.root_link)
+    base_est = BaseStateEstimator(robot, imu, feet=frames)
+    gyro, accel = np.array([0.01, -0.02, 0.005]), np.array([0.1, -0.05, 9.81])
+    ft_load = np.tile([0.0, 0.0, robot.total_mass * 9.81 / max(k, 1)], (k, 1))
+
+    def update_base_state() -> None:
+        clock[2] += 1e-3
+        base_est.update(state.q, state.dq, gyro, accel, ft_load, t=clock[2])
 
     def crba_nle() -> None:
         pin.crba(pm, pd, q)
@@ -146,6 +156,7 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
             vm.tree_int, vm.tree_float, qv, dqv, ag, cwork, cout
         ),
         "ClassicalResidualObserver.update (O(n²))": update_classical,
+        "BaseStateEstimator.update (InEKF, IMU + 2 feet)": update_base_state,
         "virtual model H_v, Ḣ_v, C_v, g_v (matrices)": lambda: fixed_base_terms(vm, state),
     }
 

@@ -10,7 +10,8 @@ Layouts (offsets in the Python wrapper):
   ci: [nb, K, nchain, ti (2 nb), chain, frame bodies (1 + K)]
   cf: [tf (54 nb), frame R (9 (1+K)), frame p (3 (1+K)), parameters (NPAR)]
   xs: [R (9) | v | p | d (3K) | b_g | b_a | t_prev | initialized | a_prev (3) |
-       stance (K) | anchored (K) | used (K) | smoothed ω0, v0 (6) | their rates (6)]
+       stance (K) | anchored (K) | used (K) | smoothed ω0, v0 (6) | their rates (6) |
+       low-passed foot innovations (3K) | slip hold counters (K)]
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ P_GYRO, P_ACC, P_BG, P_BA, P_FOOT, P_KIN, P_TILT = 0, 1, 2, 3, 4, 5, 6
 P_ON, P_OFF, P_MU, P_GATE, P_LEVEL, P_DT = 7, 8, 9, 10, 11, 12
 P_TILT0, P_V0, P_BG0, P_BA0, P_YAW0, P_P0 = 13, 14, 15, 16, 17, 18
 P_HAS_YAW, P_YAW, P_HAS_POS, P_POS = 19, 20, 21, 22  # P_POS: 3 values
-P_GATE_TILT, P_WN = 25, 26
-NPAR = 27
+P_GATE_TILT, P_WN, P_SLIP, P_SLIP_TAU, P_SLIP_HOLD = 25, 26, 27, 28, 29
+NPAR = 30
 
 OK, BAD_SIZE, BAD_VALUE, BAD_TIME = 0, 1, 2, 3
 
@@ -40,7 +41,7 @@ OUT_SIZE = 13  # quaternion (x, y, z, w) | ω0 (F0) | v0 (F0) | base position (w
 
 
 def state_size(k: int) -> int:
-    return 26 + 6 * k + 12
+    return 26 + 6 * k + 12 + 4 * k
 
 
 def error_size(k: int) -> int:
@@ -553,7 +554,7 @@ def _outputs(xs, kin, gyro, k, scratch, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
-def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[no-untyped-def]
+def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[no-untyped-def]
     """One sample of the contact-aided right-invariant EKF.
 
     Args:
@@ -641,9 +642,15 @@ def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type:
             if xs[st + j] < 0.5:
                 continue
             _foot_in_imu(kin, j, s, sd)
+            zf = xs[st + 3 * k + 12 + 3 * j : st + 3 * k + 15 + 3 * j]
+            hold = st + 6 * k + 12 + j
+            if xs[hold] > 0.0:  # slipped recently: not used, re-anchored once at rest
+                xs[hold] -= 1.0
+                continue
             if xs[st + k + j] < 0.5:
                 _augment(xs, P, k, j, s, par)
                 xs[st + k + j] = 1.0
+                zf[0], zf[1], zf[2] = 0.0, 0.0, 0.0
                 continue
             e = 9 + 3 * j
             o = 15 + 3 * j
@@ -660,8 +667,15 @@ def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type:
                     )
                 C[4 * a] += sk
             m2 = _mahalanobis3(C, z0, z1, z2)
-            if m2 > par[P_GATE]:
-                _augment(xs, P, k, j, s, par)
+            # slow slip: the low-passed innovation drifts away although each sample passes
+            al = dt / (par[P_SLIP_TAU] + dt)
+            zf[0] += al * (z0 - zf[0])
+            zf[1] += al * (z1 - zf[1])
+            zf[2] += al * (z2 - zf[2])
+            drift = np.sqrt(zf[0] * zf[0] + zf[1] * zf[1] + zf[2] * zf[2])
+            if m2 > par[P_GATE] or drift > par[P_SLIP]:
+                xs[st + k + j] = 0.0
+                xs[hold] = par[P_SLIP_HOLD]
                 continue
             for a in range(3):
                 hidx_f[2 * m] = 6 + a
@@ -684,9 +698,10 @@ def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type:
             # χ² gate (2 dof): a sole rolling on an edge is not level
             s00, s01, s11 = P[1, 1] + st2, -P[1, 0], P[0, 0] + st2
             det = s00 * s11 - s01 * s01
-            if det <= 0.0 or (s11 * n0 * n0 - 2.0 * s01 * n0 * n1 + s00 * n1 * n1) > par[
-                P_GATE_TILT
-            ] * det:
+            if (
+                det <= 0.0
+                or (s11 * n0 * n0 - 2.0 * s01 * n0 * n1 + s00 * n1 * n1) > par[P_GATE_TILT] * det
+            ):
                 nused = 0
         if nused > 0 and par[P_LEVEL] > 0.5:
             # R ū − e_z ≈ ξ_R × e_z = (ξ_R,y, −ξ_R,x, 0)
@@ -748,15 +763,43 @@ def _mahalanobis3(C, z0, z1, z2):  # type: ignore[no-untyped-def]
     return q / det
 
 
+def memory_size(nb: int, k: int) -> int:
+    """Length of the packed memory: state | covariance | work | output."""
+    r, c = work_shape(nb, k)
+    return state_size(k) + error_size(k) ** 2 + r * c + OUT_SIZE
+
+
+@njit(inline="always", cache=True)
+def _views(ci, mem):  # type: ignore[no-untyped-def]
+    """xs, P, work, out inside the packed memory (layout of :func:`memory_size`)."""
+    nb, k = ci[0], ci[1]
+    N = 15 + 3 * k
+    ns = 26 + 6 * k + 12 + 4 * k
+    rows = max(nb, 3 + 2 * N + 3 * k + 11) + 1 + k
+    cols = max(max(33, N), max(9 * (8 + k), 2 * (3 * k + 2)))
+    o = ns
+    P = mem[o : o + N * N].reshape((N, N))
+    o += N * N
+    work = mem[o : o + rows * cols].reshape((rows, cols))
+    o += rows * cols
+    return mem[0:ns], P, work, mem[o : o + OUT_SIZE]
+
+
 @njit(cache=True)
-def run_batch(ci, cf, time, q, dq, gyro, acc, ftf, xs, P, work, out, stance, k0, k1):  # type: ignore[no-untyped-def]
+def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, mem):  # type: ignore[no-untyped-def]
+    """One sample (see :func:`_step`) on the packed memory ``mem`` (:func:`memory_size`)."""
+    xs, P, work, out = _views(ci, mem)
+    return _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out)
+
+
+@njit(cache=True)
+def run_batch(ci, cf, time, q, dq, gyro, acc, ftf, mem, out, stance, k0, k1):  # type: ignore[no-untyped-def]
     """Samples k0..k1−1; returns −1 or 4 × (first bad sample) + status."""
     k = ci[1]
     st = 15 + 3 * k + 11
+    xs, P, work, _ = _views(ci, mem)
     for i in range(k0, k1):
-        status = estimator_step(
-            ci, cf, q[i], dq[i], gyro[i], acc[i], ftf[i], time[i], xs, P, work, out[i]
-        )
+        status = _step(ci, cf, q[i], dq[i], gyro[i], acc[i], ftf[i], time[i], xs, P, work, out[i])
         if status != OK:
             return 4 * i + status
         for j in range(k):

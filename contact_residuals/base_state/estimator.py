@@ -72,7 +72,7 @@ class BaseStateNoise:
     accel: float = 0.02
     gyro_bias_walk: float = 1e-4
     accel_bias_walk: float = 1e-3
-    foot_walk: float = 2e-3
+    foot_walk: float = 2e-4
     kinematics: float = 1e-3
     tilt: float = 2e-2
     gyro_bias: float = 2e-3
@@ -92,14 +92,12 @@ class BaseStateOutput:
         base_angular_velocity: (3,) ω0 in F0.
         base_linear_velocity: (3,) velocity of F0's origin in F0.
         base_position: (3,) F0's origin in the world.
-        stance: (K,) feet fused in this update.
     """
 
     base_quaternion: Array
     base_angular_velocity: Array
     base_linear_velocity: Array
     base_position: Array
-    stance: NDArray[np.bool_]
 
 
 class BaseStateEstimator:
@@ -119,6 +117,8 @@ class BaseStateEstimator:
             accelerometer alone.
         gate: χ² threshold (3 dof) on a stance foot's position innovation.
         gate_tilt: χ² threshold (2 dof) on the sole-normal innovation (a rolling foot).
+        slip: slip threshold (m) on a stance foot's position innovation low-passed over
+            20 ms: a foot that slips is left out for 0.1 s, then re-anchored.
         velocity_bandwidth: natural frequency (Hz) of the critically damped tracker on the
             output ω0 and v0 (0: off, ω0 is then the bias-corrected gyro as in the reference).
         initial_yaw: yaw of the base at the first sample (rad); default 0.
@@ -138,6 +138,7 @@ class BaseStateEstimator:
         gate: float = 30.0,
         gate_tilt: float = 9.0,
         velocity_bandwidth: float = 8.0,
+        slip: float = 1.5e-3,
         initial_yaw: float | None = None,
         initial_position: ArrayLike | None = None,
     ) -> None:
@@ -180,6 +181,7 @@ class BaseStateEstimator:
         par[F.P_GATE], par[F.P_LEVEL], par[F.P_DT] = gate, float(level_ground), dt
         par[F.P_GATE_TILT] = gate_tilt
         par[F.P_WN] = 2.0 * np.pi * velocity_bandwidth
+        par[F.P_SLIP], par[F.P_SLIP_TAU], par[F.P_SLIP_HOLD] = slip, 0.02, round(0.1 / dt)
         par[F.P_TILT0], par[F.P_V0] = nz.initial_tilt, nz.initial_velocity
         par[F.P_BG0], par[F.P_BA0] = nz.gyro_bias, nz.accel_bias
         par[F.P_YAW0], par[F.P_P0] = nz.initial_yaw, nz.initial_position
@@ -203,19 +205,16 @@ class BaseStateEstimator:
                 ]
             )
         )
-        self._xs = np.zeros(F.state_size(k))
-        self._P = np.zeros((F.error_size(k), F.error_size(k)))
-        self._work = np.zeros(F.work_shape(nb, k))
-        self._outbuf = np.zeros(F.OUT_SIZE)
+        # one packed memory (state | covariance | work | output): one array argument
+        self._mem = np.zeros(F.memory_size(nb, k))
+        ns, ne = F.state_size(k), F.error_size(k)
+        self._xs = self._mem[:ns]
+        self._P = self._mem[ns : ns + ne * ne].reshape(ne, ne)
+        self._outbuf = self._mem[-F.OUT_SIZE :]
         st = 15 + 3 * k + 11
         self._used = self._xs[st + 2 * k : st + 3 * k]
-        self._stance_bool = np.zeros(k, dtype=np.bool_)
         self._out = BaseStateOutput(
-            self._outbuf[0:4],
-            self._outbuf[4:7],
-            self._outbuf[7:10],
-            self._outbuf[10:13],
-            self._stance_bool,
+            self._outbuf[0:4], self._outbuf[4:7], self._outbuf[7:10], self._outbuf[10:13]
         )
         self.reset()
 
@@ -242,6 +241,11 @@ class BaseStateEstimator:
     def covariance(self) -> Array:
         """(15 + 3K)² covariance of [ξ_R, ξ_v, ξ_p, ξ_d1..K, ζ_g, ζ_a] (right-invariant)."""
         return self._P.copy()
+
+    @property
+    def stance(self) -> NDArray[np.bool_]:
+        """(K,) the feet whose kinematics were fused in the last update."""
+        return self._used > 0.5
 
     @property
     def imu_state(self) -> tuple[Array, Array, Array]:
@@ -276,19 +280,16 @@ class BaseStateEstimator:
         tt = np.nan if t is None else t
         try:
             status = F.estimator_step(
-                self._ci, self._cf, q, dq, gyro, accel, ft_force, tt,
-                self._xs, self._P, self._work, self._outbuf,
-            )  # fmt: skip
+                self._ci, self._cf, q, dq, gyro, accel, ft_force, tt, self._mem
+            )
         except (TypeError, ValueError, AttributeError, NumbaError):
             status = F.estimator_step(
                 self._ci, self._cf,
                 _floats("q", q, 1), _floats("dq", dq, 1), _floats("gyro", gyro, 1),
-                _floats("accel", accel, 1), _floats("ft_force", ft_force, 2), float(tt),
-                self._xs, self._P, self._work, self._outbuf,
+                _floats("accel", accel, 1), _floats("ft_force", ft_force, 2), float(tt), self._mem,
             )  # fmt: skip
         if status:
             raise ContactResidualsError(_status_text(status, self.robot.n, self.k))
-        self._stance_bool[:] = self._used > 0.5
         return self._out
 
     def run(
@@ -327,9 +328,7 @@ class BaseStateEstimator:
         step = chunk if chunk > 0 else max(T, 1)
         for k0 in range(0, T, step):
             k1 = min(T, k0 + step)
-            bad = F.run_batch(
-                self._ci, self._cf, time_, *arrs, self._xs, self._P, self._work, out, stance, k0, k1
-            )
+            bad = F.run_batch(self._ci, self._cf, time_, *arrs, self._mem, out, stance, k0, k1)
             if bad >= 0:
                 sample, status = divmod(bad, 4)
                 raise ContactResidualsError(f"{_status_text(status, n, self.k)} at sample {sample}")
