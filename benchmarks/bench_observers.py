@@ -19,4 +19,6 @@ cls = calls["ClassicalResidualObserver.update (O(n²))"][0]
 print(f"internal/classical speed-up: {cls / upd:.1f}×")
 print(f"batch (run_observers) throughput: {bench_batch(robot):,.0f} samples/s")
 base = calls["BaseStateEstimator.update (InEKF, IMU + 2 feet)"]
-print(f"base state update: {base[0] * 1e6:.2f} µs = {base[1]:.2f} × (crba + nle), goals 5 µs, 0.5 ×")
+print(
+    f"base state update: {base[0] * 1e6:.2f} µs = {base[1]:.2f} × (crba + nle), goals 5 µs, 0.5 ×"
+)

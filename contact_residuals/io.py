@@ -514,7 +514,7 @@ class RobotLog:
         if not self.base_given:
             for key in (*BASE_KEYS, "base_position"):
                 d.pop(key, None)
-        if self.imu_frame is not None:
+        if self.imu_angular_velocity is not None and self.imu_linear_acceleration is not None:
             d["imu_frame"] = np.array(self.imu_frame, dtype=str)
             d["imu_angular_velocity"] = self.imu_angular_velocity
             d["imu_linear_acceleration"] = self.imu_linear_acceleration

@@ -275,7 +275,9 @@ def test_estimate_log_auto_given_imu(tmp_path: Path) -> None:
     path = tmp_path / "log.npz"
     write_npz(path, raw)
     out = tmp_path / "est.npz"
-    assert main(["estimate", str(path), "--robot", "talos", "--out", str(out), "--no-classical"]) == 0
+    assert (
+        main(["estimate", str(path), "--robot", "talos", "--out", str(out), "--no-classical"]) == 0
+    )
     e = read_estimate(out, robot)
     np.testing.assert_allclose(e["base_angular_velocity"], est["base_angular_velocity"])
     np.testing.assert_allclose(e["r_ext_force"], est["r_ext_force"])

@@ -167,13 +167,6 @@ def _propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
         G[9 * nbk + c] = -R[c] * dt
     Gi[2 * nbk], Gi[2 * nbk + 1] = 0, ig
     nbk += 1
-    # (v, R) = [g]× dt, g = (0, 0, −9.81): [g]× = [[0, −gz, 0], [gz, 0, 0], [0, 0, 0]]
-    for c in range(9):
-        G[9 * nbk + c] = 0.0
-    G[9 * nbk + 1] = -gz * dt
-    G[9 * nbk + 3] = gz * dt
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 3, 0
-    nbk += 1
     # (v, b_g) = −[v]× R dt − [g]× R dt²/2
     _skew_mul_left(xs[9], xs[10], xs[11], R, tmp)
     t2 = work[2, 9:18]
@@ -186,21 +179,6 @@ def _propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
     for c in range(9):
         G[9 * nbk + c] = -R[c] * dt
     Gi[2 * nbk], Gi[2 * nbk + 1] = 3, ia
-    nbk += 1
-    # (p, R) = [g]× dt²/2
-    for c in range(9):
-        G[9 * nbk + c] = 0.0
-    G[9 * nbk + 1] = -gz * dt2
-    G[9 * nbk + 3] = gz * dt2
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 6, 0
-    nbk += 1
-    # (p, v) = I dt
-    for c in range(9):
-        G[9 * nbk + c] = 0.0
-    G[9 * nbk] = dt
-    G[9 * nbk + 4] = dt
-    G[9 * nbk + 8] = dt
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 6, 3
     nbk += 1
     # (p, b_g) = −[p]× R dt − [v]× R dt²/2   (tmp still holds [v]× R)
     _skew_mul_left(xs[12], xs[13], xs[14], R, t2)
@@ -227,6 +205,16 @@ def _propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
     for i in range(N):
         for j in range(N):
             T[i, j] = P[i, j]
+    # the sparse blocks (v, R) = [g]× dt, (p, R) = [g]× dt²/2, g = (0, 0, gz), and
+    # (p, v) = I dt, written out
+    c1, c2 = -gz * dt, -gz * dt2
+    for j in range(N):
+        P0, P1 = P[0, j], P[1, j]
+        T[3, j] += c1 * P1
+        T[4, j] -= c1 * P0
+        T[6, j] += c2 * P1 + dt * P[3, j]
+        T[7, j] += dt * P[4, j] - c2 * P0
+        T[8, j] += dt * P[5, j]
     for b in range(nbk):
         rb, cb = int(Gi[2 * b]), int(Gi[2 * b + 1])
         B = G[9 * b : 9 * b + 9]
@@ -235,8 +223,14 @@ def _propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
             for j in range(N):
                 T[rb + a, j] += B0 * P[cb, j] + B1 * P[cb + 1, j] + B2 * P[cb + 2, j]
     for i in range(N):
+        T0, T1 = T[i, 0], T[i, 1]
         for j in range(N):
             P[i, j] = T[i, j]
+        P[i, 3] += c1 * T1
+        P[i, 4] -= c1 * T0
+        P[i, 6] += c2 * T1 + dt * T[i, 3]
+        P[i, 7] += dt * T[i, 4] - c2 * T0
+        P[i, 8] += dt * T[i, 5]
     for b in range(nbk):
         rb, cb = int(Gi[2 * b]), int(Gi[2 * b + 1])
         B = G[9 * b : 9 * b + 9]

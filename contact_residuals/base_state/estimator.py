@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba.core.errors import NumbaError
@@ -328,7 +329,22 @@ class BaseStateEstimator:
         step = chunk if chunk > 0 else max(T, 1)
         for k0 in range(0, T, step):
             k1 = min(T, k0 + step)
-            bad = F.run_batch(self._ci, self._cf, time_, *arrs, self._mem, out, stance, k0, k1)
+            q_, dq_, gyro_, accel_, ft_ = arrs
+            bad = F.run_batch(
+                self._ci,
+                self._cf,
+                time_,
+                q_,
+                dq_,
+                gyro_,
+                accel_,
+                ft_,
+                self._mem,
+                out,
+                stance,
+                k0,
+                k1,
+            )
             if bad >= 0:
                 sample, status = divmod(bad, 4)
                 raise ContactResidualsError(f"{_status_text(status, n, self.k)} at sample {sample}")
@@ -371,7 +387,7 @@ def estimate_base_state(
     initial_quaternion: ArrayLike | None = None,
     initial_position: ArrayLike | None = None,
     **options: object,
-) -> dict[str, Array]:
+) -> dict[str, NDArray[Any]]:
     """Base state of every sample of a log (DESIGN.md ``base_*`` keys).
 
     Args:
