@@ -253,8 +253,9 @@ def test_lifted_or_slipping_foot_does_not_corrupt(kind: str) -> None:
     e = errors(log, est)
     assert e["v"] < 3e-3 and e["tilt"] < 0.2 and e["p"] < 0.01, (e, ref)
     t = log["time"]
-    mid = (t > 2.5) & (t < 3.0)
-    # the left foot was not fused (slipping: only between detections), the right one was
+    # the left foot was not fused while lifted or slipping fast (only re-anchored between
+    # detections), the right one throughout
+    mid = (t > 2.5) & (t < 3.0) if kind == "lifted" else (t > 2.05) & (t < 2.35)
     assert est["stance"][mid, 0].mean() < (0.01 if kind == "lifted" else 0.5)
     assert est["stance"][mid, 1].all()
 

@@ -32,8 +32,8 @@ P_GYRO, P_ACC, P_BG, P_BA, P_FOOT, P_KIN, P_TILT = 0, 1, 2, 3, 4, 5, 6
 P_ON, P_OFF, P_MU, P_GATE, P_LEVEL, P_DT = 7, 8, 9, 10, 11, 12
 P_TILT0, P_V0, P_BG0, P_BA0, P_YAW0, P_P0 = 13, 14, 15, 16, 17, 18
 P_HAS_YAW, P_YAW, P_HAS_POS, P_POS = 19, 20, 21, 22  # P_POS: 3 values
-P_GATE_TILT, P_WN, P_SLIP, P_SLIP_TAU, P_SLIP_HOLD = 25, 26, 27, 28, 29
-NPAR = 30
+P_GATE_TILT, P_WN, P_SLIP, P_SLIP_TAU, P_SLIP_HOLD, P_FOOT_RATE = 25, 26, 27, 28, 29, 30
+NPAR = 31
 
 OK, BAD_SIZE, BAD_VALUE, BAD_TIME = 0, 1, 2, 3
 
@@ -714,8 +714,34 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
     xs[xb + 6] = t
     xs[xb + 7] = 2.0
     _outputs(xs, kin, gyro, k, work[2, 0:9], out)
+    if par[P_LEVEL] > 0.5:
+        _fuse_foot_rates(xs, kin, k, st, par, out)
     _smooth(xs[st + 3 * k : st + 3 * k + 12], out, dt, par[P_WN], first)
     return OK
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _fuse_foot_rates(xs, kin, k, st, par, out):  # type: ignore[no-untyped-def]
+    """ω0 = −(angular velocity of a flat stance foot relative to F0), from the encoders,
+    fused with the gyro's ω0 by inverse variances (σ_foot² = 2 σ_dq² per axis); a foot
+    whose rate disagrees by more than 3σ (rolling) is left out."""
+    vg = par[P_GYRO] * par[P_GYRO]
+    vk = par[P_FOOT_RATE] * par[P_FOOT_RATE]
+    lim = 9.0 * (vg + vk)
+    s0, s1, s2 = out[4] / vg, out[5] / vg, out[6] / vg
+    wsum = 1.0 / vg
+    for j in range(k):
+        if xs[st + 2 * k + j] < 0.5:
+            continue
+        f0, f1, f2 = -kin[1 + j, 12], -kin[1 + j, 13], -kin[1 + j, 14]
+        d0, d1, d2 = f0 - out[4], f1 - out[5], f2 - out[6]
+        if d0 * d0 > lim or d1 * d1 > lim or d2 * d2 > lim:
+            continue
+        s0 += f0 / vk
+        s1 += f1 / vk
+        s2 += f2 / vk
+        wsum += 1.0 / vk
+    out[4], out[5], out[6] = s0 / wsum, s1 / wsum, s2 / wsum
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)

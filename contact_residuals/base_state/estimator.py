@@ -64,6 +64,8 @@ class BaseStateNoise:
         foot_walk: random walk of a stance foot's position (m/√s): soft ground, rolling.
         kinematics: foot position measurement in I (m): encoder noise and model error.
         tilt: sole-normal measurement (rad): floor slope, sole rolling in a soft floor.
+        foot_rate: angular velocity of a flat stance foot relative to the base from the
+            encoders, per axis (rad/s; ≈ √2 × the dq noise).
         gyro_bias: prior std of the gyro bias (rad/s); accel_bias: of the accel bias (m/s²).
         initial_tilt, initial_yaw (rad), initial_velocity (m/s), initial_position (m):
             prior stds of the first sample's estimate.
@@ -76,6 +78,7 @@ class BaseStateNoise:
     foot_walk: float = 2e-4
     kinematics: float = 1e-3
     tilt: float = 2e-2
+    foot_rate: float = 1.5e-3
     gyro_bias: float = 2e-3
     accel_bias: float = 0.05
     initial_tilt: float = 0.02
@@ -181,6 +184,7 @@ class BaseStateEstimator:
         par[F.P_ON], par[F.P_OFF], par[F.P_MU] = th.on, th.off, th.friction
         par[F.P_GATE], par[F.P_LEVEL], par[F.P_DT] = gate, float(level_ground), dt
         par[F.P_GATE_TILT] = gate_tilt
+        par[F.P_FOOT_RATE] = nz.foot_rate
         par[F.P_WN] = 2.0 * np.pi * velocity_bandwidth
         par[F.P_SLIP], par[F.P_SLIP_TAU], par[F.P_SLIP_HOLD] = slip, 0.02, round(0.1 / dt)
         par[F.P_TILT0], par[F.P_V0] = nz.initial_tilt, nz.initial_velocity
