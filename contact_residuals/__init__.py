@@ -5,6 +5,7 @@ robots* (2016): the floating-base dynamics terms (Alg. 1-2, eq. 9, 13), the clas
 internal and external residuals (eq. 7, 11, 16), contact forces and localization.
 """
 
+from .base_state import BaseStateEstimator, estimate_base_state
 from .dynamics import FloatingBaseTerms, floating_base_terms, floating_jacobian_transpose
 from .errors import ContactResidualsError
 from .forces import classical_contact_forces, contact_forces, single_contact_force
@@ -21,6 +22,7 @@ from .state import RobotState
 from .virtual_model import fixed_base_terms, virtual_joint_model
 
 __all__ = [
+    "BaseStateEstimator",
     "ClassicalResidualObserver",
     "CollisionGeometry",
     "ContactLocalizer",
@@ -35,6 +37,7 @@ __all__ = [
     "RobotState",
     "classical_contact_forces",
     "contact_forces",
+    "estimate_base_state",
     "fixed_base_terms",
     "floating_base_terms",
     "floating_jacobian_transpose",

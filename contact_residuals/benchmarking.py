@@ -129,14 +129,22 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
         clock[1] += 1e-3
         obs_c.update(state, tau, ft, t=clock[1])
 
+    # the base state estimator on a consistent standing sample (level base, reference
+    # posture, the accelerometer reading gravity in the IMU frame), so that every
+    # measurement is fused: the expensive path
     imu = next((f for f in ("imu_link", "imu_in_pelvis") if f in robot.frames), robot.root_link)
     base_est = BaseStateEstimator(robot, imu, feet=frames)
-    gyro, accel = np.array([0.01, -0.02, 0.005]), np.array([0.1, -0.05, 9.81])
+    q_stand = robot.reference_posture()
+    pd_imu = pm.createData()
+    pin.framesForwardKinematics(pm, pd_imu, robot.pinocchio_configuration(RobotState(
+        q_stand, np.zeros(n), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3)))[0])  # fmt: skip
+    accel = pd_imu.oMf[pm.getFrameId(imu)].rotation.T @ np.array([0.0, 0.0, 9.81])
+    gyro, dq_stand = np.zeros(3), np.zeros(n)
     ft_load = np.tile([0.0, 0.0, robot.total_mass * 9.81 / max(k, 1)], (k, 1))
 
     def update_base_state() -> None:
         clock[2] += 1e-3
-        base_est.update(state.q, state.dq, gyro, accel, ft_load, t=clock[2])
+        base_est.update(q_stand, dq_stand, gyro, accel, ft_load, t=clock[2])
 
     def crba_nle() -> None:
         pin.crba(pm, pd, q)

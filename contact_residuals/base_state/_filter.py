@@ -246,34 +246,43 @@ def _propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
     qf = par[P_FOOT] * par[P_FOOT] * dt
     qbg = par[P_BG] * par[P_BG] * dt
     qba = par[P_BA] * par[P_BA] * dt
-    nl = 3 + k  # lever blocks: R (lever 0), v, p, d_j
-    for a in range(nl):
+    # blocks R (lever 0), v, p, d_j: Q_RR = I, Q_Rb = −[l_b]×, Q_aR = [l_a]×,
+    # Q_ab = [l_a]× [l_b]×ᵀ = (l_a·l_b) I − l_b l_aᵀ (times q_g)
+    nl = 3 + k
+    P[0, 0] += qg
+    P[1, 1] += qg
+    P[2, 2] += qg
+    for a in range(1, nl):
         ra = 3 * a if a < 3 else 9 + 3 * (a - 3)
-        la = xb  # unused for a = 0
-        if a == 1:
-            la = 9
-        elif a == 2:
-            la = 12
-        elif a >= 3:
-            la = 15 + 3 * (a - 3)
-        for b in range(nl):
-            rbk = 3 * b if b < 3 else 9 + 3 * (b - 3)
+        la = 9 if a == 1 else (12 if a == 2 else 15 + 3 * (a - 3))
+        x0, x1, x2 = qg * xs[la], qg * xs[la + 1], qg * xs[la + 2]
+        # Q_aR = q_g [l_a]× and Q_Ra = its transpose
+        P[ra, 1] -= x2
+        P[ra, 2] += x1
+        P[ra + 1, 0] += x2
+        P[ra + 1, 2] -= x0
+        P[ra + 2, 0] -= x1
+        P[ra + 2, 1] += x0
+        P[1, ra] -= x2
+        P[2, ra] += x1
+        P[0, ra + 1] += x2
+        P[2, ra + 1] -= x0
+        P[0, ra + 2] -= x1
+        P[1, ra + 2] += x0
+        for b in range(1, nl):
+            rb = 3 * b if b < 3 else 9 + 3 * (b - 3)
             lb = 9 if b == 1 else (12 if b == 2 else 15 + 3 * (b - 3))
-            # L_a L_bᵀ with L_0 = I, L_a = [l_a]×
-            for r in range(3):
-                for c in range(3):
-                    if a == 0 and b == 0:
-                        val = 1.0 if r == c else 0.0
-                    elif a == 0:
-                        # I [l_b]×ᵀ = −[l_b]×
-                        val = _skew_entry(xs[lb], xs[lb + 1], xs[lb + 2], c, r)
-                    elif b == 0:
-                        val = _skew_entry(xs[la], xs[la + 1], xs[la + 2], r, c)
-                    else:
-                        # [l_a]× [l_b]×ᵀ = (l_a·l_b) I − l_b l_aᵀ
-                        dot = xs[la] * xs[lb] + xs[la + 1] * xs[lb + 1] + xs[la + 2] * xs[lb + 2]
-                        val = (dot if r == c else 0.0) - xs[lb + r] * xs[la + c]
-                    P[ra + r, rbk + c] += qg * val
+            y0, y1, y2 = xs[lb], xs[lb + 1], xs[lb + 2]
+            dot = x0 * y0 + x1 * y1 + x2 * y2
+            P[ra, rb] += dot - y0 * x0
+            P[ra, rb + 1] -= y0 * x1
+            P[ra, rb + 2] -= y0 * x2
+            P[ra + 1, rb] -= y1 * x0
+            P[ra + 1, rb + 1] += dot - y1 * x1
+            P[ra + 1, rb + 2] -= y1 * x2
+            P[ra + 2, rb] -= y2 * x0
+            P[ra + 2, rb + 1] -= y2 * x1
+            P[ra + 2, rb + 2] += dot - y2 * x2
     for a in range(3):
         P[3 + a, 3 + a] += qa
         P[ig + a, ig + a] += qbg
@@ -302,16 +311,6 @@ def _propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
     _mat_mul(R, E, Rn)
     for c in range(9):
         R[c] = Rn[c]
-
-
-@njit(inline="always", cache=True)
-def _skew_entry(x0, x1, x2, r, c):  # type: ignore[no-untyped-def]
-    """Entry (r, c) of [x]×."""
-    if r == 0:
-        return 0.0 if c == 0 else (-x2 if c == 1 else x1)
-    if r == 1:
-        return x2 if c == 0 else (0.0 if c == 1 else -x0)
-    return -x1 if c == 0 else (x0 if c == 1 else 0.0)
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
