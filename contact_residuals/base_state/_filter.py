@@ -55,7 +55,7 @@ def filter_rows(k: int) -> int:
 
 def work_shape(nb: int, k: int) -> tuple[int, int]:
     rows = max(nb, filter_rows(k)) + 1 + k
-    return (rows, max(33, error_size(k), 9 * (8 + k), 2 * (3 * k + 2)))
+    return (rows, max(33, error_size(k) + 3 * k + 2, 9 * (8 + k), 2 * (3 * k + 2)))
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
@@ -340,63 +340,67 @@ def _correct(xs, P, k, m, hidx, hval, z, noise, work):  # type: ignore[no-untype
     """EKF update with a sparse H (≤ 2 entries per row, z ≈ H ξ + ν) and the right-invariant
     correction X ← exp(−ξ̂^∧) X̂, b ← b̂ − ζ̂ (ξ̂ = P Hᵀ S⁻¹ z)."""
     N = 15 + 3 * k
-    M = work[3 : 3 + N, 0:m]  # P Hᵀ, then W = M L⁻ᵀ
-    S = work[3 + N : 3 + N + m, 0:m]
-    y = work[3 + N + m, 0:m]
-    dl = work[4 + N + m, 0:N]
+    # rows of the (C-contiguous) work array: M = P Hᵀ then W = M L⁻ᵀ (N rows), S (m rows),
+    # y, ξ̂; indexed in place (2-D slices would lose the contiguous layout)
+    mo = 3
+    so = 3 + N
+    yo = 3 + N + m
+    do = 4 + N + m
     for i in range(m):
         i0, i1 = int(hidx[i, 0]), int(hidx[i, 1])
         v0, v1 = hval[i, 0], hval[i, 1]
         for r in range(N):
-            M[r, i] = v0 * P[r, i0] + (v1 * P[r, i1] if i1 >= 0 else 0.0)
+            work[mo + r, i] = v0 * P[r, i0] + (v1 * P[r, i1] if i1 >= 0 else 0.0)
     for i in range(m):
         i0, i1 = int(hidx[i, 0]), int(hidx[i, 1])
         v0, v1 = hval[i, 0], hval[i, 1]
         for j in range(i + 1):
-            s = v0 * M[i0, j] + (v1 * M[i1, j] if i1 >= 0 else 0.0)
-            S[i, j] = s
-        S[i, i] += noise[i]
+            s = v0 * work[mo + i0, j] + (v1 * work[mo + i1, j] if i1 >= 0 else 0.0)
+            work[so + i, j] = s
+        work[so + i, i] += noise[i]
     # Cholesky S = L Lᵀ (lower, in place)
     for j in range(m):
-        d = S[j, j]
+        d = work[so + j, j]
         for c in range(j):
-            d -= S[j, c] * S[j, c]
+            d -= work[so + j, c] * work[so + j, c]
         if d <= 0.0:
             return
         d = np.sqrt(d)
-        S[j, j] = d
+        work[so + j, j] = d
         for i in range(j + 1, m):
-            s = S[i, j]
+            s = work[so + i, j]
             for c in range(j):
-                s -= S[i, c] * S[j, c]
-            S[i, j] = s / d
-    # y = L⁻¹ z ; W = M L⁻ᵀ (each row of M solved forward)
+                s -= work[so + i, c] * work[so + j, c]
+            work[so + i, j] = s / d
+    # y = L⁻¹ z ; W = M L⁻ᵀ (each row of M solved forward); 1 / L_ii kept in row `do`
+    for i in range(m):
+        work[do, N + i] = 1.0 / work[so + i, i]
     for i in range(m):
         s = z[i]
         for c in range(i):
-            s -= S[i, c] * y[c]
-        y[i] = s / S[i, i]
+            s -= work[so + i, c] * work[yo, c]
+        work[yo, i] = s * work[do, N + i]
     for r in range(N):
         for i in range(m):
-            s = M[r, i]
+            s = work[mo + r, i]
             for c in range(i):
-                s -= S[i, c] * M[r, c]
-            M[r, i] = s / S[i, i]
+                s -= work[so + i, c] * work[mo + r, c]
+            work[mo + r, i] = s * work[do, N + i]
     for r in range(N):
         s = 0.0
         for i in range(m):
-            s += M[r, i] * y[i]
-        dl[r] = s
+            s += work[mo + r, i] * work[yo, i]
+        work[do, r] = s
     for r in range(N):
         for c in range(r + 1):
             s = 0.0
             for i in range(m):
-                s += M[r, i] * M[c, i]
+                s += work[mo + r, i] * work[mo + c, i]
             P[r, c] -= s
             if c != r:
                 P[c, r] = P[r, c]
     # X ← exp(−ξ̂^∧) X̂
-    f0, f1, f2 = -dl[0], -dl[1], -dl[2]
+    f0, f1, f2 = -work[do, 0], -work[do, 1], -work[do, 2]
     E = work[2, 0:9]
     _exp_so3(f0, f1, f2, E)
     Rn = work[2, 9:18]
@@ -406,13 +410,15 @@ def _correct(xs, P, k, m, hidx, hval, z, noise, work):  # type: ignore[no-untype
     for blk in range(2 + k):
         o = 9 + 3 * blk
         x0, x1, x2 = K.rot(E, xs[o], xs[o + 1], xs[o + 2])
-        j0, j1, j2 = _left_jacobian(f0, f1, f2, dl[3 + 3 * blk], dl[4 + 3 * blk], dl[5 + 3 * blk])
+        j0, j1, j2 = _left_jacobian(
+            f0, f1, f2, work[do, 3 + 3 * blk], work[do, 4 + 3 * blk], work[do, 5 + 3 * blk]
+        )
         xs[o] = x0 - j0
         xs[o + 1] = x1 - j1
         xs[o + 2] = x2 - j2
     xb = 15 + 3 * k
     for c in range(6):
-        xs[xb + c] -= dl[9 + 3 * k + c]
+        xs[xb + c] -= work[do, 9 + 3 * k + c]
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
@@ -727,8 +733,9 @@ def _fuse_foot_rates(xs, kin, k, st, par, out):  # type: ignore[no-untyped-def]
     vg = par[P_GYRO] * par[P_GYRO]
     vk = par[P_FOOT_RATE] * par[P_FOOT_RATE]
     lim = 9.0 * (vg + vk)
-    s0, s1, s2 = out[4] / vg, out[5] / vg, out[6] / vg
-    wsum = 1.0 / vg
+    r = vg / vk  # weight of a foot relative to the gyro
+    s0, s1, s2 = out[4], out[5], out[6]
+    wsum = 1.0
     for j in range(k):
         if xs[st + 2 * k + j] < 0.5:
             continue
@@ -736,11 +743,12 @@ def _fuse_foot_rates(xs, kin, k, st, par, out):  # type: ignore[no-untyped-def]
         d0, d1, d2 = f0 - out[4], f1 - out[5], f2 - out[6]
         if d0 * d0 > lim or d1 * d1 > lim or d2 * d2 > lim:
             continue
-        s0 += f0 / vk
-        s1 += f1 / vk
-        s2 += f2 / vk
-        wsum += 1.0 / vk
-    out[4], out[5], out[6] = s0 / wsum, s1 / wsum, s2 / wsum
+        s0 += r * f0
+        s1 += r * f1
+        s2 += r * f2
+        wsum += r
+    iw = 1.0 / wsum
+    out[4], out[5], out[6] = s0 * iw, s1 * iw, s2 * iw
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
@@ -795,7 +803,7 @@ def _views(ci, mem):  # type: ignore[no-untyped-def]
     N = 15 + 3 * k
     ns = 26 + 6 * k + 12 + 4 * k
     rows = max(nb, 3 + 2 * N + 3 * k + 11) + 1 + k
-    cols = max(max(33, N), max(9 * (8 + k), 2 * (3 * k + 2)))
+    cols = max(max(33, N + 3 * k + 2), max(9 * (8 + k), 2 * (3 * k + 2)))
     o = ns
     P = mem[o : o + N * N].reshape((N, N))
     o += N * N
