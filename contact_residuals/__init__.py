@@ -9,6 +9,7 @@ robots* (2016): the floating-base dynamics terms (Alg. 1-2, eq. 9, 13), the clas
 internal and external residuals (eq. 7, 11, 16), contact forces and localization.
 """
 
+from contact_residuals.base_state.estimator import BaseStateEstimator, estimate_base_state
 from contact_residuals.contacts.forces import (
     classical_contact_forces,
     contact_forces,
@@ -34,6 +35,7 @@ from contact_residuals.observers.noise import SensorNoise, estimate_noise, stand
 from contact_residuals.observers.residual import ResidualObserver, ResidualOutput
 
 __all__ = [
+    "BaseStateEstimator",
     "ClassicalResidualObserver",
     "CollisionGeometry",
     "ContactLocalizer",
@@ -51,6 +53,7 @@ __all__ = [
     "classical_contact_forces",
     "contact_forces",
     "estimate_noise",
+    "estimate_base_state",
     "fixed_base_terms",
     "floating_base_terms",
     "floating_jacobian_transpose",

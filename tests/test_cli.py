@@ -16,7 +16,8 @@ import pytest
 from helpers import make_estimate, make_log
 
 from contact_residuals import load_robot
-from contact_residuals.cli import main, parse_gains
+from contact_residuals.cli import main
+from contact_residuals.commands import parse_gains
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.estimate import read_estimate

@@ -96,7 +96,7 @@ def test_mixed_rates_and_jitter_match_npz(tmp_path: Path, storage: str) -> None:
     assert max(errs.values()) <= 0.01, errs
     # the resampled IMU is the base angular velocity (published in the base frame)
     np.testing.assert_allclose(
-        log.extra["imu_angular_velocity"], sim_log()["base_angular_velocity"], atol=2e-3
+        log.imu_angular_velocity, sim_log()["base_angular_velocity"], atol=2e-3
     )
 
 
@@ -249,7 +249,7 @@ def test_cli_import_estimate_export(tmp_path: Path, capsys: pytest.CaptureFixtur
     )
     assert rc == 0, err
     log = read_log(log_npz, robot())
-    assert "imu_angular_velocity" in log.extra and str(log.extra["imu_frame"]) == "base_link"
+    assert log.imu_angular_velocity is not None and log.imu_frame == "base_link"
     args = ["--robot", "talos", "--no-classical"]
     assert run(["estimate", str(log_npz), *args, "--out", str(est_a)], capsys)[0] == 0
     rc, _, err = run(["estimate", str(p), "--map", str(mp), *args, "--out", str(est_b)], capsys)

@@ -33,11 +33,12 @@ def sim_log() -> dict[str, np.ndarray]:
 
 
 def with_imu(log: Any) -> Any:
-    extra = dict(log.extra)
-    extra["imu_frame"] = np.array("imu_link")
-    extra["imu_angular_velocity"] = log.base_angular_velocity + 0.1
-    extra["imu_linear_acceleration"] = np.tile([0.0, 0.0, 9.81], (len(log), 1))
-    return type(log)(**{**log.__dict__, "extra": extra})
+    imu = {
+        "imu_frame": "imu_link",
+        "imu_angular_velocity": log.base_angular_velocity + 0.1,
+        "imu_linear_acceleration": np.tile([0.0, 0.0, 9.81], (len(log), 1)),
+    }
+    return type(log)(**{**log.__dict__, **imu})
 
 
 def test_round_trip_and_residuals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -51,10 +52,8 @@ def test_round_trip_and_residuals(tmp_path: Path, capsys: pytest.CaptureFixture[
     for key in ("time", "q", "dq", "tau_motor", "base_quaternion", "ft_force", "ft_moment"):
         np.testing.assert_array_equal(getattr(back, key), getattr(log, key), err_msg=key)
     np.testing.assert_array_equal(back.base_position, log.base_position)
-    np.testing.assert_array_equal(
-        back.extra["imu_angular_velocity"], log.extra["imu_angular_velocity"]
-    )
-    assert str(back.extra["imu_frame"]) == "imu_link"
+    np.testing.assert_array_equal(back.imu_angular_velocity, log.imu_angular_velocity)
+    assert back.imu_frame == "imu_link"
     assert back.metadata == log.metadata  # "# metadata:" line: the torque hold survives
     a = estimate_log(robot(), log)
     b = estimate_log(robot(), back)

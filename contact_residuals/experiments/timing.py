@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.base_state.estimator import BaseStateEstimator
 from contact_residuals.dynamics.floating_base import floating_base_terms
 from contact_residuals.dynamics.model import RobotModel, load_robot
 from contact_residuals.dynamics.momentum import WORK_COLUMNS, momentum_terms_kernel
@@ -120,7 +121,7 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
     cwork = np.zeros(classical_work_shape(n + 6))
     cout = np.zeros(3 * (n + 6))
     ag = np.array([0.0, 0.0, -9.81])
-    clock = [0.0, 0.0]
+    clock = [0.0, 0.0, 0.0]
 
     def update() -> None:
         clock[0] += 1e-3
@@ -129,6 +130,23 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
     def update_classical() -> None:
         clock[1] += 1e-3
         obs_c.update(state, tau, ft, t=clock[1])
+
+    # the base state estimator on a consistent standing sample (level base, reference
+    # posture, the accelerometer reading gravity in the IMU frame), so that every
+    # measurement is fused: the expensive path
+    imu = next((f for f in ("imu_link", "imu_in_pelvis") if f in robot.frames), robot.root_link)
+    base_est = BaseStateEstimator(robot, imu, feet=frames)
+    q_stand = robot.reference_posture()
+    pd_imu = pm.createData()
+    pin.framesForwardKinematics(pm, pd_imu, robot.pinocchio_configuration(RobotState(
+        q_stand, np.zeros(n), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3)))[0])  # fmt: skip
+    accel = pd_imu.oMf[pm.getFrameId(imu)].rotation.T @ np.array([0.0, 0.0, 9.81])
+    gyro, dq_stand = np.zeros(3), np.zeros(n)
+    ft_load = np.tile([0.0, 0.0, robot.total_mass * 9.81 / max(k, 1)], (k, 1))
+
+    def update_base_state() -> None:
+        clock[2] += 1e-3
+        base_est.update(q_stand, dq_stand, gyro, accel, ft_load, t=clock[2])
 
     def crba_nle() -> None:
         pin.crba(pm, pd, q)
@@ -148,6 +166,7 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
             vm.tree_int, vm.tree_float, qv, dqv, ag, cwork, cout
         ),
         "ClassicalResidualObserver.update (O(n²))": update_classical,
+        "BaseStateEstimator.update (InEKF, IMU + 2 feet)": update_base_state,
         "virtual model H_v, Ḣ_v, C_v, g_v (matrices)": lambda: fixed_base_terms(vm, state),
     }
 

@@ -60,7 +60,7 @@ from contact_residuals.io.bag_mapping import (
     WRENCH,
     BagMapping,
 )
-from contact_residuals.io.log import LOG_KEYS, RobotLog, log_from_dict
+from contact_residuals.io.log import RobotLog, log_from_dict
 from contact_residuals.io.resample import resample_topic
 
 if TYPE_CHECKING:
@@ -171,10 +171,10 @@ def iter_bag(
         ContactResidualsError: see the module docstring.
     """
     p = Path(path)
-    if mapping.odometry is None and "base_quaternion" in LOG_KEYS:
+    if mapping.odometry is None and mapping.imu is None:
         raise ContactResidualsError(
-            "the mapping has no [topics] odometry: the base state (nav_msgs/Odometry) is "
-            "required by this version (no base-state estimation from the IMU)"
+            "the mapping has neither [topics] odometry nor imu: the base state needs "
+            "nav_msgs/Odometry, or a sensor_msgs/Imu to estimate it from"
         )
     for i, (_, frame) in enumerate(mapping.ft):
         if frame is not None and frame not in robot.frames:
@@ -455,16 +455,17 @@ def _chunk(
             )
         )
     }
+    imu_frame = imu_w = imu_a = None
     if mapping.imu:
         c = cols[mapping.imu][sub]
-        extra["imu_frame"] = np.array(dec.frames[mapping.imu])
-        extra["imu_angular_velocity"] = np.ascontiguousarray(c[:, :3])
-        extra["imu_linear_acceleration"] = np.ascontiguousarray(c[:, 3:])
+        imu_frame = str(dec.frames[mapping.imu])
+        imu_w, imu_a = np.ascontiguousarray(c[:, :3]), np.ascontiguousarray(c[:, 3:])
     if mapping.odometry:
         c = cols[mapping.odometry][sub]
         pos, quat, w0, v0 = c[:, :3], c[:, 3:7], c[:, 7:10], c[:, 10:13]
-    else:  # pragma: no cover - needs a base-state estimator (DESIGN.md)
-        pos = quat = w0 = v0 = np.zeros((T, 0))
+    else:  # no base state: estimated from the IMU (estimate --base-state auto|imu)
+        quat, w0, v0 = np.full((T, 4), np.nan), np.full((T, 3), np.nan), np.full((T, 3), np.nan)
+        pos = None
     return RobotLog(
         time=time,
         joint_names=tuple(robot.joint_names),
@@ -477,8 +478,12 @@ def _chunk(
         ft_frames=tuple(frames),
         ft_force=ftf,
         ft_moment=ftm,
-        base_position=np.ascontiguousarray(pos),
+        base_position=None if pos is None else np.ascontiguousarray(pos),
         extra=extra,
+        imu_frame=imu_frame,
+        imu_angular_velocity=imu_w,
+        imu_linear_acceleration=imu_a,
+        base_given=mapping.odometry is not None,
     )
 
 

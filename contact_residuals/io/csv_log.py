@@ -58,14 +58,14 @@ def log_to_columns(log: RobotLog) -> tuple[list[str], NDArray[np.float64]]:
     for i, frame in enumerate(log.ft_frames):
         names += [f"ft/{frame}/force_{c}" for c in _XYZ] + [f"ft/{frame}/moment_{c}" for c in _XYZ]
         cols += [log.ft_force[:, i], log.ft_moment[:, i]]
-    if "imu_frame" in log.extra:
-        frame = str(log.extra["imu_frame"][()])
+    if log.imu_frame is not None:
+        frame = log.imu_frame
         for key in ("angular_velocity", "linear_acceleration"):
             names += [f"imu/{frame}/{key}_{c}" for c in _XYZ]
-            cols.append(np.asarray(log.extra[f"imu_{key}"], dtype=float))
+            cols.append(np.asarray(getattr(log, f"imu_{key}"), dtype=float))
     for key, (name, comps) in _BASE.items():
         base: NDArray[np.float64] | None = getattr(log, key)
-        if base is None:
+        if base is None or not log.base_given:  # no base state: it is estimated from the IMU
             continue
         names += [f"base/{name}_{c}" for c in comps]
         cols.append(base)

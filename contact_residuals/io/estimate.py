@@ -34,6 +34,13 @@ PathLike = str | os.PathLike[str]
 __all__ = ["read_estimate", "write_estimate", "validate_estimate", "ESTIMATE_KEYS"]
 #: Required keys of an estimate (``r_classical`` and the localization keys are optional).
 ESTIMATE_KEYS: tuple[str, ...] = ("time", "joint_names", "r_int", "r_ext_force", "r_ext_moment")
+#: Optional estimate keys of an estimated base state, and their widths.
+ESTIMATE_BASE_KEYS: dict[str, int] = {
+    "base_quaternion": 4,
+    "base_angular_velocity": 3,
+    "base_linear_velocity": 3,
+    "base_position": 3,
+}
 LOCALIZATION_KEYS: tuple[str, ...] = (
     "contact_detected",
     "contact_link",
@@ -77,10 +84,13 @@ def validate_estimate(
     }
     if "r_classical" in out:
         shapes["r_classical"] = ((T, n + 6), "(T, n+6)")
+    for key, width in ESTIMATE_BASE_KEYS.items():
+        if key in out:
+            shapes[key] = ((T, width), f"(T, {width})")
     for key, (shape, sym) in shapes.items():
         a = as_float(key, out[key])
         check_shape(key, a, shape, sym)
-        check_finite(key, a, names if key == "r_int" else None)
+        check_finite(key, a, names if key == "r_int" else None, allow_nan=key in ESTIMATE_BASE_KEYS)
         out[key] = a
     present = [key for key in LOCALIZATION_KEYS if key in out]
     if present:

@@ -8,6 +8,7 @@ localization, ``contact_detected``, ``contact_link``, ``contact_point_world``,
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from collections.abc import Iterable, Iterator
@@ -16,8 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from contact_residuals.base_state.estimator import estimate_base_state
 from contact_residuals.contacts.detection import DetectorConfig
 from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.classical import ClassicalResidualObserver
@@ -31,7 +34,16 @@ from contact_residuals.observers.kalman import (
 from contact_residuals.observers.noise import SensorNoise, momentum_noise, resolve_noise
 from contact_residuals.observers.residual import ResidualObserver
 
-__all__ = ["estimate_log", "estimate_chunks", "run_on_log", "torque_hold_of"]
+__all__ = [
+    "BASE_STATE_MODES",
+    "estimate_chunks",
+    "estimate_log",
+    "run_on_log",
+    "torque_hold_of",
+    "with_base_state",
+]
+
+BASE_STATE_MODES = ("auto", "given", "imu")
 
 CHUNK = 2000
 #: averaging window of the localized force on the Kalman residuals, s (localization: 0.15)
@@ -103,6 +115,53 @@ def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
     )
 
 
+def with_base_state(
+    robot: RobotModel, log: RobotLog, mode: str = "auto"
+) -> tuple[RobotLog, dict[str, NDArray[Any]]]:
+    """The log with the base state the residuals should use, and the estimated one.
+
+    Args:
+        robot: the robot of the log.
+        log: the validated log.
+        mode: ``"given"`` (the log's base state), ``"imu"`` (estimated by
+            :class:`~contact_residuals.base_state.BaseStateEstimator` from the IMU, encoders
+            and feet) or ``"auto"`` (estimated when the log has none).
+
+    Returns:
+        (log, estimated base keys; empty when the given base state is used).
+
+    Raises:
+        ContactResidualsError: unknown mode, no base state and no IMU, or ``given`` without one.
+    """
+    if mode not in BASE_STATE_MODES:
+        raise ContactResidualsError(f"base state must be one of {', '.join(BASE_STATE_MODES)}")
+    if mode == "given" or (mode == "auto" and log.base_given):
+        if not log.base_given:
+            raise ContactResidualsError("the log has no base state (use --base-state imu)")
+        return log, {}
+    if log.imu_frame is None or log.imu_angular_velocity is None:
+        raise ContactResidualsError("the log has no IMU keys: cannot estimate the base state")
+    if log.imu_linear_acceleration is None:  # pragma: no cover (io checks them together)
+        raise ContactResidualsError("missing key 'imu_linear_acceleration'")
+    init_q = log.base_quaternion[0] if log.base_given else None
+    init_p = log.base_position[0] if log.base_given and log.base_position is not None else None
+    est = estimate_base_state(
+        robot, log.time, log.q, log.dq, log.imu_frame, log.imu_angular_velocity,
+        log.imu_linear_acceleration, log.ft_frames, log.ft_force,
+        initial_quaternion=init_q, initial_position=init_p,
+    )  # fmt: skip
+    est.pop("stance")
+    new = dataclasses.replace(
+        log,
+        base_quaternion=est["base_quaternion"],
+        base_angular_velocity=est["base_angular_velocity"],
+        base_linear_velocity=est["base_linear_velocity"],
+        base_position=est["base_position"],
+        base_given=True,
+    )
+    return new, est
+
+
 def estimate_log(
     robot: RobotModel,
     log: RobotLog,
@@ -118,6 +177,7 @@ def estimate_log(
     observer: str | None = None,
     noise: str | SensorNoise | None = None,
     calibration: str = "noise",
+    base_state: str = "auto",
 ) -> dict[str, NDArray[Any]]:
     """Internal, external (and classical) residuals of every sample of a log.
 
@@ -136,16 +196,18 @@ def estimate_log(
         gain_classical: gain of the classical residual (default: gain_internal when it is a
             scalar, else 50).
         observer: "first-order" (the paper's residual at the given gains) or "kalman"
-            (:mod:`observer_kalman`, gains from the noise model); default: "kalman" when
-            ``noise`` is given, else "first-order".
+            (:mod:`~contact_residuals.observers.kalman`, gains from the noise model); default:
+            "kalman" when ``noise`` is given, else "first-order".
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
         calibration: detection thresholds from the propagated noise ("noise") or from the
             log's first second ("window", refused with a warning when it holds a contact).
+        base_state: ``"auto"``, ``"given"`` or ``"imu"`` (see :func:`with_base_state`).
 
     Returns:
         The estimate dictionary (DESIGN.md keys).
     """
+    log, base_est = with_base_state(robot, log, base_state)
     hold = torque_hold or torque_hold_of(log)
     dt = log.dt
     T, n = len(log), robot.n
@@ -219,6 +281,7 @@ def estimate_log(
         meta = json.loads(str(out["metadata"][()]))
         meta["starts_in_contact"] = bool(loc["starts_in_contact"])
         out["metadata"] = np.array(json.dumps(meta))
+    out.update(base_est)
     return out
 
 

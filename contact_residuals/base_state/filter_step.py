@@ -1,0 +1,349 @@
+"""Compiled right-invariant EKF step of :class:`BaseStateEstimator` (private).
+
+Group state X ∈ SE_{2+K}(3) of the IMU frame I (Hartley et al., IJRR 2020):
+world_R_I (R), velocity v and position p of I's origin, and the K foot (F/T frame) origins
+d_k, all in the world frame, plus the gyro and accelerometer biases b_g, b_a. Error
+ξ = [ξ_R, ξ_v, ξ_p, ξ_d1..ξ_dK] of the right-invariant η = X̂ X⁻¹ ≈ I + ξ^∧ and
+ζ = b̂ − b, N = 15 + 3K in all.
+
+Layouts (offsets in the Python wrapper):
+  ci: [nb, K, nchain, ti (2 nb), chain, frame bodies (1 + K)]
+  cf: [tf (54 nb), frame R (9 (1+K)), frame p (3 (1+K)), parameters (NPAR)]
+  xs: [R (9) | v | p | d (3K) | b_g | b_a | t_prev | initialized | a_prev (3) |
+       stance (K) | anchored (K) | used (K) | smoothed ω0, v0 (6) | their rates (6) |
+       low-passed foot innovations (3K) | slip hold counters (K)]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from contact_residuals.base_state.inekf import (
+    BAD_SIZE,
+    BAD_TIME,
+    BAD_VALUE,
+    NPAR,
+    OK,
+    OUT_SIZE,
+    P_DT,
+    P_FOOT_RATE,
+    P_GATE,
+    P_GATE_TILT,
+    P_GYRO,
+    P_KIN,
+    P_LEVEL,
+    P_MU,
+    P_OFF,
+    P_ON,
+    P_SLIP,
+    P_SLIP_HOLD,
+    P_SLIP_TAU,
+    P_TILT,
+    P_WN,
+    augment,
+    correct,
+    error_size,
+    foot_in_imu,
+    initialize,
+    propagate,
+    state_size,
+    work_shape,
+)
+from contact_residuals.base_state.kinematics import frame_kinematics
+from contact_residuals.base_state.so3 import mahalanobis3, mat_mul_t, rotation_to_quaternion
+from contact_residuals.base_state.stance import stance_step
+from contact_residuals.dynamics import kernels as K
+
+__all__ = [
+    "memory_size",
+    "estimator_step",
+    "run_batch",
+]
+
+# parameter indices (tail of cf)
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def _outputs(xs, kin, gyro, k, scratch, out):  # type: ignore[no-untyped-def]
+    """Base state from the IMU-frame state and the kinematics (DESIGN.md conventions)."""
+    xb = 15 + 3 * k
+    R = xs[0:9]
+    RI = kin[0, 0:9]
+    Rw0 = scratch
+    mat_mul_t(R, RI, Rw0)
+    rotation_to_quaternion(Rw0, out[0:4])
+    g0, g1, g2 = gyro[0] - xs[xb], gyro[1] - xs[xb + 1], gyro[2] - xs[xb + 2]
+    w0, w1, w2 = K.rot(RI, g0, g1, g2)
+    w0 -= kin[0, 12]
+    w1 -= kin[0, 13]
+    w2 -= kin[0, 14]
+    out[4], out[5], out[6] = w0, w1, w2
+    v0, v1, v2 = K.rot_t(Rw0, xs[9], xs[10], xs[11])
+    c0, c1, c2 = K.cross(w0, w1, w2, kin[0, 9], kin[0, 10], kin[0, 11])
+    out[7] = v0 - c0 - kin[0, 15]
+    out[8] = v1 - c1 - kin[0, 16]
+    out[9] = v2 - c2 - kin[0, 17]
+    p0, p1, p2 = K.rot(Rw0, kin[0, 9], kin[0, 10], kin[0, 11])
+    out[10], out[11], out[12] = xs[12] - p0, xs[13] - p1, xs[14] - p2
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[no-untyped-def]
+    """One sample of the contact-aided right-invariant EKF.
+
+    Args:
+        ci, cf: packed constants; q, dq: (n,); gyro, acc: (3,) IMU frame; ftf: (K, 3) F/T
+            forces in the sensor frames; t: timestamp (NaN: nominal dt).
+        xs, P: filter state and error covariance (updated in place); work: scratch.
+        out: (13,) quaternion (x, y, z, w) world_R_0 | ω0 in F0 | v0 in F0 | p0 in world.
+
+    Returns:
+        OK, BAD_SIZE, BAD_VALUE or BAD_TIME (nothing updated on error).
+    """
+    nb = ci[0]
+    k = ci[1]
+    nch = ci[2]
+    n = nb - 1
+    if q.shape[0] != n or dq.shape[0] != n or gyro.shape[0] != 3 or acc.shape[0] != 3:
+        return BAD_SIZE
+    if ftf.shape[0] != k or ftf.shape[1] != 3:
+        return BAD_SIZE
+    for j in range(n):
+        if not (np.isfinite(q[j]) and np.isfinite(dq[j])):
+            return BAD_VALUE
+    for c in range(3):
+        if not (np.isfinite(gyro[c]) and np.isfinite(acc[c])):
+            return BAD_VALUE
+        for j in range(k):
+            if not np.isfinite(ftf[j, c]):
+                return BAD_VALUE
+    o = 3
+    ti = ci[o : o + 2 * nb].reshape((nb, 2))
+    o += 2 * nb
+    chain = ci[o : o + nch]
+    o += nch
+    fbody = ci[o : o + 1 + k]
+    tf = cf[: 54 * nb].reshape((nb, 54))
+    o = 54 * nb
+    fR = cf[o : o + 9 * (1 + k)].reshape((1 + k, 9))
+    o += 9 * (1 + k)
+    fp = cf[o : o + 3 * (1 + k)].reshape((1 + k, 3))
+    o += 3 * (1 + k)
+    par = cf[o : o + NPAR]
+    xb = 15 + 3 * k
+    st = xb + 11
+    t_prev = xs[xb + 6]
+    if np.isnan(t):
+        dt = par[P_DT]
+        t = dt if np.isnan(t_prev) else t_prev + dt
+    elif np.isnan(t_prev):
+        dt = par[P_DT]
+    else:
+        dt = t - t_prev
+        if not dt > 0.0:
+            return BAD_TIME
+    kr = max(nb, 3 + 2 * (15 + 3 * k) + 3 * k + 11)
+    kin = work[kr : kr + 1 + k, 0:18]
+    frame_kinematics(ti, tf, chain, fbody, fR, fp, q, dq, work, kin)
+    # stance (hysteresis on the F/T normal force, friction cone)
+    for j in range(k):
+        was = xs[st + j] > 0.5
+        now = stance_step(was, ftf[j, 0], ftf[j, 1], ftf[j, 2], par[P_ON], par[P_OFF], par[P_MU])
+        xs[st + j] = 1.0 if now else 0.0
+        if not now:
+            xs[st + k + j] = 0.0  # anchor lost
+        xs[st + 2 * k + j] = 0.0
+    if xs[xb + 7] < 0.5:
+        initialize(xs, P, k, kin, gyro, acc, par, work)
+        xs[xb + 7] = 1.0
+    else:
+        propagate(xs, P, k, gyro, dt, par, work)
+        # measurements: stance foot positions in I (3 rows each), level-sole tilt (2 rows)
+        m = 0
+        N = 15 + 3 * k
+        base = 3 + 2 * N + 3 * k + 6
+        hidx_f = work[base]  # stored as floats: 2 per row
+        hval = work[base + 1]
+        z = work[base + 2]
+        noise = work[base + 3]
+        s = work[2, 18:21]
+        sd = work[2, 21:24]
+        R = xs[0:9]
+        sk = par[P_KIN] * par[P_KIN]
+        u0, u1, u2 = 0.0, 0.0, 0.0
+        nused = 0
+        for j in range(k):
+            if xs[st + j] < 0.5:
+                continue
+            foot_in_imu(kin, j, s, sd)
+            zf = xs[st + 3 * k + 12 + 3 * j : st + 3 * k + 15 + 3 * j]
+            hold = st + 6 * k + 12 + j
+            if xs[hold] > 0.0:  # slipped recently: not used, re-anchored once at rest
+                xs[hold] -= 1.0
+                continue
+            if xs[st + k + j] < 0.5:
+                augment(xs, P, k, j, s, par)
+                xs[st + k + j] = 1.0
+                zf[0], zf[1], zf[2] = 0.0, 0.0, 0.0
+                continue
+            e = 9 + 3 * j
+            o = 15 + 3 * j
+            r0, r1, r2 = K.rot(R, s[0], s[1], s[2])
+            z0 = r0 + xs[12] - xs[o]
+            z1 = r1 + xs[13] - xs[o + 1]
+            z2 = r2 + xs[14] - xs[o + 2]
+            # χ² gate on this foot alone: a slipping foot is re-anchored, not fused
+            C = work[2, 24:33]
+            for a in range(3):
+                for b in range(3):
+                    C[3 * a + b] = (
+                        P[6 + a, 6 + b] - P[6 + a, e + b] - P[e + a, 6 + b] + P[e + a, e + b]
+                    )
+                C[4 * a] += sk
+            m2 = mahalanobis3(C, z0, z1, z2)
+            # slow slip: the low-passed innovation drifts away although each sample passes
+            al = dt / (par[P_SLIP_TAU] + dt)
+            zf[0] += al * (z0 - zf[0])
+            zf[1] += al * (z1 - zf[1])
+            zf[2] += al * (z2 - zf[2])
+            drift = np.sqrt(zf[0] * zf[0] + zf[1] * zf[1] + zf[2] * zf[2])
+            if m2 > par[P_GATE] or drift > par[P_SLIP]:
+                xs[st + k + j] = 0.0
+                xs[hold] = par[P_SLIP_HOLD]
+                continue
+            for a in range(3):
+                hidx_f[2 * m] = 6 + a
+                hidx_f[2 * m + 1] = e + a
+                hval[2 * m] = 1.0
+                hval[2 * m + 1] = -1.0
+                noise[m] = sk
+                m += 1
+            z[m - 3], z[m - 2], z[m - 1] = z0, z1, z2
+            xs[st + 2 * k + j] = 1.0
+            nused += 1
+            c0, c1, c2 = K.rot_t(kin[0, 0:9], kin[1 + j, 2], kin[1 + j, 5], kin[1 + j, 8])
+            u0 += c0
+            u1 += c1
+            u2 += c2
+        if nused > 0 and par[P_LEVEL] > 0.5:
+            un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+            n0, n1, _ = K.rot(R, u0 / un, u1 / un, u2 / un)
+            st2 = par[P_TILT] * par[P_TILT]
+            # χ² gate (2 dof): a sole rolling on an edge is not level
+            s00, s01, s11 = P[1, 1] + st2, -P[1, 0], P[0, 0] + st2
+            det = s00 * s11 - s01 * s01
+            if (
+                det <= 0.0
+                or (s11 * n0 * n0 - 2.0 * s01 * n0 * n1 + s00 * n1 * n1) > par[P_GATE_TILT] * det
+            ):
+                nused = 0
+        if nused > 0 and par[P_LEVEL] > 0.5:
+            # R ū − e_z ≈ ξ_R × e_z = (ξ_R,y, −ξ_R,x, 0)
+            hidx_f[2 * m], hidx_f[2 * m + 1], hval[2 * m], hval[2 * m + 1] = 1, -1, 1.0, 0.0
+            z[m], noise[m] = n0, st2
+            m += 1
+            hidx_f[2 * m], hidx_f[2 * m + 1], hval[2 * m], hval[2 * m + 1] = 0, -1, -1.0, 0.0
+            z[m], noise[m] = n1, st2
+            m += 1
+        if m > 0:
+            hidx = hidx_f[0 : 2 * m].reshape((m, 2))
+            correct(xs, P, k, m, hidx, hval[0 : 2 * m].reshape((m, 2)), z, noise, work)
+    for c in range(3):
+        xs[xb + 8 + c] = acc[c]
+    first = xs[xb + 7] < 1.5
+    xs[xb + 6] = t
+    xs[xb + 7] = 2.0
+    _outputs(xs, kin, gyro, k, work[2, 0:9], out)
+    if par[P_LEVEL] > 0.5:
+        _fuse_foot_rates(xs, kin, k, st, par, out)
+    _smooth(xs[st + 3 * k : st + 3 * k + 12], out, dt, par[P_WN], first)
+    return OK
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _fuse_foot_rates(xs, kin, k, st, par, out):  # type: ignore[no-untyped-def]
+    """ω0 = −(angular velocity of a flat stance foot relative to F0), from the encoders,
+    fused with the gyro's ω0 by inverse variances (σ_foot² = 2 σ_dq² per axis); a foot
+    whose rate disagrees by more than 3σ (rolling) is left out."""
+    vg = par[P_GYRO] * par[P_GYRO]
+    vk = par[P_FOOT_RATE] * par[P_FOOT_RATE]
+    lim = 9.0 * (vg + vk)
+    r = vg / vk  # weight of a foot relative to the gyro
+    s0, s1, s2 = out[4], out[5], out[6]
+    wsum = 1.0
+    for j in range(k):
+        if xs[st + 2 * k + j] < 0.5:
+            continue
+        f0, f1, f2 = -kin[1 + j, 12], -kin[1 + j, 13], -kin[1 + j, 14]
+        d0, d1, d2 = f0 - out[4], f1 - out[5], f2 - out[6]
+        if d0 * d0 > lim or d1 * d1 > lim or d2 * d2 > lim:
+            continue
+        s0 += r * f0
+        s1 += r * f1
+        s2 += r * f2
+        wsum += r
+    iw = 1.0 / wsum
+    out[4], out[5], out[6] = s0 * iw, s1 * iw, s2 * iw
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _smooth(sm, out, dt, wn, first):  # type: ignore[no-untyped-def]
+    """Critically damped α-β tracker (constant-rate model) on ω0 and v0 (out[4:10]): the
+    gyro's white noise is not passed on to the momenta the residuals differentiate."""
+    if wn <= 0.0:
+        return
+    for c in range(6):
+        if first:
+            sm[c] = out[4 + c]
+            sm[6 + c] = 0.0
+        else:
+            pred = sm[c] + sm[6 + c] * dt
+            e = out[4 + c] - pred
+            sm[c] = pred + 2.0 * wn * dt * e
+            sm[6 + c] += wn * wn * dt * e
+        out[4 + c] = sm[c]
+
+
+def memory_size(nb: int, k: int) -> int:
+    """Length of the packed memory: state | covariance | work | output."""
+    r, c = work_shape(nb, k)
+    return state_size(k) + error_size(k) ** 2 + r * c + OUT_SIZE
+
+
+@njit(inline="always", cache=True)
+def _views(ci, mem):  # type: ignore[no-untyped-def]
+    """xs, P, work, out inside the packed memory (layout of :func:`memory_size`)."""
+    nb, k = ci[0], ci[1]
+    N = 15 + 3 * k
+    ns = 26 + 6 * k + 12 + 4 * k
+    rows = max(nb, 3 + 2 * N + 3 * k + 11) + 1 + k
+    cols = max(max(33, N + 3 * k + 2), max(9 * (8 + k), 2 * (3 * k + 2)))
+    o = ns
+    P = mem[o : o + N * N].reshape((N, N))
+    o += N * N
+    work = mem[o : o + rows * cols].reshape((rows, cols))
+    o += rows * cols
+    return mem[0:ns], P, work, mem[o : o + OUT_SIZE]
+
+
+@njit(cache=True)
+def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, mem):  # type: ignore[no-untyped-def]
+    """One sample (see :func:`_step`) on the packed memory ``mem`` (:func:`memory_size`)."""
+    xs, P, work, out = _views(ci, mem)
+    return _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out)
+
+
+@njit(cache=True)
+def run_batch(ci, cf, time, q, dq, gyro, acc, ftf, mem, out, stance, k0, k1):  # type: ignore[no-untyped-def]
+    """Samples k0..k1−1; returns −1 or 4 × (first bad sample) + status."""
+    k = ci[1]
+    st = 15 + 3 * k + 11
+    xs, P, work, _ = _views(ci, mem)
+    for i in range(k0, k1):
+        status = _step(ci, cf, q[i], dq[i], gyro[i], acc[i], ftf[i], time[i], xs, P, work, out[i])
+        if status != OK:
+            return 4 * i + status
+        for j in range(k):
+            stance[i, j] = xs[st + 2 * k + j] > 0.5
+    return -1
