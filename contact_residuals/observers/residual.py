@@ -256,6 +256,7 @@ class ResidualObserver:
         r = self._st[S_R]
         self._out = ResidualOutput(r[:n], r[n:], r[n + 3 :], r[n : n + 3])
         self._no_ft = np.zeros((0, 3))
+        self._has_offsets = self.sensors.has_offsets  # a plain bool on the hot path
         self._ftf_buf = np.zeros((self.sensors.k, 3))
         self._ftm_buf = np.zeros((self.sensors.k, 3))
 
@@ -303,7 +304,7 @@ class ResidualObserver:
             ContactResidualsError: wrong sizes, NaN/Inf, or a timestamp that does not increase.
         """
         ftf, ftm = (self._no_ft, self._no_ft) if ft_wrenches is None else ft_wrenches
-        if self.sensors.has_offsets and ft_wrenches is not None:
+        if self._has_offsets and ft_wrenches is not None:
             ftf, ftm = self.offset_corrected(ftf, ftm)
         tt = np.nan if t is None else t
         try:
