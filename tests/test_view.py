@@ -293,3 +293,30 @@ def test_python_call_and_demo_section(files: dict[str, Path], tmp_path: Path) ->
     res = view.report_section(ctx)
     assert res["pages"][0][0] == "view.html" and (tmp_path / "view.html").is_file()
     assert res["metrics"]["frames"] == int(DURATION * view.VIEW_RATE) + 1
+
+
+def test_log_without_base_state_is_posed_by_the_estimated_base(tmp_path: Path) -> None:
+    """An IMU-only log (no base_* keys) is drawn with the estimate's estimated base state; an
+    estimate without one gets the one-line error."""
+    from contact_residuals.sim import load_scenario, simulate
+
+    talos = robot_named("talos")
+    sc = load_scenario("talos-imu-standing").with_(duration=0.4)
+    log_path, est_path = tmp_path / "imu.npz", tmp_path / "est.npz"
+    write_log(log_path, simulate(sc, robot=talos))
+    assert main(["estimate", str(log_path), "--robot", "talos", "--out", str(est_path),
+                 "--no-classical", "--no-progress"]) == 0  # fmt: skip
+    log, est = read_log(log_path, talos), read_estimate(est_path, talos)
+    assert not log.base_given and "base_quaternion" in est
+    summary = view.write_view(talos, log, est, tmp_path / "v.html", max_faces=2000)
+    assert summary.path.is_file()
+    for key in (
+        "base_quaternion",
+        "base_angular_velocity",
+        "base_linear_velocity",
+        "base_position",
+    ):
+        est.pop(key)
+    with pytest.raises(ContactResidualsError, match="no base state"):
+        view.write_view(talos, log, est, tmp_path / "w.html", max_faces=2000)
+    assert not (tmp_path / "w.html").exists()

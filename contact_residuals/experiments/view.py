@@ -16,6 +16,7 @@ The renderer is MeshCat's three.js viewer (:mod:`view_scene`), inlined from the 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import json
 import os
@@ -160,6 +161,26 @@ def _as_estimate(robot: RobotModel, estimate: Mapping[str, Any]) -> dict[str, ND
         return validate_estimate(estimate, robot)
     except ContactResidualsError as exc:
         raise ContactResidualsError(f"estimate: {one_line(exc)}") from None
+
+
+def _with_estimated_base(log: RobotLog, estimate: Mapping[str, NDArray[Any]]) -> RobotLog:
+    """A log without base state (IMU only) posed with the estimate's estimated base state."""
+    if log.base_given:
+        return log
+    keys = ("base_quaternion", "base_angular_velocity", "base_linear_velocity", "base_position")
+    if not all(k in estimate for k in keys):
+        raise ContactResidualsError(
+            "the log has no base state and the estimate carries none "
+            "(estimate it with --base-state imu)"
+        )
+    return dataclasses.replace(
+        log,
+        base_quaternion=np.asarray(estimate["base_quaternion"], dtype=float),
+        base_angular_velocity=np.asarray(estimate["base_angular_velocity"], dtype=float),
+        base_linear_velocity=np.asarray(estimate["base_linear_velocity"], dtype=float),
+        base_position=np.asarray(estimate["base_position"], dtype=float),
+        base_given=True,
+    )
 
 
 def _base_position(log: RobotLog, estimate: Mapping[str, NDArray[Any]]) -> Array:
@@ -510,6 +531,7 @@ def view_html(
     lg = _as_log(robot, log)
     est = _as_estimate(robot, estimate)
     check_estimate_of_log(lg, est)
+    lg = _with_estimated_base(lg, est)
     title = title or f"{robot.name}: contact estimate, 3-D view"
     meta, blob, commands, _ = _view_data(robot, lg, est, float(rate), max_faces, title)
     css = (_PAGE_DIR / "view.css").read_text(encoding="utf-8")
