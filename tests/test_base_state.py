@@ -320,3 +320,31 @@ def test_bad_input() -> None:
         BaseStateEstimator(robot, "no_frame")
     with pytest.raises(ContactResidualsError, match="shape"):
         est.run(np.arange(3.0), q[None], dq[None], np.zeros((3, 3)), np.zeros((3, 3)), ft[None])
+
+
+def test_detection_waits_for_the_estimated_base_to_settle() -> None:
+    """With an estimated base state the estimator's first ≈ 0.15 s (gyro bias, output tracker)
+    move r_ext by several N·m: without the settle window the standing robot is flagged in
+    contact; with it (the default) nothing is flagged, and a push present from the first sample
+    is still reported as starting in contact."""
+    import dataclasses
+
+    robot = robot_named("talos")
+    standing = load_scenario("talos-imu-standing").with_(duration=0.8, seed=1)
+    log = log_from_dict(simulate(standing, robot=robot), robot)
+    opts = dict(localize=True, noise="standard", classical=False)
+    with pytest.warns(UserWarning, match="starts in contact"):
+        raw = estimate_log(robot, log, settle_s=0.0, **opts)  # type: ignore[arg-type]
+    assert raw["contact_detected"].any()  # the transient the settle window is for
+    est = estimate_log(robot, log, **opts)  # type: ignore[arg-type]
+    assert not est["contact_detected"].any() and not bool(est["starts_in_contact"])
+    assert '"detection_settle_s": 0.2' in str(est["metadata"][()])
+
+    push = load_scenario("talos-imu-push")
+    f0 = push.forces[0]
+    first = dataclasses.replace(f0, profile=dataclasses.replace(f0.profile, start=0.0))
+    pushed = push.with_(duration=0.8, seed=1, forces=(first,))
+    log_p = log_from_dict(simulate(pushed, robot=robot), robot)
+    with pytest.warns(UserWarning, match="starts in contact"):
+        est_p = estimate_log(robot, log_p, **opts)  # type: ignore[arg-type]
+    assert bool(est_p["starts_in_contact"]) and est_p["contact_detected"][-1]

@@ -48,6 +48,7 @@ def localize_log(
     residual_noise: ArrayLike | None = None,
     calibration: str = "noise",
     force_window: float | None = None,
+    settle_time: float = 0.0,
 ) -> dict[str, NDArray[Any]]:
     """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
 
@@ -92,6 +93,10 @@ def localize_log(
             localized samples every 1000.
         samples: localize only at these sample indices (default: every flagged sample);
             detection still covers every sample.
+        residual_noise, calibration, force_window: see above.
+        settle_time: seconds from the log's start in which the inputs are still settling (an
+            estimated base state converging): not evaluated, no contact is reported there,
+            and ``starts_in_contact`` is judged at its end.
 
     Returns:
         ``contact_detected`` (T,) bool, ``contact_link`` (T,) str, ``contact_point_world``,
@@ -137,6 +142,14 @@ def localize_log(
         flags = np.asarray(contact_detected, bool)
     if flags.shape != (T,):
         raise ContactResidualsError(f"contact_detected must have shape ({T},)")
+    if not settle_time >= 0:
+        raise ContactResidualsError(f"settle_time must be >= 0, got {settle_time}")
+    # samples in which the inputs themselves are still settling (an estimated base state
+    # converging) are not evaluated: no contact is reported there
+    k_settle = int(np.searchsorted(time, time[0] + settle_time, side="left")) if T else 0
+    if k_settle:
+        flags = flags.copy()
+        flags[:k_settle] = False
     loc = localizer or contact_localizer(robot)
     bias = detector.bias if (subtract_bias and detector is not None) else np.zeros(n + 6)
     noise = None
@@ -199,7 +212,7 @@ def localize_log(
             report(1000)
     if bar is not None:
         bar.close()
-    start = starts_in_contact(flags, detector.config if detector is not None else None)
+    start = starts_in_contact(flags[k_settle:], detector.config if detector is not None else None)
     if start:
         warnings.warn(
             "the log starts in contact: residuals are above the noise thresholds from its "

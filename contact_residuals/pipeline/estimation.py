@@ -45,6 +45,11 @@ __all__ = [
 
 BASE_STATE_MODES = ("auto", "given", "imu")
 
+#: Seconds at the start of a log with an estimated base state in which contact detection is
+#: not evaluated: the base-state estimator's transient (gyro bias, output tracker) moves ω0 by
+#: a few mrad/s and the r_ext moment by several N·m (measured, see the README).
+BASE_STATE_SETTLE_S = 0.2
+
 CHUNK = 2000
 #: averaging window of the localized force on the Kalman residuals, s (localization: 0.15)
 KALMAN_FORCE_WINDOW = 0.03
@@ -178,6 +183,7 @@ def estimate_log(
     noise: str | SensorNoise | None = None,
     calibration: str = "noise",
     base_state: str = "auto",
+    settle_s: float | None = None,
 ) -> dict[str, NDArray[Any]]:
     """Internal, external (and classical) residuals of every sample of a log.
 
@@ -203,11 +209,15 @@ def estimate_log(
         calibration: detection thresholds from the propagated noise ("noise") or from the
             log's first second ("window", refused with a warning when it holds a contact).
         base_state: ``"auto"``, ``"given"`` or ``"imu"`` (see :func:`with_base_state`).
+        settle_s: seconds at the log's start not evaluated for contacts (default:
+            :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0; recorded in
+            the metadata as ``detection_settle_s``).
 
     Returns:
         The estimate dictionary (DESIGN.md keys).
     """
     log, base_est = with_base_state(robot, log, base_state)
+    settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
     hold = torque_hold or torque_hold_of(log)
     dt = log.dt
     T, n = len(log), robot.n
@@ -262,6 +272,8 @@ def estimate_log(
                 "noise_model": sensor_noise.as_dict(),
                 "gains_L1": obs.L1.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
+                "base_state": "estimated" if base_est else "given",
+                "detection_settle_s": settle,
             }
         )
     )
@@ -276,6 +288,7 @@ def estimate_log(
             residual_noise=sigma,
             calibration=calibration,
             force_window=KALMAN_FORCE_WINDOW if kind == "kalman" else None,
+            settle_time=settle,
         )
         out.update(loc)
         meta = json.loads(str(out["metadata"][()]))
