@@ -357,7 +357,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.model import load_robot
     from contact_residuals.io.log import read_log
-    from contact_residuals.pipeline.estimation import torque_hold_of
+    from contact_residuals.pipeline.estimation import torque_hold_of, with_base_state
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -368,7 +368,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     calibrate = _require("contact_residuals.calibration", "calibrate", "calibration")
     write = _require("contact_residuals.calibration", "write_calibration", "calibration")
     robot = load_robot(args.robot)
-    logs = [read_log(lg, robot) for lg in args.logs]
+    # a log without base state (IMU only) gets the estimated one, as estimate does
+    logs = [with_base_state(robot, read_log(lg, robot), "auto")[0] for lg in args.logs]
     holds = [torque_hold_of(lg) for lg in logs]
     res = calibrate(
         robot, logs, torque_hold=holds, window=args.window, velocity_scale=args.velocity_scale

@@ -558,3 +558,24 @@ def test_sim_true_robot_explains_its_log(talos_log: Path, tmp_path: Path) -> Non
 
     (ri_t, fe_t), (ri_n, fe_n) = rms(true), rms(nominal)
     assert ri_t < 0.02 * ri_n and fe_t < 0.02 * fe_n, (ri_t, ri_n, fe_t, fe_n)
+
+
+def test_log_without_base_state(tmp_path: Path) -> None:
+    """An IMU-only log (no base_* keys): the CLI estimates the base state first, as estimate
+    does; the library refuses non-finite base arrays with a one-line error naming the key."""
+    from contact_residuals.io.log import log_from_dict, write_log
+    from contact_residuals.sim import load_scenario
+    from contact_residuals.sim import simulate as mj_simulate
+
+    talos = cr.load_robot("talos")
+    data = mj_simulate(load_scenario("talos-imu-standing").with_(duration=1.5), robot=talos)
+    log = log_from_dict(data, talos)
+    assert not log.base_given
+    with pytest.raises(cr.ContactResidualsError, match="base_quaternion is not finite"):
+        calibrate(talos, [log], torque_hold="previous")
+    write_log(tmp_path / "imu.npz", data)
+    out = tmp_path / "cal"
+    assert (
+        main(["calibrate", str(tmp_path / "imu.npz"), "--robot", "talos", "--out", str(out)]) == 0
+    )
+    assert "nan" not in (out / "calibration.toml").read_text().lower()

@@ -314,7 +314,9 @@ def test_pickle_file(tmp_path: Path) -> None:
 def test_not_an_npz(tmp_path: Path, content: bytes) -> None:
     p = tmp_path / "log.npz"
     p.write_bytes(content)
-    read_error(p)
+    msg = read_error(p)
+    if content in (b"time,q\n0,1\n", b""):  # not a zip: said so, not blamed on pickling
+        assert "not an .npz archive" in msg and "pickled" not in msg
 
 
 def test_single_npy(tmp_path: Path) -> None:

@@ -292,6 +292,12 @@ def calibrate(
     if len(holds) != L or len(whs) != L:
         raise ContactResidualsError("give one torque_hold / wrench_hold per log (or one for all)")
     n, nb = robot.n, robot.nbodies
+    keys = ("time", "q", "dq", "tau_motor", "base_quaternion", "base_angular_velocity")
+    for i, log in enumerate(logs):
+        for key in (*keys, "base_linear_velocity", "ft_force", "ft_moment"):
+            if not np.all(np.isfinite(np.asarray(getattr(log, key), dtype=float))):
+                hint = " (no base state: estimate it first)" if key.startswith("base_") else ""
+                raise ContactResidualsError(f"calibration log {i + 1}: {key} is not finite{hint}")
     frames: list[str] = []
     for log in logs:
         for f in log.ft_frames:

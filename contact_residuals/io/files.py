@@ -61,6 +61,15 @@ def read_npz(path: PathLike, what: str = "file") -> dict[str, NDArray[Any]]:
     if p.is_dir():
         raise ContactResidualsError(f"{what} path {p} is a directory, not an .npz file")
     try:
+        with open(p, "rb") as fh:
+            magic = fh.read(6)
+    except PermissionError:
+        raise ContactResidualsError(
+            f"{what} file {p} is not readable (permission denied)"
+        ) from None
+    if not (magic.startswith((b"PK", b"\x93NUMPY", b"\x80"))):  # zip, npy, pickle
+        raise ContactResidualsError(f"{what} file {p} is not an .npz archive (not a zip file)")
+    try:
         loaded = np.load(p, allow_pickle=False)
     except PermissionError:
         raise ContactResidualsError(
