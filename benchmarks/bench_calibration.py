@@ -49,7 +49,7 @@ from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import sample_surface_contacts
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.io.log import log_from_dict, read_log, write_log
-from contact_residuals.pipeline.estimation import estimate_log
+from contact_residuals.pipeline.estimation import estimate_log, run_on_log
 from contact_residuals.sim import ForceProfile, ForceSpec, Simulator
 from contact_residuals.sim.model_error import true_robot_model
 from contact_residuals.sim.motion import whole_body_motion
@@ -91,18 +91,7 @@ def floor(robot: RobotModel, log: Any, skip: float = 0.5) -> tuple[float, float]
     obs = cr.ResidualObserver(
         robot, log.dt, 50.0, 50.0, ft_frames=log.ft_frames, torque_hold="previous"
     )
-    R = cr.run_observers(
-        obs,
-        log.time,
-        log.q,
-        log.dq,
-        log.base_quaternion,
-        log.base_angular_velocity,
-        log.base_linear_velocity,
-        log.tau_motor,
-        log.ft_force,
-        log.ft_moment,
-    )
+    R = run_on_log(obs, log)
     sel = log.time >= log.time[0] + skip
     n = robot.n
     ri = R[sel, :n]

@@ -31,6 +31,7 @@ from contact_residuals.calibration.consistency import inertia_from_params, robot
 from contact_residuals.cli import main
 from contact_residuals.dynamics.spatial import from_pinocchio_order, matrix_from_pinocchio_order
 from contact_residuals.observers.ft_sensors import FTSensors
+from contact_residuals.pipeline.estimation import run_on_log
 
 
 def _pin_params(robot: cr.RobotModel) -> np.ndarray:
@@ -446,18 +447,7 @@ def test_written_directory_reads_back_with_same_residuals(talos_log: Path, tmp_p
 
     def resid(robot: cr.RobotModel) -> np.ndarray:
         obs = cr.ResidualObserver(robot, log.dt, ft_frames=log.ft_frames, torque_hold="previous")
-        return cr.run_observers(
-            obs,
-            log.time,
-            log.q,
-            log.dq,
-            log.base_quaternion,
-            log.base_angular_velocity,
-            log.base_linear_velocity,
-            log.tau_motor,
-            log.ft_force,
-            log.ft_moment,
-        )
+        return run_on_log(obs, log)
 
     r_back, r_mem, r_nom = resid(back), resid(mem), resid(nominal)
     np.testing.assert_allclose(r_back, r_mem, atol=1e-9)
@@ -540,18 +530,7 @@ def test_sim_true_robot_explains_its_log(talos_log: Path, tmp_path: Path) -> Non
 
     def rms(robot: cr.RobotModel) -> tuple[float, float]:
         obs = cr.ResidualObserver(robot, log.dt, ft_frames=log.ft_frames, torque_hold="previous")
-        R = cr.run_observers(
-            obs,
-            log.time,
-            log.q,
-            log.dq,
-            log.base_quaternion,
-            log.base_angular_velocity,
-            log.base_linear_velocity,
-            log.tau_motor,
-            log.ft_force,
-            log.ft_moment,
-        )[log.time > 0.3]
+        R = run_on_log(obs, log)[log.time > 0.3]
         return float(np.sqrt(np.mean(R[:, : robot.n] ** 2))), float(
             np.sqrt(np.mean(np.sum(R[:, -3:] ** 2, axis=1)))
         )
