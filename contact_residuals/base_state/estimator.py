@@ -21,6 +21,14 @@ estimation* (IJRR 2020), with two additions for humanoids with F/T-sensed flat f
   (:mod:`.stance`); a new contact is augmented as in the reference (d = p + R s, ξ_d = ξ_p);
   a stance foot whose position innovation fails a χ² test (slipping, rolling, wrong stance
   flag) is not fused and is re-anchored where it is now. A lifted foot is dropped.
+* Rolling feet (*beyond the reference*, :mod:`.contact_point`): the anchored point of a
+  stance foot is its centre of pressure on the sole (from the F/T force and moment), which
+  is the still edge of a foot rocking on its heel or toe, and the anchor d_k follows the
+  CoP through the rigid foot while it is flat; a foot whose world tilt rate (encoders +
+  gyro) exceeds a threshold is left out of the sole-normal measurement and the ω0 fusion
+  until 0.3 s after it stops rolling, and meanwhile the output trackers run 3× faster.
+  (Measured on G1 pushed, rocking on its heels for ≈ 10 s: roll/pitch RMS 0.14° → 0.02°,
+  v0 2.9 → 1.8 mm/s; ``benchmarks/bench_base_state.py``.)
 
 The IMU need not be on the base: the filter runs on the IMU frame and the base state is
 obtained through the encoders (Talos's ``imu_link`` hangs on ``torso_2_link``). Outputs
@@ -40,6 +48,7 @@ import numpy as np
 from numba.core.errors import NumbaError
 from numpy.typing import ArrayLike, NDArray
 
+from contact_residuals.base_state import contact_point as CP
 from contact_residuals.base_state import filter_step as F
 from contact_residuals.base_state import inekf as I
 from contact_residuals.base_state.kinematics import chain_bodies
@@ -124,8 +133,19 @@ class BaseStateEstimator:
         gate_tilt: χ² threshold (2 dof) on the sole-normal innovation (a rolling foot).
         slip: slip threshold (m) on a stance foot's position innovation low-passed over
             20 ms: a foot that slips is left out for 0.1 s, then re-anchored.
+        rolling_feet: anchor each stance foot at its centre of pressure (needs the F/T
+            moments, else the F/T origin) and gate rolling feet (see the module docstring);
+            False: the reference's F/T-origin anchors, every stance foot taken as flat.
+        sole_depth: distance (m) from the F/T frame origins down to the sole plane along
+            their −z (0: the F/T frames lie on the soles, as the robots' sole frames).
+        roll_rate: world tilt rate (rad/s, low-passed over 20 ms) above which a foot rolls.
+        roll_hold: seconds a foot stays "rolling" after its last excess of ``roll_rate``.
         velocity_bandwidth: natural frequency (Hz) of the critically damped tracker on the
             output ω0 and v0 (0: off, ω0 is then the bias-corrected gyro as in the reference).
+        linear_velocity_bandwidth: the v0 tracker's own (Hz; default: velocity_bandwidth).
+        rolling_bandwidth_factor: both trackers' bandwidths are multiplied by it while a
+            stance foot rolls (a rocking base accelerates fast; measured on G1 pushed: 3
+            halves the v0 error and the r_ext moment error, standing unchanged).
         initial_yaw: yaw of the base at the first sample (rad); default 0.
         initial_position: base position at the first sample (world); default: the stance
             feet centred on the world origin, the lowest stance sole at z = 0.
@@ -143,7 +163,13 @@ class BaseStateEstimator:
         gate: float = 30.0,
         gate_tilt: float = 9.0,
         velocity_bandwidth: float = 8.0,
+        linear_velocity_bandwidth: float | None = None,
+        rolling_bandwidth_factor: float = 3.0,
         slip: float = 1.5e-3,
+        rolling_feet: bool = True,
+        sole_depth: float = 0.0,
+        roll_rate: float = 0.01,
+        roll_hold: float = 0.3,
         initial_yaw: float | None = None,
         initial_position: ArrayLike | None = None,
     ) -> None:
@@ -201,6 +227,26 @@ class BaseStateEstimator:
             par[I.P_POS : I.P_POS + 3] = pos
         if not np.all(np.isfinite(par)) or np.any(par[:7] <= 0):
             raise ContactResidualsError("noise standard deviations must be finite and > 0")
+        rpar = np.zeros(CP.ROLL_PARAMETERS)
+        rpar[CP.R_COP], rpar[CP.R_SOLE], rpar[CP.R_CMAX] = float(rolling_feet), sole_depth, 0.3
+        rate = roll_rate if rolling_feet else 1e300  # off: no foot ever rolls
+        rpar[CP.R_RATE], rpar[CP.R_TAU], rpar[CP.R_HOLD] = rate, 0.02, round(roll_hold / dt)
+        vbw = velocity_bandwidth if linear_velocity_bandwidth is None else linear_velocity_bandwidth
+        rpar[CP.R_WN_V] = 2.0 * np.pi * vbw
+        rpar[CP.R_WN_ROLL] = rolling_bandwidth_factor
+        rpar[CP.R_SETTLE] = round(0.5 / dt)
+        if not (
+            np.isfinite(sole_depth)
+            and roll_rate > 0
+            and roll_hold >= 0
+            and rolling_bandwidth_factor > 0
+            and (linear_velocity_bandwidth is None or linear_velocity_bandwidth >= 0)
+        ):
+            raise ContactResidualsError(
+                "sole_depth must be finite, roll_rate and rolling_bandwidth_factor > 0, "
+                "roll_hold and linear_velocity_bandwidth >= 0"
+            )
+        self._no_moment = np.zeros((k, 3))
         self._cf = np.ascontiguousarray(
             np.concatenate(
                 [
@@ -208,6 +254,7 @@ class BaseStateEstimator:
                     np.concatenate([fr.body_R_frame.reshape(-1) for fr in frames]),
                     np.concatenate([fr.body_p_frame.reshape(-1) for fr in frames]),
                     par,
+                    rpar,
                 ]
             )
         )
@@ -267,6 +314,7 @@ class BaseStateEstimator:
         accel: Array,
         ft_force: Array,
         t: float | None = None,
+        ft_moment: Array | None = None,
     ) -> BaseStateOutput:
         """Process one sample.
 
@@ -276,6 +324,8 @@ class BaseStateEstimator:
             accel: (3,) specific force of the IMU origin, IMU frame (m/s²).
             ft_force: (K, 3) foot F/T forces (the floor on the foot), sensor frames (N).
             t: timestamp (s); default the previous one plus the nominal dt.
+            ft_moment: (K, 3) foot F/T moments (sensor frames, N·m) for the centres of
+                pressure; default none (each foot anchored at its F/T origin).
 
         Returns:
             The base state (views, overwritten by the next update).
@@ -284,15 +334,17 @@ class BaseStateEstimator:
             ContactResidualsError: wrong sizes, NaN/Inf, or a timestamp that does not increase.
         """
         tt = np.nan if t is None else t
+        ftm = self._no_moment if ft_moment is None else ft_moment
         try:
             status = F.estimator_step(
-                self._ci, self._cf, q, dq, gyro, accel, ft_force, tt, self._mem
+                self._ci, self._cf, q, dq, gyro, accel, ft_force, ftm, tt, self._mem
             )
         except (TypeError, ValueError, AttributeError, NumbaError):
             status = F.estimator_step(
                 self._ci, self._cf,
                 _floats("q", q, 1), _floats("dq", dq, 1), _floats("gyro", gyro, 1),
-                _floats("accel", accel, 1), _floats("ft_force", ft_force, 2), float(tt), self._mem,
+                _floats("accel", accel, 1), _floats("ft_force", ft_force, 2),
+                _floats("ft_moment", ftm, 2), float(tt), self._mem,
             )  # fmt: skip
         if status:
             raise ContactResidualsError(_status_text(status, self.robot.n, self.k))
@@ -308,12 +360,14 @@ class BaseStateEstimator:
         ft_force: Array,
         chunk: int = 0,
         progress: Callable[[int], object] | None = None,
+        ft_moment: Array | None = None,
     ) -> tuple[Array, NDArray[np.bool_]]:
         """Run over T samples in compiled code (after :meth:`reset`).
 
         Args:
             time: (T,) s, increasing; q, dq: (T, n); gyro, accel: (T, 3); ft_force: (T, K, 3).
             chunk: samples per compiled call (0: all); progress: called after each chunk.
+            ft_moment: (T, K, 3) F/T moments (default none: feet anchored at the F/T origins).
 
         Returns:
             (T, 13) [quaternion xyzw | ω0 (F0) | v0 (F0) | base position (world)] and the
@@ -323,10 +377,12 @@ class BaseStateEstimator:
         c = np.ascontiguousarray
         time_ = c(time, dtype=float)
         T = time_.shape[0]
-        arrs = [c(a, dtype=float) for a in (q, dq, gyro, accel, ft_force)]
+        ftm = np.zeros((T, self.k, 3)) if ft_moment is None else ft_moment
+        arrs = [c(a, dtype=float) for a in (q, dq, gyro, accel, ft_force, ftm)]
         n = self.robot.n
-        shapes = [(T, n), (T, n), (T, 3), (T, 3), (T, self.k, 3)]
-        for name, a, s in zip(("q", "dq", "gyro", "accel", "ft_force"), arrs, shapes, strict=True):
+        shapes = [(T, n), (T, n), (T, 3), (T, 3), (T, self.k, 3), (T, self.k, 3)]
+        names = ("q", "dq", "gyro", "accel", "ft_force", "ft_moment")
+        for name, a, s in zip(names, arrs, shapes, strict=True):
             if a.shape != s:
                 raise ContactResidualsError(f"{name} must have shape {s}, got {a.shape}")
         out = np.zeros((T, I.OUT_SIZE))
@@ -334,7 +390,7 @@ class BaseStateEstimator:
         step = chunk if chunk > 0 else max(T, 1)
         for k0 in range(0, T, step):
             k1 = min(T, k0 + step)
-            q_, dq_, gyro_, accel_, ft_ = arrs
+            q_, dq_, gyro_, accel_, ft_, ftm_ = arrs
             bad = F.run_batch(
                 self._ci,
                 self._cf,
@@ -344,6 +400,7 @@ class BaseStateEstimator:
                 gyro_,
                 accel_,
                 ft_,
+                ftm_,
                 self._mem,
                 out,
                 stance,
@@ -391,6 +448,7 @@ def estimate_base_state(
     ft_force: Array,
     initial_quaternion: ArrayLike | None = None,
     initial_position: ArrayLike | None = None,
+    ft_moment: Array | None = None,
     **options: object,
 ) -> dict[str, NDArray[Any]]:
     """Base state of every sample of a log (DESIGN.md ``base_*`` keys).
@@ -401,6 +459,7 @@ def estimate_base_state(
         ft_frames: the F/T frames (the feet); ft_force (T, K, 3).
         initial_quaternion: optional (x, y, z, w): only its yaw is used (unobservable).
         initial_position: optional base position at the first sample (world).
+        ft_moment: optional (T, K, 3) F/T moments: the feet's centres of pressure.
         options: further :class:`BaseStateEstimator` arguments.
 
     Returns:
@@ -421,7 +480,7 @@ def estimate_base_state(
         initial_position=initial_position,
         **options,  # type: ignore[arg-type]
     )
-    out, stance = est.run(time, q, dq, gyro, accel, ft_force)
+    out, stance = est.run(time, q, dq, gyro, accel, ft_force, ft_moment=ft_moment)
     return {
         "base_quaternion": out[:, 0:4],
         "base_angular_velocity": out[:, 4:7],

@@ -11,7 +11,9 @@ Layouts (offsets in the Python wrapper):
   cf: [tf (54 nb), frame R (9 (1+K)), frame p (3 (1+K)), parameters (NPAR)]
   xs: [R (9) | v | p | d (3K) | b_g | b_a | t_prev | initialized | a_prev (3) |
        stance (K) | anchored (K) | used (K) | smoothed ω0, v0 (6) | their rates (6) |
-       low-passed foot innovations (3K) | slip hold counters (K)]
+       low-passed foot innovations (3K) | slip hold counters (K) |
+       rolling state (ROLL_STATE K, :mod:`.contact_point`)]
+  cf's tail after the parameters: ROLL_PARAMETERS (:mod:`.contact_point`)
 """
 
 from __future__ import annotations
@@ -19,6 +21,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from contact_residuals.base_state.contact_point import (
+    R_WN_ROLL,
+    R_WN_V,
+    ROLL_PARAMETERS,
+    ROLL_STATE,
+    contact_points,
+    follow_contact_points,
+    rolling_update,
+)
 from contact_residuals.base_state.inekf import (
     BAD_SIZE,
     BAD_TIME,
@@ -89,12 +100,12 @@ def _outputs(xs, kin, gyro, k, scratch, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
-def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[no-untyped-def]
+def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ignore[no-untyped-def]
     """One sample of the contact-aided right-invariant EKF.
 
     Args:
-        ci, cf: packed constants; q, dq: (n,); gyro, acc: (3,) IMU frame; ftf: (K, 3) F/T
-            forces in the sensor frames; t: timestamp (NaN: nominal dt).
+        ci, cf: packed constants; q, dq: (n,); gyro, acc: (3,) IMU frame; ftf, ftm: (K, 3)
+            F/T forces and moments in the sensor frames; t: timestamp (NaN: nominal dt).
         xs, P: filter state and error covariance (updated in place); work: scratch.
         out: (13,) quaternion (x, y, z, w) world_R_0 | ω0 in F0 | v0 in F0 | p0 in world.
 
@@ -107,7 +118,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
     n = nb - 1
     if q.shape[0] != n or dq.shape[0] != n or gyro.shape[0] != 3 or acc.shape[0] != 3:
         return BAD_SIZE
-    if ftf.shape[0] != k or ftf.shape[1] != 3:
+    if ftf.shape[0] != k or ftf.shape[1] != 3 or ftm.shape[0] != k or ftm.shape[1] != 3:
         return BAD_SIZE
     for j in range(n):
         if not (np.isfinite(q[j]) and np.isfinite(dq[j])):
@@ -116,7 +127,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
         if not (np.isfinite(gyro[c]) and np.isfinite(acc[c])):
             return BAD_VALUE
         for j in range(k):
-            if not np.isfinite(ftf[j, c]):
+            if not (np.isfinite(ftf[j, c]) and np.isfinite(ftm[j, c])):
                 return BAD_VALUE
     o = 3
     ti = ci[o : o + 2 * nb].reshape((nb, 2))
@@ -131,6 +142,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
     fp = cf[o : o + 3 * (1 + k)].reshape((1 + k, 3))
     o += 3 * (1 + k)
     par = cf[o : o + NPAR]
+    rp = cf[o + NPAR : o + NPAR + ROLL_PARAMETERS]
     xb = 15 + 3 * k
     st = xb + 11
     t_prev = xs[xb + 6]
@@ -146,6 +158,9 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
     kr = max(nb, 3 + 2 * (15 + 3 * k) + 3 * k + 11)
     kin = work[kr : kr + 1 + k, 0:18]
     frame_kinematics(ti, tf, chain, fbody, fR, fp, q, dq, work, kin)
+    ro = 38 + 10 * k  # rolling state after the filter's (layout above)
+    rs = xs[ro : ro + ROLL_STATE * k]
+    contact_points(kin, ftf, ftm, k, rp, rs)  # foot rows: F/T origin -> contact point
     # stance (hysteresis on the F/T normal force, friction cone)
     for j in range(k):
         was = xs[st + j] > 0.5
@@ -154,6 +169,8 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
         if not now:
             xs[st + k + j] = 0.0  # anchor lost
         xs[st + 2 * k + j] = 0.0
+    follow_contact_points(xs, kin, k, st + k, rs)
+    rolling_update(xs, kin, gyro, k, dt, rp, rs, st)
     if xs[xb + 7] < 0.5:
         initialize(xs, P, k, kin, gyro, acc, par, work)
         xs[xb + 7] = 1.0
@@ -173,6 +190,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
         sk = par[P_KIN] * par[P_KIN]
         u0, u1, u2 = 0.0, 0.0, 0.0
         nused = 0
+        nlevel = 0  # flat (not rolling) fused feet
         for j in range(k):
             if xs[st + j] < 0.5:
                 continue
@@ -222,11 +240,14 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
             z[m - 3], z[m - 2], z[m - 1] = z0, z1, z2
             xs[st + 2 * k + j] = 1.0
             nused += 1
+            if rs[ROLL_STATE * j + 8] > 0.0:  # rolling: its sole is not level
+                continue
+            nlevel += 1
             c0, c1, c2 = K.rot_t(kin[0, 0:9], kin[1 + j, 2], kin[1 + j, 5], kin[1 + j, 8])
             u0 += c0
             u1 += c1
             u2 += c2
-        if nused > 0 and par[P_LEVEL] > 0.5:
+        if nlevel > 0 and par[P_LEVEL] > 0.5:
             un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
             n0, n1, _ = K.rot(R, u0 / un, u1 / un, u2 / un)
             st2 = par[P_TILT] * par[P_TILT]
@@ -237,8 +258,8 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
                 det <= 0.0
                 or (s11 * n0 * n0 - 2.0 * s01 * n0 * n1 + s00 * n1 * n1) > par[P_GATE_TILT] * det
             ):
-                nused = 0
-        if nused > 0 and par[P_LEVEL] > 0.5:
+                nlevel = 0
+        if nlevel > 0 and par[P_LEVEL] > 0.5:
             # R ū − e_z ≈ ξ_R × e_z = (ξ_R,y, −ξ_R,x, 0)
             hidx_f[2 * m], hidx_f[2 * m + 1], hval[2 * m], hval[2 * m + 1] = 1, -1, 1.0, 0.0
             z[m], noise[m] = n0, st2
@@ -256,16 +277,22 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[n
     xs[xb + 7] = 2.0
     _outputs(xs, kin, gyro, k, work[2, 0:9], out)
     if par[P_LEVEL] > 0.5:
-        _fuse_foot_rates(xs, kin, k, st, par, out)
-    _smooth(xs[st + 3 * k : st + 3 * k + 12], out, dt, par[P_WN], first)
+        _fuse_foot_rates(xs, kin, k, st, par, rs, out)
+    wn, wn_v = par[P_WN], rp[R_WN_V]
+    for j in range(k):  # a rocking robot's base moves fast: quicker trackers
+        if xs[st + j] > 0.5 and rs[ROLL_STATE * j + 8] > 0.0:
+            wn *= rp[R_WN_ROLL]
+            wn_v *= rp[R_WN_ROLL]
+            break
+    _smooth(xs[st + 3 * k : st + 3 * k + 12], out, dt, wn, wn_v, first)
     return OK
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
-def _fuse_foot_rates(xs, kin, k, st, par, out):  # type: ignore[no-untyped-def]
+def _fuse_foot_rates(xs, kin, k, st, par, rs, out):  # type: ignore[no-untyped-def]
     """ω0 = −(angular velocity of a flat stance foot relative to F0), from the encoders,
     fused with the gyro's ω0 by inverse variances (σ_foot² = 2 σ_dq² per axis); a foot
-    whose rate disagrees by more than 3σ (rolling) is left out."""
+    whose rate disagrees by more than 3σ or that rolls (:mod:`.contact_point`) is left out."""
     vg = par[P_GYRO] * par[P_GYRO]
     vk = par[P_FOOT_RATE] * par[P_FOOT_RATE]
     lim = 9.0 * (vg + vk)
@@ -273,7 +300,7 @@ def _fuse_foot_rates(xs, kin, k, st, par, out):  # type: ignore[no-untyped-def]
     s0, s1, s2 = out[4], out[5], out[6]
     wsum = 1.0
     for j in range(k):
-        if xs[st + 2 * k + j] < 0.5:
+        if xs[st + 2 * k + j] < 0.5 or rs[ROLL_STATE * j + 8] > 0.0:
             continue
         f0, f1, f2 = -kin[1 + j, 12], -kin[1 + j, 13], -kin[1 + j, 14]
         d0, d1, d2 = f0 - out[4], f1 - out[5], f2 - out[6]
@@ -288,20 +315,22 @@ def _fuse_foot_rates(xs, kin, k, st, par, out):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
-def _smooth(sm, out, dt, wn, first):  # type: ignore[no-untyped-def]
-    """Critically damped α-β tracker (constant-rate model) on ω0 and v0 (out[4:10]): the
-    gyro's white noise is not passed on to the momenta the residuals differentiate."""
-    if wn <= 0.0:
-        return
+def _smooth(sm, out, dt, wn, wn_v, first):  # type: ignore[no-untyped-def]
+    """Critically damped α-β tracker (constant-rate model) on ω0 (out[4:7], natural
+    frequency ``wn``) and v0 (out[7:10], ``wn_v``; ≤ 0: channel not smoothed): the gyro's
+    white noise is not passed on to the momenta the residuals differentiate."""
     for c in range(6):
+        w = wn if c < 3 else wn_v
+        if w <= 0.0:
+            continue
         if first:
             sm[c] = out[4 + c]
             sm[6 + c] = 0.0
         else:
             pred = sm[c] + sm[6 + c] * dt
             e = out[4 + c] - pred
-            sm[c] = pred + 2.0 * wn * dt * e
-            sm[6 + c] += wn * wn * dt * e
+            sm[c] = pred + 2.0 * w * dt * e
+            sm[6 + c] += w * w * dt * e
         out[4 + c] = sm[c]
 
 
@@ -316,7 +345,7 @@ def _views(ci, mem):  # type: ignore[no-untyped-def]
     """xs, P, work, out inside the packed memory (layout of :func:`memory_size`)."""
     nb, k = ci[0], ci[1]
     N = 15 + 3 * k
-    ns = 26 + 6 * k + 12 + 4 * k
+    ns = 26 + 6 * k + 12 + 4 * k + ROLL_STATE * k
     rows = max(nb, 3 + 2 * N + 3 * k + 11) + 1 + k
     cols = max(max(33, N + 3 * k + 2), max(9 * (8 + k), 2 * (3 * k + 2)))
     o = ns
@@ -328,20 +357,22 @@ def _views(ci, mem):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, mem):  # type: ignore[no-untyped-def]
+def estimator_step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, mem):  # type: ignore[no-untyped-def]
     """One sample (see :func:`_step`) on the packed memory ``mem`` (:func:`memory_size`)."""
     xs, P, work, out = _views(ci, mem)
-    return _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out)
+    return _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out)
 
 
 @njit(cache=True)
-def run_batch(ci, cf, time, q, dq, gyro, acc, ftf, mem, out, stance, k0, k1):  # type: ignore[no-untyped-def]
+def run_batch(ci, cf, time, q, dq, gyro, acc, ftf, ftm, mem, out, stance, k0, k1):  # type: ignore[no-untyped-def]
     """Samples k0..k1−1; returns −1 or 4 × (first bad sample) + status."""
     k = ci[1]
     st = 15 + 3 * k + 11
     xs, P, work, _ = _views(ci, mem)
     for i in range(k0, k1):
-        status = _step(ci, cf, q[i], dq[i], gyro[i], acc[i], ftf[i], time[i], xs, P, work, out[i])
+        status = _step(
+            ci, cf, q[i], dq[i], gyro[i], acc[i], ftf[i], ftm[i], time[i], xs, P, work, out[i]
+        )
         if status != OK:
             return 4 * i + status
         for j in range(k):

@@ -96,7 +96,7 @@ def foot_in_imu(kin, j, s, sd):  # type: ignore[no-untyped-def]
 
 
 def state_size(k: int) -> int:
-    return 26 + 6 * k + 12 + 4 * k
+    return 26 + 6 * k + 12 + 4 * k + 10 * k  # the last 10 k: contact_point.ROLL_STATE k
 
 
 def error_size(k: int) -> int:

@@ -143,10 +143,11 @@ def _functions(robot: RobotModel) -> dict[str, Callable[[], Any]]:
     accel = pd_imu.oMf[pm.getFrameId(imu)].rotation.T @ np.array([0.0, 0.0, 9.81])
     gyro, dq_stand = np.zeros(3), np.zeros(n)
     ft_load = np.tile([0.0, 0.0, robot.total_mass * 9.81 / max(k, 1)], (k, 1))
+    ft_mom = np.tile([0.5, -1.0, 0.0], (k, 1))
 
     def update_base_state() -> None:
         clock[2] += 1e-3
-        base_est.update(q_stand, dq_stand, gyro, accel, ft_load, t=clock[2])
+        base_est.update(q_stand, dq_stand, gyro, accel, ft_load, t=clock[2], ft_moment=ft_mom)
 
     def crba_nle() -> None:
         pin.crba(pm, pd, q)

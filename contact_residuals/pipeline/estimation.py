@@ -153,7 +153,7 @@ def with_base_state(
     est = estimate_base_state(
         robot, log.time, log.q, log.dq, log.imu_frame, log.imu_angular_velocity,
         log.imu_linear_acceleration, log.ft_frames, log.ft_force,
-        initial_quaternion=init_q, initial_position=init_p,
+        initial_quaternion=init_q, initial_position=init_p, ft_moment=log.ft_moment,
     )  # fmt: skip
     est.pop("stance")
     new = dataclasses.replace(
