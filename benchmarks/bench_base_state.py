@@ -7,7 +7,9 @@ base state is estimated from the IMU, encoders and feet (``--base-state imu`` of
 with the simulator's truth. The same first-order :class:`ResidualObserver` (K = 50) then runs
 once with the estimated base state and once with the *given* standard-noise base state (true
 orientation + standard velocity noise); the r_ext force / moment and r_int error RMS (vs the
-unfiltered truth) are reported as ratios est / given.
+unfiltered truth) are reported as ratios est / given. The last two columns (t/g) use the exact
+(noise-free) base state of the simulator: the floor any base-state estimate can reach with this
+observer and the q, q̇, τ, F/T noise.
 
 Goals: v RMS ≤ 3 mm/s, roll/pitch ≤ 0.2°, F and M ratios ≤ 0.5, r_int ratio ≤ 1.
 
@@ -87,6 +89,8 @@ def evaluate(name: str, seed: int, duration: float, cache: str) -> dict[str, flo
     dv = (est["base_linear_velocity"] - raw["truth_base_linear_velocity"])[sel]
     ri_e, rf_e, rm_e = residual_rms(robot, est_log, raw, sel)
     ri_g, rf_g, rm_g = residual_rms(robot, given, raw, sel)
+    true = dataclasses.replace(given, **{k[6:]: raw[k] for k in raw if k.startswith("truth_base_")})
+    _, rf_t, rm_t = residual_rms(robot, true, raw, sel)
     return {
         "v": float(np.sqrt(np.mean(np.sum(dv**2, axis=1)))),
         "tilt": float(np.sqrt(np.mean(tilt**2))),
@@ -94,6 +98,8 @@ def evaluate(name: str, seed: int, duration: float, cache: str) -> dict[str, flo
         "F": rf_e / rf_g,
         "M": rm_e / rm_g,
         "int": ri_e / ri_g,
+        "F_true": rf_t / rf_g,
+        "M_true": rm_t / rm_g,
         "s_per_s": t_est / float(raw["time"][-1] - raw["time"][0]),
     }
 
@@ -111,7 +117,7 @@ def main() -> None:
     )
     head = (
         f"{'scenario':20s} {'v mm/s':>7s} {'tilt°':>7s} {'max°':>6s} "
-        f"{'F e/g':>6s} {'M e/g':>6s} {'int e/g':>7s}"
+        f"{'F e/g':>6s} {'M e/g':>6s} {'int e/g':>7s} | {'F t/g':>6s} {'M t/g':>6s}"
     )
     print(head)
     print("-" * len(head))
@@ -124,7 +130,7 @@ def main() -> None:
             worst[k] = max(worst.get(k, 0.0), max(r[k] for r in rows))
         print(
             f"{name:20s} {m['v'] * 1e3:7.2f} {m['tilt']:7.3f} {m['tilt_max']:6.3f} "
-            f"{m['F']:6.2f} {m['M']:6.2f} {m['int']:7.3f}"
+            f"{m['F']:6.2f} {m['M']:6.2f} {m['int']:7.3f} | {m['F_true']:6.2f} {m['M_true']:6.2f}"
         )
     print(
         f"worst log: v {worst['v'] * 1e3:.2f} mm/s (goal 3), tilt {worst['tilt']:.3f}° (0.2), "

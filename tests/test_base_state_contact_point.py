@@ -2,9 +2,12 @@
 sole, the moved kinematics rows against finite differences of the moved point, the anchor
 that follows the CoP, and a simulated G1 that rocks on its heels after a push (MuJoCo truth,
 held-out seed): roll/pitch and velocity within the issue-12 goals, and clearly better than the
-reference's F/T-origin anchors with every stance foot taken as flat."""
+reference's F/T-origin anchors with every stance foot taken as flat; a simulated G1 pushed
+sideways until it really lifts its feet."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +15,7 @@ from test_base_state import errors, run_estimator, sim_log
 
 from contact_residuals.base_state import contact_point as CP
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
+from contact_residuals.sim import load_scenario, simulate
 
 
 def _rotation(rng: np.random.Generator) -> np.ndarray:
@@ -158,3 +162,49 @@ def test_g1_rocking_on_its_heels() -> None:
     e_ref = errors(part, {k: v[sel] for k, v in ref.items()})
     assert e["v"] < 2.5e-3 and e["tilt"] < 0.05 and e["tilt_max"] < 0.1, (e, e_ref)
     assert e_ref["tilt"] > 2 * e["tilt"] and e_ref["v"] > 1.2 * e["v"], (e, e_ref)
+
+
+LIFT_SCENARIO = """
+description = "G1 pushed sideways (35 N on the torso for 0.4 s): it rocks and lifts its feet"
+robot = "g1"
+duration = 4.0
+dt = 0.001
+seed = 3
+
+[noise]
+profile = "standard"
+
+[imu]
+frame = "imu_in_pelvis"
+base_state = false
+
+[[forces]]
+link = "torso_link"
+point = [0.0, 0.0, 0.2]
+profile = "step"
+value = [0.0, 35.0, 0.0]
+t0 = 1.0
+stop = 1.4
+"""
+
+
+def test_g1_really_lifting_a_foot(tmp_path: Path) -> None:
+    """A simulated sideways push on G1 lifts its right foot for ≈ 0.6 s and its left one
+    for ≈ 0.2 s (the F/T reads nothing while MuJoCo swings the free foot): the lifted foot
+    is dropped and re-anchored on landing without corrupting roll/pitch or position.
+
+    Measured (seed 3): tilt RMS 0.023° (max 0.04°), position 1 mm, v RMS 3.8 mm/s and ω0
+    11 mrad/s RMS over the 4 s: the velocity goal (3 mm/s) is missed during this fast
+    rocking, by the output trackers' lag (without them: v 2.0 mm/s, ω0 3.1 mrad/s).
+    """
+    path = tmp_path / "g1-lift.toml"
+    path.write_text(LIFT_SCENARIO)
+    log = simulate(load_scenario(path))
+    fz = log["ft_force"][:, :, 2]
+    assert (fz[:, 1] < 1.0).sum() > 300 and (fz[:, 0] < 1.0).sum() > 50  # really lifted
+    est = run_estimator(log, ft_moment=log["ft_moment"])
+    e = errors(log, est)
+    assert e["tilt"] < 0.05 and e["tilt_max"] < 0.1 and e["p"] < 0.005, e
+    assert e["v"] < 5e-3, e
+    assert not est["stance"][fz[:, 1] < 1.0, 1].any()
+    assert est["stance"][-500:].all()  # both feet back in stance and fused

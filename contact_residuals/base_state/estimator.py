@@ -26,7 +26,8 @@ estimation* (IJRR 2020), with two additions for humanoids with F/T-sensed flat f
   is the still edge of a foot rocking on its heel or toe, and the anchor d_k follows the
   CoP through the rigid foot while it is flat; a foot whose world tilt rate (encoders +
   gyro) exceeds a threshold is left out of the sole-normal measurement and the ω0 fusion
-  until 0.3 s after it stops rolling, and meanwhile the output trackers run 3× faster.
+  until 0.3 s after it stops rolling, and meanwhile (or while a foot is off) the output
+  trackers run 3× faster.
   (Measured on G1 pushed, rocking on its heels for ≈ 10 s: roll/pitch RMS 0.14° → 0.02°,
   v0 2.9 → 1.8 mm/s; ``benchmarks/bench_base_state.py``.)
 
@@ -144,8 +145,9 @@ class BaseStateEstimator:
             output ω0 and v0 (0: off, ω0 is then the bias-corrected gyro as in the reference).
         linear_velocity_bandwidth: the v0 tracker's own (Hz; default: velocity_bandwidth).
         rolling_bandwidth_factor: both trackers' bandwidths are multiplied by it while a
-            stance foot rolls (a rocking base accelerates fast; measured on G1 pushed: 3
-            halves the v0 error and the r_ext moment error, standing unchanged).
+            stance foot rolls or a foot is off (a rocking base accelerates fast; measured on
+            G1 pushed: 3 gives v0 1.8 mm/s instead of 2.7, r_ext moment error ratio 0.85
+            instead of 1.14; standing unchanged).
         initial_yaw: yaw of the base at the first sample (rad); default 0.
         initial_position: base position at the first sample (world); default: the stance
             feet centred on the world origin, the lowest stance sole at z = 0.

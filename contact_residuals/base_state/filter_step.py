@@ -279,8 +279,10 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
     if par[P_LEVEL] > 0.5:
         _fuse_foot_rates(xs, kin, k, st, par, rs, out)
     wn, wn_v = par[P_WN], rp[R_WN_V]
-    for j in range(k):  # a rocking robot's base moves fast: quicker trackers
-        if xs[st + j] > 0.5 and rs[ROLL_STATE * j + 8] > 0.0:
+    for j in range(
+        k
+    ):  # a rocking robot's base (a foot rolling or off) moves fast: quicker trackers
+        if xs[st + j] < 0.5 or rs[ROLL_STATE * j + 8] > 0.0:
             wn *= rp[R_WN_ROLL]
             wn_v *= rp[R_WN_ROLL]
             break
