@@ -163,9 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
     p.add_argument(
         "--observer",
-        choices=("first-order", "kalman"),
+        choices=("first-order", "kalman", "kalman-steady"),
         default=None,
-        help="residual observer (default: kalman with --noise, else first-order)",
+        help="residual observer: kalman = three-state Kalman filter with GLR jump estimation,"
+        " kalman-steady = the steady two-state one (default: kalman with --noise, else"
+        " first-order)",
     )
     p.add_argument(
         "--noise",

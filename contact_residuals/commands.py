@@ -261,12 +261,15 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     # a long bag streams (memory of one chunk) with the first-order residual; localization and
     # the Kalman observer (its gains come from the whole log's noise) read it in memory
     streamable = not (
-        args.localize or "noise" in kwargs or args.observer == "kalman" or args.base_state == "imu"
+        args.localize
+        or "noise" in kwargs
+        or str(args.observer).startswith("kalman")
+        or args.base_state == "imu"
     )
     if is_bag(args.log) and args.map and streamable:
         return _estimate_bag_stream(args, robot, out, **kwargs)
     log = _read_source(args, robot)
-    if args.observer == "kalman" and args.noise is None:
+    if str(args.observer).startswith("kalman") and args.noise is None:
         # the Kalman gains need a noise model: the log's metadata, else estimated from the log
         from contact_residuals.observers.noise import resolve_noise
 

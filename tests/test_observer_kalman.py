@@ -108,10 +108,12 @@ def test_lower_noise_at_lower_lag_than_first_order(talos) -> None:  # type: igno
     for K in (10.0, 20.0, 30.0, 50.0, 100.0):
         fo = cr.ResidualObserver(talos, 1e-3, K, K, ft_frames=ft, torque_hold="previous")
         assert rel(Rk) < 0.8 * rel(run_observers(fo, *observer_args(log)))
-    # the propagated noise agrees with the measured one
+    # the propagated (steady-state) noise agrees with the measured one before the onset
+    # and once the GLR correction at the onset has settled
     assert kal.noise is not None
+    assert kal.jumps_declared >= 1
     sd = observer_noise_std(kal, kal.noise)
-    meas = (Rk - Rk0)[t > 0.2].std(axis=0)
+    meas = (Rk - Rk0)[((t > 0.15) & (t < 0.3)) | (t > 0.8)].std(axis=0)
     np.testing.assert_allclose(meas[n:], sd[n:], rtol=0.35)
     assert np.median(meas[:n] / sd[:n]) == pytest.approx(1.0, rel=0.35)
 

@@ -22,9 +22,17 @@ channel for the member that minimizes the expected squared error against the unf
 of a reference push (a step of ``F_ref = 30 N`` at a typical point, ``lever_c``, held 1 s):
 the lag of its step response plus the propagated noise variance over the hold.
 
+:meth:`KalmanResidualObserver.from_noise` (``model="jump"``, the default and the
+``--observer kalman`` of the CLI) instead builds the three-state filter of
+:mod:`~contact_residuals.observers.jump_filter`: ``[p, d, ḋ]`` with an integrated random walk
+(no lag on ramps, gains from the noise model for a reference smooth push) and contact onsets
+and releases estimated as jumps of d by a multichannel GLR (Willsky & Jones 1976) with a
+common onset; ``model="steady"`` (``--observer kalman-steady``) is the two-state filter above.
+
 The update reuses the first-order observer's compiled step (momenta, integrands and input
 checks: :func:`~contact_residuals.observers.residual.observer_step_kernel`) and adds O(n)
-flops: its cost is ≈ 1.05 × the first-order update, with no allocation.
+flops (two-state: ≈ 1.05 × the first-order update; three-state with a GLR window of W
+candidate onsets: O(n W), ≈ 1.4 ×), with no allocation.
 """
 
 from __future__ import annotations
@@ -40,6 +48,14 @@ from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.dynamics.state import RobotState
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.friction import JointFriction
+from contact_residuals.observers.jump_filter import (
+    G_MISC,
+    J_X,
+    JumpFilterDesign,
+    design_jump_filter,
+    jump_filter_step,
+    residual_responses,
+)
 from contact_residuals.observers.momentum_filter import (
     M_DT,
     M_HOLD_FT,
@@ -72,11 +88,12 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-OBSERVERS = ("first-order", "kalman")
+OBSERVERS = ("first-order", "kalman", "kalman-steady")
 
-# rows of the Kalman state: p̂, d̂, gains L1, L2, previous β, motor input, known wrench
-K_P, K_D, K_L1, K_L2, K_B, K_T, K_W = 0, 1, 2, 3, 4, 5, 6
-KALMAN_ROWS = 7
+# rows of the Kalman state: p̂, d̂, gains L1, L2, previous β, motor input, known wrench,
+# this sample's measured momentum y and input rate u (for the jump filter)
+K_P, K_D, K_L1, K_L2, K_B, K_T, K_W, K_Y, K_U = 0, 1, 2, 3, 4, 5, 6, 7, 8
+KALMAN_ROWS = 9
 
 #: default reference contact (N) and its mean interval (s) of the disturbance model
 CONTACT_FORCE = 30.0
@@ -212,50 +229,45 @@ def residual_noise_std(
     dt: float,
     smoothing: int = 1,
     samples: int = 4000,
+    L3: ArrayLike | None = None,
 ) -> Array:
-    """Per-channel std of the residual's noise, propagated through the observer's linear
-    filter (impulse responses to the momentum noise σ_p and input noise σ_u), optionally
-    after a causal moving average of ``smoothing`` samples (as the detector applies).
+    """Per-channel std of the residual's noise, propagated through the observer's steady
+    linear filter (impulse responses to the momentum noise σ_p and input noise σ_u),
+    optionally after a causal moving average of ``smoothing`` samples (as the detector
+    applies).
 
-    Works for both observers (first-order: :func:`first_order_as_kalman` gains).
+    Works for every observer: first-order (:func:`first_order_as_kalman` gains), the
+    two-state filter (L1, L2) and the three-state one of :mod:`.jump_filter` (L3 on ḋ; its
+    steady state, between GLR corrections).
     """
     l1 = np.asarray(L1, dtype=float)
-    l2 = np.asarray(L2, dtype=float)
-    m = l1.shape[0]
-    # impulse responses of d̂ to a unit measurement (y) and a unit input (u) at k = 0
-    hy = np.zeros((samples, m))
-    hu = np.zeros((samples, m))
-    for h, imp_y, imp_u in ((hy, 1.0, 0.0), (hu, 0.0, 1.0)):
-        p = np.zeros(m)
-        d = np.zeros(m)
-        for k in range(samples):
-            y = imp_y if k == 0 else 0.0
-            u = imp_u if k == 0 else 0.0
-            e = y - (p + dt * (u + d))
-            p = p + dt * (u + d) + l1 * e
-            d = d + l2 * e
-            h[k] = d
-    if smoothing > 1:
-        w = np.ones(smoothing) / smoothing
-        hy = np.apply_along_axis(lambda x: np.convolve(x, w)[:samples], 0, hy)
-        hu = np.apply_along_axis(lambda x: np.convolve(x, w)[:samples], 0, hu)
+    L = np.zeros((l1.shape[0], 3))
+    L[:, 0], L[:, 1] = l1, np.asarray(L2, dtype=float)
+    if L3 is not None:
+        L[:, 2] = np.asarray(L3, dtype=float)
+    hy, hu = residual_responses(L, dt, samples, smoothing)
     var = (hy**2).sum(axis=0) * noise.sigma_p**2 + (hu**2).sum(axis=0) * noise.sigma_u**2
     return np.asarray(np.sqrt(var), dtype=np.float64)
 
 
 @njit(cache=True)
-def _kalman_update(kst, st, scratch, n, warm, dt):  # type: ignore[no-untyped-def]
-    """One steady-state Kalman step of every channel (module docstring) from the momenta and
-    integrands the first-order step left in ``scratch``."""
+def _kalman_update(  # type: ignore[no-untyped-def]
+    kst, st, scratch, n, warm, dt, jst, sig, ring, tot, misc
+):
+    """One Kalman step of every channel (module docstring) from the momenta and integrands
+    the first-order step left in ``scratch``: the steady two-state filter, or (``jst`` has
+    columns) the three-state filter with GLR jumps of :mod:`.jump_filter`."""
     m = n + 6
     o = 3 * n + 18
     wt = 0.0 if st[S_MISC, M_HOLD_TAU] == 1.0 else 0.5
     ww = 0.0 if st[S_MISC, M_HOLD_FT] == 1.0 else 0.5
+    jump = jst.shape[1] > 0
     for c in range(m):
         p = scratch[o + c]
         beta = scratch[o + m + c]
         wrench = scratch[o + 2 * m + c]
         tau = scratch[o + 3 * m + c] if c < n else 0.0
+        kst[K_Y, c] = p
         if warm:
             kst[K_P, c] = p
             kst[K_D, c] = 0.0
@@ -264,34 +276,64 @@ def _kalman_update(kst, st, scratch, n, warm, dt):  # type: ignore[no-untyped-de
             u += ww * wrench + (1.0 - ww) * kst[K_W, c]
             if c < n:
                 u += wt * tau + (1.0 - wt) * kst[K_T, c]
-            p_pred = kst[K_P, c] + dt * (u + kst[K_D, c])
-            e = p - p_pred
-            kst[K_P, c] = p_pred + kst[K_L1, c] * e
-            kst[K_D, c] += kst[K_L2, c] * e
+            kst[K_U, c] = u
+            if not jump:
+                p_pred = kst[K_P, c] + dt * (u + kst[K_D, c])
+                e = p - p_pred
+                kst[K_P, c] = p_pred + kst[K_L1, c] * e
+                kst[K_D, c] += kst[K_L2, c] * e
         kst[K_B, c] = beta
         kst[K_W, c] = wrench
         kst[K_T, c] = tau
+    if jump:
+        jump_filter_step(jst, sig, ring, tot, misc, kst[K_Y], kst[K_U], dt, warm)
+        for c in range(m):
+            kst[K_P, c] = jst[J_X, c]
+            kst[K_D, c] = jst[J_X + 1, c]
 
 
 @njit(cache=True)
-def kalman_step(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work, kst):  # type: ignore[no-untyped-def]
+def kalman_step(  # type: ignore[no-untyped-def]
+    ci, cf, q, dq, base, tau, ftf, ftm, t, st, work, kst, jst, sig, ring, tot, misc
+):
     """First-order step (inputs, momenta, checks) then the Kalman update; returns a status."""
     warm = st[S_MISC, M_INIT] == 0.0
     status = observer_step_kernel(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work)
     if status != OK:
         return status
     n = ci[0] - 1
-    _kalman_update(kst, st, work[n + 1], n, warm, st[S_MISC, M_DT])
+    _kalman_update(kst, st, work[n + 1], n, warm, st[S_MISC, M_DT], jst, sig, ring, tot, misc)
     return OK
 
 
 @njit(cache=True)
-def _run_kalman_batch(ci, cf, time, q, dq, base, tau, ftf, ftm, st, work, kst, r_out, r1_out):  # type: ignore[no-untyped-def]
+def _run_kalman_batch(  # type: ignore[no-untyped-def]
+    ci,
+    cf,
+    time,
+    q,
+    dq,
+    base,
+    tau,
+    ftf,
+    ftm,
+    st,
+    work,
+    kst,
+    jst,
+    sig,
+    ring,
+    tot,
+    misc,
+    r_out,
+    r1_out,
+):
     """Kalman (r_out) and first-order (r1_out) residuals of every sample; −1 or bad sample."""
     for k in range(time.shape[0]):
         status = kalman_step(
-            ci, cf, q[k], dq[k], base[k], tau[k], ftf[k], ftm[k], time[k], st, work, kst
-        )
+            ci, cf, q[k], dq[k], base[k], tau[k], ftf[k], ftm[k], time[k], st, work, kst,
+            jst, sig, ring, tot, misc,
+        )  # fmt: skip
         if status != OK:
             return k * 8 + status
         r_out[k] = kst[K_D]
@@ -318,6 +360,7 @@ class KalmanResidualObserver:
         torque_hold: str = "trapezoid",
         wrench_hold: str | None = None,
         gain_first_order: float = 50.0,
+        jumps: JumpFilterDesign | None = None,
     ) -> None:
         """Create the observer with explicit gains (see :meth:`from_noise`).
 
@@ -327,6 +370,9 @@ class KalmanResidualObserver:
             L1, L2: Kalman gains per channel (n + 6 each; scalars broadcast).
             ft_frames, friction, torque_hold, wrench_hold: as ResidualObserver.
             gain_first_order: gain of the first-order residual computed alongside.
+            jumps: a designed three-state filter with GLR jump estimation
+                (:mod:`.jump_filter`); then L1, L2 are its steady gains on [p, d] (L3 on ḋ
+                in ``self.L3``) and the filter is time-varying around them.
         """
         self.first_order = ResidualObserver(
             robot,
@@ -343,6 +389,16 @@ class KalmanResidualObserver:
         self.sensors = self.first_order.sensors
         self.L1 = _gains("L1", L1, n + 6, upper=2.0)
         self.L2 = _gains("L2", L2, n + 6, upper=2.0 / dt)
+        self.jumps = jumps
+        self.L3 = np.zeros(n + 6)
+        if jumps is not None:
+            if jumps.L.shape != (n + 6, 3):
+                raise ContactResidualsError(f"jump filter must have {n + 6} channels")
+            self.L1, self.L2, self.L3 = (jumps.L[:, i].copy() for i in range(3))
+            self._jarrays = jumps.kernel_arrays()
+        else:
+            self._jarrays = (np.zeros((1, 0)), np.zeros((7, 0, 1)), np.zeros((0, 1)),
+                             np.zeros(1), np.zeros(G_MISC))  # fmt: skip
         self._kst = np.zeros((KALMAN_ROWS, n + 6))
         self._kst[K_L1] = self.L1
         self._kst[K_L2] = self.L2
@@ -361,11 +417,18 @@ class KalmanResidualObserver:
         ft_frames: Sequence[str] = (),
         contact_force: float = CONTACT_FORCE,
         hold: float = REFERENCE_HOLD,
+        model: str = "jump",
+        jump_options: dict[str, Any] | None = None,
         **options: Any,
     ) -> KalmanResidualObserver:
-        """Gains from a noise model (:func:`design_gains` for a reference push of
-        ``contact_force`` N held ``hold`` s), the noise propagated at ``state`` (default:
-        the robot's zero configuration) when a SensorNoise is given."""
+        """Gains from a noise model, the noise propagated at ``state`` (default: the robot's
+        zero configuration) when a SensorNoise is given.
+
+        ``model="jump"``: the three-state filter with GLR jumps
+        (:func:`~contact_residuals.observers.jump_filter.design_jump_filter`, options in
+        ``jump_options``); ``model="steady"``: the two-state filter (:func:`design_gains` for
+        a reference push of ``contact_force`` N held ``hold`` s).
+        """
         if isinstance(noise, SensorNoise):
             if state is None:
                 state = RobotState(
@@ -373,19 +436,35 @@ class KalmanResidualObserver:
                     np.zeros(3), np.zeros(3),
                 )  # fmt: skip
             noise = momentum_noise(robot, state, noise, ft_frames)
-        L1, L2 = design_gains(noise, dt, contact_force, hold)
-        obs = cls(robot, dt, L1, L2, ft_frames=ft_frames, **options)
+        if model == "jump":
+            design = design_jump_filter(noise, dt, contact_force, **(jump_options or {}))
+            L1, L2 = design.L[:, 0], design.L[:, 1]
+            obs = cls(robot, dt, L1, L2, ft_frames=ft_frames, jumps=design, **options)
+        elif model == "steady":
+            L1, L2 = design_gains(noise, dt, contact_force, hold)
+            obs = cls(robot, dt, L1, L2, ft_frames=ft_frames, **options)
+        else:
+            raise ContactResidualsError(f"Kalman model must be 'jump' or 'steady', got {model!r}")
         obs.noise = noise
         return obs
 
     @property
     def kernel_arrays(self) -> tuple[Any, ...]:
-        return (*self.first_order.kernel_arrays, self._kst)
+        return (*self.first_order.kernel_arrays, self._kst, *self._jarrays)
+
+    @property
+    def jumps_declared(self) -> int:
+        """Number of GLR jump corrections since the last reset."""
+        return int(self._jarrays[4][4])
 
     def reset(self) -> None:
         """Forget the history: the next update is a warm start with r = 0."""
         self.first_order.reset()
         self._kst[[K_P, K_D, K_B, K_T, K_W]] = 0.0
+        _, _, ring, tot, misc = self._jarrays  # the warm start resets the filter state
+        ring[...] = 0.0
+        tot[...] = 0.0
+        misc[[0, 1, 4, 5]] = 0.0
 
     @property
     def r_int(self) -> Array:
@@ -410,7 +489,7 @@ class KalmanResidualObserver:
         try:
             status = kalman_step(
                 ci, cf, state.q, state.dq, state.packed_base, tau_motor, ftf, ftm,
-                np.nan if t is None else t, st, work, self._kst,
+                np.nan if t is None else t, st, work, self._kst, *self._jarrays,
             )  # fmt: skip
         except Exception:  # not float arrays: let the first-order observer name the problem
             status = -1
@@ -465,12 +544,13 @@ def run_kalman_observer(
         raise ContactResidualsError(f"ft_force and ft_moment must have shape ({T}, {k_ft}, 3)")
     ftf, ftm = observer.sensors.corrected(ftf, ftm)  # calibrated sensor offsets
     ftf, ftm = np.ascontiguousarray(ftf), np.ascontiguousarray(ftm)
-    ci, cf, st, work, kst = observer.kernel_arrays
+    ci, cf, st, work, kst, jst, sig, ring, tot, misc = observer.kernel_arrays
     m = observer.n + 6
     r_out, r1_out = np.zeros((T, m)), np.zeros((T, m))
     bad = _run_kalman_batch(
-        ci, cf, c(time), c(q), c(dq), base, c(tau_motor), ftf, ftm, st, work, kst, r_out, r1_out
-    )
+        ci, cf, c(time), c(q), c(dq), base, c(tau_motor), ftf, ftm, st, work, kst,
+        jst, sig, ring, tot, misc, r_out, r1_out,
+    )  # fmt: skip
     if bad >= 0:
         raise ContactResidualsError(f"invalid input (NaN, size or time) at sample {bad // 8}")
     if progress is not None:
@@ -490,15 +570,17 @@ def make_observer(
     ft_frames: Sequence[str] = (),
     **options: Any,
 ) -> ResidualObserver | KalmanResidualObserver:
-    """``"first-order"`` (the paper's residual at the given gains) or ``"kalman"`` (gains
-    from ``noise``, required)."""
+    """``"first-order"`` (the paper's residual at the given gains), ``"kalman"`` (the
+    three-state filter with GLR jumps, :mod:`.jump_filter`) or ``"kalman-steady"`` (the steady
+    two-state filter); the Kalman gains come from ``noise`` (required)."""
     if kind == "first-order":
         return ResidualObserver(robot, dt, gain_internal, gain_external, ft_frames, **options)
-    if kind == "kalman":
+    if kind in ("kalman", "kalman-steady"):
         if noise is None:
             raise ContactResidualsError("the kalman observer needs a noise model (--noise)")
+        model = "jump" if kind == "kalman" else "steady"
         return KalmanResidualObserver.from_noise(
-            robot, dt, noise, state, ft_frames=ft_frames, **options
+            robot, dt, noise, state, ft_frames=ft_frames, model=model, **options
         )
     raise ContactResidualsError(f"observer must be one of {', '.join(OBSERVERS)}, got {kind!r}")
 
@@ -511,8 +593,9 @@ def observer_noise_std(
     """Propagated per-channel noise std of an observer's residuals (n + 6,)."""
     m = observer.n + 6
     if isinstance(observer, KalmanResidualObserver):
-        L1, L2 = observer.L1, observer.L2
-    else:
-        K = np.concatenate([observer.gain_internal, observer.gain_external])
-        L1, L2 = first_order_as_kalman(K, observer.dt, m)
+        return residual_noise_std(
+            observer.L1, observer.L2, noise, observer.dt, smoothing, L3=observer.L3
+        )
+    K = np.concatenate([observer.gain_internal, observer.gain_external])
+    L1, L2 = first_order_as_kalman(K, observer.dt, m)
     return residual_noise_std(L1, L2, noise, observer.dt, smoothing)

@@ -201,9 +201,12 @@ def estimate_log(
         wrench_hold: the same for the F/T wrenches (default: as torque_hold).
         gain_classical: gain of the classical residual (default: gain_internal when it is a
             scalar, else 50).
-        observer: "first-order" (the paper's residual at the given gains) or "kalman"
-            (:mod:`~contact_residuals.observers.kalman`, gains from the noise model); default:
-            "kalman" when ``noise`` is given, else "first-order".
+        observer: "first-order" (the paper's residual at the given gains), "kalman" (the
+            three-state Kalman filter with GLR jump estimation,
+            :mod:`~contact_residuals.observers.jump_filter`, gains from the noise model) or
+            "kalman-steady" (the steady two-state filter of
+            :mod:`~contact_residuals.observers.kalman`); default: "kalman" when ``noise`` is
+            given, else "first-order".
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
         calibration: detection thresholds from the propagated noise ("noise") or from the
@@ -272,6 +275,7 @@ def estimate_log(
                 "noise_model": sensor_noise.as_dict(),
                 "gains_L1": obs.L1.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
+                "gains_L3": obs.L3.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "base_state": "estimated" if base_est else "given",
                 "detection_settle_s": settle,
             }
@@ -287,7 +291,7 @@ def estimate_log(
             progress=progress,
             residual_noise=sigma,
             calibration=calibration,
-            force_window=KALMAN_FORCE_WINDOW if kind == "kalman" else None,
+            force_window=KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None,
             settle_time=settle,
         )
         out.update(loc)
