@@ -166,8 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("first-order", "kalman", "kalman-steady"),
         default=None,
         help="residual observer: kalman = three-state Kalman filter with GLR jump estimation,"
-        " kalman-steady = the steady two-state one (default: kalman with --noise, else"
-        " first-order)",
+        " kalman-steady = the steady two-state one (default: kalman with --noise,"
+        " kalman-steady with an IMU-estimated base state, else first-order)",
     )
     p.add_argument(
         "--noise",

@@ -206,7 +206,8 @@ def estimate_log(
             :mod:`~contact_residuals.observers.jump_filter`, gains from the noise model) or
             "kalman-steady" (the steady two-state filter of
             :mod:`~contact_residuals.observers.kalman`); default: "kalman" when ``noise`` is
-            given, else "first-order".
+            given ("kalman-steady" when the base state is estimated from the IMU: its
+            colored errors are not the white noise the GLR assumes), else "first-order".
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
         calibration: detection thresholds from the propagated noise ("noise") or from the
@@ -224,7 +225,12 @@ def estimate_log(
     hold = torque_hold or torque_hold_of(log)
     dt = log.dt
     T, n = len(log), robot.n
-    kind = observer or ("kalman" if noise is not None else "first-order")
+    # with a base state estimated from the IMU the base velocity's error is colored (the
+    # estimator's transients and drift), not the white noise the three-state filter's gains
+    # and GLR assume: its jump detector would take them for contacts; the default is then
+    # the steady two-state filter
+    default_kalman = "kalman-steady" if base_est else "kalman"
+    kind = observer or (default_kalman if noise is not None else "first-order")
     sensor_noise = resolve_noise(noise, log, robot.joint_names, log.ft_frames)
     m_noise = momentum_noise(
         robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0]
