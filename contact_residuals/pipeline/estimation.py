@@ -201,9 +201,13 @@ def estimate_log(
         wrench_hold: the same for the F/T wrenches (default: as torque_hold).
         gain_classical: gain of the classical residual (default: gain_internal when it is a
             scalar, else 50).
-        observer: "first-order" (the paper's residual at the given gains) or "kalman"
-            (:mod:`~contact_residuals.observers.kalman`, gains from the noise model); default:
-            "kalman" when ``noise`` is given, else "first-order".
+        observer: "first-order" (the paper's residual at the given gains), "kalman" (the
+            three-state Kalman filter with GLR jump estimation,
+            :mod:`~contact_residuals.observers.jump_filter`, gains from the noise model) or
+            "kalman-steady" (the steady two-state filter of
+            :mod:`~contact_residuals.observers.kalman`); default: "kalman" when ``noise`` is
+            given ("kalman-steady" when the base state is estimated from the IMU: its
+            colored errors are not the white noise the GLR assumes), else "first-order".
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
         calibration: detection thresholds from the propagated noise ("noise") or from the
@@ -221,7 +225,12 @@ def estimate_log(
     hold = torque_hold or torque_hold_of(log)
     dt = log.dt
     T, n = len(log), robot.n
-    kind = observer or ("kalman" if noise is not None else "first-order")
+    # with a base state estimated from the IMU the base velocity's error is colored (the
+    # estimator's transients and drift), not the white noise the three-state filter's gains
+    # and GLR assume: its jump detector would take them for contacts; the default is then
+    # the steady two-state filter
+    default_kalman = "kalman-steady" if base_est else "kalman"
+    kind = observer or (default_kalman if noise is not None else "first-order")
     sensor_noise = resolve_noise(noise, log, robot.joint_names, log.ft_frames)
     m_noise = momentum_noise(
         robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0]
@@ -272,6 +281,7 @@ def estimate_log(
                 "noise_model": sensor_noise.as_dict(),
                 "gains_L1": obs.L1.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
+                "gains_L3": obs.L3.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "base_state": "estimated" if base_est else "given",
                 "detection_settle_s": settle,
             }
@@ -287,7 +297,7 @@ def estimate_log(
             progress=progress,
             residual_noise=sigma,
             calibration=calibration,
-            force_window=KALMAN_FORCE_WINDOW if kind == "kalman" else None,
+            force_window=KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None,
             settle_time=settle,
         )
         out.update(loc)
