@@ -11,7 +11,9 @@ when any channel leaves its no-contact band:
   samples (the external residual of a K = 50 s⁻¹ observer carries several newtons of white
   noise from the base-velocity noise, which a 10-20 ms average removes);
 * hysteresis: the flag turns on when a channel exceeds ``on`` for ``min_on`` consecutive
-  samples and turns off when every channel stays below ``off`` for ``min_off`` samples.
+  samples and turns off when every channel stays below ``off`` for ``min_off`` samples;
+* optionally (:meth:`ContactDetector.with_transient`) the thresholds are raised at the start
+  of a run by a known, decaying error of the inputs (an estimated base state converging).
 
 :class:`ContactDetector` works sample by sample (streaming) and on a (T, channels) batch with
 identical results; :func:`detection_delay` measures the delay against a truth onset.
@@ -129,7 +131,41 @@ class ContactDetector:
             raise ContactResidualsError("bias, sigma, on and off must have one value per channel")
         if np.any(self.on <= 0) or np.any(self.off > self.on):
             raise ContactResidualsError("thresholds must satisfy 0 < off <= on per channel")
+        self.transient = np.zeros((0, c))
+        self._on_t = self._off_t = np.zeros((0, c))
         self.reset()
+
+    def with_transient(self, extra_sigma: ArrayLike) -> ContactDetector:
+        """This detector with thresholds raised while its inputs converge.
+
+        ``extra_sigma`` (T0, channels) is the std of a transient error of the smoothed
+        residuals in the first T0 samples of a run (e.g. from a base-state estimator's
+        covariance while it converges); there ``on_k = √(on² + (n_sigma · extra_k)²)`` and
+        ``off_k = off_ratio · on_k``, after it the fixed thresholds.
+        """
+        x = np.asarray(extra_sigma, dtype=float)
+        if x.ndim != 2 or x.shape[1] != self.channels:
+            raise ContactResidualsError(
+                f"extra_sigma must be (samples, {self.channels}), got shape {x.shape}"
+            )
+        if not np.all(np.isfinite(x)) or np.any(x < 0):
+            raise ContactResidualsError("extra_sigma must be finite and >= 0")
+        det = ContactDetector(self.bias, self.sigma, self.on, self.off, self.config)
+        det.transient = x.copy()
+        det._on_t = np.sqrt(self.on**2 + (self.config.n_sigma * x) ** 2)
+        det._off_t = (self.off / self.on) * det._on_t
+        return det
+
+    def _thresholds(self, k0: int, k1: int) -> tuple[Array, Array]:
+        """(on, off) of samples k0..k1-1 of a run, (k1 − k0, channels)."""
+        on = np.broadcast_to(self.on, (k1 - k0, self.channels)).copy()
+        off = np.broadcast_to(self.off, (k1 - k0, self.channels)).copy()
+        t0 = self._on_t.shape[0]
+        if k0 < t0:
+            e = min(k1, t0)
+            on[: e - k0] = self._on_t[k0:e]
+            off[: e - k0] = self._off_t[k0:e]
+        return on, off
 
     @property
     def channels(self) -> int:
@@ -233,9 +269,12 @@ class ContactDetector:
             self._count = min(self._count + 1, m)
             v = self._sum / self._count
         d = np.abs(v - self.bias)
+        on, off = (self.on, self.off)
+        if self._seen < self._on_t.shape[0]:
+            on, off = self._on_t[self._seen], self._off_t[self._seen]
         self._seen += 1
-        above = self._seen > self.config.ignore_first and bool(np.any(d > self.on))
-        self._step(above, bool(np.all(d < self.off)))
+        above = self._seen > self.config.ignore_first and bool(np.any(d > on))
+        self._step(above, bool(np.all(d < off)))
         return self._flag
 
     def _step(self, above: bool, below: bool) -> None:
@@ -258,8 +297,9 @@ class ContactDetector:
             )
         self.reset()
         d = np.abs(_moving_average(x, self.config.smoothing) - self.bias)
-        above = np.any(d > self.on, axis=1)
-        below = np.all(d < self.off, axis=1)
+        on, off = self._thresholds(0, x.shape[0])
+        above = np.any(d > on, axis=1)
+        below = np.all(d < off, axis=1)
         out = np.zeros(x.shape[0], dtype=bool)
         above[: self.config.ignore_first] = False
         for k in range(x.shape[0]):
@@ -278,7 +318,8 @@ class ContactDetector:
     def normalized(self, signals: ArrayLike) -> Array:
         """``|smoothed x − bias| / on`` per channel (> 1: above the on-threshold)."""
         x = _signals(signals)
-        return np.abs(_moving_average(x, self.config.smoothing) - self.bias) / self.on
+        on, _ = self._thresholds(0, x.shape[0])
+        return np.abs(_moving_average(x, self.config.smoothing) - self.bias) / on
 
 
 def calibrate_detector(

@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import sys
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,7 +36,8 @@ from contact_residuals.contacts.localizer import ContactLocalizer
 from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import sample_surface_contacts
 from contact_residuals.dynamics.model import RobotModel, load_robot
-from contact_residuals.io.log import log_from_dict
+from contact_residuals.dynamics.spatial import quaternion_to_rotation
+from contact_residuals.io.log import RobotLog, log_from_dict
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.kalman import (
     KalmanResidualObserver,
@@ -43,6 +46,12 @@ from contact_residuals.observers.kalman import (
 )
 from contact_residuals.observers.noise import momentum_noise, standard_noise
 from contact_residuals.observers.residual import ResidualObserver
+from contact_residuals.pipeline.estimation import (
+    BASE_STATE_SETTLE_S,
+    detect,
+    noise_for_base_state,
+    with_base_state,
+)
 
 __all__ = ["GAINS", "run_noise_benchmark", "format_table", "time_updates", "main"]
 
@@ -51,6 +60,17 @@ Array = np.ndarray
 #: gains searched for the plain first-order observer, 1/s
 GAINS = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 70.0, 100.0)
 METRICS = ("r_int", "force", "moment")
+#: pushes per seed: a step and a sine starting in 0.2-3 s, a step starting in 0.2-0.25 s
+KINDS = ("step", "sine", "early")
+#: base-state variants: the log's standard-noise base state, the IMU-estimated one
+VARIANTS = ("given", "estimated")
+#: the table's columns: (observer, base state)
+COLUMNS = {
+    "FO given": ("fo", "given"),
+    "FO est.": ("fo", "estimated"),
+    "kalman given": ("kalman", "given"),
+    "kalman est.": ("kalman", "estimated"),
+}
 #: residual averaging windows (s) of the localization and of the localized force (as
 #: ``estimate`` uses them with the Kalman observer), first evaluated sample after the onset
 LOC_WINDOW = 0.15
@@ -58,16 +78,42 @@ FORCE_WINDOW = 0.03
 LOC_START = 0.05
 
 
-def _standing(robot: RobotModel, duration: float, forces: tuple[Any, ...] = ()) -> Any:
+def _standing(
+    robot: RobotModel, duration: float, forces: tuple[Any, ...] = (), seed: int = 0
+) -> Any:
+    """The standing scenario with the standard IMU profile (its own noise stream per seed):
+    no other noise (added by :func:`_noisy`, so the truth stays unfiltered)."""
     from contact_residuals.sim import load_scenario
+    from contact_residuals.sim.scenario import STANDARD_IMU_NOISE, ImuSpec
 
     base = load_scenario("standing")
     return base.with_(
         duration=duration,
         robot=robot.name,
         forces=forces,
+        seed=seed,
         controller=replace(base.controller, torque_limit=False),
+        imu=ImuSpec(noise=dict(STANDARD_IMU_NOISE)),
     )
+
+
+def _simulate(sc: Any, robot: RobotModel, cache: str, key: str) -> dict[str, Any]:
+    """MuJoCo run of a scenario, pickled under ``cache`` (a benchmark-run cache) when given."""
+    from contact_residuals.sim import simulate
+
+    if not cache:
+        return simulate(sc, robot=robot)
+    path = Path(cache) / f"{key}.pkl"
+    if path.exists():
+        with path.open("rb") as fh:
+            return dict(pickle.load(fh))
+    log = simulate(sc, robot=robot)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("wb") as fh:
+        pickle.dump(log, fh)
+    tmp.replace(path)
+    return log
 
 
 def _noisy(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
@@ -79,10 +125,24 @@ def _noisy(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     return out
 
 
-def _args(log: dict[str, Any]) -> tuple[Any, ...]:
-    keys = ("time", "q", "dq", "base_quaternion", "base_angular_velocity")
-    keys2 = ("base_linear_velocity", "tau_motor", "ft_force", "ft_moment")
-    return tuple(log[k] for k in (*keys, *keys2))
+def _args(lg: RobotLog) -> tuple[Any, ...]:
+    return (
+        lg.time, lg.q, lg.dq, lg.base_quaternion, lg.base_angular_velocity,
+        lg.base_linear_velocity, lg.tau_motor, lg.ft_force, lg.ft_moment,
+    )  # fmt: skip
+
+
+def _variants(robot: RobotModel, log: dict[str, Any]) -> dict[str, tuple[RobotLog, bool, Any]]:
+    """Per base-state variant: (log, estimated?, sensor noise model) — the given
+    standard-noise base state, and the one estimated from the IMU, encoders and feet, as
+    ``estimate --noise standard --base-state given|imu`` uses them."""
+    lg = log_from_dict(log, robot)
+    nz = standard_noise(robot.n, len(lg.ft_frames))
+    est_lg, est = with_base_state(robot, lg, "imu")
+    return {
+        "given": (lg, False, nz),
+        "estimated": (est_lg, True, noise_for_base_state(nz, est)),
+    }
 
 
 def _truth(log: dict[str, Any]) -> Array:
@@ -100,14 +160,37 @@ def _sq(R: Array, truth: Array, sel: Array, n: int) -> Array:
     return out
 
 
-def _kalman(robot: RobotModel, log: dict[str, Any], ft: list[str]) -> KalmanResidualObserver:
-    lg = log_from_dict(log, robot)
-    noise = momentum_noise(
-        robot, lg.state(0), standard_noise(robot.n, len(ft)), ft, lg.ft_force[0], lg.ft_moment[0]
-    )
-    return KalmanResidualObserver.from_noise(
-        robot, 1e-3, noise, ft_frames=ft, torque_hold="previous"
-    )
+def _kalman(robot: RobotModel, lg: RobotLog, noise: Any) -> KalmanResidualObserver:
+    ft = list(lg.ft_frames)
+    mn = momentum_noise(robot, lg.state(0), noise, ft, lg.ft_force[0], lg.ft_moment[0], dt=lg.dt)
+    return KalmanResidualObserver.from_noise(robot, lg.dt, mn, ft_frames=ft, torque_hold="previous")
+
+
+def _detect_localize(
+    robot: RobotModel,
+    loc: ContactLocalizer,
+    lg: RobotLog,
+    Rk: Array,
+    kal: KalmanResidualObserver,
+    estimated: bool,
+    samples: Array,
+) -> dict[str, Any]:
+    """Detection and localization as ``estimate --localize`` does them
+    (:func:`~contact_residuals.pipeline.estimation.detect`)."""
+    assert kal.noise is not None
+    sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
+    settle = BASE_STATE_SETTLE_S if estimated else 0.0
+    flags, det = detect(robot, lg, Rk, sigma, estimated, settle)
+    n = robot.n
+    return localize_log(
+        robot, lg, Rk[:, :n], Rk[:, n:], contact_detected=flags, detector=det,
+        samples=samples, localizer=loc, window=LOC_WINDOW, force_window=FORCE_WINDOW,
+        settle_time=settle,
+    )  # fmt: skip
+
+
+def _rises(flags: Array) -> Array:
+    return np.flatnonzero(np.diff(np.concatenate([[False], flags]).astype(np.int8)) == 1)
 
 
 def _one_push(
@@ -119,13 +202,15 @@ def _one_push(
     kind: str,
     hold: float,
     acc: dict[str, Any],
+    seed: int,
+    cache: str,
 ) -> None:
-    from contact_residuals.sim import ForceProfile, ForceSpec, simulate
+    from contact_residuals.sim import ForceProfile, ForceSpec
 
     c = sample_surface_contacts(loc, posed, rng, 1, bodies=bodies)[0]
-    t0 = float(rng.uniform(0.2, 3.0))
+    t0 = float(rng.uniform(0.2, 0.25) if kind == "early" else rng.uniform(0.2, 3.0))
     f_world = posed.world_R_base @ c.force_base
-    if kind == "step":
+    if kind != "sine":
         prof = ForceProfile("step", f_world, np.zeros(3), t0=t0, stop=t0 + hold)
     else:
         freq = float(rng.uniform(0.5, 2.0))
@@ -133,69 +218,65 @@ def _one_push(
             "sine", -0.5 * f_world, 0.5 * f_world, frequency=freq, phase=np.pi / 2,
             start=t0, stop=t0 + hold,
         )  # fmt: skip
-    sc = _standing(robot, t0 + hold + 0.3, (ForceSpec(c.link, c.point_link, prof),))
-    clean = simulate(sc, robot=robot)
+    sim_seed = 10 * seed + KINDS.index(kind)
+    sc = _standing(robot, t0 + hold + 0.3, (ForceSpec(c.link, c.point_link, prof),), sim_seed)
+    clean = _simulate(sc, robot, cache, f"{robot.name}_{sim_seed}_{kind}_{t0:.6f}_{hold:g}")
     log = _noisy(clean, rng)
-    ft = [str(f) for f in log["ft_frames"]]
     time_ = log["time"]
     sel = (time_ >= t0 - 1e-9) & (time_ < t0 + hold)
     truth = _truth(clean)
     n = robot.n
-    for K in GAINS:
-        obs = ResidualObserver(robot, 1e-3, K, K, ft_frames=ft, torque_hold="previous")
-        acc["fo"][K] += _sq(run_observers(obs, *_args(log)), truth, sel, n)
-    kal = _kalman(robot, log, ft)
-    Rk, _ = run_kalman_observer(kal, *_args(log))
-    acc["best"] += _sq(Rk, truth, sel, n)
-    assert kal.noise is not None
-    sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
     dt = 1e-3
     k_on, k_off = int(round(t0 / dt)), int(round((t0 + hold) / dt))
     samples = np.arange(k_on + int(round(LOC_START / dt)), k_off, 10)
-    est = localize_log(
-        robot, log, Rk[:, :n], Rk[:, n:], residual_noise=sigma, samples=samples, localizer=loc,
-        window=LOC_WINDOW, force_window=FORCE_WINDOW,
-    )  # fmt: skip
-    flags = est["contact_detected"]
     f_true = clean["truth_contact_forces_world"][samples, 0]
-    f_est = np.nan_to_num(est["contact_force_world"][samples], nan=0.0)
-    acc["loc_force"] += [float(((f_est - f_true) ** 2).sum()), float((f_true**2).sum())]
-    f19 = _eq19_world(log, Rk, samples, n)
-    acc["eq19_force"] += [float(((f19 - f_true) ** 2).sum()), 0.0]
-    acc["localized"] += [int(np.sum(est["contact_link"][samples] == c.link)), samples.size]
-    on = np.flatnonzero(flags & sel)
-    if kind == "step":
-        acc["delay"].append(float(time_[on[0]] - t0) if on.size else np.inf)
-    rise = np.flatnonzero(np.diff(np.concatenate([[False], flags]).astype(np.int8)) == 1)
-    acc["false"] += int(np.sum(time_[rise] < t0 - 1e-9)) + int(np.sum(time_[rise] > t0 + hold))
+    for name, (lg, estimated, noise) in _variants(robot, log).items():
+        a = acc[name]
+        for K in GAINS:
+            obs = ResidualObserver(
+                robot, dt, K, K, ft_frames=list(lg.ft_frames), torque_hold="previous"
+            )
+            a["fo"][K] += _sq(run_observers(obs, *_args(lg)), truth, sel, n)
+        kal = _kalman(robot, lg, noise)
+        Rk, _ = run_kalman_observer(kal, *_args(lg))
+        a["best"] += _sq(Rk, truth, sel, n)
+        est = _detect_localize(robot, loc, lg, Rk, kal, estimated, samples)
+        flags = est["contact_detected"]
+        f_est = np.nan_to_num(est["contact_force_world"][samples], nan=0.0)
+        a["loc_force"] += [float(((f_est - f_true) ** 2).sum()), float((f_true**2).sum())]
+        f19 = np.array(
+            [quaternion_to_rotation(lg.base_quaternion[k]) @ Rk[k, n + 3 :] for k in samples]
+        )
+        a["eq19_force"] += [float(((f19 - f_true) ** 2).sum()), 0.0]
+        a["localized"] += [int(np.sum(est["contact_link"][samples] == c.link)), samples.size]
+        on = np.flatnonzero(flags & sel)
+        if kind != "sine":
+            delay = float(time_[on[0]] - t0) if on.size else np.inf
+            a["delay"].append(delay)
+            if kind == "early":
+                a["delay_early"].append(delay)
+        rise = time_[_rises(flags)]
+        a["false"] += int(np.sum(rise < t0 - 1e-9)) + int(np.sum(rise > t0 + hold))
 
 
-def _eq19_world(log: dict[str, Any], R: Array, samples: Array, n: int) -> Array:
-    """Eq. 19 (r_ext force only, rotated to the world) at the samples, for comparison."""
-    from contact_residuals.dynamics.spatial import quaternion_to_rotation
-
-    return np.array(
-        [quaternion_to_rotation(log["base_quaternion"][k]) @ R[k, n + 3 :] for k in samples]
-    )
-
-
-def _quiet(robot: RobotModel, duration: float, rng: np.random.Generator) -> int:
-    """False detections (rising edges) on a contact-free standard-noise log."""
-    from contact_residuals.sim import simulate
-
-    clean = simulate(_standing(robot, duration), robot=robot)
+def _quiet(
+    robot: RobotModel,
+    loc: ContactLocalizer,
+    duration: float,
+    rng: np.random.Generator,
+    cache: str,
+    acc: dict[str, Any],
+) -> None:
+    """False detections (rising edges) on a contact-free standard-noise log, per variant."""
+    sc = _standing(robot, duration, seed=99)
+    clean = _simulate(sc, robot, cache, f"{robot.name}_quiet_{duration:g}")
     log = _noisy(clean, rng)
-    ft = [str(f) for f in log["ft_frames"]]
-    kal = _kalman(robot, log, ft)
-    Rk, _ = run_kalman_observer(kal, *_args(log))
-    assert kal.noise is not None
-    sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
-    n = robot.n
-    est = localize_log(
-        robot, log, Rk[:, :n], Rk[:, n:], residual_noise=sigma, samples=np.zeros(0, int)
-    )
-    flags = est["contact_detected"]
-    return int(np.sum(np.diff(np.concatenate([[False], flags]).astype(np.int8)) == 1))
+    for name, (lg, estimated, noise) in _variants(robot, log).items():
+        kal = _kalman(robot, lg, noise)
+        Rk, _ = run_kalman_observer(kal, *_args(lg))
+        est = _detect_localize(robot, loc, lg, Rk, kal, estimated, np.zeros(0, int))
+        acc[name]["quiet_false"] += int(_rises(est["contact_detected"]).size)
+        acc[name]["quiet_duration"] += duration
 
 
 def time_updates(robot: RobotModel, rounds: int = 15) -> dict[str, float]:
@@ -252,14 +333,26 @@ def run_noise_benchmark(
     hold: float = 1.0,
     quiet_duration: float = 60.0,
     progress: bool = False,
+    seed_offset: int = 0,
+    cache: str = "",
 ) -> dict[str, Any]:
-    """Run the benchmark (module docstring); returns the figures per robot and pooled."""
+    """Run the benchmark (module docstring); returns the figures per robot and pooled.
+
+    Args:
+        robots: bundled robot names; seeds: seeds per robot (three pushes each).
+        quick: one robot, one seed, 0.5 s pushes, 1 s contact-free log (tests).
+        hold: push duration (s); quiet_duration: contact-free log per robot (s).
+        progress: report each push on stderr.
+        seed_offset: first seed (held-out seeds: e.g. 3 after tuning on 0-2).
+        cache: directory for the simulated logs (reused by later runs), "" for none.
+    """
     from contact_residuals.sim import simulate
 
     if quick:
         robots, seeds, quiet_duration, hold = robots[:1], 1, 1.0, 0.5
-    results: dict[str, Any] = {"gains": list(GAINS), "robots": {}}
-    pooled: dict[str, Any] = _new_acc()
+    seed_list = list(range(seed_offset, seed_offset + seeds))
+    results: dict[str, Any] = {"gains": list(GAINS), "seeds": seed_list, "robots": {}}
+    pooled = _new_acc()
     for name in robots:
         robot = load_robot(name)
         loc = ContactLocalizer(robot)
@@ -268,14 +361,13 @@ def run_noise_benchmark(
         feet = {robot.frame(f).body for f in robot.feet if f}
         bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
         acc = _new_acc()
-        for seed in range(seeds):
+        for seed in seed_list:
             rng = np.random.default_rng(1000 * seed + 17)
-            for kind in ("step", "sine"):
-                _one_push(robot, loc, posed, bodies, rng, kind, hold, acc)
+            for kind in KINDS:
+                _one_push(robot, loc, posed, bodies, rng, kind, hold, acc, seed, cache)
                 if progress:
                     print(f"{name} seed {seed} {kind} done", file=sys.stderr)
-        acc["quiet_false"] = _quiet(robot, quiet_duration, np.random.default_rng(99))
-        acc["quiet_duration"] = quiet_duration
+        _quiet(robot, loc, quiet_duration, np.random.default_rng(99), cache, acc)
         results["robots"][name] = _summary(acc)
         _merge(pooled, acc)
         results["robots"][name]["timing"] = time_updates(robot, rounds=5 if quick else 15)
@@ -283,7 +375,7 @@ def run_noise_benchmark(
     return results
 
 
-def _new_acc() -> dict[str, Any]:
+def _new_variant() -> dict[str, Any]:
     return {
         "fo": {K: np.zeros((3, 2)) for K in GAINS},
         "best": np.zeros((3, 2)),
@@ -291,87 +383,136 @@ def _new_acc() -> dict[str, Any]:
         "eq19_force": np.zeros(2),
         "localized": np.zeros(2),
         "delay": [],
+        "delay_early": [],
         "false": 0,
         "quiet_false": 0,
         "quiet_duration": 0.0,
     }
 
 
-def _merge(a: dict[str, Any], b: dict[str, Any]) -> None:
-    for K in GAINS:
-        a["fo"][K] += b["fo"][K]
-    a["best"] += b["best"]
-    a["loc_force"] += b["loc_force"]
-    a["eq19_force"] += b["eq19_force"]
-    a["localized"] += b["localized"]
-    a["delay"] += b["delay"]
-    a["false"] += b["false"]
-    a["quiet_false"] += b["quiet_false"]
-    a["quiet_duration"] += b["quiet_duration"]
+def _new_acc() -> dict[str, Any]:
+    return {v: _new_variant() for v in VARIANTS}
 
 
-def _summary(acc: dict[str, Any]) -> dict[str, Any]:
-    fo = {K: np.sqrt(v[:, 0] / np.maximum(v[:, 1], 1e-300)) for K, v in acc["fo"].items()}
+def _merge(acc: dict[str, Any], other: dict[str, Any]) -> None:
+    for v in VARIANTS:
+        a, b = acc[v], other[v]
+        for K in GAINS:
+            a["fo"][K] += b["fo"][K]
+        for key in ("best", "loc_force", "eq19_force", "localized"):
+            a[key] += b[key]
+        for key in ("delay", "delay_early", "false", "quiet_false", "quiet_duration"):
+            a[key] += b[key]
+
+
+def _rel(v: Array) -> Array:
+    return np.asarray(np.sqrt(v[..., 0] / np.maximum(v[..., 1], 1e-300)), dtype=float)
+
+
+def _variant_summary(a: dict[str, Any]) -> dict[str, Any]:
+    fo = {K: _rel(v) for K, v in a["fo"].items()}
     best_fo = {}
     for i, m in enumerate(METRICS):
         K = min(GAINS, key=lambda g: fo[g][i])
         best_fo[m] = {"gain": K, "rel_rms": float(fo[K][i])}
-    best = np.sqrt(acc["best"][:, 0] / np.maximum(acc["best"][:, 1], 1e-300))
-    delay = np.array(acc["delay"], dtype=float)
+    best = _rel(a["best"])
+    delay = np.array(a["delay"], dtype=float)
+    early = np.array(a["delay_early"], dtype=float)
+
+    def ms(x: Array, f: Any) -> float:
+        return float(f(x) * 1e3) if x.size else float("nan")
+
     return {
         "first_order_best": best_fo,
         "first_order_by_gain": {str(K): [float(x) for x in fo[K]] for K in GAINS},
         "kalman": {m: float(best[i]) for i, m in enumerate(METRICS)},
-        "ratio": {m: float(best[i] / best_fo[m]["rel_rms"]) for i, m in enumerate(METRICS)},
-        "localized_force_rel_rms": float(np.sqrt(acc["loc_force"][0] / acc["loc_force"][1])),
-        "eq19_force_rel_rms": float(np.sqrt(acc["eq19_force"][0] / acc["loc_force"][1])),
-        "localized_link_fraction": float(acc["localized"][0] / max(acc["localized"][1], 1)),
-        "detection_delay_ms_median": float(np.median(delay) * 1e3) if delay.size else np.nan,
-        "detection_delay_ms_max": float(np.max(delay) * 1e3) if delay.size else np.nan,
-        "false_detections_push_logs": int(acc["false"]),
-        "false_detections_quiet": int(acc["quiet_false"]),
-        "quiet_seconds": float(acc["quiet_duration"]),
+        "localized_force_rel_rms": float(np.sqrt(a["loc_force"][0] / a["loc_force"][1])),
+        "eq19_force_rel_rms": float(np.sqrt(a["eq19_force"][0] / a["loc_force"][1])),
+        "localized_link_fraction": float(a["localized"][0] / max(a["localized"][1], 1)),
+        "detection_delay_ms_median": ms(delay, np.median),
+        "detection_delay_ms_max": ms(delay, np.max),
+        "early_push_delay_ms_max": ms(early, np.max),
+        "step_pushes": int(delay.size),
+        "false_detections_push_logs": int(a["false"]),
+        "false_detections_quiet": int(a["quiet_false"]),
+        "quiet_seconds": float(a["quiet_duration"]),
     }
+
+
+def _summary(acc: dict[str, Any]) -> dict[str, Any]:
+    """Figures per variant; ``ratio``: each option over the plain first-order observer at its
+    best gain on the given base state (the first column)."""
+    out: dict[str, Any] = {v: _variant_summary(acc[v]) for v in VARIANTS}
+    ref = out["given"]["first_order_best"]
+    out["ratio"] = {
+        col: {
+            m: float(
+                (out[v]["first_order_best"][m]["rel_rms"] if kind == "fo" else out[v]["kalman"][m])
+                / ref[m]["rel_rms"]
+            )
+            for m in METRICS
+        }
+        for col, (kind, v) in COLUMNS.items()
+    }
+    return out
 
 
 def format_table(res: dict[str, Any]) -> str:
     """The side-by-side table of :func:`run_noise_benchmark`'s result."""
+    seeds = res.get("seeds", [])
     lines = [
-        "relative RMS error vs unfiltered truth over the contact intervals (standard noise)",
-        f"{'':8} {'metric':8} {'first-order best (K)':>22} {'kalman':>8} {'ratio':>6}",
+        "relative RMS error vs unfiltered truth over the contact intervals (standard noise, "
+        f"standard IMU; seeds {seeds[0]}-{seeds[-1]})"
+        if seeds
+        else "",
+        "base state: given = the log's standard-noise base state; est. = estimated from the "
+        "IMU, encoders and feet (InEKF); (K) = the first-order gain searched per figure",
+        f"{'':6} {'metric':7} {'FO given (K)':>15} {'FO est. (K)':>15} {'kalman given':>13}"
+        f" {'kalman est.':>12}   ratios vs FO given: {' / '.join(list(COLUMNS)[1:])}",
     ]
     for name, r in [*res["robots"].items(), ("all", res["all"])]:
         if "timing" in r:
             tm = r["timing"]
             lines.append(
-                f"{name:8} update: first-order {tm['first_order_us']:.1f} µs, kalman "
+                f"{name:6} update: first-order {tm['first_order_us']:.1f} µs, kalman "
                 f"{tm['kalman_us']:.1f} µs ({tm['kalman_over_first_order']:.2f} ×), "
                 f"pin.crba + nonLinearEffects {tm['crba_nle_us']:.1f} µs"
             )
+        g, e = r["given"], r["estimated"]
         for m in METRICS:
-            fo = r["first_order_best"][m]
+            fg, fe = g["first_order_best"][m], e["first_order_best"][m]
+            rat = " / ".join(f"{r['ratio'][c][m]:.2f}" for c in list(COLUMNS)[1:])
             lines.append(
-                f"{name:8} {m:8} {100 * fo['rel_rms']:15.1f} % ({fo['gain']:g})"
-                f" {100 * r['kalman'][m]:7.1f} % {r['ratio'][m]:6.2f}"
+                f"{name:6} {m:7} {100 * fg['rel_rms']:8.1f} % ({fg['gain']:3g})"
+                f" {100 * fe['rel_rms']:8.1f} % ({fe['gain']:3g})"
+                f" {100 * g['kalman'][m]:11.1f} % {100 * e['kalman'][m]:10.1f} %   {rat}"
             )
-        lines.append(
-            f"{name:8} localized force {100 * r['localized_force_rel_rms']:.1f} % "
-            f"(eq. 19 from the Kalman r_ext: {100 * r['eq19_force_rel_rms']:.1f} %), right link "
-            f"{100 * r['localized_link_fraction']:.1f} %, step detection delay median / max "
-            f"{r['detection_delay_ms_median']:.0f} / {r['detection_delay_ms_max']:.0f} ms, "
-            f"false detections {r['false_detections_push_logs']} (push logs), "
-            f"{r['false_detections_quiet']} in {r['quiet_seconds']:g} s contact-free"
-        )
-    return "\n".join(lines)
+        for v, lab in (("given", "given"), ("estimated", "est.")):
+            x = r[v]
+            lines.append(
+                f"{name:6} kalman {lab:5}: localized force {100 * x['localized_force_rel_rms']:.1f}"
+                f" % (eq. 19: {100 * x['eq19_force_rel_rms']:.1f} %), right link "
+                f"{100 * x['localized_link_fraction']:.1f} %, step delay median / max "
+                f"{x['detection_delay_ms_median']:.0f} / {x['detection_delay_ms_max']:.0f} ms "
+                f"(pushes at 0.2-0.25 s: max {x['early_push_delay_ms_max']:.0f} ms), false "
+                f"detections {x['false_detections_push_logs']} (push logs), "
+                f"{x['false_detections_quiet']} in {x['quiet_seconds']:g} s contact-free"
+            )
+    return "\n".join(line for line in lines if line)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seed-offset", type=int, default=0, help="first seed (held-out: 3)")
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--cache", default="", help="directory caching the simulated logs")
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
-    res = run_noise_benchmark(seeds=args.seeds, quick=args.quick, progress=True)
+    res = run_noise_benchmark(
+        seeds=args.seeds, quick=args.quick, progress=True, seed_offset=args.seed_offset,
+        cache=args.cache,
+    )  # fmt: skip
     print(format_table(res))
     if args.json:
         from contact_residuals.io.files import atomic_output

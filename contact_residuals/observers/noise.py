@@ -20,7 +20,7 @@ from __future__ import annotations
 import sys
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,8 @@ __all__ = [
     "robust_sigma",
     "momentum_noise",
     "resolve_noise",
+    "velocity_walk",
+    "with_estimated_base",
 ]
 
 Array = NDArray[np.float64]
@@ -68,6 +70,7 @@ STANDARD_PROFILE: dict[str, float] = {
 JOINT_KEYS = ("q", "dq", "tau_motor")
 FT_KEYS = ("ft_force", "ft_moment")
 BASE_KEYS = ("base_angular_velocity", "base_linear_velocity")
+WALK_KEYS = ("base_angular_velocity_walk", "base_linear_velocity_walk")
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,9 @@ class SensorNoise:
         ft_force, ft_moment: per sensor and axis (k, 3), N, N·m (sensor frames).
         base_angular_velocity, base_linear_velocity: per axis (3,), rad/s, m/s (F0).
         source: where the levels come from ("standard", a file, "metadata", "estimated").
+        base_angular_velocity_walk, base_linear_velocity_walk: per axis (3,) per-sample
+            increment std of a random-walk error of the base velocities (rad/s, m/s, F0):
+            an *estimated* base state (:func:`with_estimated_base`); 0 for a measured one.
     """
 
     q: Array
@@ -89,6 +95,8 @@ class SensorNoise:
     base_angular_velocity: Array
     base_linear_velocity: Array
     source: str = ""
+    base_angular_velocity_walk: Array = field(default_factory=lambda: np.zeros(3))
+    base_linear_velocity_walk: Array = field(default_factory=lambda: np.zeros(3))
 
     @property
     def n(self) -> int:
@@ -102,6 +110,9 @@ class SensorNoise:
         """JSON-serializable levels (lists), for metadata."""
         out: dict[str, Any] = {key: getattr(self, key).tolist() for key in STANDARD_PROFILE}
         out["source"] = self.source
+        for key in WALK_KEYS:
+            if np.any(getattr(self, key)):
+                out[key] = getattr(self, key).tolist()
         return out
 
 
@@ -133,7 +144,7 @@ def noise_from_mapping(
     from the standard profile (default: every level 0); unknown keys are errors.
     """
     n, k = len(joint_names), len(ft_frames)
-    allowed = {"profile", "source", *STANDARD_PROFILE}
+    allowed = {"profile", "source", *STANDARD_PROFILE, *WALK_KEYS}
     unknown = set(config) - allowed
     if unknown:
         raise ContactResidualsError(f"noise: unknown key {sorted(unknown)[0]!r}")
@@ -175,6 +186,15 @@ def noise_from_mapping(
             if not np.all(np.isfinite(arr)) or np.any(arr < 0):
                 raise ContactResidualsError(f"noise: {key} must be finite and >= 0")
         levels[key] = arr
+    for key in WALK_KEYS:
+        if key in config:
+            try:
+                w = np.broadcast_to(np.asarray(config[key], dtype=float), (3,)).copy()
+            except (TypeError, ValueError):
+                raise ContactResidualsError(f"noise: {key} must be one number or 3") from None
+            if not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise ContactResidualsError(f"noise: {key} must be finite and >= 0")
+            levels[key] = w
     return SensorNoise(**levels, source=str(config.get("source", source)))
 
 
@@ -273,6 +293,7 @@ def momentum_noise(
     ft_force: ArrayLike | None = None,
     ft_moment: ArrayLike | None = None,
     samples: int = 400,
+    dt: float = 1e-3,
 ) -> MomentumNoise:
     """Propagate sensor noise to the observers' momenta and inputs at one state (eq. 9-11, 16).
 
@@ -288,6 +309,9 @@ def momentum_noise(
         ft_force, ft_moment: the F/T wrenches at that state (k, 3) (default: zero; the
             foot loads matter through the q noise).
         samples: Monte Carlo samples.
+        dt: sample period (s): a random-walk base-velocity error (``noise.base_*_walk``, an
+            estimated base state) is white noise of std ``walk / dt`` on the momentum's rate,
+            i.e. on the known input (σ_u), not on the measured momentum (σ_p).
 
     Returns:
         Per-channel noise of the measured momentum and of the known inputs (diagonal of their
@@ -327,6 +351,9 @@ def momentum_noise(
         U[i, n:] = out[2 * n + 6 : 2 * n + 12] + out[3 * n + 12 :]
     var_p = P.var(axis=0)
     var_u = U.var(axis=0)
+    walk_w, walk_v = noise.base_angular_velocity_walk, noise.base_linear_velocity_walk
+    if np.any(walk_w) or np.any(walk_v):
+        var_u += _walk_rate_variance(robot, state, sensors, walk_w, walk_v, dt, samples, rng)
     var_u[:n] += noise.tau_motor**2
     # RMS generalized force of a unit force of random direction (E[f_i²] = 1/3) at a body
     # origin, over the moving bodies: J_fbᵀ rows for the joints, (p × f)_i for the moments
@@ -341,6 +368,74 @@ def momentum_noise(
     lever[:n] = np.sqrt(jt2 / n)
     lever[n : n + 3] = np.sqrt(m2 / n)
     return MomentumNoise(np.sqrt(var_p), np.sqrt(var_u), np.maximum(lever, 1e-3))
+
+
+def _walk_rate_variance(
+    robot: RobotModel,
+    state: RobotState,
+    sensors: FTSensors,
+    walk_w: Array,
+    walk_v: Array,
+    dt: float,
+    samples: int,
+    rng: np.random.Generator,
+) -> Array:
+    """Variance (n + 6,) of the momenta's rate from random-walk increments of ω0, v0 (F0)
+    of per-sample std ``walk_w``, ``walk_v``: (p(v + δ) − p(v)) / dt, Monte Carlo."""
+    n = robot.n
+    work = np.zeros((n + 1, WORK_COLUMNS))
+    out = np.zeros(3 * n + 18)
+    ft0 = np.zeros((sensors.k, 3))
+
+    def momenta(w0: Array, v0: Array) -> Array:
+        momentum_terms_kernel(
+            robot.tree_int, robot.tree_float, state.q, state.dq, w0, v0, state.base_quaternion,
+            sensors.bodies, sensors.body_X_sensor, ft0, ft0, work, out,
+        )  # fmt: skip
+        return np.concatenate([out[:n], out[2 * n : 2 * n + 6]])
+
+    p0 = momenta(state.base_angular_velocity, state.base_linear_velocity)
+    D = np.empty((samples, n + 6))
+    for i in range(samples):
+        dw = rng.normal(0.0, 1.0, 3) * walk_w
+        dv = rng.normal(0.0, 1.0, 3) * walk_v
+        D[i] = momenta(state.base_angular_velocity + dw, state.base_linear_velocity + dv) - p0
+    return np.asarray((D**2).mean(axis=0) / dt**2, dtype=np.float64)
+
+
+def velocity_walk(velocity: ArrayLike) -> Array:
+    """Per-axis increment std of a random walk with the same high-frequency content as the
+    (T, 3) signal (its third difference: std √6 × increment std for a random walk).
+
+    The error of an estimated base velocity (IMU integration corrected by leg kinematics) is
+    slow, not white: above ≈ 1 Hz its increments are white (measured on the InEKF of
+    :mod:`~contact_residuals.base_state`: the increments' std equals this figure within 11 %,
+    their second difference is √2 × larger); true motion adds only dt³ × jerk.
+    """
+    return np.asarray(robust_sigma(velocity) * np.sqrt(20.0 / 6.0), dtype=np.float64)
+
+
+def with_estimated_base(
+    noise: SensorNoise, base_angular_velocity: ArrayLike, base_linear_velocity: ArrayLike
+) -> SensorNoise:
+    """The noise model of a log whose base state was *estimated* (not measured).
+
+    The sensor levels of ``noise`` stay; the white base-velocity noise (the profile of a
+    measured base state) is replaced by a random-walk error measured from the estimate's own
+    output (:func:`velocity_walk`), which :func:`momentum_noise` puts on the momentum's rate.
+
+    Args:
+        noise: the sensor noise (q, q̇, τ, F/T levels are used as they are).
+        base_angular_velocity, base_linear_velocity: (T, 3) the estimated ω0, v0 (F0).
+    """
+    return replace(
+        noise,
+        base_angular_velocity=np.zeros(3),
+        base_linear_velocity=np.zeros(3),
+        base_angular_velocity_walk=velocity_walk(base_angular_velocity),
+        base_linear_velocity_walk=velocity_walk(base_linear_velocity),
+        source=f"{noise.source}+estimated base",
+    )
 
 
 def resolve_noise(

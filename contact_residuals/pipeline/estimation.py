@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from contact_residuals.base_state.estimator import estimate_base_state
-from contact_residuals.contacts.detection import DetectorConfig
+from contact_residuals.base_state.estimator import BaseStateEstimator, estimate_base_state
+from contact_residuals.contacts.detection import ContactDetector, DetectorConfig
 from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.dynamics.spatial import quaternion_to_rotation
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
@@ -31,13 +32,22 @@ from contact_residuals.observers.kalman import (
     observer_noise_std,
     run_kalman_observer,
 )
-from contact_residuals.observers.noise import SensorNoise, momentum_noise, resolve_noise
+from contact_residuals.observers.noise import (
+    SensorNoise,
+    momentum_noise,
+    resolve_noise,
+    with_estimated_base,
+)
 from contact_residuals.observers.residual import ResidualObserver
 
 __all__ = [
     "BASE_STATE_MODES",
+    "BASE_STATE_SETTLE_S",
+    "base_state_transient",
+    "detect",
     "estimate_chunks",
     "estimate_log",
+    "noise_for_base_state",
     "run_on_log",
     "torque_hold_of",
     "with_base_state",
@@ -46,9 +56,12 @@ __all__ = [
 BASE_STATE_MODES = ("auto", "given", "imu")
 
 #: Seconds at the start of a log with an estimated base state in which contact detection is
-#: not evaluated: the base-state estimator's transient (gyro bias, output tracker) moves ω0 by
-#: a few mrad/s and the r_ext moment by several N·m (measured, see the README).
-BASE_STATE_SETTLE_S = 0.2
+#: not evaluated: the base-state estimator's first samples (gyro bias, output tracker) move
+#: ω0 by a few mrad/s and the r_ext moment by several N·m (measured, see the README). After
+#: it the thresholds follow the estimator's covariance (:func:`base_state_transient`).
+BASE_STATE_SETTLE_S = 0.1
+#: the estimator's covariance is followed for at most this long (s)
+TRANSIENT_HORIZON_S = 2.0
 
 CHUNK = 2000
 #: averaging window of the localized force on the Kalman residuals, s (localization: 0.15)
@@ -167,6 +180,111 @@ def with_base_state(
     return new, est
 
 
+def noise_for_base_state(noise: SensorNoise, base_est: dict[str, NDArray[Any]]) -> SensorNoise:
+    """The noise model of the residuals' inputs given the base state they use.
+
+    A measured (given) base state keeps ``noise`` (white base-velocity noise of its profile).
+    An estimated one (``base_est``, from :func:`with_base_state`) has a slow error, not
+    white noise: :func:`~contact_residuals.observers.noise.with_estimated_base` replaces the
+    base-velocity levels by a random walk measured from the estimate's own high-frequency
+    content, so the Kalman gains and the detection thresholds follow the estimator.
+    """
+    if not base_est:
+        return noise
+    return with_estimated_base(
+        noise, base_est["base_angular_velocity"], base_est["base_linear_velocity"]
+    )
+
+
+def base_state_transient(
+    robot: RobotModel, log: RobotLog, sigma: ArrayLike, horizon: float = TRANSIENT_HORIZON_S
+) -> NDArray[np.float64]:
+    """Std of the residuals' transient error while an estimated base state converges.
+
+    The estimator learns its accelerometer bias from the leg kinematics over the first
+    second; until then the bias error δb (IMU frame, covariance P_ba(t), the ζ_a block of
+    :attr:`~contact_residuals.base_state.BaseStateEstimator.covariance`) is an error of the
+    estimated base acceleration, i.e. a force m δb on the momentum: per r_ext force channel c
+    of F0 ``m √((R P_ba Rᵀ)_cc)`` (R = 0_R_I from the encoders; the correlation with the tilt
+    error, which cancels part of the horizontal bias, is neglected: an upper bound).
+    Measured: the r_ext force z error on standing Talos / G1 logs is 1-1.5 × the bound at
+    0.1-0.3 s. Other channels: 0.
+
+    Args:
+        robot: the robot; log: the log with its IMU keys and the *estimated* base state.
+        sigma: (n + 6,) the residuals' noise std (after the detector's smoothing): the
+            transient is followed until it is < 0.1 σ on every force channel.
+        horizon: at most this long (s).
+
+    Returns:
+        (T0, n + 6) extra std per sample from the log's start (T0 ≤ horizon / dt).
+    """
+    if log.imu_frame is None or log.imu_angular_velocity is None:
+        raise ContactResidualsError("the log has no IMU keys: no base-state transient")
+    assert log.imu_linear_acceleration is not None
+    n = robot.n
+    s_force = np.asarray(sigma, dtype=float)[n + 3 : n + 6]
+    est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt)
+    T0 = min(len(log), int(round(horizon / log.dt)))
+    out = np.zeros((T0, n + 6))
+    m = robot.total_mass
+    for k in range(T0):
+        est.update(
+            log.q[k], log.dq[k], log.imu_angular_velocity[k], log.imu_linear_acceleration[k],
+            log.ft_force[k], t=float(log.time[k]),
+        )  # fmt: skip
+        world_R_imu = est.imu_state[0]
+        world_R_base = quaternion_to_rotation(log.base_quaternion[k])
+        base_R_imu = world_R_base.T @ world_R_imu
+        P_ba = est.covariance[-3:, -3:]
+        var = np.einsum("ij,jk,ik->i", base_R_imu, P_ba, base_R_imu)
+        out[k, n + 3 :] = m * np.sqrt(np.maximum(var, 0.0))
+        if k > 0 and np.all(out[k, n + 3 :] < 0.1 * s_force):
+            return out[: k + 1]
+    return out
+
+
+def detect(
+    robot: RobotModel,
+    log: RobotLog,
+    R: NDArray[np.float64],
+    sigma: ArrayLike,
+    estimated_base: bool,
+    settle: float = 0.0,
+    config: DetectorConfig | None = None,
+) -> tuple[NDArray[np.bool_], ContactDetector]:
+    """Contact flags of a log's residuals with noise thresholds (``estimate``'s detection).
+
+    Thresholds from the propagated noise (:meth:`ContactDetector.from_noise`); with an
+    estimated base state they are raised while the estimator converges
+    (:func:`base_state_transient`), and the detector starts after ``settle`` s (nothing is
+    flagged before; the observers are warm by then, so no further warm-up is skipped).
+
+    Args:
+        robot, log: the robot and the log (with the base state the residuals used).
+        R: (T, n + 6) residuals [r_int, r_ext moment, r_ext force].
+        sigma: (n + 6,) their noise std after the detector's smoothing.
+        estimated_base: the base state was estimated (not measured).
+        settle: seconds not evaluated at the start.
+        config: detector parameters.
+
+    Returns:
+        (flags (T,), the detector as used after ``settle``: thresholds, bias, config).
+    """
+    cfg = config or DetectorConfig()
+    T = R.shape[0]
+    k0 = int(np.searchsorted(log.time, log.time[0] + settle, side="left")) if settle > 0 else 0
+    if k0:
+        cfg = dataclasses.replace(cfg, ignore_first=0)
+    det = ContactDetector.from_noise(sigma, cfg)
+    if estimated_base:
+        det = det.with_transient(base_state_transient(robot, log, sigma)[k0:])
+    flags = np.zeros(T, dtype=bool)
+    if k0 < T:
+        flags[k0:] = det.run(R[k0:])
+    return flags, det
+
+
 def estimate_log(
     robot: RobotModel,
     log: RobotLog,
@@ -222,10 +340,13 @@ def estimate_log(
     dt = log.dt
     T, n = len(log), robot.n
     kind = observer or ("kalman" if noise is not None else "first-order")
-    sensor_noise = resolve_noise(noise, log, robot.joint_names, log.ft_frames)
-    m_noise = momentum_noise(
-        robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0]
+    sensor_noise = noise_for_base_state(
+        resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est
     )
+    m_noise = momentum_noise(
+        robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0],
+        dt=dt,
+    )  # fmt: skip
     obs = make_observer(
         kind,
         robot,
@@ -280,10 +401,15 @@ def estimate_log(
     if localize:
         from contact_residuals.contacts.log_localization import localize_log
 
+        flags, detector = (None, None)
+        if calibration == "noise":
+            flags, detector = detect(robot, log, R, sigma, bool(base_est), settle)
         loc = localize_log(
             robot,
             log,
             out,
+            contact_detected=flags,
+            detector=detector,
             progress=progress,
             residual_noise=sigma,
             calibration=calibration,
