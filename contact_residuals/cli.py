@@ -268,7 +268,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="plain first-order observer at its best gain vs the best option, standard noise",
     )
     p.add_argument("--seeds", type=_nonnegative_int, default=3, help="seeds per robot")
+    p.add_argument(
+        "--seed-offset", type=_nonnegative_int, default=0, help="first seed (held-out: 3)"
+    )
     p.add_argument("--quick", action="store_true", help="a short run (tests)")
+    p.add_argument("--cache", default="", metavar="DIR", help="cache the simulated logs here")
     p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
     p.set_defaults(func=cmd_benchmark_noise)
 

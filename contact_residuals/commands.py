@@ -452,7 +452,10 @@ def cmd_benchmark_noise(args: argparse.Namespace) -> int:
     module = "contact_residuals.experiments.noise_benchmark"
     run = _require(module, "run_noise_benchmark", "the benchmark")
     table = _require(module, "format_table", "the benchmark")
-    res = run(seeds=args.seeds, quick=args.quick, progress=_progress(args))
+    res = run(
+        seeds=args.seeds, quick=args.quick, progress=_progress(args),
+        seed_offset=args.seed_offset, cache=args.cache,
+    )  # fmt: skip
     print(table(res))
     if out is not None:
         from contact_residuals.io.files import atomic_output

@@ -323,10 +323,11 @@ def test_bad_input() -> None:
 
 
 def test_detection_waits_for_the_estimated_base_to_settle() -> None:
-    """With an estimated base state the estimator's first ≈ 0.15 s (gyro bias, output tracker)
-    move r_ext by several N·m: without the settle window the standing robot is flagged in
-    contact; with it (the default) nothing is flagged, and a push present from the first sample
-    is still reported as starting in contact."""
+    """With an estimated base state the estimator's first samples (gyro bias, output tracker)
+    and its accelerometer-bias convergence move r_ext by several N·m / N: without the settle
+    floor the standing robot is flagged in contact; with it and the thresholds that follow the
+    estimator's covariance (the default) nothing is flagged, and a push present from the first
+    sample is still reported as starting in contact."""
     import dataclasses
 
     robot = robot_named("talos")
@@ -338,7 +339,9 @@ def test_detection_waits_for_the_estimated_base_to_settle() -> None:
     assert raw["contact_detected"].any()  # the transient the settle window is for
     est = estimate_log(robot, log, **opts)  # type: ignore[arg-type]
     assert not est["contact_detected"].any() and not bool(est["starts_in_contact"])
-    assert '"detection_settle_s": 0.2' in str(est["metadata"][()])
+    from contact_residuals.pipeline.estimation import BASE_STATE_SETTLE_S
+
+    assert f'"detection_settle_s": {BASE_STATE_SETTLE_S}' in str(est["metadata"][()])
 
     push = load_scenario("talos-imu-push")
     f0 = push.forces[0]

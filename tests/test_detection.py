@@ -161,3 +161,30 @@ def test_no_false_detection_on_contact_free_noisy_log(talos) -> None:  # type: i
         warnings.simplefilter("error")
         est = estimate_log(talos, log, classical=False, localize=True, noise="standard")
     assert not est["contact_detected"].any()
+
+
+def test_transient_raises_thresholds_only_at_the_start() -> None:
+    """with_transient: on_k = √(on² + (n_sigma e_k)²) in the first samples; a decaying error
+    there is not flagged, the same signal after the transient is; streaming == batch."""
+    t = np.arange(3000) * 1e-3
+    rng = np.random.default_rng(1)
+    x = rng.normal(0.0, 0.1, (t.size, 2))
+    x[:, 1] += 3.0 * np.exp(-t / 0.1) * (t > 0.06)  # a converging input's error
+    x[2000:2500, 1] += 3.0  # a contact later
+    cfg = DetectorConfig(smoothing=5)
+    det = ContactDetector.from_noise([0.05, 0.05], cfg)
+    assert det.run(x)[60:200].any()  # without the transient model: a false detection
+    extra = np.zeros((600, 2))
+    extra[:, 1] = 3.0 * np.exp(-t[:600] / 0.1) / cfg.n_sigma * 1.5
+    dt = det.with_transient(extra)
+    np.testing.assert_allclose(dt.on, det.on)  # the fixed thresholds stay
+    flags = dt.run(x)
+    assert not flags[:2000].any() and flags[2020:2500].all()
+    dt.reset()
+    np.testing.assert_array_equal([dt.update(v) for v in x], flags)
+    z = dt.normalized(x)
+    np.testing.assert_allclose(z[700:], det.normalized(x)[700:])
+    with pytest.raises(ContactResidualsError, match="extra_sigma"):
+        det.with_transient(np.zeros((10, 3)))
+    with pytest.raises(ContactResidualsError, match="extra_sigma"):
+        det.with_transient(-np.ones((10, 2)))

@@ -118,3 +118,50 @@ def test_momentum_noise_matches_the_analytic_propagation(talos) -> None:  # type
     assert np.all(mn.lever > 0)
     with pytest.raises(ContactResidualsError, match="noise model has"):
         momentum_noise(talos, st, standard_noise(3, 2), frames)
+
+
+def test_velocity_walk_recovers_a_random_walk_and_ignores_smooth_motion() -> None:
+    from contact_residuals.observers.noise import velocity_walk
+
+    rng = np.random.default_rng(4)
+    inc = np.array([3e-5, 1e-5, 2e-5])
+    t = np.arange(6000) * 1e-3
+    smooth = 0.05 * np.sin(2 * np.pi * 0.5 * t)[:, None]  # true motion: dt³ jerk, negligible
+    walk = np.cumsum(rng.normal(0.0, 1.0, (t.size, 3)) * inc, axis=0)
+    np.testing.assert_allclose(velocity_walk(walk + smooth), inc, rtol=0.08)
+    white = rng.normal(0.0, 1e-3, (t.size, 3))  # white noise is not a walk of the same level
+    assert np.all(velocity_walk(white) > 1.5e-3)
+
+
+def test_estimated_base_noise_goes_to_the_momentum_rate(talos) -> None:  # type: ignore[no-untyped-def]
+    """A random-walk error of v0 (increments σ per sample) is white noise m σ / dt on the
+    rate of the linear momentum (exact: h_lin = m v_com, ∂h_lin/∂v0 = m I), not on p."""
+    import dataclasses
+
+    from contact_residuals.dynamics.state import RobotState
+    from contact_residuals.observers.noise import with_estimated_base
+
+    n = talos.n
+    state = RobotState(
+        talos.reference_posture(), np.zeros(n), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3)
+    )
+    base = standard_noise(n, 2)
+    rng = np.random.default_rng(0)
+    v = np.cumsum(rng.normal(0.0, 2e-5, (5000, 3)), axis=0)
+    est = with_estimated_base(base, np.zeros((5000, 3)), v)
+    assert np.all(est.base_linear_velocity == 0) and np.all(est.base_angular_velocity == 0)
+    np.testing.assert_allclose(est.base_linear_velocity_walk, 2e-5, rtol=0.1)
+    assert "estimated base" in est.source and "base_linear_velocity_walk" in est.as_dict()
+    frames = list(talos.feet)
+    no_walk = dataclasses.replace(est, base_linear_velocity_walk=np.zeros(3))
+    mn0 = momentum_noise(talos, state, no_walk, frames, samples=2000)
+    mn = momentum_noise(talos, state, est, frames, samples=2000)
+    m = talos.total_mass
+    extra = np.sqrt(mn.sigma_u[n + 3 :] ** 2 - mn0.sigma_u[n + 3 :] ** 2)
+    np.testing.assert_allclose(extra, m * est.base_linear_velocity_walk / 1e-3, rtol=0.1)
+    np.testing.assert_allclose(mn.sigma_p, mn0.sigma_p)  # the measured momentum: unchanged
+    # the walk keys round-trip through a mapping (an estimate's metadata)
+    back = noise_from_mapping(est.as_dict(), talos.joint_names, frames)
+    np.testing.assert_allclose(back.base_linear_velocity_walk, est.base_linear_velocity_walk)
+    with pytest.raises(ContactResidualsError, match="base_linear_velocity_walk"):
+        noise_from_mapping({"base_linear_velocity_walk": -1.0}, talos.joint_names, frames)

@@ -1,0 +1,75 @@
+"""pipeline.estimation: the noise model and detection of an estimated base state, against
+the MuJoCo truth (Talos standing, IMU on imu_link, standard noise, no base state logged)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import robot_named
+
+from contact_residuals.io.log import log_from_dict
+from contact_residuals.observers.kalman import (
+    KalmanResidualObserver,
+    observer_noise_std,
+    run_kalman_observer,
+)
+from contact_residuals.observers.noise import momentum_noise, standard_noise
+from contact_residuals.pipeline.estimation import (
+    base_state_transient,
+    detect,
+    noise_for_base_state,
+    with_base_state,
+)
+from contact_residuals.sim import load_scenario, simulate
+
+
+@pytest.fixture(scope="module")
+def standing() -> dict[str, np.ndarray]:
+    robot = robot_named("talos")
+    return simulate(load_scenario("talos-imu-standing").with_(duration=1.0, seed=2), robot=robot)
+
+
+def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type: ignore[no-untyped-def]
+    """The estimated-base noise model predicts the contact-free r_ext noise (within 40 %),
+    and while the estimator converges the error stays inside n_sigma × √(σ² + transient²)."""
+    robot = robot_named("talos")
+    n = robot.n
+    log = log_from_dict(standing, robot)
+    est_log, est = with_base_state(robot, log, "imu")
+    given = standard_noise(n, 2)
+    nz = noise_for_base_state(given, est)
+    assert noise_for_base_state(given, {}) is given
+    assert np.all(nz.base_linear_velocity_walk > 0) and np.all(nz.base_linear_velocity == 0)
+    ft = list(est_log.ft_frames)
+    mn = momentum_noise(robot, est_log.state(0), nz, ft, est_log.ft_force[0], est_log.ft_moment[0])
+    kal = KalmanResidualObserver.from_noise(robot, 1e-3, mn, ft_frames=ft, torque_hold="previous")
+    L = est_log
+    R, _ = run_kalman_observer(
+        kal, L.time, L.q, L.dq, L.base_quaternion, L.base_angular_velocity,
+        L.base_linear_velocity, L.tau_motor, L.ft_force, L.ft_moment,
+    )  # fmt: skip
+    truth = np.hstack(
+        [
+            standing["truth_tau_int"],
+            standing["truth_ext_moment_base"],
+            standing["truth_ext_force_base"],
+        ]
+    )
+    err = R - truth
+    sigma = observer_noise_std(kal, mn)
+    late = err[600:, n:]
+    np.testing.assert_allclose(late.std(axis=0), sigma[n:], rtol=0.4)
+    tr = base_state_transient(robot, est_log, observer_noise_std(kal, mn, 15))
+    assert tr.shape[1] == n + 6 and 100 < tr.shape[0] <= 1000
+    assert np.all(tr[:, : n + 3] == 0) and tr[100, -1] > 3 * tr[-1, -1] > 0
+    k = np.arange(100, tr.shape[0])
+    bound = 6.0 * np.sqrt(sigma[n + 3 :] ** 2 + tr[k, n + 3 :] ** 2)
+    assert np.all(np.abs(err[k, n + 3 :]) < bound)
+    # detection: nothing on the contact-free log after the settle floor; without the
+    # transient model (a given base state's thresholds on the same residuals) the
+    # estimator's convergence is flagged
+    s15 = observer_noise_std(kal, mn, 15)
+    flags, det = detect(robot, est_log, R, s15, True, settle=0.1)
+    assert not flags.any() and det.config.ignore_first == 0
+    raw, _ = detect(robot, est_log, R, s15, False, settle=0.1)
+    assert raw.any()
