@@ -17,6 +17,7 @@ from contact_residuals.observers.noise import momentum_noise, standard_noise
 from contact_residuals.pipeline.estimation import (
     base_state_transient,
     detect,
+    estimator_covariance,
     noise_for_base_state,
     with_base_state,
 )
@@ -30,16 +31,23 @@ def standing() -> dict[str, np.ndarray]:
 
 
 def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type: ignore[no-untyped-def]
-    """The estimated-base noise model predicts the contact-free r_ext noise (within 40 %),
-    and while the estimator converges the error stays inside n_sigma × √(σ² + transient²)."""
+    """The estimated-base noise model (covariance + measured random walk) bounds the
+    contact-free r_ext noise (predicted std 1-3.5 × the actual: an upper bound), and while the
+    estimator converges the error stays inside n_sigma × √(σ² + transient²)."""
     robot = robot_named("talos")
     n = robot.n
     log = log_from_dict(standing, robot)
     est_log, est = with_base_state(robot, log, "imu")
     given = standard_noise(n, 2)
-    nz = noise_for_base_state(given, est)
+    cov = estimator_covariance(robot, est_log)
+    nz = noise_for_base_state(given, est, cov)
     assert noise_for_base_state(given, {}) is given
-    assert np.all(nz.base_linear_velocity_walk > 0) and np.all(nz.base_linear_velocity == 0)
+    assert np.all(nz.base_linear_velocity_walk > 0)
+    # the covariance's velocity std bounds the estimate's actual error (MuJoCo truth)
+    np.testing.assert_allclose(nz.base_linear_velocity, cov.velocity_std)
+    v_err = est["base_linear_velocity"] - standing["truth_base_linear_velocity"]
+    assert np.all(v_err[300:].std(axis=0) < 2.0 * cov.velocity_std)
+    assert np.all(cov.velocity_std < 5e-3) and np.all(cov.angular_velocity_std < 3e-3)
     ft = list(est_log.ft_frames)
     mn = momentum_noise(robot, est_log.state(0), nz, ft, est_log.ft_force[0], est_log.ft_moment[0])
     kal = KalmanResidualObserver.from_noise(robot, 1e-3, mn, ft_frames=ft, torque_hold="previous")
@@ -58,8 +66,9 @@ def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type
     err = R - truth
     sigma = observer_noise_std(kal, mn)
     late = err[600:, n:]
-    np.testing.assert_allclose(late.std(axis=0), sigma[n:], rtol=0.4)
-    tr = base_state_transient(robot, est_log, observer_noise_std(kal, mn, 15))
+    ratio = sigma[n:] / late.std(axis=0)
+    assert np.all((ratio > 1.0) & (ratio < 3.5)), ratio
+    tr = base_state_transient(robot, cov, observer_noise_std(kal, mn, 15))
     assert tr.shape[1] == n + 6 and 100 < tr.shape[0] <= 1000
     assert np.all(tr[:, : n + 3] == 0) and tr[100, -1] > 3 * tr[-1, -1] > 0
     k = np.arange(100, tr.shape[0])
@@ -69,7 +78,7 @@ def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type
     # transient model (a given base state's thresholds on the same residuals) the
     # estimator's convergence is flagged
     s15 = observer_noise_std(kal, mn, 15)
-    flags, det = detect(robot, est_log, R, s15, True, settle=0.1)
+    flags, det = detect(robot, est_log, R, s15, cov, settle=0.1)
     assert not flags.any() and det.config.ignore_first == 0
-    raw, _ = detect(robot, est_log, R, s15, False, settle=0.1)
+    raw, _ = detect(robot, est_log, R, s15, None, settle=0.1)
     assert raw.any()

@@ -1,22 +1,31 @@
 """Noise benchmark: the plain first-order residual at its best gain vs the project's best
 option (Kalman observer with gains from the noise model, noise-based detection, weighted
-point force), standard noise profile, against the *unfiltered* MuJoCo truth.
+point force), with the *given* base state and with the one *estimated* from the IMU, the
+encoders and the feet, against the *unfiltered* MuJoCo truth.
 
-Each run: a standing robot (Talos, G1) pushed at a random reachable point of a random link
-(force 10-50 N within 30° of the inward normal, :func:`sample_surface_contacts`), a step or
-a sine push (``F (1 − cos 2π f t) / 2``, f ∈ [0.5, 2] Hz) starting at a random time in
-[0.2, 3] s and held ``hold`` s. The standard noise profile (DESIGN.md) is added to the logged
-measurements. Figures are relative RMS errors over the contact intervals of all runs
-(Σ‖e‖² / Σ‖truth‖², pooled): r_int (n joints), r_ext force, r_ext moment; the plain
-first-order observer is evaluated at every gain of ``GAINS`` and the best gain per figure
-is reported (searched on the same logs, which favours it). The best option also reports the
-force at the localized contact (:func:`~contact_residuals.contacts.log_localization.localize_log`,
-localization window 150 ms, force window 30 ms, sampled every 10 ms from 50 ms after the
-onset; next to it eq. 19 from the same Kalman r_ext), the detection delay of every step push,
-and false detections on contact-free logs (60 s by default).
+Each run: a standing robot (Talos, G1) with the standard IMU (DESIGN.md profile, its own
+bias per run) pushed at a random reachable point of a random link (force 10-50 N within 30°
+of the inward normal, :func:`sample_surface_contacts`); per seed a step and a sine push
+(``F (1 − cos 2π f t) / 2``, f ∈ [0.5, 2] Hz) starting at a random time in [0.2, 3] s and a
+step starting in [0.2, 0.25] s (just after the base-state estimator has settled), each held
+``hold`` s. The standard noise profile is added to the logged q, q̇, τ, F/T and base
+velocities. Two base states: ``given`` (the log's standard-noise one) and ``estimated``
+(:func:`~contact_residuals.pipeline.estimation.with_base_state` ``"imu"`` on the noisy log,
+as ``estimate --base-state imu`` does; its noise model from
+:func:`~contact_residuals.pipeline.estimation.noise_for_base_state`, detection by
+:func:`~contact_residuals.pipeline.estimation.detect`). Figures are relative RMS errors over
+the contact intervals of all runs (Σ‖e‖² / Σ‖truth‖², pooled): r_int (n joints), r_ext
+force, r_ext moment; the plain first-order observer is evaluated at every gain of ``GAINS``
+per base state and the best gain per figure is reported (searched on the same logs, which
+favours it); ratios are against the first column (first-order, given base state). The
+Kalman columns also report the force at the localized contact
+(:func:`~contact_residuals.contacts.log_localization.localize_log`, localization window
+150 ms, force window 30 ms, sampled every 10 ms from 50 ms after the onset; next to it
+eq. 19 from the same Kalman r_ext), the detection delay of every step push, and false
+detections on the push logs and on contact-free logs (60 s by default).
 
-Usage: ``python benchmarks/bench_noise.py [--seeds 3] [--quick]`` or
-``contact-residuals benchmark-noise``.
+Usage: ``python benchmarks/bench_noise.py [--seeds 3] [--seed-offset 3] [--quick]
+[--cache DIR]`` or ``contact-residuals benchmark-noise``.
 """
 
 from __future__ import annotations
@@ -49,6 +58,7 @@ from contact_residuals.observers.residual import ResidualObserver
 from contact_residuals.pipeline.estimation import (
     BASE_STATE_SETTLE_S,
     detect,
+    estimator_covariance,
     noise_for_base_state,
     with_base_state,
 )
@@ -132,16 +142,17 @@ def _args(lg: RobotLog) -> tuple[Any, ...]:
     )  # fmt: skip
 
 
-def _variants(robot: RobotModel, log: dict[str, Any]) -> dict[str, tuple[RobotLog, bool, Any]]:
-    """Per base-state variant: (log, estimated?, sensor noise model) — the given
+def _variants(robot: RobotModel, log: dict[str, Any]) -> dict[str, tuple[RobotLog, Any, Any]]:
+    """Per base-state variant: (log, estimator covariance or None, sensor noise) — the given
     standard-noise base state, and the one estimated from the IMU, encoders and feet, as
     ``estimate --noise standard --base-state given|imu`` uses them."""
     lg = log_from_dict(log, robot)
     nz = standard_noise(robot.n, len(lg.ft_frames))
     est_lg, est = with_base_state(robot, lg, "imu")
+    cov = estimator_covariance(robot, est_lg)
     return {
-        "given": (lg, False, nz),
-        "estimated": (est_lg, True, noise_for_base_state(nz, est)),
+        "given": (lg, None, nz),
+        "estimated": (est_lg, cov, noise_for_base_state(nz, est, cov)),
     }
 
 
@@ -172,15 +183,15 @@ def _detect_localize(
     lg: RobotLog,
     Rk: Array,
     kal: KalmanResidualObserver,
-    estimated: bool,
+    cov: Any,
     samples: Array,
 ) -> dict[str, Any]:
     """Detection and localization as ``estimate --localize`` does them
     (:func:`~contact_residuals.pipeline.estimation.detect`)."""
     assert kal.noise is not None
     sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
-    settle = BASE_STATE_SETTLE_S if estimated else 0.0
-    flags, det = detect(robot, lg, Rk, sigma, estimated, settle)
+    settle = BASE_STATE_SETTLE_S if cov is not None else 0.0
+    flags, det = detect(robot, lg, Rk, sigma, cov, settle)
     n = robot.n
     return localize_log(
         robot, lg, Rk[:, :n], Rk[:, n:], contact_detected=flags, detector=det,
@@ -230,7 +241,7 @@ def _one_push(
     k_on, k_off = int(round(t0 / dt)), int(round((t0 + hold) / dt))
     samples = np.arange(k_on + int(round(LOC_START / dt)), k_off, 10)
     f_true = clean["truth_contact_forces_world"][samples, 0]
-    for name, (lg, estimated, noise) in _variants(robot, log).items():
+    for name, (lg, cov, noise) in _variants(robot, log).items():
         a = acc[name]
         for K in GAINS:
             obs = ResidualObserver(
@@ -240,7 +251,7 @@ def _one_push(
         kal = _kalman(robot, lg, noise)
         Rk, _ = run_kalman_observer(kal, *_args(lg))
         a["best"] += _sq(Rk, truth, sel, n)
-        est = _detect_localize(robot, loc, lg, Rk, kal, estimated, samples)
+        est = _detect_localize(robot, loc, lg, Rk, kal, cov, samples)
         flags = est["contact_detected"]
         f_est = np.nan_to_num(est["contact_force_world"][samples], nan=0.0)
         a["loc_force"] += [float(((f_est - f_true) ** 2).sum()), float((f_true**2).sum())]
@@ -271,10 +282,10 @@ def _quiet(
     sc = _standing(robot, duration, seed=99)
     clean = _simulate(sc, robot, cache, f"{robot.name}_quiet_{duration:g}")
     log = _noisy(clean, rng)
-    for name, (lg, estimated, noise) in _variants(robot, log).items():
+    for name, (lg, cov, noise) in _variants(robot, log).items():
         kal = _kalman(robot, lg, noise)
         Rk, _ = run_kalman_observer(kal, *_args(lg))
-        est = _detect_localize(robot, loc, lg, Rk, kal, estimated, np.zeros(0, int))
+        est = _detect_localize(robot, loc, lg, Rk, kal, cov, np.zeros(0, int))
         acc[name]["quiet_false"] += int(_rises(est["contact_detected"]).size)
         acc[name]["quiet_duration"] += duration
 

@@ -43,7 +43,9 @@ from contact_residuals.observers.residual import ResidualObserver
 __all__ = [
     "BASE_STATE_MODES",
     "BASE_STATE_SETTLE_S",
+    "EstimatorCovariance",
     "base_state_transient",
+    "estimator_covariance",
     "detect",
     "estimate_chunks",
     "estimate_log",
@@ -180,67 +182,118 @@ def with_base_state(
     return new, est
 
 
-def noise_for_base_state(noise: SensorNoise, base_est: dict[str, NDArray[Any]]) -> SensorNoise:
+def noise_for_base_state(
+    noise: SensorNoise, base_est: dict[str, NDArray[Any]], cov: EstimatorCovariance | None = None
+) -> SensorNoise:
     """The noise model of the residuals' inputs given the base state they use.
 
     A measured (given) base state keeps ``noise`` (white base-velocity noise of its profile).
-    An estimated one (``base_est``, from :func:`with_base_state`) has a slow error, not
-    white noise: :func:`~contact_residuals.observers.noise.with_estimated_base` replaces the
-    base-velocity levels by a random walk measured from the estimate's own high-frequency
-    content, so the Kalman gains and the detection thresholds follow the estimator.
+    An estimated one (``base_est``, from :func:`with_base_state`) has a slow error, not the
+    profile's white noise: :func:`~contact_residuals.observers.noise.with_estimated_base`
+    takes its random-walk part from the estimate's own high-frequency content and, with
+    ``cov`` (:func:`estimator_covariance`), its white part from the estimator's covariance
+    (velocity and gyro-bias std in F0): the error's level, as white noise an upper bound on
+    what it passes at the observer's bandwidth. Measured (Kalman on the estimated base state,
+    the 18 pushes per robot of ``benchmark-noise`` seeds 0-5, r_ext force / moment): the
+    random walk alone 11.8 / 10.6 % on Talos, 15.5 / 14.3 % on G1 (its high gains pass the
+    estimator's slow error during strong pushes, and a squatting Talos is flagged at the
+    squat's start: the estimator's tracking lag); with the covariance's velocity std
+    12.9 / 10.7 % and 14.3 / 12.8 %; the standard profile's white noise 13.4 / 10.9 % and
+    14.3 / 12.1 %.
     """
     if not base_est:
         return noise
-    return with_estimated_base(
+    out = with_estimated_base(
         noise, base_est["base_angular_velocity"], base_est["base_linear_velocity"]
+    )
+    if cov is None:
+        return out
+    return dataclasses.replace(
+        out,
+        base_angular_velocity=cov.angular_velocity_std.copy(),
+        base_linear_velocity=cov.velocity_std.copy(),
+        source=f"{out.source} (covariance)",
     )
 
 
-def base_state_transient(
-    robot: RobotModel, log: RobotLog, sigma: ArrayLike, horizon: float = TRANSIENT_HORIZON_S
-) -> NDArray[np.float64]:
-    """Std of the residuals' transient error while an estimated base state converges.
+@dataclasses.dataclass(frozen=True)
+class EstimatorCovariance:
+    """What the base-state estimator's covariance says about its output.
 
-    The estimator learns its accelerometer bias from the leg kinematics over the first
-    second; until then the bias error δb (IMU frame, covariance P_ba(t), the ζ_a block of
-    :attr:`~contact_residuals.base_state.BaseStateEstimator.covariance`) is an error of the
-    estimated base acceleration, i.e. a force m δb on the momentum: per r_ext force channel c
-    of F0 ``m √((R P_ba Rᵀ)_cc)`` (R = 0_R_I from the encoders; the correlation with the tilt
-    error, which cancels part of the horizontal bias, is neglected: an upper bound).
-    Measured: the r_ext force z error on standing Talos / G1 logs is 1-1.5 × the bound at
-    0.1-0.3 s. Other channels: 0.
-
-    Args:
-        robot: the robot; log: the log with its IMU keys and the *estimated* base state.
-        sigma: (n + 6,) the residuals' noise std (after the detector's smoothing): the
-            transient is followed until it is < 0.1 σ on every force channel.
-        horizon: at most this long (s).
-
-    Returns:
-        (T0, n + 6) extra std per sample from the log's start (T0 ≤ horizon / dt).
+    Attributes:
+        accel_bias_force: (T0, 3) per sample from the log's start, ``m √((R P_ba Rᵀ)_cc)``
+            per F0 axis c (R = 0_R_I, P_ba the accelerometer-bias block): the force on the
+            momentum of the estimated base acceleration's error while the bias converges.
+        velocity_std: (3,) std of the velocity error in F0 at the end of the horizon
+            (√diag(R_0W P_v R_0Wᵀ), the IMU velocity's block).
+        angular_velocity_std: (3,) std of ω0's error in F0 then (the gyro-bias block).
     """
+
+    accel_bias_force: NDArray[np.float64]
+    velocity_std: NDArray[np.float64]
+    angular_velocity_std: NDArray[np.float64]
+
+
+def estimator_covariance(
+    robot: RobotModel, log: RobotLog, horizon: float = TRANSIENT_HORIZON_S
+) -> EstimatorCovariance:
+    """Run :class:`~contact_residuals.base_state.BaseStateEstimator` over the first
+    ``horizon`` s of a log (with its IMU keys and the *estimated* base state) and read its
+    covariance (:class:`EstimatorCovariance`)."""
     if log.imu_frame is None or log.imu_angular_velocity is None:
-        raise ContactResidualsError("the log has no IMU keys: no base-state transient")
+        raise ContactResidualsError("the log has no IMU keys: no base-state covariance")
     assert log.imu_linear_acceleration is not None
-    n = robot.n
-    s_force = np.asarray(sigma, dtype=float)[n + 3 : n + 6]
     est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt)
-    T0 = min(len(log), int(round(horizon / log.dt)))
-    out = np.zeros((T0, n + 6))
+    T0 = max(1, min(len(log), int(round(horizon / log.dt))))
+    force = np.zeros((T0, 3))
     m = robot.total_mass
+    base_R_imu = np.eye(3)
+    world_R_base = np.eye(3)
     for k in range(T0):
         est.update(
             log.q[k], log.dq[k], log.imu_angular_velocity[k], log.imu_linear_acceleration[k],
             log.ft_force[k], t=float(log.time[k]),
         )  # fmt: skip
-        world_R_imu = est.imu_state[0]
         world_R_base = quaternion_to_rotation(log.base_quaternion[k])
-        base_R_imu = world_R_base.T @ world_R_imu
+        base_R_imu = world_R_base.T @ est.imu_state[0]
         P_ba = est.covariance[-3:, -3:]
         var = np.einsum("ij,jk,ik->i", base_R_imu, P_ba, base_R_imu)
-        out[k, n + 3 :] = m * np.sqrt(np.maximum(var, 0.0))
-        if k > 0 and np.all(out[k, n + 3 :] < 0.1 * s_force):
-            return out[: k + 1]
+        force[k] = m * np.sqrt(np.maximum(var, 0.0))
+    P = est.covariance
+    var_v = np.einsum("ji,jk,ki->i", world_R_base, P[3:6, 3:6], world_R_base)
+    var_w = np.einsum("ij,jk,ik->i", base_R_imu, P[-6:-3, -6:-3], base_R_imu)
+    return EstimatorCovariance(
+        force, np.sqrt(np.maximum(var_v, 0.0)), np.sqrt(np.maximum(var_w, 0.0))
+    )
+
+
+def base_state_transient(
+    robot: RobotModel, cov: EstimatorCovariance, sigma: ArrayLike
+) -> NDArray[np.float64]:
+    """Std of the residuals' transient error while an estimated base state converges.
+
+    The estimator learns its accelerometer bias from the leg kinematics over the first
+    second; until then the bias error δb is an error of the estimated base acceleration, i.e.
+    a force m δb on the momentum: per r_ext force channel ``cov.accel_bias_force`` (the
+    correlation with the tilt error, which cancels part of the horizontal bias, is neglected:
+    an upper bound). Measured: the r_ext force z error on standing Talos / G1 logs is 1-1.5 ×
+    it at 0.1-0.3 s. Other channels: 0.
+
+    Args:
+        robot: the robot; cov: :func:`estimator_covariance` of the log.
+        sigma: (n + 6,) the residuals' noise std (after the detector's smoothing): the
+            transient is followed until it is < 0.1 σ on every force channel.
+
+    Returns:
+        (T0, n + 6) extra std per sample from the log's start.
+    """
+    n = robot.n
+    s_force = np.asarray(sigma, dtype=float)[n + 3 : n + 6]
+    f = cov.accel_bias_force
+    small = np.flatnonzero(np.all(f < 0.1 * s_force, axis=1))
+    T0 = int(small[0]) + 1 if small.size else f.shape[0]
+    out = np.zeros((T0, n + 6))
+    out[:, n + 3 :] = f[:T0]
     return out
 
 
@@ -249,7 +302,7 @@ def detect(
     log: RobotLog,
     R: NDArray[np.float64],
     sigma: ArrayLike,
-    estimated_base: bool,
+    cov: EstimatorCovariance | None,
     settle: float = 0.0,
     config: DetectorConfig | None = None,
 ) -> tuple[NDArray[np.bool_], ContactDetector]:
@@ -264,7 +317,7 @@ def detect(
         robot, log: the robot and the log (with the base state the residuals used).
         R: (T, n + 6) residuals [r_int, r_ext moment, r_ext force].
         sigma: (n + 6,) their noise std after the detector's smoothing.
-        estimated_base: the base state was estimated (not measured).
+        cov: the estimator's covariance when the base state was estimated (None: given).
         settle: seconds not evaluated at the start.
         config: detector parameters.
 
@@ -277,8 +330,8 @@ def detect(
     if k0:
         cfg = dataclasses.replace(cfg, ignore_first=0)
     det = ContactDetector.from_noise(sigma, cfg)
-    if estimated_base:
-        det = det.with_transient(base_state_transient(robot, log, sigma)[k0:])
+    if cov is not None:
+        det = det.with_transient(base_state_transient(robot, cov, sigma)[k0:])
     flags = np.zeros(T, dtype=bool)
     if k0 < T:
         flags[k0:] = det.run(R[k0:])
@@ -324,12 +377,16 @@ def estimate_log(
             "kalman" when ``noise`` is given, else "first-order".
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
+            With an estimated base state its base-velocity levels are replaced by the
+            estimate's measured random-walk error (:func:`noise_for_base_state`): the Kalman
+            gains and the detection thresholds follow the estimator.
         calibration: detection thresholds from the propagated noise ("noise") or from the
             log's first second ("window", refused with a warning when it holds a contact).
         base_state: ``"auto"``, ``"given"`` or ``"imu"`` (see :func:`with_base_state`).
         settle_s: seconds at the log's start not evaluated for contacts (default:
             :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0; recorded in
-            the metadata as ``detection_settle_s``).
+            the metadata as ``detection_settle_s``). After it, with an estimated base state,
+            the thresholds follow the estimator's covariance (:func:`detect`).
 
     Returns:
         The estimate dictionary (DESIGN.md keys).
@@ -340,8 +397,9 @@ def estimate_log(
     dt = log.dt
     T, n = len(log), robot.n
     kind = observer or ("kalman" if noise is not None else "first-order")
+    cov = estimator_covariance(robot, log) if base_est else None
     sensor_noise = noise_for_base_state(
-        resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est
+        resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est, cov
     )
     m_noise = momentum_noise(
         robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0],
@@ -403,7 +461,7 @@ def estimate_log(
 
         flags, detector = (None, None)
         if calibration == "noise":
-            flags, detector = detect(robot, log, R, sigma, bool(base_est), settle)
+            flags, detector = detect(robot, log, R, sigma, cov, settle)
         loc = localize_log(
             robot,
             log,
