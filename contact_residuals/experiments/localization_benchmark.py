@@ -53,6 +53,7 @@ __all__ = [
     "fell",
     "time_queries",
     "run_localization_benchmark",
+    "slowest_detections",
     "main",
 ]
 
@@ -208,7 +209,8 @@ def _evaluate_single(
     )
     t_total = time.perf_counter() - t_q0
     flags = est["contact_detected"]
-    rows: dict[str, list[Any]] = {k: [] for k in ("err", "link", "body", "ferr", "delay", "fd")}
+    keys = ("err", "link", "body", "ferr", "delay", "fd", "push_link", "push_force")
+    rows: dict[str, list[Any]] = {k: [] for k in keys}
     rows["t_batch"] = [t_total / max(len(ends), 1)]
     rise = np.flatnonzero(np.diff(np.concatenate([[False], flags]).astype(np.int8)) == 1)
     for i, (cs, t0, k) in enumerate(zip(events, onsets, ends, strict=True)):
@@ -225,6 +227,8 @@ def _evaluate_single(
         rows["ferr"].append(
             float(np.linalg.norm(f_est - f_true)) if np.all(np.isfinite(f_est)) else np.inf
         )
+        rows["push_link"].append(c.link)
+        rows["push_force"].append(float(np.linalg.norm(c.force_base)))
         on = np.flatnonzero(flags & (time_ >= t0 - 1e-9) & (time_ < t0 + hold))
         rows["delay"].append(float(time_[on[0]] - t0) if on.size else np.nan)
         # false detections: rising edges in the quiet part before the push
@@ -279,7 +283,7 @@ def _evaluate_pairs(
     return rows
 
 
-def _summary_single(rows: dict[str, list[Any]]) -> dict[str, float]:
+def _summary_single(rows: dict[str, list[Any]]) -> dict[str, Any]:
     err = np.array(rows["err"])
     ferr = np.array(rows["ferr"])
     delay = np.array(rows["delay"])
@@ -301,7 +305,22 @@ def _summary_single(rows: dict[str, list[Any]]) -> dict[str, float]:
         "max_delay_s": float(np.nanmax(delay)) if np.isfinite(delay).any() else np.nan,
         "false_detections": int(np.sum(rows["fd"])),
         "localize_log_time_per_push_ms": float(np.mean(rows["t_batch"]) * 1e3),
+        "slowest_detections": slowest_detections(rows),
     }
+
+
+def slowest_detections(rows: dict[str, list[Any]], count: int = 10) -> list[dict[str, Any]]:
+    """The ``count`` pushes detected last (missed ones first): link, force (N), delay (ms)."""
+    delay = np.array(rows["delay"], dtype=float)
+    order = np.argsort(-np.nan_to_num(delay, nan=np.inf), kind="stable")[:count]
+    return [
+        {
+            "link": str(rows["push_link"][i]),
+            "force_N": round(float(rows["push_force"][i]), 1),
+            "delay_ms": round(float(delay[i]) * 1e3, 1) if np.isfinite(delay[i]) else None,
+        }
+        for i in order
+    ]
 
 
 def time_queries(
