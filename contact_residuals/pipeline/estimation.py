@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from contact_residuals.base_state.estimator import estimate_base_state
-from contact_residuals.contacts.detection import DetectorConfig
+from contact_residuals.base_state.estimator import BaseStateEstimator, estimate_base_state
+from contact_residuals.contacts.detection import ContactDetector, DetectorConfig
 from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.dynamics.spatial import quaternion_to_rotation
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
@@ -31,13 +32,24 @@ from contact_residuals.observers.kalman import (
     observer_noise_std,
     run_kalman_observer,
 )
-from contact_residuals.observers.noise import SensorNoise, momentum_noise, resolve_noise
+from contact_residuals.observers.noise import (
+    SensorNoise,
+    momentum_noise,
+    resolve_noise,
+    with_estimated_base,
+)
 from contact_residuals.observers.residual import ResidualObserver
 
 __all__ = [
     "BASE_STATE_MODES",
+    "BASE_STATE_SETTLE_S",
+    "EstimatorCovariance",
+    "base_state_transient",
+    "estimator_covariance",
+    "detect",
     "estimate_chunks",
     "estimate_log",
+    "noise_for_base_state",
     "run_on_log",
     "torque_hold_of",
     "with_base_state",
@@ -46,9 +58,12 @@ __all__ = [
 BASE_STATE_MODES = ("auto", "given", "imu")
 
 #: Seconds at the start of a log with an estimated base state in which contact detection is
-#: not evaluated: the base-state estimator's transient (gyro bias, output tracker) moves ω0 by
-#: a few mrad/s and the r_ext moment by several N·m (measured, see the README).
-BASE_STATE_SETTLE_S = 0.2
+#: not evaluated: the base-state estimator's first samples (gyro bias, output tracker) move
+#: ω0 by a few mrad/s and the r_ext moment by several N·m (measured, see the README). After
+#: it the thresholds follow the estimator's covariance (:func:`base_state_transient`).
+BASE_STATE_SETTLE_S = 0.1
+#: the estimator's covariance is followed for at most this long (s)
+TRANSIENT_HORIZON_S = 2.0
 
 CHUNK = 2000
 #: averaging window of the localized force on the Kalman residuals, s (localization: 0.15)
@@ -167,6 +182,162 @@ def with_base_state(
     return new, est
 
 
+def noise_for_base_state(
+    noise: SensorNoise, base_est: dict[str, NDArray[Any]], cov: EstimatorCovariance | None = None
+) -> SensorNoise:
+    """The noise model of the residuals' inputs given the base state they use.
+
+    A measured (given) base state keeps ``noise`` (white base-velocity noise of its profile).
+    An estimated one (``base_est``, from :func:`with_base_state`) has a slow error, not the
+    profile's white noise: :func:`~contact_residuals.observers.noise.with_estimated_base`
+    takes its random-walk part from the estimate's own high-frequency content and, with
+    ``cov`` (:func:`estimator_covariance`), its white part from the estimator's covariance
+    (velocity and gyro-bias std in F0): the error's level, as white noise an upper bound on
+    what it passes at the observer's bandwidth. Measured (Kalman on the estimated base state,
+    the 18 pushes per robot of ``benchmark-noise`` seeds 0-5, r_ext force / moment): the
+    random walk alone 11.8 / 10.6 % on Talos, 15.5 / 14.3 % on G1 (its high gains pass the
+    estimator's slow error during strong pushes, and a squatting Talos is flagged at the
+    squat's start: the estimator's tracking lag); with the covariance's velocity std
+    12.9 / 10.7 % and 14.3 / 12.8 %; the standard profile's white noise 13.4 / 10.9 % and
+    14.3 / 12.1 %.
+    """
+    if not base_est:
+        return noise
+    out = with_estimated_base(
+        noise, base_est["base_angular_velocity"], base_est["base_linear_velocity"]
+    )
+    if cov is None:
+        return out
+    return dataclasses.replace(
+        out,
+        base_angular_velocity=cov.angular_velocity_std.copy(),
+        base_linear_velocity=cov.velocity_std.copy(),
+        source=f"{out.source} (covariance)",
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatorCovariance:
+    """What the base-state estimator's covariance says about its output.
+
+    Attributes:
+        accel_bias_force: (T0, 3) per sample from the log's start, ``m √((R P_ba Rᵀ)_cc)``
+            per F0 axis c (R = 0_R_I, P_ba the accelerometer-bias block): the force on the
+            momentum of the estimated base acceleration's error while the bias converges.
+        velocity_std: (3,) std of the velocity error in F0 at the end of the horizon
+            (√diag(R_0W P_v R_0Wᵀ), the IMU velocity's block).
+        angular_velocity_std: (3,) std of ω0's error in F0 then (the gyro-bias block).
+    """
+
+    accel_bias_force: NDArray[np.float64]
+    velocity_std: NDArray[np.float64]
+    angular_velocity_std: NDArray[np.float64]
+
+
+def estimator_covariance(
+    robot: RobotModel, log: RobotLog, horizon: float = TRANSIENT_HORIZON_S
+) -> EstimatorCovariance:
+    """Run :class:`~contact_residuals.base_state.BaseStateEstimator` over the first
+    ``horizon`` s of a log (with its IMU keys and the *estimated* base state) and read its
+    covariance (:class:`EstimatorCovariance`)."""
+    if log.imu_frame is None or log.imu_angular_velocity is None:
+        raise ContactResidualsError("the log has no IMU keys: no base-state covariance")
+    assert log.imu_linear_acceleration is not None
+    est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt)
+    T0 = max(1, min(len(log), int(round(horizon / log.dt))))
+    force = np.zeros((T0, 3))
+    m = robot.total_mass
+    base_R_imu = np.eye(3)
+    world_R_base = np.eye(3)
+    for k in range(T0):
+        est.update(
+            log.q[k], log.dq[k], log.imu_angular_velocity[k], log.imu_linear_acceleration[k],
+            log.ft_force[k], t=float(log.time[k]),
+        )  # fmt: skip
+        world_R_base = quaternion_to_rotation(log.base_quaternion[k])
+        base_R_imu = world_R_base.T @ est.imu_state[0]
+        P_ba = est.covariance[-3:, -3:]
+        var = np.einsum("ij,jk,ik->i", base_R_imu, P_ba, base_R_imu)
+        force[k] = m * np.sqrt(np.maximum(var, 0.0))
+    P = est.covariance
+    var_v = np.einsum("ji,jk,ki->i", world_R_base, P[3:6, 3:6], world_R_base)
+    var_w = np.einsum("ij,jk,ik->i", base_R_imu, P[-6:-3, -6:-3], base_R_imu)
+    return EstimatorCovariance(
+        force, np.sqrt(np.maximum(var_v, 0.0)), np.sqrt(np.maximum(var_w, 0.0))
+    )
+
+
+def base_state_transient(
+    robot: RobotModel, cov: EstimatorCovariance, sigma: ArrayLike
+) -> NDArray[np.float64]:
+    """Std of the residuals' transient error while an estimated base state converges.
+
+    The estimator learns its accelerometer bias from the leg kinematics over the first
+    second; until then the bias error δb is an error of the estimated base acceleration, i.e.
+    a force m δb on the momentum: per r_ext force channel ``cov.accel_bias_force`` (the
+    correlation with the tilt error, which cancels part of the horizontal bias, is neglected:
+    an upper bound). Measured: the r_ext force z error on standing Talos / G1 logs is 1-1.5 ×
+    it at 0.1-0.3 s. Other channels: 0.
+
+    Args:
+        robot: the robot; cov: :func:`estimator_covariance` of the log.
+        sigma: (n + 6,) the residuals' noise std (after the detector's smoothing): the
+            transient is followed until it is < 0.1 σ on every force channel.
+
+    Returns:
+        (T0, n + 6) extra std per sample from the log's start.
+    """
+    n = robot.n
+    s_force = np.asarray(sigma, dtype=float)[n + 3 : n + 6]
+    f = cov.accel_bias_force
+    small = np.flatnonzero(np.all(f < 0.1 * s_force, axis=1))
+    T0 = int(small[0]) + 1 if small.size else f.shape[0]
+    out = np.zeros((T0, n + 6))
+    out[:, n + 3 :] = f[:T0]
+    return out
+
+
+def detect(
+    robot: RobotModel,
+    log: RobotLog,
+    R: NDArray[np.float64],
+    sigma: ArrayLike,
+    cov: EstimatorCovariance | None,
+    settle: float = 0.0,
+    config: DetectorConfig | None = None,
+) -> tuple[NDArray[np.bool_], ContactDetector]:
+    """Contact flags of a log's residuals with noise thresholds (``estimate``'s detection).
+
+    Thresholds from the propagated noise (:meth:`ContactDetector.from_noise`); with an
+    estimated base state they are raised while the estimator converges
+    (:func:`base_state_transient`), and the detector starts after ``settle`` s (nothing is
+    flagged before; the observers are warm by then, so no further warm-up is skipped).
+
+    Args:
+        robot, log: the robot and the log (with the base state the residuals used).
+        R: (T, n + 6) residuals [r_int, r_ext moment, r_ext force].
+        sigma: (n + 6,) their noise std after the detector's smoothing.
+        cov: the estimator's covariance when the base state was estimated (None: given).
+        settle: seconds not evaluated at the start.
+        config: detector parameters.
+
+    Returns:
+        (flags (T,), the detector as used after ``settle``: thresholds, bias, config).
+    """
+    cfg = config or DetectorConfig()
+    T = R.shape[0]
+    k0 = int(np.searchsorted(log.time, log.time[0] + settle, side="left")) if settle > 0 else 0
+    if k0:
+        cfg = dataclasses.replace(cfg, ignore_first=0)
+    det = ContactDetector.from_noise(sigma, cfg)
+    if cov is not None:
+        det = det.with_transient(base_state_transient(robot, cov, sigma)[k0:])
+    flags = np.zeros(T, dtype=bool)
+    if k0 < T:
+        flags[k0:] = det.run(R[k0:])
+    return flags, det
+
+
 def estimate_log(
     robot: RobotModel,
     log: RobotLog,
@@ -210,12 +381,16 @@ def estimate_log(
             colored errors are not the white noise the GLR assumes), else "first-order".
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
+            With an estimated base state its base-velocity levels are replaced by the
+            estimate's measured random-walk error (:func:`noise_for_base_state`): the Kalman
+            gains and the detection thresholds follow the estimator.
         calibration: detection thresholds from the propagated noise ("noise") or from the
             log's first second ("window", refused with a warning when it holds a contact).
         base_state: ``"auto"``, ``"given"`` or ``"imu"`` (see :func:`with_base_state`).
         settle_s: seconds at the log's start not evaluated for contacts (default:
             :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0; recorded in
-            the metadata as ``detection_settle_s``).
+            the metadata as ``detection_settle_s``). After it, with an estimated base state,
+            the thresholds follow the estimator's covariance (:func:`detect`).
 
     Returns:
         The estimate dictionary (DESIGN.md keys).
@@ -231,10 +406,14 @@ def estimate_log(
     # the steady two-state filter
     default_kalman = "kalman-steady" if base_est else "kalman"
     kind = observer or (default_kalman if noise is not None else "first-order")
-    sensor_noise = resolve_noise(noise, log, robot.joint_names, log.ft_frames)
-    m_noise = momentum_noise(
-        robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0]
+    cov = estimator_covariance(robot, log) if base_est else None
+    sensor_noise = noise_for_base_state(
+        resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est, cov
     )
+    m_noise = momentum_noise(
+        robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0],
+        dt=dt,
+    )  # fmt: skip
     obs = make_observer(
         kind,
         robot,
@@ -290,10 +469,15 @@ def estimate_log(
     if localize:
         from contact_residuals.contacts.log_localization import localize_log
 
+        flags, detector = (None, None)
+        if calibration == "noise":
+            flags, detector = detect(robot, log, R, sigma, cov, settle)
         loc = localize_log(
             robot,
             log,
             out,
+            contact_detected=flags,
+            detector=detector,
             progress=progress,
             residual_noise=sigma,
             calibration=calibration,
