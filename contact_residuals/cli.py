@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="residual observer: kalman = three-state Kalman filter with GLR jump estimation,"
         " kalman-steady = the steady two-state one (default: kalman with --noise,"
-        " kalman-steady with an IMU-estimated base state, else first-order)",
+        " else first-order)",
     )
     p.add_argument(
         "--noise",

@@ -46,6 +46,7 @@ from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import sample_surface_contacts
 from contact_residuals.dynamics.model import RobotModel, load_robot
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
+from contact_residuals.experiments.localization_benchmark import fell
 from contact_residuals.io.log import RobotLog, log_from_dict
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.kalman import (
@@ -86,6 +87,8 @@ COLUMNS = {
 LOC_WINDOW = 0.15
 FORCE_WINDOW = 0.03
 LOC_START = 0.05
+#: pushes drawn again when the simulated robot falls (then an error)
+MAX_REDRAWS = 4
 
 
 def _standing(
@@ -218,20 +221,31 @@ def _one_push(
 ) -> None:
     from contact_residuals.sim import ForceProfile, ForceSpec
 
-    c = sample_surface_contacts(loc, posed, rng, 1, bodies=bodies)[0]
-    t0 = float(rng.uniform(0.2, 0.25) if kind == "early" else rng.uniform(0.2, 3.0))
-    f_world = posed.world_R_base @ c.force_base
-    if kind != "sine":
-        prof = ForceProfile("step", f_world, np.zeros(3), t0=t0, stop=t0 + hold)
+    for attempt in range(MAX_REDRAWS + 1):
+        c = sample_surface_contacts(loc, posed, rng, 1, bodies=bodies)[0]
+        t0 = float(rng.uniform(0.2, 0.25) if kind == "early" else rng.uniform(0.2, 3.0))
+        f_world = posed.world_R_base @ c.force_base
+        if kind != "sine":
+            prof = ForceProfile("step", f_world, np.zeros(3), t0=t0, stop=t0 + hold)
+        else:
+            freq = float(rng.uniform(0.5, 2.0))
+            prof = ForceProfile(
+                "sine", -0.5 * f_world, 0.5 * f_world, frequency=freq, phase=np.pi / 2,
+                start=t0, stop=t0 + hold,
+            )  # fmt: skip
+        sim_seed = 10 * seed + KINDS.index(kind) + 1000 * attempt
+        sc = _standing(robot, t0 + hold + 0.3, (ForceSpec(c.link, c.point_link, prof),), sim_seed)
+        clean = _simulate(sc, robot, cache, f"{robot.name}_{sim_seed}_{kind}_{t0:.6f}_{hold:g}")
+        fall = fell(clean)
+        if fall is None:
+            break
+        # not "a push on the standing robot" (the PD controller has no balance): drawn again,
+        # reported under "falls" as benchmark-localization does
+        force = round(float(np.linalg.norm(c.force_base)), 1)
+        fall_row = {"kind": kind, "link": c.link, "force_n": force, "time_s": fall}
+        acc["given"]["falls"].append(fall_row)
     else:
-        freq = float(rng.uniform(0.5, 2.0))
-        prof = ForceProfile(
-            "sine", -0.5 * f_world, 0.5 * f_world, frequency=freq, phase=np.pi / 2,
-            start=t0, stop=t0 + hold,
-        )  # fmt: skip
-    sim_seed = 10 * seed + KINDS.index(kind)
-    sc = _standing(robot, t0 + hold + 0.3, (ForceSpec(c.link, c.point_link, prof),), sim_seed)
-    clean = _simulate(sc, robot, cache, f"{robot.name}_{sim_seed}_{kind}_{t0:.6f}_{hold:g}")
+        raise RuntimeError(f"the simulated {robot.name} fell {MAX_REDRAWS + 1} times in a row")
     log = _noisy(clean, rng)
     time_ = log["time"]
     sel = (time_ >= t0 - 1e-9) & (time_ < t0 + hold)
@@ -395,6 +409,7 @@ def _new_variant() -> dict[str, Any]:
         "localized": np.zeros(2),
         "delay": [],
         "delay_early": [],
+        "falls": [],
         "false": 0,
         "quiet_false": 0,
         "quiet_duration": 0.0,
@@ -412,7 +427,7 @@ def _merge(acc: dict[str, Any], other: dict[str, Any]) -> None:
             a["fo"][K] += b["fo"][K]
         for key in ("best", "loc_force", "eq19_force", "localized"):
             a[key] += b[key]
-        for key in ("delay", "delay_early", "false", "quiet_false", "quiet_duration"):
+        for key in ("delay", "delay_early", "falls", "false", "quiet_false", "quiet_duration"):
             a[key] += b[key]
 
 
@@ -447,6 +462,7 @@ def _variant_summary(a: dict[str, Any]) -> dict[str, Any]:
         "false_detections_push_logs": int(a["false"]),
         "false_detections_quiet": int(a["quiet_false"]),
         "quiet_seconds": float(a["quiet_duration"]),
+        "falls": list(a["falls"]),
     }
 
 
@@ -509,6 +525,9 @@ def format_table(res: dict[str, Any]) -> str:
                 f"detections {x['false_detections_push_logs']} (push logs), "
                 f"{x['false_detections_quiet']} in {x['quiet_seconds']:g} s contact-free"
             )
+        if r["given"]["falls"]:
+            falls = ", ".join(f"{f['force_n']:g} N on {f['link']}" for f in r["given"]["falls"])
+            lines.append(f"{name:6} pushes drawn again because the robot fell: {falls}")
     return "\n".join(line for line in lines if line)
 
 

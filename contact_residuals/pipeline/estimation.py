@@ -60,8 +60,10 @@ BASE_STATE_MODES = ("auto", "given", "imu")
 #: Seconds at the start of a log with an estimated base state in which contact detection is
 #: not evaluated: the base-state estimator's first samples (gyro bias, output tracker) move
 #: ω0 by a few mrad/s and the r_ext moment by several N·m (measured, see the README). After
-#: it the thresholds follow the estimator's covariance (:func:`base_state_transient`).
-BASE_STATE_SETTLE_S = 0.1
+#: it the thresholds follow the estimator's covariance (:func:`base_state_transient`). 0.2 s:
+#: with the GLR Kalman observer a standing Talos was flagged at 0.10-0.16 s in 1 of 5 seeds
+#: with 0.1 s, in none of 20 contact-free logs with 0.2 s.
+BASE_STATE_SETTLE_S = 0.2
 #: the estimator's covariance is followed for at most this long (s)
 TRANSIENT_HORIZON_S = 2.0
 
@@ -377,8 +379,7 @@ def estimate_log(
             :mod:`~contact_residuals.observers.jump_filter`, gains from the noise model) or
             "kalman-steady" (the steady two-state filter of
             :mod:`~contact_residuals.observers.kalman`); default: "kalman" when ``noise`` is
-            given ("kalman-steady" when the base state is estimated from the IMU: its
-            colored errors are not the white noise the GLR assumes), else "first-order".
+            given, else "first-order".
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
             With an estimated base state its base-velocity levels are replaced by the
@@ -400,12 +401,7 @@ def estimate_log(
     hold = torque_hold or torque_hold_of(log)
     dt = log.dt
     T, n = len(log), robot.n
-    # with a base state estimated from the IMU the base velocity's error is colored (the
-    # estimator's transients and drift), not the white noise the three-state filter's gains
-    # and GLR assume: its jump detector would take them for contacts; the default is then
-    # the steady two-state filter
-    default_kalman = "kalman-steady" if base_est else "kalman"
-    kind = observer or (default_kalman if noise is not None else "first-order")
+    kind = observer or ("kalman" if noise is not None else "first-order")
     cov = estimator_covariance(robot, log) if base_est else None
     sensor_noise = noise_for_base_state(
         resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est, cov
