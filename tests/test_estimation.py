@@ -15,6 +15,7 @@ from contact_residuals.observers.kalman import (
 )
 from contact_residuals.observers.noise import momentum_noise, standard_noise
 from contact_residuals.pipeline.estimation import (
+    BASE_STATE_SETTLE_S,
     base_state_transient,
     detect,
     estimator_covariance,
@@ -78,7 +79,7 @@ def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type
     # transient model (a given base state's thresholds on the same residuals) the
     # estimator's convergence is flagged
     s15 = observer_noise_std(kal, mn, 15)
-    flags, det = detect(robot, est_log, R, s15, cov, settle=0.1)
+    flags, det = detect(robot, est_log, R, s15, cov, settle=BASE_STATE_SETTLE_S)
     assert not flags.any() and det.config.ignore_first == 0
-    raw, _ = detect(robot, est_log, R, s15, None, settle=0.1)
+    raw, _ = detect(robot, est_log, R, s15, None, settle=BASE_STATE_SETTLE_S)
     assert raw.any()

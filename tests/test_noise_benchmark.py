@@ -37,3 +37,28 @@ def test_quick_benchmark_runs(tmp_path, capsys) -> None:  # type: ignore[no-unty
     again = run_noise_benchmark(quick=True, seed_offset=3, cache=str(tmp_path / "cache"))
     assert again["all"]["estimated"]["kalman"] == res["all"]["estimated"]["kalman"]
     assert sorted((tmp_path / "cache").glob("*.pkl")) == cached
+
+
+def test_a_push_after_which_the_robot_falls_is_drawn_again(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A run in which the simulated robot falls is not "a push on the standing robot": it is
+    listed under falls and replaced by a new draw (one more simulation), not scored."""
+    from contact_residuals.experiments import noise_benchmark as nb
+
+    calls: list[float | None] = []
+    real = nb.fell
+
+    def fell_once(log):  # type: ignore[no-untyped-def]
+        out = 0.3 if not calls else real(log)
+        calls.append(out)
+        return out
+
+    monkeypatch.setattr(nb, "fell", fell_once)
+    res = run_noise_benchmark(robots=("g1",), quick=True, cache=str(tmp_path / "c"))
+    g = res["robots"]["g1"]["given"]
+    # the faked fall first; a strong push may really tip the G1 over (then also drawn again)
+    falls = g["falls"]
+    assert falls[0]["time_s"] == 0.3 and all(f["time_s"] > 0 for f in falls)
+    assert g["step_pushes"] == 2 and len(calls) == 3 + len(falls)
+    assert calls.count(None) == 3  # every scored push stood
+    assert len(list((tmp_path / "c").glob("*.pkl"))) == 3 + len(falls) + 1  # + quiet log
+    assert "drawn again because the robot fell" in format_table(res)
