@@ -64,7 +64,7 @@ __all__ = [
 # parameter indices (tail of cf)
 
 
-@njit(cache=True, fastmath=K.FASTMATH)
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def _outputs(xs, kin, gyro, k, scratch, out):  # type: ignore[no-untyped-def]
     """Base state from the IMU-frame state and the kinematics (DESIGN.md conventions)."""
     xb = 15 + 3 * k
@@ -88,7 +88,7 @@ def _outputs(xs, kin, gyro, k, scratch, out):  # type: ignore[no-untyped-def]
     out[10], out[11], out[12] = xs[12] - p0, xs[13] - p1, xs[14] - p2
 
 
-@njit(cache=True, fastmath=K.FASTMATH)
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out):  # type: ignore[no-untyped-def]
     """One sample of the contact-aided right-invariant EKF.
 
@@ -327,14 +327,16 @@ def _views(ci, mem):  # type: ignore[no-untyped-def]
     return mem[0:ns], P, work, mem[o : o + OUT_SIZE]
 
 
-@njit(cache=True)
+# The kernels of a step are inlined into these two entry points (a compiled call increfs and
+# decrefs every array argument); inlined code takes its caller's flags, hence FASTMATH here.
+@njit(cache=True, fastmath=K.FASTMATH)
 def estimator_step(ci, cf, q, dq, gyro, acc, ftf, t, mem):  # type: ignore[no-untyped-def]
     """One sample (see :func:`_step`) on the packed memory ``mem`` (:func:`memory_size`)."""
     xs, P, work, out = _views(ci, mem)
     return _step(ci, cf, q, dq, gyro, acc, ftf, t, xs, P, work, out)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=K.FASTMATH)
 def run_batch(ci, cf, time, q, dq, gyro, acc, ftf, mem, out, stance, k0, k1):  # type: ignore[no-untyped-def]
     """Samples k0..k1−1; returns −1 or 4 × (first bad sample) + status."""
     k = ci[1]

@@ -12,7 +12,8 @@ from numba import njit
 
 from contact_residuals.base_state.so3 import (
     exp_so3,
-    left_jacobian,
+    exp_so3_left_jacobian,
+    left_jacobian_mul,
     mat_mul,
     mat_mul_t,
     skew_mul_left,
@@ -113,7 +114,46 @@ def work_shape(nb: int, k: int) -> tuple[int, int]:
     return (rows, max(33, error_size(k) + 3 * k + 2, 9 * (8 + k), 2 * (3 * k + 2)))
 
 
-@njit(cache=True, fastmath=K.FASTMATH)
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _phi_rows(P, N, G, k, ig, ia, c1, c2, dt):  # type: ignore[no-untyped-def]
+    """P ← Φ P in place, row by row: Φ − I is G's blocks (see :func:`propagate`) and the
+    state-independent (v, R) = [g]× dt, (p, R) = [g]× dt²/2, (p, v) = I dt with
+    g = (0, 0, −g) (c1 = g dt, c2 = g dt²/2). Rows go p, v, R, d: each reads only rows
+    not yet updated (the bias rows of Φ are the identity's)."""
+    for a in range(3):
+        r = 6 + a
+        e0 = -c2 if a == 1 else 0.0
+        e1 = c2 if a == 0 else 0.0
+        g0, g1, g2 = G[27 + 3 * a], G[28 + 3 * a], G[29 + 3 * a]
+        h0, h1, h2 = G[36 + 3 * a], G[37 + 3 * a], G[38 + 3 * a]
+        for j in range(N):
+            P[r, j] += (
+                dt * P[3 + a, j] + e0 * P[0, j] + e1 * P[1, j]
+                + g0 * P[ig, j] + g1 * P[ig + 1, j] + g2 * P[ig + 2, j]
+                + h0 * P[ia, j] + h1 * P[ia + 1, j] + h2 * P[ia + 2, j]
+            )  # fmt: skip
+    for a in range(3):
+        r = 3 + a
+        e0 = -c1 if a == 1 else 0.0
+        e1 = c1 if a == 0 else 0.0
+        g0, g1, g2 = G[9 + 3 * a], G[10 + 3 * a], G[11 + 3 * a]
+        h0, h1, h2 = G[18 + 3 * a], G[19 + 3 * a], G[20 + 3 * a]
+        for j in range(N):
+            P[r, j] += (
+                e0 * P[0, j] + e1 * P[1, j]
+                + g0 * P[ig, j] + g1 * P[ig + 1, j] + g2 * P[ig + 2, j]
+                + h0 * P[ia, j] + h1 * P[ia + 1, j] + h2 * P[ia + 2, j]
+            )  # fmt: skip
+    for blk in range(1 + k):
+        r0 = 0 if blk == 0 else 9 + 3 * (blk - 1)
+        o = 0 if blk == 0 else 45 + 9 * (blk - 1)
+        for a in range(3):
+            g0, g1, g2 = G[o + 3 * a], G[o + 3 * a + 1], G[o + 3 * a + 2]
+            for j in range(N):
+                P[r0 + a, j] += g0 * P[ig, j] + g1 * P[ig + 1, j] + g2 * P[ig + 2, j]
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
     """Hartley's IMU dynamics (mean, exact for constant inputs over dt) and the
     right-invariant error covariance P ← Φ P Φᵀ + Q dt, Φ = I + A dt + A² dt²/2."""
@@ -121,90 +161,39 @@ def propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
     ig, ia = 9 + 3 * k, 12 + 3 * k
     xb = 15 + 3 * k
     R = xs[0:9]
-    # --- Φ − I as 3×3 blocks (row block, column block) before the mean moves
-    G = work[0]  # (n_blocks * 9) values
-    Gi = work[1]  # (n_blocks * 2) block indices as floats
+    # --- the state-dependent blocks of Φ − I (columns b_g, b_a) before the mean moves,
+    # 3×3 row-major in G: (R, b_g) | (v, b_g) | (v, b_a) | (p, b_g) | (p, b_a) | (d_j, b_g)
+    G = work[0]
     gz = -GRAVITY
     tmp = work[2, 0:9]
-    nbk = 0
-    dt2 = 0.5 * dt * dt
-
-    # (R, b_g) = −R dt
-    for c in range(9):
-        G[9 * nbk + c] = -R[c] * dt
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 0, ig
-    nbk += 1
-    # (v, b_g) = −[v]× R dt − [g]× R dt²/2
-    skew_mul_left(xs[9], xs[10], xs[11], R, tmp)
     t2 = work[2, 9:18]
+    dt2 = 0.5 * dt * dt
+    skew_mul_left(xs[9], xs[10], xs[11], R, tmp)
     skew_mul_left(0.0, 0.0, gz, R, t2)
     for c in range(9):
-        G[9 * nbk + c] = -tmp[c] * dt - t2[c] * dt2
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 3, ig
-    nbk += 1
-    # (v, b_a) = −R dt
-    for c in range(9):
-        G[9 * nbk + c] = -R[c] * dt
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 3, ia
-    nbk += 1
-    # (p, b_g) = −[p]× R dt − [v]× R dt²/2   (tmp still holds [v]× R)
+        G[c] = -R[c] * dt  # (R, b_g) = −R dt
+        G[9 + c] = -tmp[c] * dt - t2[c] * dt2  # (v, b_g) = −[v]× R dt − [g]× R dt²/2
+        G[18 + c] = -R[c] * dt  # (v, b_a) = −R dt
+        G[36 + c] = -R[c] * dt2  # (p, b_a) = −R dt²/2
     skew_mul_left(xs[12], xs[13], xs[14], R, t2)
     for c in range(9):
-        G[9 * nbk + c] = -t2[c] * dt - tmp[c] * dt2
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 6, ig
-    nbk += 1
-    # (p, b_a) = −R dt²/2
-    for c in range(9):
-        G[9 * nbk + c] = -R[c] * dt2
-    Gi[2 * nbk], Gi[2 * nbk + 1] = 6, ia
-    nbk += 1
-    # (d_j, b_g) = −[d_j]× R dt
+        G[27 + c] = -t2[c] * dt - tmp[c] * dt2  # (p, b_g) = −[p]× R dt − [v]× R dt²/2
     for j in range(k):
         o = 15 + 3 * j
         skew_mul_left(xs[o], xs[o + 1], xs[o + 2], R, tmp)
         for c in range(9):
-            G[9 * nbk + c] = -tmp[c] * dt
-        Gi[2 * nbk], Gi[2 * nbk + 1] = 9 + 3 * j, ig
-        nbk += 1
+            G[45 + 9 * j + c] = -tmp[c] * dt  # (d_j, b_g) = −[d_j]× R dt
 
-    # T = P + G P  (rows), then P = T + T Gᵀ (columns)
-    T = work[3 : 3 + N, 0:N]
+    # P ← Φ P Φᵀ in place, by rows only (contiguous, vectorized): T = Φ P, then
+    # Φ P Φᵀ = (Φ Tᵀ)ᵀ = Φ Tᵀ (symmetric), so P ← Tᵀ and Φ applied to the rows again
+    _phi_rows(P, N, G, k, ig, ia, -gz * dt, -gz * dt2, dt)
     for i in range(N):
-        for j in range(N):
-            T[i, j] = P[i, j]
-    # the sparse blocks (v, R) = [g]× dt, (p, R) = [g]× dt²/2, g = (0, 0, gz), and
-    # (p, v) = I dt, written out
-    c1, c2 = -gz * dt, -gz * dt2
-    for j in range(N):
-        P0, P1 = P[0, j], P[1, j]
-        T[3, j] += c1 * P1
-        T[4, j] -= c1 * P0
-        T[6, j] += c2 * P1 + dt * P[3, j]
-        T[7, j] += dt * P[4, j] - c2 * P0
-        T[8, j] += dt * P[5, j]
-    for b in range(nbk):
-        rb, cb = int(Gi[2 * b]), int(Gi[2 * b + 1])
-        B = G[9 * b : 9 * b + 9]
-        for a in range(3):
-            B0, B1, B2 = B[3 * a], B[3 * a + 1], B[3 * a + 2]
-            for j in range(N):
-                T[rb + a, j] += B0 * P[cb, j] + B1 * P[cb + 1, j] + B2 * P[cb + 2, j]
+        for j in range(i):
+            P[i, j], P[j, i] = P[j, i], P[i, j]
+    _phi_rows(P, N, G, k, ig, ia, -gz * dt, -gz * dt2, dt)
     for i in range(N):
-        T0, T1 = T[i, 0], T[i, 1]
-        for j in range(N):
-            P[i, j] = T[i, j]
-        P[i, 3] += c1 * T1
-        P[i, 4] -= c1 * T0
-        P[i, 6] += c2 * T1 + dt * T[i, 3]
-        P[i, 7] += dt * T[i, 4] - c2 * T0
-        P[i, 8] += dt * T[i, 5]
-    for b in range(nbk):
-        rb, cb = int(Gi[2 * b]), int(Gi[2 * b + 1])
-        B = G[9 * b : 9 * b + 9]
-        for a in range(3):
-            B0, B1, B2 = B[3 * a], B[3 * a + 1], B[3 * a + 2]
-            for i in range(N):
-                P[i, rb + a] += T[i, cb] * B0 + T[i, cb + 1] * B1 + T[i, cb + 2] * B2
+        for j in range(i):
+            P[j, i] = P[i, j]
 
     # Q dt: gyro noise through Ad_X̂ (levers 0, v, p, d_j), accelerometer, feet, biases
     dtn = par[P_DT]
@@ -280,7 +269,7 @@ def propagate(xs, P, k, gyro, dt, par, work):  # type: ignore[no-untyped-def]
         R[c] = Rn[c]
 
 
-@njit(cache=True, fastmath=K.FASTMATH)
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def augment(xs, P, k, j, s, par):  # type: ignore[no-untyped-def]
     """New contact j (Hartley §VI-B): d_j = p + R s, ξ_d = ξ_p + R ν (ν kinematic noise)."""
     N = 15 + 3 * k
@@ -302,27 +291,36 @@ def augment(xs, P, k, j, s, par):  # type: ignore[no-untyped-def]
             P[e + a, e + b] = P[6 + a, 6 + b] + (sk if a == b else 0.0)
 
 
-@njit(cache=True, fastmath=K.FASTMATH)
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def correct(xs, P, k, m, hidx, hval, z, noise, work):  # type: ignore[no-untyped-def]
     """EKF update with a sparse H (≤ 2 entries per row, z ≈ H ξ + ν) and the right-invariant
-    correction X ← exp(−ξ̂^∧) X̂, b ← b̂ − ζ̂ (ξ̂ = P Hᵀ S⁻¹ z)."""
+    correction X ← exp(−ξ̂^∧) X̂, b ← b̂ − ζ̂ (ξ̂ = P Hᵀ S⁻¹ z).
+
+    All products run along rows of P (symmetric): (P Hᵀ)ᵀ row i = Σ H_ic P[c, :], then with
+    S = L Lᵀ: Wᵀ = L⁻¹ (P Hᵀ)ᵀ, ξ̂ = W L⁻¹ z and P ← P − W Wᵀ, eight rows of Wᵀ per pass
+    over P (zero rows pad m to a multiple of 8).
+    """
     N = 15 + 3 * k
-    # rows of the (C-contiguous) work array: M = P Hᵀ then W = M L⁻ᵀ (N rows), S (m rows),
-    # y, ξ̂; indexed in place (2-D slices would lose the contiguous layout)
+    # work rows: Mᵀ then Wᵀ (m × N, zero-padded to mp rows) | S then L (m × m) | y = L⁻¹ z | ξ̂
+    mp = 8 * ((m + 7) // 8)
     mo = 3
-    so = 3 + N
-    yo = 3 + N + m
-    do = 4 + N + m
+    so = mo + mp
+    yo = so + m
+    do = yo + 1
     for i in range(m):
         i0, i1 = int(hidx[i, 0]), int(hidx[i, 1])
         v0, v1 = hval[i, 0], hval[i, 1]
-        for r in range(N):
-            work[mo + r, i] = v0 * P[r, i0] + (v1 * P[r, i1] if i1 >= 0 else 0.0)
+        if i1 >= 0:
+            for c in range(N):
+                work[mo + i, c] = v0 * P[i0, c] + v1 * P[i1, c]
+        else:
+            for c in range(N):
+                work[mo + i, c] = v0 * P[i0, c]
     for i in range(m):
         i0, i1 = int(hidx[i, 0]), int(hidx[i, 1])
         v0, v1 = hval[i, 0], hval[i, 1]
         for j in range(i + 1):
-            s = v0 * work[mo + i0, j] + (v1 * work[mo + i1, j] if i1 >= 0 else 0.0)
+            s = v0 * work[mo + j, i0] + (v1 * work[mo + j, i1] if i1 >= 0 else 0.0)
             work[so + i, j] = s
         work[so + i, i] += noise[i]
     # Cholesky S = L Lᵀ (lower, in place)
@@ -339,37 +337,43 @@ def correct(xs, P, k, m, hidx, hval, z, noise, work):  # type: ignore[no-untyped
             for c in range(j):
                 s -= work[so + i, c] * work[so + j, c]
             work[so + i, j] = s / d
-    # y = L⁻¹ z ; W = M L⁻ᵀ (each row of M solved forward); 1 / L_ii kept in row `do`
+    # y = L⁻¹ z and Wᵀ = L⁻¹ Mᵀ (forward substitution on whole rows, in place)
     for i in range(m):
-        work[do, N + i] = 1.0 / work[so + i, i]
-    for i in range(m):
+        inv = 1.0 / work[so + i, i]
         s = z[i]
         for c in range(i):
             s -= work[so + i, c] * work[yo, c]
-        work[yo, i] = s * work[do, N + i]
+        work[yo, i] = s * inv
+        for c in range(i):
+            lic = work[so + i, c]
+            for r in range(N):
+                work[mo + i, r] -= lic * work[mo + c, r]
+        for r in range(N):
+            work[mo + i, r] *= inv
+    # ξ̂ = W y ; P ← P − W Wᵀ
     for r in range(N):
-        for i in range(m):
-            s = work[mo + r, i]
-            for c in range(i):
-                s -= work[so + i, c] * work[mo + r, c]
-            work[mo + r, i] = s * work[do, N + i]
-    for r in range(N):
-        s = 0.0
-        for i in range(m):
-            s += work[mo + r, i] * work[yo, i]
-        work[do, r] = s
-    for r in range(N):
-        for c in range(r + 1):
-            s = 0.0
-            for i in range(m):
-                s += work[mo + r, i] * work[mo + c, i]
-            P[r, c] -= s
-            if c != r:
-                P[c, r] = P[r, c]
-    # X ← exp(−ξ̂^∧) X̂
+        work[do, r] = 0.0
+    for i in range(m):
+        yi = work[yo, i]
+        for r in range(N):
+            work[do, r] += yi * work[mo + i, r]
+    for i in range(mo + m, mo + mp):
+        for c in range(N):
+            work[i, c] = 0.0
+    for i0 in range(mo, mo + mp, 8):
+        i1, i2, i3, i4, i5, i6, i7 = i0 + 1, i0 + 2, i0 + 3, i0 + 4, i0 + 5, i0 + 6, i0 + 7
+        for r in range(N):
+            w0, w1, w2, w3 = work[i0, r], work[i1, r], work[i2, r], work[i3, r]
+            w4, w5, w6, w7 = work[i4, r], work[i5, r], work[i6, r], work[i7, r]
+            for c in range(N):
+                P[r, c] -= (
+                    w0 * work[i0, c] + w1 * work[i1, c] + w2 * work[i2, c] + w3 * work[i3, c]
+                    + w4 * work[i4, c] + w5 * work[i5, c] + w6 * work[i6, c] + w7 * work[i7, c]
+                )  # fmt: skip
+    # X ← exp(−ξ̂^∧) X̂: R ← Exp(−ξ̂_R) R, x ← Exp(−ξ̂_R) x − J_l(−ξ̂_R) ξ̂_x
     f0, f1, f2 = -work[do, 0], -work[do, 1], -work[do, 2]
     E = work[2, 0:9]
-    exp_so3(f0, f1, f2, E)
+    jb, jc = exp_so3_left_jacobian(f0, f1, f2, E)
     Rn = work[2, 9:18]
     mat_mul(E, xs[0:9], Rn)
     for c in range(9):
@@ -377,8 +381,8 @@ def correct(xs, P, k, m, hidx, hval, z, noise, work):  # type: ignore[no-untyped
     for blk in range(2 + k):
         o = 9 + 3 * blk
         x0, x1, x2 = K.rot(E, xs[o], xs[o + 1], xs[o + 2])
-        j0, j1, j2 = left_jacobian(
-            f0, f1, f2, work[do, 3 + 3 * blk], work[do, 4 + 3 * blk], work[do, 5 + 3 * blk]
+        j0, j1, j2 = left_jacobian_mul(
+            jb, jc, f0, f1, f2, work[do, 3 + 3 * blk], work[do, 4 + 3 * blk], work[do, 5 + 3 * blk]
         )
         xs[o] = x0 - j0
         xs[o + 1] = x1 - j1

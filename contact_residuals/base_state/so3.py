@@ -12,7 +12,9 @@ from contact_residuals.dynamics import kernels as K
 __all__ = [
     "skew_mul_left",
     "exp_so3",
+    "exp_so3_left_jacobian",
     "left_jacobian",
+    "left_jacobian_mul",
     "mat_mul",
     "mat_mul_t",
     "rotation_to_quaternion",
@@ -31,6 +33,20 @@ def skew_mul_left(a0, a1, a2, M, out):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _rodrigues(a, b, w0, w1, w2, R):  # type: ignore[no-untyped-def]
+    """R = I + a [w]× + b [w]×², row-major (9,)."""
+    R[0] = 1.0 - b * (w1 * w1 + w2 * w2)
+    R[1] = -a * w2 + b * w0 * w1
+    R[2] = a * w1 + b * w0 * w2
+    R[3] = a * w2 + b * w0 * w1
+    R[4] = 1.0 - b * (w0 * w0 + w2 * w2)
+    R[5] = -a * w0 + b * w1 * w2
+    R[6] = -a * w1 + b * w0 * w2
+    R[7] = a * w0 + b * w1 * w2
+    R[8] = 1.0 - b * (w0 * w0 + w1 * w1)
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def exp_so3(w0, w1, w2, R):  # type: ignore[no-untyped-def]
     """Rodrigues: R = Exp([w]×), row-major (9,)."""
     th2 = w0 * w0 + w1 * w1 + w2 * w2
@@ -41,15 +57,41 @@ def exp_so3(w0, w1, w2, R):  # type: ignore[no-untyped-def]
         th = np.sqrt(th2)
         a = np.sin(th) / th
         b = (1.0 - np.cos(th)) / th2
-    R[0] = 1.0 - b * (w1 * w1 + w2 * w2)
-    R[1] = -a * w2 + b * w0 * w1
-    R[2] = a * w1 + b * w0 * w2
-    R[3] = a * w2 + b * w0 * w1
-    R[4] = 1.0 - b * (w0 * w0 + w2 * w2)
-    R[5] = -a * w0 + b * w1 * w2
-    R[6] = -a * w1 + b * w0 * w2
-    R[7] = a * w0 + b * w1 * w2
-    R[8] = 1.0 - b * (w0 * w0 + w1 * w1)
+    _rodrigues(a, b, w0, w1, w2, R)
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def exp_so3_left_jacobian(w0, w1, w2, R):  # type: ignore[no-untyped-def]
+    """R = Exp([w]×) as :func:`exp_so3` and the coefficients (b, c) of the left Jacobian
+    J_l(w) = I + b [w]× + c [w]×² as :func:`left_jacobian` (one sine and cosine for both)."""
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    if th2 < 1e-10:
+        jb = 0.5 - th2 / 24.0
+        jc = 1.0 / 6.0 - th2 / 120.0
+        if th2 < 1e-12:
+            a = 1.0 - th2 / 6.0
+            b = 0.5 - th2 / 24.0
+        else:
+            th = np.sqrt(th2)
+            a = np.sin(th) / th
+            b = (1.0 - np.cos(th)) / th2
+    else:
+        th = np.sqrt(th2)
+        sn = np.sin(th)
+        a = sn / th
+        b = (1.0 - np.cos(th)) / th2
+        jb = b
+        jc = (th - sn) / (th2 * th)
+    _rodrigues(a, b, w0, w1, w2, R)
+    return jb, jc
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def left_jacobian_mul(b, c, w0, w1, w2, x0, x1, x2):  # type: ignore[no-untyped-def]
+    """J_l(w) x = x + b w × x + c w × (w × x) with (b, c) from :func:`exp_so3_left_jacobian`."""
+    c0, c1, c2 = K.cross(w0, w1, w2, x0, x1, x2)
+    d0, d1, d2 = K.cross(w0, w1, w2, c0, c1, c2)
+    return x0 + b * c0 + c * d0, x1 + b * c1 + c * d1, x2 + b * c2 + c * d2
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
@@ -63,9 +105,7 @@ def left_jacobian(w0, w1, w2, x0, x1, x2):  # type: ignore[no-untyped-def]
         th = np.sqrt(th2)
         b = (1.0 - np.cos(th)) / th2
         c = (th - np.sin(th)) / (th2 * th)
-    c0, c1, c2 = K.cross(w0, w1, w2, x0, x1, x2)
-    d0, d1, d2 = K.cross(w0, w1, w2, c0, c1, c2)
-    return x0 + b * c0 + c * d0, x1 + b * c1 + c * d1, x2 + b * c2 + c * d2
+    return left_jacobian_mul(b, c, w0, w1, w2, x0, x1, x2)
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
@@ -86,7 +126,7 @@ def mat_mul_t(A, B, out):  # type: ignore[no-untyped-def]
             )
 
 
-@njit(cache=True, fastmath=K.FASTMATH)
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def rotation_to_quaternion(R, out):  # type: ignore[no-untyped-def]
     """(x, y, z, w) of a row-major rotation R (9,), w ≥ 0 (Shepperd)."""
     tr = R[0] + R[4] + R[8]
