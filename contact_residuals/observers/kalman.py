@@ -52,6 +52,7 @@ from contact_residuals.observers.jump_filter import (
     G_MISC,
     J_X,
     JumpFilterDesign,
+    dare_filter,
     design_jump_filter,
     jump_filter_step,
     residual_responses,
@@ -162,26 +163,9 @@ def _responses(L1: Array, L2: Array, dt: float, samples: int) -> tuple[Array, Ar
 
 def filter_riccati(A: Array, Q: Array, iterations: int = 60) -> Array:
     """A priori steady-state covariances P (m, 2, 2) of ``x' = A x + w`` (Cov w = Q[c]),
-    ``y = x_0 + v`` (Var v = 1), one per channel: the filter DARE
-    ``P = A P Aᵀ − A P Cᵀ (C P Cᵀ + 1)⁻¹ C P Aᵀ + Q`` by the structure-preserving doubling
-    algorithm (quadratic convergence, batched over the channels)."""
-    m = Q.shape[0]
-    Ak = np.broadcast_to(A.T, (m, 2, 2)).copy()
-    G = np.zeros((m, 2, 2))
-    G[:, 0, 0] = 1.0  # Cᵀ R⁻¹ C
-    H = Q.copy()
-    eye = np.eye(2)
-    for _ in range(iterations):
-        Winv = np.linalg.inv(eye + G @ H)
-        AW = Ak @ Winv
-        G_new = G + AW @ G @ Ak.transpose(0, 2, 1)
-        H_new = H + Ak.transpose(0, 2, 1) @ H @ Winv @ Ak
-        Ak = AW @ Ak
-        done = np.allclose(H_new, H, rtol=1e-12, atol=0.0)
-        G, H = G_new, H_new
-        if done:
-            break
-    return H
+    ``y = x_0 + v`` (Var v = 1), one per channel: the filter DARE by structure-preserving
+    doubling (:func:`~contact_residuals.observers.jump_filter.dare_filter`)."""
+    return dare_filter(A, Q, np.ones(Q.shape[0]), iterations)
 
 
 def design_gains(
