@@ -260,11 +260,12 @@ class BaseStateEstimator:
                 ]
             )
         )
-        # one packed memory (state | covariance | work | output): one array argument
-        self._mem = np.zeros(F.memory_size(nb, k))
+        # one packed memory (constants | state | covariance | work | output): one array argument
+        self._mem = F.pack_memory(self._ci, self._cf)
+        nc = F.constants_size(self._mem)
         ns, ne = I.state_size(k), I.error_size(k)
-        self._xs = self._mem[:ns]
-        self._P = self._mem[ns : ns + ne * ne].reshape(ne, ne)
+        self._xs = self._mem[nc : nc + ns]
+        self._P = self._mem[nc + ns : nc + ns + ne * ne].reshape(ne, ne)
         self._outbuf = self._mem[-I.OUT_SIZE :]
         st = 15 + 3 * k + 11
         self._used = self._xs[st + 2 * k : st + 3 * k]
@@ -338,12 +339,9 @@ class BaseStateEstimator:
         tt = np.nan if t is None else t
         ftm = self._no_moment if ft_moment is None else ft_moment
         try:
-            status = F.estimator_step(
-                self._ci, self._cf, q, dq, gyro, accel, ft_force, ftm, tt, self._mem
-            )
+            status = F.estimator_step(q, dq, gyro, accel, ft_force, ftm, tt, self._mem)
         except (TypeError, ValueError, AttributeError, NumbaError):
             status = F.estimator_step(
-                self._ci, self._cf,
                 _floats("q", q, 1), _floats("dq", dq, 1), _floats("gyro", gyro, 1),
                 _floats("accel", accel, 1), _floats("ft_force", ft_force, 2),
                 _floats("ft_moment", ftm, 2), float(tt), self._mem,
@@ -394,8 +392,6 @@ class BaseStateEstimator:
             k1 = min(T, k0 + step)
             q_, dq_, gyro_, accel_, ft_, ftm_ = arrs
             bad = F.run_batch(
-                self._ci,
-                self._cf,
                 time_,
                 q_,
                 dq_,

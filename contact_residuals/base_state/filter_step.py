@@ -6,7 +6,7 @@ d_k, all in the world frame, plus the gyro and accelerometer biases b_g, b_a. Er
 ξ = [ξ_R, ξ_v, ξ_p, ξ_d1..ξ_dK] of the right-invariant η = X̂ X⁻¹ ≈ I + ξ^∧ and
 ζ = b̂ − b, N = 15 + 3K in all.
 
-Layouts (offsets in the Python wrapper):
+Layouts (offsets in the Python wrapper; ci and cf head the packed memory, :func:`pack_memory`):
   ci: [nb, K, nchain, ti (2 nb), chain, frame bodies (1 + K)]
   cf: [tf (54 nb), frame R (9 (1+K)), frame p (3 (1+K)), parameters (NPAR)]
   xs: [R (9) | v | p | d (3K) | b_g | b_a | t_prev | initialized | a_prev (3) |
@@ -19,7 +19,12 @@ Layouts (offsets in the Python wrapper):
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
+from numpy.typing import NDArray
 
 from contact_residuals.base_state.contact_point import (
     R_WN_ROLL,
@@ -68,9 +73,56 @@ from contact_residuals.dynamics import kernels as K
 
 __all__ = [
     "memory_size",
+    "pack_memory",
+    "constants_size",
     "estimator_step",
     "run_batch",
+    "matrix_view",
 ]
+
+
+@intrinsic
+def matrix_view(typingctx, a, rows, cols):  # type: ignore[no-untyped-def]
+    """``a[: rows * cols].reshape((rows, cols))`` without numba's run-time reshape call
+    (≈ 25 ns each, eight per step), for compiled code only.
+
+    Args:
+        a: (≥ rows × cols,) C-contiguous 1-D array; the caller guarantees its length (not
+            checked: the packed layouts fix the sizes).
+        rows, cols: integers.
+
+    Returns:
+        (rows, cols) C-contiguous view of a (shares its memory).
+    """
+    if not (
+        isinstance(a, types.Array)
+        and a.ndim == 1
+        and a.layout == "C"
+        and isinstance(rows, types.Integer)
+        and isinstance(cols, types.Integer)
+    ):
+        return None
+    sig = types.Array(a.dtype, 2, "C")(a, rows, cols)
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        src = make_array(sig.args[0])(context, builder, args[0])
+        dst = make_array(sig.return_type)(context, builder)
+        r = context.cast(builder, args[1], sig.args[1], types.intp)
+        c = context.cast(builder, args[2], sig.args[2], types.intp)
+        itemsize = src.itemsize
+        populate_array(
+            dst,
+            data=src.data,
+            shape=cgutils.pack_array(builder, [r, c]),
+            strides=cgutils.pack_array(builder, [builder.mul(c, itemsize), itemsize]),
+            itemsize=itemsize,
+            meminfo=src.meminfo,
+            parent=src.parent,
+        )
+        return impl_ret_borrowed(context, builder, sig.return_type, dst._getvalue())
+
+    return sig, codegen
+
 
 # parameter indices (tail of cf)
 
@@ -130,16 +182,16 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
             if not (np.isfinite(ftf[j, c]) and np.isfinite(ftm[j, c])):
                 return BAD_VALUE
     o = 3
-    ti = ci[o : o + 2 * nb].reshape((nb, 2))
+    ti = matrix_view(ci[o : o + 2 * nb], nb, 2)
     o += 2 * nb
     chain = ci[o : o + nch]
     o += nch
     fbody = ci[o : o + 1 + k]
-    tf = cf[: 54 * nb].reshape((nb, 54))
+    tf = matrix_view(cf[: 54 * nb], nb, 54)
     o = 54 * nb
-    fR = cf[o : o + 9 * (1 + k)].reshape((1 + k, 9))
+    fR = matrix_view(cf[o : o + 9 * (1 + k)], 1 + k, 9)
     o += 9 * (1 + k)
-    fp = cf[o : o + 3 * (1 + k)].reshape((1 + k, 3))
+    fp = matrix_view(cf[o : o + 3 * (1 + k)], 1 + k, 3)
     o += 3 * (1 + k)
     par = cf[o : o + NPAR]
     rp = cf[o + NPAR : o + NPAR + ROLL_PARAMETERS]
@@ -268,8 +320,8 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
             z[m], noise[m] = n1, st2
             m += 1
         if m > 0:
-            hidx = hidx_f[0 : 2 * m].reshape((m, 2))
-            correct(xs, P, k, m, hidx, hval[0 : 2 * m].reshape((m, 2)), z, noise, work)
+            hidx = matrix_view(hidx_f, m, 2)
+            correct(xs, P, k, m, hidx, matrix_view(hval, m, 2), z, noise, work)
     for c in range(3):
         xs[xb + 8 + c] = acc[c]
     first = xs[xb + 7] < 1.5
@@ -336,43 +388,81 @@ def _smooth(sm, out, dt, wn, wn_v, first):  # type: ignore[no-untyped-def]
         out[4 + c] = sm[c]
 
 
-def memory_size(nb: int, k: int) -> int:
-    """Length of the packed memory: state | covariance | work | output."""
+def memory_size(nb: int, k: int, nconst: int = 0) -> int:
+    """Length of the packed memory: constants (``nconst`` floats) | state | covariance |
+    work | output."""
     r, c = work_shape(nb, k)
-    return state_size(k) + error_size(k) ** 2 + r * c + OUT_SIZE
+    return nconst + state_size(k) + error_size(k) ** 2 + r * c + OUT_SIZE
+
+
+def pack_memory(ci: NDArray[np.int64], cf: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The packed memory of one estimator: ci (int64 bit patterns) | cf | zeroed state,
+    covariance, work and output (layout of :func:`memory_size`): the step's only
+    constant-and-state argument (each array argument of a compiled call costs ≈ 0.07 µs)."""
+    nb, k = int(ci[0]), int(ci[1])
+    if ci.shape[0] != _ci_size(nb, k, int(ci[2])) or cf.shape[0] != _cf_size(nb, k):
+        raise ValueError("ci, cf do not match the packed layouts")
+    nc = ci.shape[0] + cf.shape[0]
+    mem = np.zeros(memory_size(nb, k, nc))
+    mem[: ci.shape[0]].view(np.int64)[:] = ci
+    mem[ci.shape[0] : nc] = cf
+    return mem
+
+
+def constants_size(mem: NDArray[np.float64]) -> int:
+    """Floats taken by ci and cf at the head of a :func:`pack_memory` array."""
+    hdr = mem[0:3].view(np.int64)
+    nb, k, nch = int(hdr[0]), int(hdr[1]), int(hdr[2])
+    return _ci_size(nb, k, nch) + _cf_size(nb, k)
 
 
 @njit(inline="always", cache=True)
-def _views(ci, mem):  # type: ignore[no-untyped-def]
-    """xs, P, work, out inside the packed memory (layout of :func:`memory_size`)."""
-    nb, k = ci[0], ci[1]
+def _ci_size(nb, k, nch):  # type: ignore[no-untyped-def]
+    return 3 + 2 * nb + nch + 1 + k
+
+
+@njit(inline="always", cache=True)
+def _cf_size(nb, k):  # type: ignore[no-untyped-def]
+    return 54 * nb + 12 * (1 + k) + NPAR + ROLL_PARAMETERS
+
+
+@njit(inline="always", cache=True)
+def _views(mem):  # type: ignore[no-untyped-def]
+    """ci, cf, xs, P, work, out inside the packed memory (layout of :func:`pack_memory`)."""
+    hdr = mem[0:3].view(np.int64)
+    nb, k = hdr[0], hdr[1]
+    nci = _ci_size(nb, k, hdr[2])
+    o = nci + _cf_size(nb, k)
+    ci = mem[0:nci].view(np.int64)
+    cf = mem[nci:o]
     N = 15 + 3 * k
     ns = 26 + 6 * k + 12 + 4 * k + ROLL_STATE * k
     rows = max(nb, 3 + 2 * N + 3 * k + 11) + 1 + k
     cols = max(max(33, N + 3 * k + 2), max(9 * (8 + k), 2 * (3 * k + 2)))
-    o = ns
-    P = mem[o : o + N * N].reshape((N, N))
+    xs = mem[o : o + ns]
+    o += ns
+    P = matrix_view(mem[o : o + N * N], N, N)
     o += N * N
-    work = mem[o : o + rows * cols].reshape((rows, cols))
+    work = matrix_view(mem[o : o + rows * cols], rows, cols)
     o += rows * cols
-    return mem[0:ns], P, work, mem[o : o + OUT_SIZE]
+    return ci, cf, xs, P, work, mem[o : o + OUT_SIZE]
 
 
 # The kernels of a step are inlined into these two entry points (a compiled call increfs and
 # decrefs every array argument); inlined code takes its caller's flags, hence FASTMATH here.
 @njit(cache=True, fastmath=K.FASTMATH)
-def estimator_step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, mem):  # type: ignore[no-untyped-def]
-    """One sample (see :func:`_step`) on the packed memory ``mem`` (:func:`memory_size`)."""
-    xs, P, work, out = _views(ci, mem)
+def estimator_step(q, dq, gyro, acc, ftf, ftm, t, mem):  # type: ignore[no-untyped-def]
+    """One sample (see :func:`_step`) on the packed memory ``mem`` (:func:`pack_memory`)."""
+    ci, cf, xs, P, work, out = _views(mem)
     return _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out)
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
-def run_batch(ci, cf, time, q, dq, gyro, acc, ftf, ftm, mem, out, stance, k0, k1):  # type: ignore[no-untyped-def]
+def run_batch(time, q, dq, gyro, acc, ftf, ftm, mem, out, stance, k0, k1):  # type: ignore[no-untyped-def]
     """Samples k0..k1−1; returns −1 or 4 × (first bad sample) + status."""
+    ci, cf, xs, P, work, _ = _views(mem)
     k = ci[1]
     st = 15 + 3 * k + 11
-    xs, P, work, _ = _views(ci, mem)
     for i in range(k0, k1):
         status = _step(
             ci, cf, q[i], dq[i], gyro[i], acc[i], ftf[i], ftm[i], time[i], xs, P, work, out[i]
