@@ -322,20 +322,25 @@ def test_bad_input() -> None:
         est.run(np.arange(3.0), q[None], dq[None], np.zeros((3, 3)), np.zeros((3, 3)), ft[None])
 
 
-def test_detection_waits_for_the_estimated_base_to_settle() -> None:
+def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """With an estimated base state the estimator's first samples (gyro bias, output tracker)
     and its accelerometer-bias convergence move r_ext by several N·m / N: without the settle
-    floor the standing robot is flagged in contact; with it and the thresholds that follow the
+    floor (and without the tracker-lag thresholds, which also cover the output tracker's
+    start) the standing robot is flagged in contact; with it and the thresholds that follow the
     estimator's covariance (the default) nothing is flagged, and a push present from the first
     sample is still reported as starting in contact."""
     import dataclasses
+
+    from contact_residuals.pipeline import estimation
 
     robot = robot_named("talos")
     standing = load_scenario("talos-imu-standing").with_(duration=0.8, seed=1)
     log = log_from_dict(simulate(standing, robot=robot), robot)
     opts = dict(localize=True, noise="standard", classical=False)
-    with pytest.warns(UserWarning, match="starts in contact"):
-        raw = estimate_log(robot, log, settle_s=0.0, **opts)  # type: ignore[arg-type]
+    with monkeypatch.context() as mp:
+        mp.setattr(estimation, "LAG_MARGIN", 0.0)
+        with pytest.warns(UserWarning, match="starts in contact"):
+            raw = estimate_log(robot, log, settle_s=0.0, **opts)  # type: ignore[arg-type]
     assert raw["contact_detected"].any()  # the transient the settle window is for
     est = estimate_log(robot, log, **opts)  # type: ignore[arg-type]
     assert not est["contact_detected"].any() and not bool(est["starts_in_contact"])

@@ -188,3 +188,22 @@ def test_transient_raises_thresholds_only_at_the_start() -> None:
         det.with_transient(np.zeros((10, 3)))
     with pytest.raises(ContactResidualsError, match="extra_sigma"):
         det.with_transient(-np.ones((10, 2)))
+
+
+def test_transient_on_only_holds_a_detection_but_starts_none() -> None:
+    """with_transient(extra, off_extra=0): the on-threshold is raised (an error of that size
+    starts no detection) while the off-threshold stays (a detection is not ended by it)."""
+    cfg = DetectorConfig(smoothing=1, min_on=1, min_off=5, ignore_first=0)
+    det = ContactDetector.from_noise([1.0 / cfg.n_sigma], cfg)  # on = 1, off = 0.6
+    x = np.concatenate([np.zeros(10), np.full(10, 8.0), np.full(30, 0.8), np.zeros(10),
+                        np.full(10, 2.0)])[:, None]  # fmt: skip
+    extra = np.zeros((x.shape[0], 1))
+    extra[20:] = 1.0  # on_k = √(1 + 36) from the 21st sample
+    both = det.with_transient(extra).run(x)
+    assert both[10:20].all() and not both[25:].any()  # off_k = 0.6 on_k: ended in the 0.8 run
+    held = det.with_transient(extra, np.zeros_like(extra)).run(x)
+    assert held[10:50].all()  # off stays 0.6: held through the 0.8 run
+    assert not held[55:].any()  # the 2.0 run is below on_k: no new detection
+    assert det.run(x)[65:].all()  # ...which the fixed thresholds would flag
+    with pytest.raises(ContactResidualsError, match="off_extra_sigma"):
+        det.with_transient(extra, 2.0 * extra)

@@ -16,7 +16,9 @@ from contact_residuals.observers.kalman import (
 from contact_residuals.observers.noise import momentum_noise, standard_noise
 from contact_residuals.pipeline.estimation import (
     BASE_STATE_SETTLE_S,
+    LAG_LOWPASS,
     base_state_transient,
+    base_tracker_lag,
     detect,
     estimator_covariance,
     noise_for_base_state,
@@ -83,3 +85,38 @@ def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type
     assert not flags.any() and det.config.ignore_first == 0
     raw, _ = detect(robot, est_log, R, s15, None, settle=BASE_STATE_SETTLE_S)
     assert raw.any()
+
+
+def test_tracker_lag_matches_its_frequency_response(standing) -> None:  # type: ignore[no-untyped-def]
+    """base_tracker_lag on a base swaying at 4 Hz (v0_y = A sin ωt): the steady amplitude of
+    each r_ext channel is |I0c[:, v_y]| A ω³ / (ω² + w²) × the low-pass (1 + (ω / c w)²)⁻¹
+    (the critically damped tracker's error s²/(s + w)², differentiated; continuous-time
+    formula, × (1 − 2 w dt) for the discrete tracker's corrected output, against the discrete
+    filters, and Pinocchio's CRBA for I0c)."""
+    import dataclasses
+
+    import pinocchio as pin
+
+    from contact_residuals.dynamics.spatial import matrix_from_pinocchio_order
+
+    robot = robot_named("talos")
+    est_log, _ = with_base_state(robot, log_from_dict(standing, robot), "imu")
+    t = est_log.time
+    A, om = 0.01, 2.0 * np.pi * 4.0
+    nu_v = np.zeros((t.size, 3))
+    nu_v[:, 1] = A * np.sin(om * t)
+    sway = dataclasses.replace(
+        est_log, base_angular_velocity=np.zeros((t.size, 3)), base_linear_velocity=nu_v
+    )
+    lag = base_tracker_lag(robot, sway, smoothing=1)
+    w = 2.0 * np.pi * 8.0
+    gain = A * om**3 / (om**2 + w**2) / (1.0 + (om / (LAG_LOWPASS * w)) ** 2)
+    gain *= 1.0 - 2.0 * w * 1e-3  # the discrete tracker's output is after its correction
+    # I0c from Pinocchio's CRBA at the first sample (the free-flyer block, in F0)
+    pm = robot.pinocchio_model
+    q, _ = robot.pinocchio_configuration(est_log.state(0))
+    M = pin.crba(pm, pm.createData(), q)
+    I0c = matrix_from_pinocchio_order(np.triu(M) + np.triu(M, 1).T)[:6, :6]
+    expected = np.abs(I0c[:, 4]) * gain
+    amp = lag[t > t[-1] - 0.5].max(axis=0)
+    np.testing.assert_allclose(amp, expected, rtol=0.05, atol=1e-3 * expected.max())

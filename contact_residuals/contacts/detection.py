@@ -37,6 +37,7 @@ __all__ = [
     "contact_intervals",
     "false_detections",
     "starts_in_contact",
+    "moving_average",
 ]
 
 Array = NDArray[np.float64]
@@ -88,8 +89,8 @@ def _signals(signals: ArrayLike) -> Array:
     return x
 
 
-def _moving_average(x: Array, m: int) -> Array:
-    """Causal moving average over the last m samples (fewer at the start)."""
+def moving_average(x: Array, m: int) -> Array:
+    """Causal moving average over the last m samples (fewer at the start) of (T, ...) x."""
     if m <= 1:
         return x
     c = np.cumsum(x, axis=0)
@@ -135,14 +136,30 @@ class ContactDetector:
         self._on_t = self._off_t = np.zeros((0, c))
         self.reset()
 
-    def with_transient(self, extra_sigma: ArrayLike) -> ContactDetector:
+    def with_transient(
+        self, extra_sigma: ArrayLike, off_extra_sigma: ArrayLike | None = None
+    ) -> ContactDetector:
         """This detector with thresholds raised while its inputs converge.
 
         ``extra_sigma`` (T0, channels) is the std of a transient error of the smoothed
         residuals in the first T0 samples of a run (e.g. from a base-state estimator's
         covariance while it converges); there ``on_k = √(on² + (n_sigma · extra_k)²)`` and
-        ``off_k = off_ratio · on_k``, after it the fixed thresholds.
+        ``off_k = off_ratio · √(on² + (n_sigma · off_extra_k)²)`` (``off_extra_sigma``, same
+        shape, ≤ ``extra_sigma``; default: it, i.e. ``off_k = off_ratio · on_k``), after it
+        the fixed thresholds. A smaller ``off_extra_sigma`` raises only the flag's rise (an
+        error that must not start a detection but need not end one).
         """
+        x = self._extra(extra_sigma)
+        y = x if off_extra_sigma is None else self._extra(off_extra_sigma)
+        if y.shape != x.shape or np.any(y > x):
+            raise ContactResidualsError("off_extra_sigma must be shaped as extra_sigma and <= it")
+        det = ContactDetector(self.bias, self.sigma, self.on, self.off, self.config)
+        det.transient = x.copy()
+        det._on_t = np.sqrt(self.on**2 + (self.config.n_sigma * x) ** 2)
+        det._off_t = (self.off / self.on) * np.sqrt(self.on**2 + (self.config.n_sigma * y) ** 2)
+        return det
+
+    def _extra(self, extra_sigma: ArrayLike) -> Array:
         x = np.asarray(extra_sigma, dtype=float)
         if x.ndim != 2 or x.shape[1] != self.channels:
             raise ContactResidualsError(
@@ -150,11 +167,7 @@ class ContactDetector:
             )
         if not np.all(np.isfinite(x)) or np.any(x < 0):
             raise ContactResidualsError("extra_sigma must be finite and >= 0")
-        det = ContactDetector(self.bias, self.sigma, self.on, self.off, self.config)
-        det.transient = x.copy()
-        det._on_t = np.sqrt(self.on**2 + (self.config.n_sigma * x) ** 2)
-        det._off_t = (self.off / self.on) * det._on_t
-        return det
+        return x
 
     def _thresholds(self, k0: int, k1: int) -> tuple[Array, Array]:
         """(on, off) of samples k0..k1-1 of a run, (k1 − k0, channels)."""
@@ -203,7 +216,7 @@ class ContactDetector:
                 f"calibration window of {cfg.calibration_time} s holds {int(sel.sum())} samples;"
                 " at least 10 are needed"
             )
-        xs = _moving_average(x, cfg.smoothing)
+        xs = moving_average(x, cfg.smoothing)
         # skip the filter's warm-up (observer start and moving average) at the window start
         idx = np.flatnonzero(sel)
         skip = min(len(idx) // 4, max(cfg.smoothing, 50))
@@ -296,7 +309,7 @@ class ContactDetector:
                 f"signals have {x.shape[1]} channels, expected {self.channels}"
             )
         self.reset()
-        d = np.abs(_moving_average(x, self.config.smoothing) - self.bias)
+        d = np.abs(moving_average(x, self.config.smoothing) - self.bias)
         on, off = self._thresholds(0, x.shape[0])
         above = np.any(d > on, axis=1)
         below = np.all(d < off, axis=1)
@@ -319,7 +332,7 @@ class ContactDetector:
         """``|smoothed x − bias| / on`` per channel (> 1: above the on-threshold)."""
         x = _signals(signals)
         on, _ = self._thresholds(0, x.shape[0])
-        return np.abs(_moving_average(x, self.config.smoothing) - self.bias) / on
+        return np.abs(moving_average(x, self.config.smoothing) - self.bias) / on
 
 
 def calibrate_detector(

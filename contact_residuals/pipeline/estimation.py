@@ -9,6 +9,7 @@ localization, ``contact_detected``, ``contact_link``, ``contact_point_world``,
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 import sys
 from collections.abc import Iterable, Iterator
@@ -16,9 +17,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.signal import lfilter
 
 from contact_residuals.base_state.estimator import BaseStateEstimator, estimate_base_state
-from contact_residuals.contacts.detection import ContactDetector, DetectorConfig
+from contact_residuals.contacts.detection import ContactDetector, DetectorConfig, moving_average
+from contact_residuals.dynamics.floating_base import floating_base_terms
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
 from contact_residuals.errors import ContactResidualsError
@@ -45,6 +48,7 @@ __all__ = [
     "BASE_STATE_SETTLE_S",
     "EstimatorCovariance",
     "base_state_transient",
+    "base_tracker_lag",
     "estimator_covariance",
     "detect",
     "estimate_chunks",
@@ -66,6 +70,22 @@ BASE_STATE_MODES = ("auto", "given", "imu")
 BASE_STATE_SETTLE_S = 0.2
 #: the estimator's covariance is followed for at most this long (s)
 TRANSIENT_HORIZON_S = 2.0
+
+#: the base-state estimator's output-tracker bandwidth (Hz) as :func:`with_base_state` runs it
+TRACKER_BANDWIDTH_HZ: float = (
+    inspect.signature(BaseStateEstimator).parameters["velocity_bandwidth"].default
+)
+#: margin on the predicted tracker-lag error of the r_ext channels (:func:`base_tracker_lag`):
+#: the thresholds follow ``LAG_MARGIN ×`` it (its prediction from the lagged estimate itself)
+LAG_MARGIN = 2.0
+#: the predicted tracker-lag error is followed by its maximum over the last LAG_WINDOW_S s
+#: (an envelope: the observers filter the error, which lags the prediction)
+LAG_WINDOW_S = 0.05
+#: low-pass of the predicted error at this multiple of the tracker's frequency (the estimate's
+#: differentiated noise is no lag). Measured on the 32 push logs of benchmark-noise seeds 0-5
+#: (standard noise): false rises after a release 10 (no lag term) → 0 / 4 / 1 with no low-pass
+#: / 1 × / 2 ×; the standing Talos' lag term ≤ 3.1 / 0.8 / 1.1 N on r_ext force
+LAG_LOWPASS = 2.0
 
 CHUNK = 2000
 #: averaging window of the localized force on the Kalman residuals, s (localization: 0.15)
@@ -299,6 +319,68 @@ def base_state_transient(
     return out
 
 
+def base_tracker_lag(
+    robot: RobotModel,
+    log: RobotLog,
+    smoothing: int,
+    window: float = 0.0,
+    bandwidth: float = TRACKER_BANDWIDTH_HZ,
+) -> NDArray[np.float64]:
+    """Predicted error of the r_ext channels from the lag of the estimator's output tracker.
+
+    The estimated ν0 = [ω0; v0] (F0) leaves :class:`~contact_residuals.base_state.
+    BaseStateEstimator` through a critically damped α-β tracker of natural frequency
+    w = 2π ``bandwidth``: its error to a base that accelerates is δν = −s²/(s + w)² ν
+    (a rate change is followed only after ≈ 2/w), and the residuals, which differentiate the
+    momentum, see ≈ d/dt(I0c δν) on r_ext (a robot swaying at 4 Hz after a push release:
+    ≈ 0.2 of ν's amplitude, the 1-3 N on r_ext measured on G1 / Talos). Predicted from the
+    estimate itself (the same tracker run on it gives −δν, up to a second-order error),
+    differentiated, low-passed (:data:`LAG_LOWPASS`) and averaged over ``smoothing`` samples
+    as the detector does. Assumed:
+    I0c of the first sample (the composite inertia of a standing / pushed robot changes little)
+    and the tracker's standing bandwidth (3× faster while a foot rolls: then an upper bound).
+
+    Args:
+        robot: the robot; log: the log with the *estimated* base state (F0: ω0, v0).
+        smoothing: the detector's moving-average length (samples).
+        window: the result is the maximum of |predicted error| over the last ``window`` s
+            (causal envelope; 0: none).
+        bandwidth: the tracker's natural frequency (Hz).
+
+    Returns:
+        (T, 6) |predicted error| of the smoothed r_ext [moment; force] channels (F0).
+    """
+    nu = np.hstack([log.base_angular_velocity, log.base_linear_velocity])
+    T = nu.shape[0]
+    w = 2.0 * np.pi * bandwidth
+    dt = log.dt
+    a, b = 2.0 * w * dt, w * w * dt
+    x, rate = nu[0].copy(), np.zeros(6)
+    lag = np.zeros_like(nu)
+    for k in range(1, T):  # the estimator's tracker (filter_step._smooth) on its own output
+        pred = x + rate * dt
+        e = nu[k] - pred
+        x = pred + a * e
+        rate += b * e
+        lag[k] = nu[k] - x
+    I0c = floating_base_terms(robot, log.state(0)).I0c
+    d_lag = np.zeros_like(lag)
+    d_lag[1:] = np.diff(lag, axis=0) / dt
+    # the estimate's own noise, differentiated, is no lag (the noise model covers it): a
+    # critically damped low-pass at LAG_LOWPASS × w (a 4 Hz sway: 0.94 passed)
+    g = LAG_LOWPASS * w * dt / (1.0 + LAG_LOWPASS * w * dt)
+    for _ in range(2):
+        d_lag = lfilter([g], [1.0, g - 1.0], d_lag, axis=0)
+    err = np.abs(moving_average(d_lag @ I0c.T, smoothing))
+    m = int(round(window / dt))
+    if m > 1:
+        from numpy.lib.stride_tricks import sliding_window_view
+
+        padded = np.vstack([np.zeros((m - 1, 6)), err])
+        err = sliding_window_view(padded, m, axis=0).max(axis=-1)
+    return err
+
+
 def detect(
     robot: RobotModel,
     log: RobotLog,
@@ -312,7 +394,11 @@ def detect(
 
     Thresholds from the propagated noise (:meth:`ContactDetector.from_noise`); with an
     estimated base state they are raised while the estimator converges
-    (:func:`base_state_transient`), and the detector starts after ``settle`` s (nothing is
+    (:func:`base_state_transient`, on and off thresholds) and while its output tracker lags a
+    base that accelerates (:data:`LAG_MARGIN` × :func:`base_tracker_lag` on r_ext, the
+    on-threshold only: such an error starts no detection but does not end one, e.g. the sway
+    after a push is released, which raised 10 false detections on 32 pushes 0.1-0.3 s after
+    their release without it), and the detector starts after ``settle`` s (nothing is
     flagged before; the observers are warm by then, so no further warm-up is skipped).
 
     Args:
@@ -333,7 +419,14 @@ def detect(
         cfg = dataclasses.replace(cfg, ignore_first=0)
     det = ContactDetector.from_noise(sigma, cfg)
     if cov is not None:
-        det = det.with_transient(base_state_transient(robot, cov, sigma)[k0:])
+        n = robot.n
+        conv = np.zeros((T, n + 6))
+        c = base_state_transient(robot, cov, sigma)[:T]
+        conv[: c.shape[0]] = c
+        extra = conv.copy()
+        lag = base_tracker_lag(robot, log, cfg.smoothing, LAG_WINDOW_S)
+        extra[:, n:] = np.hypot(conv[:, n:], (LAG_MARGIN / cfg.n_sigma) * lag)
+        det = det.with_transient(extra[k0:], conv[k0:])
     flags = np.zeros(T, dtype=bool)
     if k0 < T:
         flags[k0:] = det.run(R[k0:])
