@@ -3,7 +3,7 @@
 For each bundled IMU scenario ({talos,g1}-imu-{standing,squat,push}) and held-out seed, the
 log is simulated with MuJoCo (standard IMU profile + standard noise on q, q̇, τ, F/T), the
 base state is estimated from the IMU, encoders and feet (``--base-state imu`` of
-``estimate``: :func:`~contact_residuals.pipeline.estimation.with_base_state`), and compared
+``estimate``: :func:`~contact_residuals.pipeline.estimated_base.with_base_state`), and compared
 with the simulator's truth. The same first-order :class:`ResidualObserver` (K = 50) then runs
 once with the estimated base state and once with the *given* standard-noise base state (true
 orientation + standard velocity noise); the r_ext force / moment and r_int error RMS (vs the
@@ -33,7 +33,8 @@ from contact_residuals.dynamics.model import RobotModel, load_robot
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
 from contact_residuals.io.log import RobotLog, log_from_dict
 from contact_residuals.observers.residual import ResidualObserver
-from contact_residuals.pipeline.estimation import run_on_log, torque_hold_of, with_base_state
+from contact_residuals.pipeline.estimated_base import with_base_state
+from contact_residuals.pipeline.estimation import run_on_log, torque_hold_of
 from contact_residuals.sim import load_scenario, simulate
 
 SCENARIOS = [f"{r}-imu-{m}" for r in ("talos", "g1") for m in ("standing", "squat", "push")]

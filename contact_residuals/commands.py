@@ -360,7 +360,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.model import load_robot
     from contact_residuals.io.log import read_log
-    from contact_residuals.pipeline.estimation import torque_hold_of, with_base_state
+    from contact_residuals.pipeline.estimated_base import with_base_state
+    from contact_residuals.pipeline.estimation import torque_hold_of
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():

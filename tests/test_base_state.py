@@ -26,7 +26,8 @@ from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.estimate import read_estimate
 from contact_residuals.io.files import write_npz
 from contact_residuals.io.log import log_from_dict
-from contact_residuals.pipeline.estimation import estimate_log, with_base_state
+from contact_residuals.pipeline.estimated_base import with_base_state
+from contact_residuals.pipeline.estimation import estimate_log
 from contact_residuals.sim import load_scenario, simulate
 from contact_residuals.sim.scenario import ImuSpec, NoiseSpec
 
@@ -344,7 +345,7 @@ def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None: 
     assert raw["contact_detected"].any()  # the transient the settle window is for
     est = estimate_log(robot, log, **opts)  # type: ignore[arg-type]
     assert not est["contact_detected"].any() and not bool(est["starts_in_contact"])
-    from contact_residuals.pipeline.estimation import BASE_STATE_SETTLE_S
+    from contact_residuals.pipeline.estimated_base import BASE_STATE_SETTLE_S
 
     assert f'"detection_settle_s": {BASE_STATE_SETTLE_S}' in str(est["metadata"][()])
 

@@ -14,7 +14,7 @@ from contact_residuals.observers.kalman import (
     run_kalman_observer,
 )
 from contact_residuals.observers.noise import momentum_noise, standard_noise
-from contact_residuals.pipeline.estimation import (
+from contact_residuals.pipeline.estimated_base import (
     BASE_STATE_SETTLE_S,
     LAG_LOWPASS,
     base_state_transient,

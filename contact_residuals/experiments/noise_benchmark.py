@@ -10,10 +10,10 @@ of the inward normal, :func:`sample_surface_contacts`); per seed a step and a si
 step starting in [0.2, 0.25] s (just after the base-state estimator has settled), each held
 ``hold`` s. The standard noise profile is added to the logged q, q̇, τ, F/T and base
 velocities. Two base states: ``given`` (the log's standard-noise one) and ``estimated``
-(:func:`~contact_residuals.pipeline.estimation.with_base_state` ``"imu"`` on the noisy log,
+(:func:`~contact_residuals.pipeline.estimated_base.with_base_state` ``"imu"`` on the noisy log,
 as ``estimate --base-state imu`` does; its noise model from
-:func:`~contact_residuals.pipeline.estimation.noise_for_base_state`, detection by
-:func:`~contact_residuals.pipeline.estimation.detect`). Figures are relative RMS errors over
+:func:`~contact_residuals.pipeline.estimated_base.noise_for_base_state`, detection by
+:func:`~contact_residuals.pipeline.estimated_base.detect`). Figures are relative RMS errors over
 the contact intervals of all runs (Σ‖e‖² / Σ‖truth‖², pooled): r_int (n joints), r_ext
 force, r_ext moment; the plain first-order observer is evaluated at every gain of ``GAINS``
 per base state and the best gain per figure is reported (searched on the same logs, which
@@ -56,7 +56,7 @@ from contact_residuals.observers.kalman import (
 )
 from contact_residuals.observers.noise import momentum_noise, standard_noise
 from contact_residuals.observers.residual import ResidualObserver
-from contact_residuals.pipeline.estimation import (
+from contact_residuals.pipeline.estimated_base import (
     BASE_STATE_SETTLE_S,
     detect,
     estimator_covariance,
@@ -190,7 +190,7 @@ def _detect_localize(
     samples: Array,
 ) -> dict[str, Any]:
     """Detection and localization as ``estimate --localize`` does them
-    (:func:`~contact_residuals.pipeline.estimation.detect`)."""
+    (:func:`~contact_residuals.pipeline.estimated_base.detect`)."""
     assert kal.noise is not None
     sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
     settle = BASE_STATE_SETTLE_S if cov is not None else 0.0

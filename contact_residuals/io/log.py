@@ -93,7 +93,7 @@ class RobotLog:
         imu_frame: URDF frame of the IMU, or None; imu_angular_velocity (gyro),
             imu_linear_acceleration (specific force): (T, 3) in the IMU frame, or None.
         base_given: False when the log has no base state (the base arrays are then NaN
-            until an estimate replaces them, see ``estimation.with_base_state``).
+            until an estimate replaces them, see ``pipeline.estimated_base.with_base_state``).
         truth: ``truth_*`` ground-truth arrays by full key name (DESIGN.md "Ground truth").
         extra: other keys kept as-is, e.g. ``metadata`` (0-d JSON string).
     """
