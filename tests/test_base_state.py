@@ -332,14 +332,14 @@ def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None: 
     sample is still reported as starting in contact."""
     import dataclasses
 
-    from contact_residuals.pipeline import estimation
+    from contact_residuals.pipeline import estimated_base
 
     robot = robot_named("talos")
     standing = load_scenario("talos-imu-standing").with_(duration=0.8, seed=1)
     log = log_from_dict(simulate(standing, robot=robot), robot)
     opts = dict(localize=True, noise="standard", classical=False)
     with monkeypatch.context() as mp:
-        mp.setattr(estimation, "LAG_MARGIN", 0.0)
+        mp.setattr(estimated_base, "LAG_MARGIN", 0.0)
         with pytest.warns(UserWarning, match="starts in contact"):
             raw = estimate_log(robot, log, settle_s=0.0, **opts)  # type: ignore[arg-type]
     assert raw["contact_detected"].any()  # the transient the settle window is for
