@@ -51,6 +51,7 @@ Array = np.ndarray
 __all__ = [
     "identifiable",
     "fell",
+    "with_standard_noise",
     "time_queries",
     "run_localization_benchmark",
     "slowest_detections",
@@ -132,7 +133,9 @@ def fell(log: dict[str, Any], drop: float = 0.05, tilt_deg: float = 10.0) -> flo
     return float(np.asarray(log["time"])[int(np.argmax(bad))])
 
 
-def _noisy(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+def with_standard_noise(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """A copy of a simulated log with the standard noise profile (DESIGN.md) added to the
+    logged measurements (the truth keys untouched)."""
     from contact_residuals.sim import STANDARD_NOISE
 
     out = dict(log)
@@ -446,7 +449,7 @@ def run_localization_benchmark(
                 if len(falls) > 10 + total // 20:
                     raise RuntimeError("the simulated robot keeps falling; see 'falls'")
                 continue
-            noisy = _noisy(clean, rng)
+            noisy = with_standard_noise(clean, rng)
             for name, log in (("noise_free", clean), ("standard_noise", noisy)):
                 if kind == "single":
                     rows = _evaluate_single(

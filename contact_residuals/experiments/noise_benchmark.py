@@ -46,7 +46,7 @@ from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import sample_surface_contacts
 from contact_residuals.dynamics.model import RobotModel, load_robot
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
-from contact_residuals.experiments.localization_benchmark import fell
+from contact_residuals.experiments.localization_benchmark import fell, with_standard_noise
 from contact_residuals.io.log import RobotLog, log_from_dict
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.kalman import (
@@ -95,7 +95,8 @@ def _standing(
     robot: RobotModel, duration: float, forces: tuple[Any, ...] = (), seed: int = 0
 ) -> Any:
     """The standing scenario with the standard IMU profile (its own noise stream per seed):
-    no other noise (added by :func:`_noisy`, so the truth stays unfiltered)."""
+    no other noise (added by :func:`.localization_benchmark.with_standard_noise`, so the
+    truth stays unfiltered)."""
     from contact_residuals.sim import load_scenario
     from contact_residuals.sim.scenario import STANDARD_IMU_NOISE, ImuSpec
 
@@ -127,15 +128,6 @@ def _simulate(sc: Any, robot: RobotModel, cache: str, key: str) -> dict[str, Any
         pickle.dump(log, fh)
     tmp.replace(path)
     return log
-
-
-def _noisy(log: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-    from contact_residuals.sim import STANDARD_NOISE
-
-    out = dict(log)
-    for key, sigma in STANDARD_NOISE.items():
-        out[key] = log[key] + rng.normal(0.0, sigma, size=np.shape(log[key]))
-    return out
 
 
 def _args(lg: RobotLog) -> tuple[Any, ...]:
@@ -246,7 +238,7 @@ def _one_push(
         acc["given"]["falls"].append(fall_row)
     else:
         raise RuntimeError(f"the simulated {robot.name} fell {MAX_REDRAWS + 1} times in a row")
-    log = _noisy(clean, rng)
+    log = with_standard_noise(clean, rng)
     time_ = log["time"]
     sel = (time_ >= t0 - 1e-9) & (time_ < t0 + hold)
     truth = _truth(clean)
@@ -295,7 +287,7 @@ def _quiet(
     """False detections (rising edges) on a contact-free standard-noise log, per variant."""
     sc = _standing(robot, duration, seed=99)
     clean = _simulate(sc, robot, cache, f"{robot.name}_quiet_{duration:g}")
-    log = _noisy(clean, rng)
+    log = with_standard_noise(clean, rng)
     for name, (lg, cov, noise) in _variants(robot, log).items():
         kal = _kalman(robot, lg, noise)
         Rk, _ = run_kalman_observer(kal, *_args(lg))
