@@ -357,3 +357,23 @@ def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None: 
     with pytest.warns(UserWarning, match="starts in contact"):
         est_p = estimate_log(robot, log_p, **opts)  # type: ignore[arg-type]
     assert bool(est_p["starts_in_contact"]) and est_p["contact_detected"][-1]
+
+
+def test_a_log_that_starts_with_no_foot_loaded_is_anchored_at_the_first_stance() -> None:
+    """Position is unobservable: the filter anchors it at the first stance. A log whose first
+    samples carry no foot load (a robot lowered onto the floor, a recording starting in the
+    air) used to leave the base at z ≈ 0 for the whole log; it is now re-anchored at the first
+    stance sample, so it matches the MuJoCo truth as a log with loaded feet does."""
+    robot = robot_named("talos")
+    raw = simulate(load_scenario("talos-imu-standing").with_(duration=0.6, seed=4), robot=robot)
+    ftf, ftm = raw["ft_force"].copy(), raw["ft_moment"].copy()
+    ftf[:200], ftm[:200] = 0.0, 0.0
+    args = (robot, raw["time"], raw["q"], raw["dq"], str(raw["imu_frame"]))
+    imu = (raw["imu_angular_velocity"], raw["imu_linear_acceleration"], list(raw["ft_frames"]))
+    est = cr.estimate_base_state(*args, *imu, ftf, ft_moment=ftm)
+    assert not est["stance"][0].any() and est["stance"][250:].all()
+    err = est["base_position"][250:] - raw["truth_base_position"][250:]
+    assert np.all(np.abs(err[:, 2]) < 0.01), np.abs(err[:, 2]).max()
+    # no foot loaded anywhere: said, not silently anchored
+    with pytest.warns(UserWarning, match="no foot is loaded"):
+        cr.estimate_base_state(*args, *imu, np.zeros_like(ftf), ft_moment=ftm)

@@ -456,7 +456,9 @@ def estimate_base_state(
         imu_frame: the IMU's URDF frame; gyro, accel (T, 3) in it.
         ft_frames: the F/T frames (the feet); ft_force (T, K, 3).
         initial_quaternion: optional (x, y, z, w): only its yaw is used (unobservable).
-        initial_position: optional base position at the first sample (world).
+        initial_position: optional base position at the first sample (world). Without it
+            the default anchor (stance feet centred on the origin, the lowest at z = 0) is
+            taken at the first sample with a loaded foot, also when that is not the first.
         ft_moment: optional (T, K, 3) F/T moments: the feet's centres of pressure.
         options: further :class:`BaseStateEstimator` arguments.
 
@@ -479,6 +481,8 @@ def estimate_base_state(
         **options,  # type: ignore[arg-type]
     )
     out, stance = est.run(time, q, dq, gyro, accel, ft_force, ft_moment=ft_moment)
+    if initial_position is None and len(stance) and not stance[0].any():
+        _anchor_at_first_stance(robot, list(ft_frames), q, out, stance)
     return {
         "base_quaternion": out[:, 0:4],
         "base_angular_velocity": out[:, 4:7],
@@ -486,3 +490,43 @@ def estimate_base_state(
         "base_position": out[:, 10:13],
         "stance": stance,
     }
+
+
+def _anchor_at_first_stance(
+    robot: RobotModel, ft_frames: list[str], q: Array, out: Array, stance: NDArray[np.bool_]
+) -> None:
+    """No foot loaded at the first sample (lifted robot, a recording that starts in the air):
+    the filter could not anchor the unobservable position and started it at the origin. The
+    position is defined up to a constant, so it is shifted for the whole log to the default
+    anchor (stance F/T origins centred on the world origin, the lowest at z = 0) at the first
+    sample with a stance foot. ``out`` (T, 13) is modified in place."""
+    import warnings
+
+    import pinocchio as pin
+
+    from contact_residuals.dynamics.state import RobotState
+
+    loaded = np.flatnonzero(stance.any(axis=1))
+    if loaded.size == 0:
+        warnings.warn(
+            "no foot is loaded anywhere in the log: the estimated base position and velocity "
+            "rest on the IMU alone (no stance foot to anchor them)",
+            stacklevel=3,
+        )
+        return
+    k = int(loaded[0])
+    state = RobotState(
+        q[k], np.zeros(robot.n), out[k, 0:4], out[k, 4:7], out[k, 7:10], out[k, 10:13]
+    )
+    pm = robot.pinocchio_model
+    pd = pm.createData()
+    pin.framesForwardKinematics(pm, pd, robot.pinocchio_configuration(state)[0])
+    feet = np.array(
+        [
+            pd.oMf[pm.getFrameId(f)].translation
+            for f, on in zip(ft_frames, stance[k], strict=True)
+            if on
+        ]
+    )
+    shift = np.array([-feet[:, 0].mean(), -feet[:, 1].mean(), -feet[:, 2].min()])
+    out[:, 10:13] += shift
