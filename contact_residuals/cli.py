@@ -77,6 +77,13 @@ def _nonnegative_int(text: str) -> int:
     return value
 
 
+def _positive_int(text: str) -> int:
+    value = _nonnegative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
 # ---------------------------------------------------------------------------- parser
 _ALLOW_HELP = "keep inertias that violate the triangle inequality (with a warning)"
 
@@ -269,7 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common],
         help="plain first-order observer at its best gain vs the best option, standard noise",
     )
-    p.add_argument("--seeds", type=_nonnegative_int, default=3, help="seeds per robot")
+    p.add_argument("--seeds", type=_positive_int, default=3, help="seeds per robot")
     p.add_argument(
         "--seed-offset", type=_nonnegative_int, default=0, help="first seed (held-out: 3)"
     )

@@ -62,3 +62,12 @@ def test_a_push_after_which_the_robot_falls_is_drawn_again(tmp_path, monkeypatch
     assert calls.count(None) == 3  # every scored push stood
     assert len(list((tmp_path / "c").glob("*.pkl"))) == 3 + len(falls) + 1  # + quiet log
     assert "drawn again because the robot fell" in format_table(res)
+
+
+def test_zero_seeds_is_a_user_error(capsys) -> None:  # type: ignore[no-untyped-def]
+    """Was an internal ZeroDivisionError after the whole setup."""
+    from contact_residuals.cli import main
+
+    assert main(["benchmark-noise", "--seeds", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "positive integer" in err[0]

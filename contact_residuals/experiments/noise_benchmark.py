@@ -525,7 +525,7 @@ def format_table(res: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seeds", type=int, choices=range(1, 1000), default=3, metavar="N")
     parser.add_argument("--seed-offset", type=int, default=0, help="first seed (held-out: 3)")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--cache", default="", help="directory caching the simulated logs")
