@@ -13,7 +13,8 @@ from contact_residuals.observers.kalman import (
     observer_noise_std,
     run_kalman_observer,
 )
-from contact_residuals.observers.noise import momentum_noise, standard_noise
+from contact_residuals.observers.noise import momentum_noise, robust_sigma, standard_noise
+from contact_residuals.pipeline import estimation
 from contact_residuals.pipeline.estimated_base import (
     BASE_STATE_SETTLE_S,
     LAG_LOWPASS,
@@ -22,9 +23,10 @@ from contact_residuals.pipeline.estimated_base import (
     detect,
     estimator_covariance,
     noise_for_base_state,
+    tracker_bandwidth_for,
     with_base_state,
 )
-from contact_residuals.sim import load_scenario, simulate
+from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
 
 
 @pytest.fixture(scope="module")
@@ -33,21 +35,25 @@ def standing() -> dict[str, np.ndarray]:
     return simulate(load_scenario("talos-imu-standing").with_(duration=1.0, seed=2), robot=robot)
 
 
-def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type: ignore[no-untyped-def]
-    """The estimated-base noise model (covariance + measured random walk) bounds the
-    contact-free r_ext noise (predicted std 1-3.5 × the actual: an upper bound), and while the
-    estimator converges the error stays inside n_sigma × √(σ² + transient²)."""
+@pytest.mark.parametrize("bandwidth", [8.0, 0.0], ids=["tracked", "untracked"])
+def test_noise_and_transient_bound_the_residual_error(standing, bandwidth) -> None:  # type: ignore[no-untyped-def]
+    """The estimated-base noise model (tracked: covariance + measured random walk; untracked:
+    measured white noise) bounds the contact-free r_ext noise of the Kalman observer
+    (predicted std 1-3.5 × the actual: an upper bound), and while the estimator converges
+    the error stays inside n_sigma × √(σ² + transient²); nothing is detected after the
+    settle floor."""
     robot = robot_named("talos")
     n = robot.n
     log = log_from_dict(standing, robot)
-    est_log, est = with_base_state(robot, log, "imu")
+    est_log, est = with_base_state(robot, log, "imu", velocity_bandwidth=bandwidth)
     given = standard_noise(n, 2)
     cov = estimator_covariance(robot, est_log)
-    nz = noise_for_base_state(given, est, cov)
+    nz = noise_for_base_state(given, est, cov, velocity_bandwidth=bandwidth)
     assert noise_for_base_state(given, {}) is given
-    assert np.all(nz.base_linear_velocity_walk > 0)
-    # the covariance's velocity std bounds the estimate's actual error (MuJoCo truth)
-    np.testing.assert_allclose(nz.base_linear_velocity, cov.velocity_std)
+    if bandwidth > 0:
+        assert np.all(nz.base_linear_velocity_walk > 0)
+        # the covariance's velocity std bounds the estimate's actual error (MuJoCo truth)
+        np.testing.assert_allclose(nz.base_linear_velocity, cov.velocity_std)
     v_err = est["base_linear_velocity"] - standing["truth_base_linear_velocity"]
     assert np.all(v_err[300:].std(axis=0) < 2.0 * cov.velocity_std)
     assert np.all(cov.velocity_std < 5e-3) and np.all(cov.angular_velocity_std < 3e-3)
@@ -81,7 +87,9 @@ def test_noise_and_transient_bound_the_residual_error(standing) -> None:  # type
     # transient model (a given base state's thresholds on the same residuals) the
     # estimator's convergence is flagged
     s15 = observer_noise_std(kal, mn, 15)
-    flags, det = detect(robot, est_log, R, s15, cov, settle=BASE_STATE_SETTLE_S)
+    flags, det = detect(
+        robot, est_log, R, s15, cov, settle=BASE_STATE_SETTLE_S, velocity_bandwidth=bandwidth
+    )
     assert not flags.any() and det.config.ignore_first == 0
     raw, _ = detect(robot, est_log, R, s15, None, settle=BASE_STATE_SETTLE_S)
     assert raw.any()
@@ -120,3 +128,86 @@ def test_tracker_lag_matches_its_frequency_response(standing) -> None:  # type: 
     expected = np.abs(I0c[:, 4]) * gain
     amp = lag[t > t[-1] - 0.5].max(axis=0)
     np.testing.assert_allclose(amp, expected, rtol=0.05, atol=1e-3 * expected.max())
+
+
+def test_untracked_estimate_noise_model(standing) -> None:  # type: ignore[no-untyped-def]
+    """Without the output tracker (what a Kalman observer gets) ν0 is the filter's own, with
+    the gyro's white noise; its noise model is white at the level measured from the estimate
+    (≥ the covariance's std), no random walk, and bounds the actual error (MuJoCo truth)."""
+    robot = robot_named("talos")
+    log = log_from_dict(standing, robot)
+    assert tracker_bandwidth_for("first-order") > 0.0
+    assert tracker_bandwidth_for("kalman") == tracker_bandwidth_for("kalman-steady") == 0.0
+    tracked_log, tracked = with_base_state(robot, log, "imu")
+    raw_log, raw = with_base_state(robot, log, "imu", velocity_bandwidth=0.0)
+    # the same filter: orientation and position equal, ω0 noisier untracked
+    np.testing.assert_allclose(raw["base_quaternion"], tracked["base_quaternion"], atol=1e-12)
+    w_true = standing["truth_base_angular_velocity"][300:]
+    err_raw = (raw["base_angular_velocity"][300:] - w_true).std(axis=0)
+    err_tracked = (tracked["base_angular_velocity"][300:] - w_true).std(axis=0)
+    assert np.all(err_raw > 1.5 * err_tracked), (err_raw, err_tracked)
+    cov = estimator_covariance(robot, raw_log)
+    nz = noise_for_base_state(standard_noise(robot.n, 2), raw, cov, velocity_bandwidth=0.0)
+    assert np.all(nz.base_angular_velocity_walk == 0) and np.all(nz.base_linear_velocity_walk == 0)
+    np.testing.assert_allclose(
+        nz.base_angular_velocity,
+        np.hypot(robust_sigma(raw["base_angular_velocity"]), cov.angular_velocity_std),
+    )
+    assert np.all(nz.base_angular_velocity >= cov.angular_velocity_std)
+    assert np.all(err_raw < 1.5 * nz.base_angular_velocity) and np.all(
+        err_raw > 0.5 * nz.base_angular_velocity
+    ), (err_raw, nz.base_angular_velocity)
+    v_err = (raw["base_linear_velocity"] - standing["truth_base_linear_velocity"])[300:]
+    assert np.all(v_err.std(axis=0) < 2.0 * nz.base_linear_velocity)
+
+
+@pytest.mark.parametrize(
+    "name, link, force",
+    [("talos", "torso_2_link", (-40.0, 8.0, 0.0)), ("g1", "torso_link", (-12.0, 3.0, 0.0))],
+)
+def test_kalman_on_an_estimated_base_state(name: str, link: str, force: tuple) -> None:  # type: ignore[type-arg]
+    """``estimate --noise standard`` on an IMU-only log of a pushed robot (step 1.0-1.8 s,
+    then it sways; seed 7): the Kalman observer gets the untracked estimate
+    (``base_state_tracker_hz`` 0) and its r_ext errors vs the MuJoCo truth stay near those
+    with the given standard-noise base state (force ≤ 1.15 ×, moment ≤ 1.5 ×; measured on
+    seeds 3-6: force 0.87-1.02 ×, moment 1.02-1.36 ×); the tracked estimate (what the
+    first-order observer gets) would raise the force error by ≥ 1.2 × (its lag when the
+    base accelerates; measured 1.3-1.7 ×)."""
+    import dataclasses
+    import json
+
+    robot = robot_named(name)
+    sc = load_scenario(f"{name}-imu-push")
+    push = ForceSpec(
+        link,
+        np.array([0.0, 0.0, 0.2]),
+        ForceProfile("step", np.array(force), np.zeros(3), t0=1.0, stop=1.8),
+    )
+    imu = dataclasses.replace(sc.imu, base_state=True)  # also the given base state
+    raw = simulate(sc.with_(duration=3.0, seed=7, forces=(push,), imu=imu), robot=robot)
+    log = log_from_dict(raw, robot)
+    sel = raw["time"] >= 0.3
+
+    def errors(r: dict[str, np.ndarray]) -> np.ndarray:
+        return np.array(
+            [
+                np.sqrt(np.mean(np.sum((r[k] - raw[t])[sel] ** 2, axis=1)))
+                for k, t in (
+                    ("r_ext_force", "truth_ext_force_base"),
+                    ("r_ext_moment", "truth_ext_moment_base"),
+                )
+            ]
+        )
+
+    kw = dict(classical=False, noise="standard")
+    given = estimation.estimate_log(robot, log, base_state="given", **kw)
+    est = estimation.estimate_log(robot, log, base_state="imu", **kw)
+    assert json.loads(str(est["metadata"]))["base_state_tracker_hz"] == 0.0
+    assert json.loads(str(est["metadata"]))["observer"] == "kalman"
+    e_given, e_est = errors(given), errors(est)
+    assert e_est[0] < 1.15 * e_given[0] and e_est[1] < 1.5 * e_given[1], (e_est, e_given)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(estimation, "tracker_bandwidth_for", lambda kind: 8.0)
+        tracked = estimation.estimate_log(robot, log, base_state="imu", **kw)
+    assert json.loads(str(tracked["metadata"]))["base_state_tracker_hz"] == 8.0
+    assert errors(tracked)[0] > 1.2 * e_est[0], (errors(tracked), e_est)

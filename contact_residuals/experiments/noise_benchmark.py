@@ -61,6 +61,7 @@ from contact_residuals.pipeline.estimated_base import (
     detect,
     estimator_covariance,
     noise_for_base_state,
+    tracker_bandwidth_for,
     with_base_state,
 )
 
@@ -137,17 +138,27 @@ def _args(lg: RobotLog) -> tuple[Any, ...]:
     )  # fmt: skip
 
 
-def _variants(robot: RobotModel, log: dict[str, Any]) -> dict[str, tuple[RobotLog, Any, Any]]:
-    """Per base-state variant: (log, estimator covariance or None, sensor noise) — the given
-    standard-noise base state, and the one estimated from the IMU, encoders and feet, as
-    ``estimate --noise standard --base-state given|imu`` uses them."""
+def _variants(
+    robot: RobotModel, log: dict[str, Any]
+) -> dict[str, tuple[RobotLog, RobotLog, Any, Any]]:
+    """Per base-state variant: (log for the first-order observer, log for the Kalman observer,
+    estimator covariance or None, sensor noise) — the given standard-noise base state, and the
+    one estimated from the IMU, encoders and feet, as ``estimate --noise standard
+    --base-state given|imu`` uses them (the estimate tracked for the first-order observer,
+    untracked for the Kalman one: :func:`tracker_bandwidth_for`)."""
     lg = log_from_dict(log, robot)
     nz = standard_noise(robot.n, len(lg.ft_frames))
-    est_lg, est = with_base_state(robot, lg, "imu")
-    cov = estimator_covariance(robot, est_lg)
+    fo_lg, _ = with_base_state(robot, lg, "imu", tracker_bandwidth_for("first-order"))
+    kal_lg, est = with_base_state(robot, lg, "imu", tracker_bandwidth_for("kalman"))
+    cov = estimator_covariance(robot, kal_lg)
     return {
-        "given": (lg, None, nz),
-        "estimated": (est_lg, cov, noise_for_base_state(nz, est, cov)),
+        "given": (lg, lg, None, nz),
+        "estimated": (
+            fo_lg,
+            kal_lg,
+            cov,
+            noise_for_base_state(nz, est, cov, tracker_bandwidth_for("kalman")),
+        ),
     }
 
 
@@ -186,7 +197,9 @@ def _detect_localize(
     assert kal.noise is not None
     sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
     settle = BASE_STATE_SETTLE_S if cov is not None else 0.0
-    flags, det = detect(robot, lg, Rk, sigma, cov, settle)
+    flags, det = detect(
+        robot, lg, Rk, sigma, cov, settle, velocity_bandwidth=tracker_bandwidth_for("kalman")
+    )
     n = robot.n
     return localize_log(
         robot, lg, Rk[:, :n], Rk[:, n:], contact_detected=flags, detector=det,
@@ -247,13 +260,13 @@ def _one_push(
     k_on, k_off = int(round(t0 / dt)), int(round((t0 + hold) / dt))
     samples = np.arange(k_on + int(round(LOC_START / dt)), k_off, 10)
     f_true = clean["truth_contact_forces_world"][samples, 0]
-    for name, (lg, cov, noise) in _variants(robot, log).items():
+    for name, (fo_lg, lg, cov, noise) in _variants(robot, log).items():
         a = acc[name]
         for K in GAINS:
             obs = ResidualObserver(
                 robot, dt, K, K, ft_frames=list(lg.ft_frames), torque_hold="previous"
             )
-            a["fo"][K] += _sq(run_observers(obs, *_args(lg)), truth, sel, n)
+            a["fo"][K] += _sq(run_observers(obs, *_args(fo_lg)), truth, sel, n)
         kal = _kalman(robot, lg, noise)
         Rk, _ = run_kalman_observer(kal, *_args(lg))
         a["best"] += _sq(Rk, truth, sel, n)
@@ -288,7 +301,7 @@ def _quiet(
     sc = _standing(robot, duration, seed=99)
     clean = _simulate(sc, robot, cache, f"{robot.name}_quiet_{duration:g}")
     log = with_standard_noise(clean, rng)
-    for name, (lg, cov, noise) in _variants(robot, log).items():
+    for name, (_, lg, cov, noise) in _variants(robot, log).items():
         kal = _kalman(robot, lg, noise)
         Rk, _ = run_kalman_observer(kal, *_args(lg))
         est = _detect_localize(robot, loc, lg, Rk, kal, cov, np.zeros(0, int))

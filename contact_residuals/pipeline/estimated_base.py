@@ -24,6 +24,7 @@ from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.noise import (
     SensorNoise,
+    robust_sigma,
     with_estimated_base,
 )
 
@@ -36,6 +37,7 @@ __all__ = [
     "estimator_covariance",
     "detect",
     "noise_for_base_state",
+    "tracker_bandwidth_for",
     "with_base_state",
 ]
 
@@ -68,8 +70,26 @@ LAG_WINDOW_S = 0.05
 LAG_LOWPASS = 2.0
 
 
+def tracker_bandwidth_for(observer: str) -> float:
+    """Bandwidth (Hz) of the estimator's output tracker for the residuals of ``observer``.
+
+    The first-order residual passes the white noise of its inputs up to far above its gain,
+    so it gets ν0 through the tracker (:data:`TRACKER_BANDWIDTH_HZ`). The Kalman observers
+    filter the momentum's white noise themselves, and a tracker's lag is a colored error
+    their noise model does not hold: they get the filter's own ν0 (0: no tracker). Measured
+    (``benchmarks/bench_base_state.py``, pushed Talos / G1, seeds 1-2, r_ext error with the
+    estimated over the given base state, same Kalman gains): tracked 1.4 / 2.4 × on the
+    force and 1.4 / 4.1 × on the moment (a tracked base that rocks lags), untracked
+    0.95 / 0.82 and 1.25 / 1.09 ×.
+    """
+    return TRACKER_BANDWIDTH_HZ if observer == "first-order" else 0.0
+
+
 def with_base_state(
-    robot: RobotModel, log: RobotLog, mode: str = "auto"
+    robot: RobotModel,
+    log: RobotLog,
+    mode: str = "auto",
+    velocity_bandwidth: float = TRACKER_BANDWIDTH_HZ,
 ) -> tuple[RobotLog, dict[str, NDArray[Any]]]:
     """The log with the base state the residuals should use, and the estimated one.
 
@@ -79,6 +99,8 @@ def with_base_state(
         mode: ``"given"`` (the log's base state), ``"imu"`` (estimated by
             :class:`~contact_residuals.base_state.BaseStateEstimator` from the IMU, encoders
             and feet) or ``"auto"`` (estimated when the log has none).
+        velocity_bandwidth: the estimator's output tracker on ω0, v0 (Hz; 0: none), see
+            :func:`tracker_bandwidth_for`.
 
     Returns:
         (log, estimated base keys; empty when the given base state is used).
@@ -102,6 +124,7 @@ def with_base_state(
         robot, log.time, log.q, log.dq, log.imu_frame, log.imu_angular_velocity,
         log.imu_linear_acceleration, log.ft_frames, log.ft_force,
         initial_quaternion=init_q, initial_position=init_p, ft_moment=log.ft_moment,
+        velocity_bandwidth=velocity_bandwidth,
     )  # fmt: skip
     est.pop("stance")
     new = dataclasses.replace(
@@ -116,26 +139,42 @@ def with_base_state(
 
 
 def noise_for_base_state(
-    noise: SensorNoise, base_est: dict[str, NDArray[Any]], cov: EstimatorCovariance | None = None
+    noise: SensorNoise,
+    base_est: dict[str, NDArray[Any]],
+    cov: EstimatorCovariance | None = None,
+    velocity_bandwidth: float = TRACKER_BANDWIDTH_HZ,
 ) -> SensorNoise:
     """The noise model of the residuals' inputs given the base state they use.
 
     A measured (given) base state keeps ``noise`` (white base-velocity noise of its profile).
-    An estimated one (``base_est``, from :func:`with_base_state`) has a slow error, not the
-    profile's white noise: :func:`~contact_residuals.observers.noise.with_estimated_base`
-    takes its random-walk part from the estimate's own high-frequency content and, with
-    ``cov`` (:func:`estimator_covariance`), its white part from the estimator's covariance
-    (velocity and gyro-bias std in F0): the error's level, as white noise an upper bound on
-    what it passes at the observer's bandwidth. Measured (Kalman on the estimated base state,
-    the 18 pushes per robot of ``benchmark-noise`` seeds 0-5, r_ext force / moment): the
-    random walk alone 11.8 / 10.6 % on Talos, 15.5 / 14.3 % on G1 (its high gains pass the
-    estimator's slow error during strong pushes, and a squatting Talos is flagged at the
-    squat's start: the estimator's tracking lag); with the covariance's velocity std
-    12.9 / 10.7 % and 14.3 / 12.8 %; the standard profile's white noise 13.4 / 10.9 % and
-    14.3 / 12.1 %.
+    An estimated one (``base_est``, from :func:`with_base_state`):
+
+    * untracked (``velocity_bandwidth`` 0, what a Kalman observer gets,
+      :func:`tracker_bandwidth_for`): the estimate carries the gyro's and the leg
+      kinematics' white noise; per F0 axis its white level is measured from the estimate
+      itself (:func:`~contact_residuals.observers.noise.robust_sigma`), the covariance's
+      velocity and gyro-bias std (``cov``, :func:`estimator_covariance`: the slow error, as
+      white noise) added in quadrature; no random walk.
+    * tracked (the first-order observer's): a slow error, not white noise:
+      :func:`~contact_residuals.observers.noise.with_estimated_base` takes its random-walk
+      part from the estimate's own high-frequency content and, with ``cov``, its white part
+      from the covariance (velocity and gyro-bias std in F0).
     """
     if not base_est:
         return noise
+    if velocity_bandwidth <= 0.0:
+        sw = robust_sigma(base_est["base_angular_velocity"])
+        sv = robust_sigma(base_est["base_linear_velocity"])
+        if cov is not None:
+            sw, sv = np.hypot(sw, cov.angular_velocity_std), np.hypot(sv, cov.velocity_std)
+        return dataclasses.replace(
+            noise,
+            base_angular_velocity=sw,
+            base_linear_velocity=sv,
+            base_angular_velocity_walk=np.zeros(3),
+            base_linear_velocity_walk=np.zeros(3),
+            source=f"{noise.source}+estimated base (untracked)",
+        )
     out = with_estimated_base(
         noise, base_est["base_angular_velocity"], base_est["base_linear_velocity"]
     )
@@ -300,6 +339,7 @@ def detect(
     cov: EstimatorCovariance | None,
     settle: float = 0.0,
     config: DetectorConfig | None = None,
+    velocity_bandwidth: float = TRACKER_BANDWIDTH_HZ,
 ) -> tuple[NDArray[np.bool_], ContactDetector]:
     """Contact flags of a log's residuals with noise thresholds (``estimate``'s detection).
 
@@ -319,6 +359,8 @@ def detect(
         cov: the estimator's covariance when the base state was estimated (None: given).
         settle: seconds not evaluated at the start.
         config: detector parameters.
+        velocity_bandwidth: the estimator's output tracker (Hz) as :func:`with_base_state`
+            ran it (0: none, no lag term).
 
     Returns:
         (flags (T,), the detector as used after ``settle``: thresholds, bias, config).
@@ -335,8 +377,11 @@ def detect(
         c = base_state_transient(robot, cov, sigma)[:T]
         conv[: c.shape[0]] = c
         extra = conv.copy()
-        lag = base_tracker_lag(robot, log, cfg.smoothing, LAG_WINDOW_S)
-        extra[:, n:] = np.hypot(conv[:, n:], (LAG_MARGIN / cfg.n_sigma) * lag)
+        if velocity_bandwidth > 0.0:
+            lag = base_tracker_lag(
+                robot, log, cfg.smoothing, LAG_WINDOW_S, bandwidth=velocity_bandwidth
+            )
+            extra[:, n:] = np.hypot(conv[:, n:], (LAG_MARGIN / cfg.n_sigma) * lag)
         det = det.with_transient(extra[k0:], conv[k0:])
     flags = np.zeros(T, dtype=bool)
     if k0 < T:

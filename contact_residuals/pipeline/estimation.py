@@ -39,6 +39,7 @@ from contact_residuals.pipeline.estimated_base import (
     detect,
     estimator_covariance,
     noise_for_base_state,
+    tracker_bandwidth_for,
     with_base_state,
 )
 
@@ -162,11 +163,14 @@ def estimate_log(
         noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
             log's metadata noise, else levels estimated from the log, serve detection only.
             With an estimated base state its base-velocity levels are replaced by the
-            estimate's measured random-walk error (:func:`noise_for_base_state`): the Kalman
-            gains and the detection thresholds follow the estimator.
+            estimate's own (:func:`noise_for_base_state`): the Kalman gains and the
+            detection thresholds follow the estimator.
         calibration: detection thresholds from the propagated noise ("noise") or from the
             log's first second ("window", refused with a warning when it holds a contact).
-        base_state: ``"auto"``, ``"given"`` or ``"imu"`` (see :func:`with_base_state`).
+        base_state: ``"auto"``, ``"given"`` or ``"imu"`` (see :func:`with_base_state`); an
+            estimated base state goes through the estimator's output tracker for the
+            first-order observer only (:func:`tracker_bandwidth_for`; metadata
+            ``base_state_tracker_hz``).
         settle_s: seconds at the log's start not evaluated for contacts (default:
             :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0; recorded in
             the metadata as ``detection_settle_s``). After it, with an estimated base state,
@@ -175,15 +179,16 @@ def estimate_log(
     Returns:
         The estimate dictionary (DESIGN.md keys).
     """
-    log, base_est = with_base_state(robot, log, base_state)
+    kind = observer or ("kalman" if noise is not None else "first-order")
+    tracker = tracker_bandwidth_for(kind)
+    log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
     hold = torque_hold or torque_hold_of(log)
     dt = log.dt
     T, n = len(log), robot.n
-    kind = observer or ("kalman" if noise is not None else "first-order")
     cov = estimator_covariance(robot, log) if base_est else None
     sensor_noise = noise_for_base_state(
-        resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est, cov
+        resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est, cov, tracker
     )
     m_noise = momentum_noise(
         robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0],
@@ -237,6 +242,7 @@ def estimate_log(
                 "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L3": obs.L3.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "base_state": "estimated" if base_est else "given",
+                "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
             }
         )
@@ -246,7 +252,7 @@ def estimate_log(
 
         flags, detector = (None, None)
         if calibration == "noise":
-            flags, detector = detect(robot, log, R, sigma, cov, settle)
+            flags, detector = detect(robot, log, R, sigma, cov, settle, velocity_bandwidth=tracker)
         loc = localize_log(
             robot,
             log,
