@@ -78,11 +78,26 @@ def test_noise_and_transient_bound_the_residual_error(standing, bandwidth) -> No
     ratio = sigma[n:] / late.std(axis=0)
     assert np.all((ratio > 1.0) & (ratio < 3.5)), ratio
     tr = base_state_transient(robot, cov, observer_noise_std(kal, mn, 15))
-    assert tr.shape[1] == n + 6 and 100 < tr.shape[0] <= 1000
-    assert np.all(tr[:, : n + 3] == 0) and tr[100, -1] > 3 * tr[-1, -1] > 0
+    assert tr.shape[1] == n + 6 and 100 < tr.shape[0] <= 1500
+    assert np.all(tr[:, :n] == 0) and tr[100, -1] > 3 * tr[-1, -1] > 0
+    # the moment channels: the bias force acts at the CoM (Pinocchio's, in F0)
+    import pinocchio as pin
+
+    from contact_residuals.dynamics.spatial import quaternion_to_rotation
+
+    pm = robot.pinocchio_model
+    q_pin, _ = robot.pinocchio_configuration(est_log.state(0))
+    c_world = pin.centerOfMass(pm, pm.createData(), q_pin)
+    R0 = quaternion_to_rotation(est_log.base_quaternion[0])
+    c = R0.T @ (c_world - est_log.base_position[0])
+    cx = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+    np.testing.assert_allclose(
+        tr[:, n : n + 3], np.sqrt(tr[:, n + 3 :] ** 2 @ (cx**2).T), rtol=1e-6, atol=1e-9
+    )
+    assert tr[100, n] > 0.05 * tr[100, -1]  # Talos' CoM is ≈ 0.1 m above F0's origin
     k = np.arange(100, tr.shape[0])
-    bound = 6.0 * np.sqrt(sigma[n + 3 :] ** 2 + tr[k, n + 3 :] ** 2)
-    assert np.all(np.abs(err[k, n + 3 :]) < bound)
+    bound = 6.0 * np.sqrt(sigma[n:] ** 2 + tr[k, n:] ** 2)
+    assert np.all(np.abs(err[k, n:]) < bound)
     # detection: nothing on the contact-free log after the settle floor; without the
     # transient model (a given base state's thresholds on the same residuals) the
     # estimator's convergence is flagged

@@ -199,11 +199,15 @@ class EstimatorCovariance:
         velocity_std: (3,) std of the velocity error in F0 at the end of the horizon
             (√diag(R_0W P_v R_0Wᵀ), the IMU velocity's block).
         angular_velocity_std: (3,) std of ω0's error in F0 then (the gyro-bias block).
+        accel_bias_moment: (T0, 3) the same force's moment about F0's origin (it acts at the
+            centre of mass c: ``√(Σ_j (m [c]×)_ij² (R P_ba Rᵀ)_jj)``, c from the composite
+            inertia I0c of the first sample, per-axis errors taken independent).
     """
 
     accel_bias_force: NDArray[np.float64]
     velocity_std: NDArray[np.float64]
     angular_velocity_std: NDArray[np.float64]
+    accel_bias_moment: NDArray[np.float64]
 
 
 def estimator_covariance(
@@ -234,8 +238,11 @@ def estimator_covariance(
     P = est.covariance
     var_v = np.einsum("ji,jk,ki->i", world_R_base, P[3:6, 3:6], world_R_base)
     var_w = np.einsum("ij,jk,ik->i", base_R_imu, P[-6:-3, -6:-3], base_R_imu)
+    # I0c = [[Ī, m [c]×], [m [c]×ᵀ, m 1]] in F0 ([angular; linear]): the force m δb at the CoM
+    lever = floating_base_terms(robot, log.state(0)).I0c[0:3, 3:6] / m
+    moment = np.sqrt((force**2) @ (lever**2).T)
     return EstimatorCovariance(
-        force, np.sqrt(np.maximum(var_v, 0.0)), np.sqrt(np.maximum(var_w, 0.0))
+        force, np.sqrt(np.maximum(var_v, 0.0)), np.sqrt(np.maximum(var_w, 0.0)), moment
     )
 
 
@@ -246,26 +253,30 @@ def base_state_transient(
 
     The estimator learns its accelerometer bias from the leg kinematics over the first
     second; until then the bias error δb is an error of the estimated base acceleration, i.e.
-    a force m δb on the momentum: per r_ext force channel ``cov.accel_bias_force`` (the
-    correlation with the tilt error, which cancels part of the horizontal bias, is neglected:
-    an upper bound). Measured: the r_ext force z error on standing Talos / G1 logs is 1-1.5 ×
-    it at 0.1-0.3 s. Other channels: 0.
+    a force m δb at the centre of mass on the momentum: per r_ext force channel
+    ``cov.accel_bias_force``, per moment channel its moment about F0's origin
+    ``cov.accel_bias_moment`` (the correlation with the tilt error, which cancels part of
+    the horizontal bias, is neglected: an upper bound). Measured: the r_ext force z error on
+    standing Talos / G1 logs is 1-1.5 × it at 0.1-0.3 s; a Talos whose estimated v0 error
+    fell from 7.6 to 4.1 mm/s over 0.15-0.225 s showed 7.3 N on r_ext force x and 1.3 N·m
+    on moment y (CoM ≈ 0.17 m above F0's origin), flagged before the moment channels had
+    this term. r_int channels: 0.
 
     Args:
         robot: the robot; cov: :func:`estimator_covariance` of the log.
         sigma: (n + 6,) the residuals' noise std (after the detector's smoothing): the
-            transient is followed until it is < 0.1 σ on every force channel.
+            transient is followed until it is < 0.1 σ on every r_ext channel.
 
     Returns:
         (T0, n + 6) extra std per sample from the log's start.
     """
     n = robot.n
-    s_force = np.asarray(sigma, dtype=float)[n + 3 : n + 6]
-    f = cov.accel_bias_force
-    small = np.flatnonzero(np.all(f < 0.1 * s_force, axis=1))
+    s_ext = np.asarray(sigma, dtype=float)[n : n + 6]
+    f = np.hstack([cov.accel_bias_moment, cov.accel_bias_force])
+    small = np.flatnonzero(np.all(f < 0.1 * s_ext, axis=1))
     T0 = int(small[0]) + 1 if small.size else f.shape[0]
     out = np.zeros((T0, n + 6))
-    out[:, n + 3 :] = f[:T0]
+    out[:, n:] = f[:T0]
     return out
 
 
