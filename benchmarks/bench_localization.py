@@ -2,6 +2,7 @@
 contact_residuals/experiments/localization_benchmark.py).
 
 Usage: python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]
+    [--base-state given|imu]
 """
 
 import sys

@@ -268,6 +268,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--contacts", type=_nonnegative_int, default=1000, help="single contacts")
     p.add_argument("--pairs", type=_nonnegative_int, default=200, help="pairs of contacts")
     p.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed")
+    p.add_argument(
+        "--base-state",
+        choices=("given", "imu"),
+        default="given",
+        help="base state of the residuals: the simulator's (default) or estimated from the "
+        "simulated IMU, encoders and feet (standard-noise figures only)",
+    )
     p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
     p.set_defaults(func=cmd_benchmark_localization)
 

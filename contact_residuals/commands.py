@@ -434,7 +434,10 @@ def cmd_benchmark_localization(args: argparse.Namespace) -> int:
         disable=not _progress(args),
     )
     try:
-        res = run(args.robot, args.contacts, args.pairs, args.seed, progress=bar.update)
+        res = run(
+            args.robot, args.contacts, args.pairs, args.seed, progress=bar.update,
+            base_state=args.base_state,
+        )  # fmt: skip
     finally:
         bar.close()
     text = json.dumps(res, indent=2, default=float)

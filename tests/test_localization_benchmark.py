@@ -1,10 +1,17 @@
-"""benchmark-localization helpers (the Monte-Carlo run itself is a benchmark, not a test)."""
+"""benchmark-localization helpers and a short run with the estimated base state (the
+Monte-Carlo run itself is a benchmark, not a test)."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from contact_residuals.experiments.localization_benchmark import slowest_detections
+from contact_residuals.cli import main
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.experiments.localization_benchmark import (
+    run_localization_benchmark,
+    slowest_detections,
+)
 
 
 def test_slowest_detections_lists_missed_then_slowest() -> None:
@@ -16,3 +23,30 @@ def test_slowest_detections_lists_missed_then_slowest() -> None:
     out = slowest_detections(rows, count=3)
     assert [r["link"] for r in out] == ["b", "c", "d"]
     assert out[0]["delay_ms"] is None and out[1] == {"link": "c", "force_N": 10.0, "delay_ms": 30.1}
+
+
+def test_imu_base_state_localizes_on_the_estimate() -> None:
+    """--base-state imu: the residuals use the base state estimated from the simulated IMU
+    (it differs from the simulator's), and pushes after the estimator's settle are localized
+    on it (errors against the simulator's truth), next to the given base on the same logs."""
+    res = run_localization_benchmark(
+        "talos", contacts=4, pairs=0, seed=3, chunk=4, base_state="imu", timing=False
+    )
+    assert res["base_state"] == "estimated" and not res["falls"]
+    est, given = res["standard_noise"], res["standard_noise_given_base"]
+    assert "noise_free" not in res and est["n"] == given["n"] == 4
+    # the estimate is not the simulator's base state, but close to it
+    assert 1e-5 < est["median_base_position_error_m"] < 0.02
+    assert 1e-4 < est["median_base_rotation_error_deg"] < 1.0
+    assert est["median_error_m"] != given["median_error_m"]
+    assert est["within_3cm"] >= 0.75 and est["within_3cm_base_frame"] >= 0.75
+    assert est["detected"] == 1.0 and est["correct_body"] >= 0.75
+
+
+def test_bad_base_state_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["benchmark-localization", "--base-state", "given-ish", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.splitlines()) == 1 and err.startswith("error: "), err
+    assert "--base-state" in err and "Traceback" not in err
+    with pytest.raises(ContactResidualsError, match="base state must be one of given, imu"):
+        run_localization_benchmark("talos", contacts=1, pairs=0, base_state="estimated")

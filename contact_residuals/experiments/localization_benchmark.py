@@ -22,8 +22,18 @@ listed under ``falls``. Pairs are reported also split by identifiability: with f
 joints on one contact's chain and not on the other's, the residuals give fewer equations
 (6 + that count) than the 10 unknowns of two point forces.
 
-Usage: ``python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]``
-or ``contact-residuals benchmark-localization``.
+With ``--base-state imu`` the robot's IMU is simulated with the standard IMU profile and
+the residuals use the base state estimated from it, the encoders and the feet, as
+``estimate --noise standard --base-state imu`` does (initial yaw and horizontal position,
+unobservable, from the simulator's; the first push of a run at 0.5-1.3 s, after the
+estimator's settle and convergence). Only the standard-noise figures are computed then
+(``standard_noise``: on the estimate, errors against the simulator's truth in the world
+frame and, ``*_base_frame``, in the base frame; ``standard_noise_given_base``: the given
+base state on the same logs), with the estimate's base pose error and the pushes missed by
+3 cm.
+
+Usage: ``python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]
+[--base-state given|imu]`` or ``contact-residuals benchmark-localization``.
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ from contact_residuals.contacts.localizer import ContactLocalizer
 from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import SampledContact, sample_surface_contacts
 from contact_residuals.dynamics.model import RobotModel, load_robot
+from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.residual import ResidualObserver
 
@@ -49,6 +60,8 @@ Array = np.ndarray
 
 
 __all__ = [
+    "BASE_STATES",
+    "IMU_FIRST_PUSH_S",
     "identifiable",
     "fell",
     "with_standard_noise",
@@ -57,6 +70,16 @@ __all__ = [
     "slowest_detections",
     "main",
 ]
+
+
+#: base state of the residuals: the simulator's (noisy when the measurements are) or estimated
+#: from the IMU, encoders and feet (``estimate --base-state imu``)
+BASE_STATES = ("given", "imu")
+#: earliest first push with an estimated base state (s): the estimator's settle
+#: (BASE_STATE_SETTLE_S, 0.2 s) plus its convergence (accelerometer bias, 0.1-0.3 s)
+IMU_FIRST_PUSH_S = 0.5
+#: the evaluations of a run with the given base state: the noise-free logs, the noisy ones
+EVALUATIONS = ("noise_free", "standard_noise")
 
 
 def identifiable(loc: ContactLocalizer, posed: Any, c: SampledContact) -> bool:
@@ -80,9 +103,13 @@ def _sim_chunk(
     gap: float,
     calibration: float,
     bodies: list[int],
+    imu_seed: int | None = None,
 ) -> tuple[dict[str, Any], list[list[SampledContact]], list[float], list[bool]]:
-    """One MuJoCo run with ``count`` sequential pushes (single or pairs)."""
+    """One MuJoCo run with ``count`` sequential pushes (single or pairs); with ``imu_seed``
+    the robot's IMU (its default frame) carries the standard IMU profile drawn from that
+    seed, the given base state kept in the log (initial yaw / position, truth)."""
     from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
+    from contact_residuals.sim.scenario import STANDARD_IMU_NOISE
 
     base = load_scenario("standing")
     # No clipping at the URDF effort limits: a 50 N push on a Talos gripper finger needs up
@@ -94,6 +121,10 @@ def _sim_chunk(
         robot=robot.name,
         controller=replace(base.controller, torque_limit=False),
     )
+    if imu_seed is not None:
+        # the scenario seed draws only the noise (the IMU's own stream: no other noise here)
+        imu = replace(base.imu, noise=dict(STANDARD_IMU_NOISE), base_state=True)
+        base = base.with_(imu=imu, seed=imu_seed)
     key = id(robot)
     if key not in _INITIAL:
         log0 = simulate(base, robot=robot)
@@ -182,6 +213,67 @@ def _residuals(robot: RobotModel, log: dict[str, Any], noisy: bool) -> tuple[Arr
     return R[:, : robot.n], R[:, robot.n :], sigma
 
 
+def _estimated_residuals(
+    robot: RobotModel, log: dict[str, Any], noisy: bool
+) -> tuple[Any, Array, Array, Array, Array, Any]:
+    """The residuals on the base state estimated from the IMU, encoders and feet, as
+    ``estimate --noise standard --base-state imu`` computes them
+    (:func:`~contact_residuals.pipeline.estimation.estimate_log`): the Kalman observer on
+    noisy logs (first-order, K = 50 s⁻¹, on noise-free ones), the estimator's output tracker
+    for it (:func:`~contact_residuals.pipeline.estimated_base.tracker_bandwidth_for`), the
+    noise model following the estimate
+    (:func:`~contact_residuals.pipeline.estimated_base.noise_for_base_state`) and the
+    detection with the estimator's transients after its settle
+    (:func:`~contact_residuals.pipeline.estimated_base.detect`). The initial yaw and
+    horizontal position (unobservable) come from the log's given base state.
+
+    Returns:
+        (the log with the estimated base state (a RobotLog: world frame of the estimate),
+        r_int (T, n), r_ext (T, 6) [moment; force] in F0, the residuals' noise std after the
+        detector's smoothing (n + 6,), contact flags (T,), the detector).
+    """
+    from contact_residuals.contacts.detection import DetectorConfig
+    from contact_residuals.io.log import log_from_dict
+    from contact_residuals.observers.kalman import make_observer, observer_noise_std
+    from contact_residuals.observers.noise import (
+        momentum_noise,
+        noise_from_mapping,
+        standard_noise,
+    )
+    from contact_residuals.pipeline.estimated_base import (
+        BASE_STATE_SETTLE_S,
+        detect,
+        estimator_covariance,
+        noise_for_base_state,
+        tracker_bandwidth_for,
+        with_base_state,
+    )
+    from contact_residuals.pipeline.estimation import run_on_log
+
+    kind = "kalman" if noisy else "first-order"
+    tracker = tracker_bandwidth_for(kind)
+    lg, est = with_base_state(robot, log_from_dict(log, robot), "imu", velocity_bandwidth=tracker)
+    ft = list(lg.ft_frames)
+    cov = estimator_covariance(robot, lg)
+    nz = (
+        standard_noise(robot.n, len(ft)) if noisy else noise_from_mapping({}, robot.joint_names, ft)
+    )
+    nz = noise_for_base_state(nz, est, cov, tracker)
+    mn = momentum_noise(robot, lg.state(0), nz, ft, lg.ft_force[0], lg.ft_moment[0], dt=lg.dt)
+    obs = make_observer(kind, robot, lg.dt, noise=mn, ft_frames=ft, torque_hold="previous")
+    R = run_on_log(obs, lg)
+    sigma = observer_noise_std(obs, mn, DetectorConfig().smoothing)
+    flags, det = detect(robot, lg, R, sigma, cov, BASE_STATE_SETTLE_S, velocity_bandwidth=tracker)
+    return lg, R[:, : robot.n], R[:, robot.n :], sigma, flags, det
+
+
+def _base_arrays(log: Any) -> tuple[Array, Array, Array]:
+    """q, base_quaternion, base_position of a log dictionary or RobotLog."""
+    if isinstance(log, dict):
+        return log["q"], log["base_quaternion"], log["base_position"]
+    return log.q, log.base_quaternion, log.base_position
+
+
 def _true_point_world(
     robot: RobotModel, loc: ContactLocalizer, log: dict[str, Any], k: int, c: SampledContact
 ) -> Array:
@@ -201,15 +293,30 @@ def _evaluate_single(
     hold: float,
     gap: float,
     window: float,
+    base_state: str = "given",
+    details: bool = False,
 ) -> dict[str, list[Any]]:
+    """Per push: error (m, world), link/body right, force error (N, world), detection delay
+    (s), false detections before it; with ``details`` also its onset (s) and, on an
+    estimated base state (``base_state="imu"``), the error in the base frame and the
+    estimate's base position / rotation error at the evaluated sample."""
     time_ = log["time"]
     dt = float(np.median(np.diff(time_)))
-    ri, re, sigma = _residuals(robot, log, log is not clean)
+    used: Any = log
+    extra: dict[str, Any] = {}
+    if base_state == "imu":
+        from contact_residuals.pipeline.estimated_base import BASE_STATE_SETTLE_S
+
+        used, ri, re, sigma, flags0, det = _estimated_residuals(robot, log, log is not clean)
+        extra = {"contact_detected": flags0, "detector": det, "settle_time": BASE_STATE_SETTLE_S}
+    else:
+        ri, re, sigma = _residuals(robot, log, log is not clean)
     ends = [int(round((t0 + hold) / dt)) - 1 for t0 in onsets]
     t_q0 = time.perf_counter()
     est = localize_log(
-        robot, log, ri, re, window=window, samples=ends, localizer=loc, residual_noise=sigma
-    )
+        robot, used, ri, re, window=window, samples=ends, localizer=loc, residual_noise=sigma,
+        **extra,
+    )  # fmt: skip
     t_total = time.perf_counter() - t_q0
     flags = est["contact_detected"]
     keys = ("err", "link", "body", "ferr", "delay", "fd", "push_link", "push_force")
@@ -237,7 +344,43 @@ def _evaluate_single(
         # false detections: rising edges in the quiet part before the push
         quiet0 = t0 - gap + 0.25 if i > 0 else 0.1
         rows["fd"].append(int(np.sum((time_[rise] >= quiet0) & (time_[rise] < t0 - 1e-9))))
+        if details:
+            rows.setdefault("t0", []).append(float(t0))
+            # rising edges in the 0.25 s after the previous push's release (not counted
+            # above: the sway after a release)
+            rel = np.sum((time_[rise] >= t0 - gap - 1e-9) & (time_[rise] < quiet0)) if i else 0
+            rows.setdefault("fd_release", []).append(int(rel))
+        if base_state == "imu":
+            _base_frame_rows(rows, clean, used, k, p_true, p_est)
     return rows
+
+
+def _base_frame_rows(
+    rows: dict[str, list[Any]], clean: dict[str, Any], used: Any, k: int, p_true: Array,
+    p_est: Array,
+) -> None:  # fmt: skip
+    """Append the error of a localized point in the base frame (true point in the true base
+    frame, localized one in the estimated base frame: the estimate's pose error removed)
+    and the estimated base pose's error at sample k (position m, rotation deg, yaw deg)."""
+    from contact_residuals.dynamics.spatial import quaternion_to_rotation
+
+    _, quat_est, pos_est = _base_arrays(used)
+    world_R_base = quaternion_to_rotation(clean["base_quaternion"][k])
+    world_R_base_est = quaternion_to_rotation(quat_est[k])
+    base_p_true = world_R_base.T @ (p_true - clean["base_position"][k])
+    base_p_est = world_R_base_est.T @ (p_est - pos_est[k])
+    rows.setdefault("err_base", []).append(
+        float(np.linalg.norm(base_p_est - base_p_true)) if np.all(np.isfinite(p_est)) else np.inf
+    )
+    rows.setdefault("base_pos_err", []).append(
+        float(np.linalg.norm(pos_est[k] - clean["base_position"][k]))
+    )
+    dR = world_R_base_est @ world_R_base.T
+    cos = np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)
+    rows.setdefault("base_rot_err_deg", []).append(float(np.degrees(np.arccos(cos))))
+    rows.setdefault("base_yaw_err_deg", []).append(
+        float(np.degrees(np.arctan2(dR[1, 0] - dR[0, 1], dR[0, 0] + dR[1, 1])))
+    )
 
 
 def _evaluate_pairs(
@@ -249,14 +392,20 @@ def _evaluate_pairs(
     onsets: list[float],
     hold: float,
     window: float,
+    base_state: str = "given",
 ) -> dict[str, list[Any]]:
     from contact_residuals.contacts.detection import ContactDetector
 
     time_ = log["time"]
     dt = float(np.median(np.diff(time_)))
-    ri, re, sigma = _residuals(robot, log, log is not clean)
+    used: Any = log
+    if base_state == "imu":
+        used, ri, re, sigma, _, det = _estimated_residuals(robot, log, log is not clean)
+    else:
+        ri, re, sigma = _residuals(robot, log, log is not clean)
+        det = ContactDetector.from_noise(sigma)
+    q_used, quat_used, pos_used = _base_arrays(used)
     X = np.hstack([ri, re])
-    det = ContactDetector.from_noise(sigma)
     m = max(1, int(round(window / dt)))
     noise = np.maximum(det.sigma * np.sqrt(det.config.smoothing / m), 1e-6)
     rows: dict[str, list[Any]] = {"ok": [], "err": [], "bodies": [], "t": [], "determined": []}
@@ -264,7 +413,7 @@ def _evaluate_pairs(
     for cs, t0 in zip(events, onsets, strict=True):
         k = int(round((t0 + hold) / dt)) - 1
         xm = X[k - m + 1 : k + 1].mean(axis=0) - det.bias
-        posed = loc.pose_arrays(log["q"][k], log["base_quaternion"][k], log["base_position"][k])
+        posed = loc.pose_arrays(q_used[k], quat_used[k], pos_used[k])
         tq = time.perf_counter()
         res = loc.localize_pair(posed, xm[: robot.n], xm[robot.n :], noise)
         rows["t"].append(time.perf_counter() - tq)
@@ -309,7 +458,53 @@ def _summary_single(rows: dict[str, list[Any]]) -> dict[str, Any]:
         "false_detections": int(np.sum(rows["fd"])),
         "localize_log_time_per_push_ms": float(np.mean(rows["t_batch"]) * 1e3),
         "slowest_detections": slowest_detections(rows),
+        **_details(rows),
     }
+
+
+def _details(rows: dict[str, list[Any]], count: int = 20) -> dict[str, Any]:
+    """With per-push details (``--base-state imu``): the estimated base state's figures and
+    the pushes not localized within 3 cm (link, force, onset, errors, delay)."""
+    out: dict[str, Any] = {}
+    err = np.array(rows["err"])
+    if "err_base" in rows:
+        eb = np.array(rows["err_base"])
+        out["within_2cm_base_frame"] = float(np.mean(eb < 0.02))
+        out["within_3cm_base_frame"] = float(np.mean(eb < 0.03))
+        out["median_error_base_frame_m"] = float(np.median(eb))
+        for key, name in (
+            ("base_pos_err", "base_position_error_m"),
+            ("base_rot_err_deg", "base_rotation_error_deg"),
+            ("base_yaw_err_deg", "base_yaw_error_deg"),
+        ):
+            v = np.abs(np.array(rows[key]))
+            out[f"median_{name}"] = float(np.median(v))
+            out[f"max_{name}"] = float(np.max(v))
+    if "t0" in rows:
+        out["false_detections_after_release"] = int(np.sum(rows["fd_release"]))
+        miss = np.flatnonzero(~(err < 0.03))
+        out["misses_3cm"] = [
+            {
+                "link": str(rows["push_link"][i]),
+                "force_N": round(float(rows["push_force"][i]), 1),
+                "onset_s": round(float(rows["t0"][i]), 3),
+                "error_cm": round(float(err[i]) * 100, 2) if np.isfinite(err[i]) else None,
+                **(
+                    {"error_base_frame_cm": round(float(rows["err_base"][i]) * 100, 2)}
+                    if "err_base" in rows and np.isfinite(rows["err_base"][i])
+                    else {}
+                ),
+                "body_ok": bool(rows["body"][i]),
+                "force_error_N": round(float(rows["ferr"][i]), 2)
+                if np.isfinite(rows["ferr"][i])
+                else None,
+                "delay_ms": round(float(rows["delay"][i]) * 1e3, 1)
+                if np.isfinite(rows["delay"][i])
+                else None,
+            }
+            for i in miss[:count]
+        ]
+    return out
 
 
 def slowest_detections(rows: dict[str, list[Any]], count: int = 10) -> list[dict[str, Any]]:
@@ -397,6 +592,8 @@ def run_localization_benchmark(
     chunk: int = 10,
     window: float = 0.15,
     progress: Callable[[int], object] | None = None,
+    base_state: str = "given",
+    timing: bool = True,
 ) -> dict[str, Any]:
     """Simulate random contacts in MuJoCo and report localization figures.
 
@@ -409,18 +606,39 @@ def run_localization_benchmark(
             number of force specs of a run, active or not: keep it small).
         window: residual averaging window of the localization (s).
         progress: called with the number of pushes done after each chunk.
+        base_state: ``"given"`` (the simulator's base state, with the standard noise on the
+            noisy logs) or ``"imu"``: the robot's IMU is simulated with the standard IMU
+            profile and the residuals use the base state estimated from it, the encoders and
+            the feet as ``estimate --noise standard --base-state imu`` does (initial yaw and
+            position from the given base state); the first push of a run is at
+            :data:`IMU_FIRST_PUSH_S`-1.3 s (after the estimator's settle and convergence).
+            The IMU is noisy, so only the standard-noise figures are computed, on the
+            estimated base state (``standard_noise``) and, on the same logs, on the given one
+            (``standard_noise_given_base``); the truth is the simulator's, the errors are
+            in the world frame of the estimate (its yaw and horizontal position drift) and
+            in the base frame (``*_base_frame``).
+        timing: also time single localization queries (``timing``).
 
     Returns:
         ``{"noise_free": {...}, "standard_noise": {...}, "pairs_noise_free": {...},
-        "pairs_standard_noise": {...}, "timing": {...}}``.
+        "pairs_standard_noise": {...}, "timing": {...}}`` (``base_state="imu"``:
+        ``standard_noise``, ``standard_noise_given_base`` and their ``pairs_``).
+
+    Raises:
+        ContactResidualsError: unknown ``base_state``.
     """
+    if base_state not in BASE_STATES:
+        raise ContactResidualsError(f"base state must be one of {', '.join(BASE_STATES)}")
+    imu = base_state == "imu"
+    names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
     model = robot if isinstance(robot, RobotModel) else load_robot(robot)
     loc = ContactLocalizer(model)
     rng = np.random.default_rng(seed)
     feet = {model.frame(f).body for f in model.feet if f}
     bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
-    single: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
-    pair: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
+    single: dict[str, dict[str, list[Any]]] = {name: {} for name in names}
+    pair: dict[str, dict[str, list[Any]]] = {name: {} for name in names}
+    runs = 0
 
     falls: list[dict[str, Any]] = []
 
@@ -432,10 +650,16 @@ def run_localization_benchmark(
         done = 0
         while done < total:
             cnt = min(chunk, total - done)
+            calibration = float(rng.uniform(0.2, 1.0))
+            if imu:
+                calibration += IMU_FIRST_PUSH_S - 0.2
+            # with the IMU: its noise stream per run and seed (no draw from rng: the pushes
+            # are those of --base-state given up to the later first push)
             clean, events, onsets, ident = _sim_chunk(
-                model, loc, rng, cnt, kind == "pairs", hold, gap, float(rng.uniform(0.2, 1.0)),
-                bodies,
+                model, loc, rng, cnt, kind == "pairs", hold, gap, calibration, bodies,
+                imu_seed=seed * 100_003 + runs if imu else None,
             )  # fmt: skip
+            runs += 1
             fall = fell(clean)
             if fall is not None:
                 # not "a push on the standing robot": run other pushes instead, report it
@@ -450,15 +674,17 @@ def run_localization_benchmark(
                     raise RuntimeError("the simulated robot keeps falling; see 'falls'")
                 continue
             noisy = with_standard_noise(clean, rng)
-            for name, log in (("noise_free", clean), ("standard_noise", noisy)):
+            for name in names:
+                log = clean if name == "noise_free" else noisy
+                bs = "imu" if imu and name == "standard_noise" else "given"
                 if kind == "single":
                     rows = _evaluate_single(
-                        model, loc, clean, log, events, onsets, hold, gap, window
+                        model, loc, clean, log, events, onsets, hold, gap, window, bs, imu
                     )
                     rows["ident"] = list(ident)
                     merge(single[name], rows)
                 else:
-                    rows = _evaluate_pairs(model, loc, clean, log, events, onsets, hold, window)
+                    rows = _evaluate_pairs(model, loc, clean, log, events, onsets, hold, window, bs)
                     rows["ident"] = list(ident)
                     merge(pair[name], rows)
             done += cnt
@@ -469,9 +695,10 @@ def run_localization_benchmark(
         "contacts": contacts,
         "pairs": pairs,
         "seed": seed,
+        "base_state": "estimated" if imu else "given",
         "falls": falls,
     }
-    for name in ("noise_free", "standard_noise"):
+    for name in names:
         if contacts:
             out[name] = _summary_single(single[name])
         if pairs:
@@ -491,7 +718,8 @@ def run_localization_benchmark(
                 "median_error_m": float(np.median(r["err"])),
                 "median_query_ms": float(np.median(r["t"]) * 1e3),
             }
-    out["timing"] = time_queries(model, loc)
+    if timing:
+        out["timing"] = time_queries(model, loc)
     return out
 
 
@@ -502,6 +730,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chunk", type=int, default=10)
+    ap.add_argument("--base-state", choices=BASE_STATES, default="given")
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     from tqdm import tqdm
@@ -509,8 +738,9 @@ def main(argv: list[str] | None = None) -> int:
     bar = tqdm(total=args.contacts + args.pairs, unit="push", desc="localization benchmark")
     t0 = time.time()
     res = run_localization_benchmark(
-        args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk, progress=bar.update
-    )
+        args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk,
+        progress=bar.update, base_state=args.base_state,
+    )  # fmt: skip
     bar.close()
     res["wall_time_s"] = time.time() - t0
     text = json.dumps(res, indent=2)
