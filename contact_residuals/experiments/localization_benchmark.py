@@ -53,6 +53,12 @@ from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import SampledContact, sample_surface_contacts
 from contact_residuals.dynamics.model import RobotModel, load_robot
 from contact_residuals.errors import ContactResidualsError
+from contact_residuals.experiments.localization_imu import (
+    base_arrays,
+    base_frame_rows,
+    estimated_residuals,
+    push_details,
+)
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.residual import ResidualObserver
 
@@ -213,67 +219,6 @@ def _residuals(robot: RobotModel, log: dict[str, Any], noisy: bool) -> tuple[Arr
     return R[:, : robot.n], R[:, robot.n :], sigma
 
 
-def _estimated_residuals(
-    robot: RobotModel, log: dict[str, Any], noisy: bool
-) -> tuple[Any, Array, Array, Array, Array, Any]:
-    """The residuals on the base state estimated from the IMU, encoders and feet, as
-    ``estimate --noise standard --base-state imu`` computes them
-    (:func:`~contact_residuals.pipeline.estimation.estimate_log`): the Kalman observer on
-    noisy logs (first-order, K = 50 s⁻¹, on noise-free ones), the estimator's output tracker
-    for it (:func:`~contact_residuals.pipeline.estimated_base.tracker_bandwidth_for`), the
-    noise model following the estimate
-    (:func:`~contact_residuals.pipeline.estimated_base.noise_for_base_state`) and the
-    detection with the estimator's transients after its settle
-    (:func:`~contact_residuals.pipeline.estimated_base.detect`). The initial yaw and
-    horizontal position (unobservable) come from the log's given base state.
-
-    Returns:
-        (the log with the estimated base state (a RobotLog: world frame of the estimate),
-        r_int (T, n), r_ext (T, 6) [moment; force] in F0, the residuals' noise std after the
-        detector's smoothing (n + 6,), contact flags (T,), the detector).
-    """
-    from contact_residuals.contacts.detection import DetectorConfig
-    from contact_residuals.io.log import log_from_dict
-    from contact_residuals.observers.kalman import make_observer, observer_noise_std
-    from contact_residuals.observers.noise import (
-        momentum_noise,
-        noise_from_mapping,
-        standard_noise,
-    )
-    from contact_residuals.pipeline.estimated_base import (
-        BASE_STATE_SETTLE_S,
-        detect,
-        estimator_covariance,
-        noise_for_base_state,
-        tracker_bandwidth_for,
-        with_base_state,
-    )
-    from contact_residuals.pipeline.estimation import run_on_log
-
-    kind = "kalman" if noisy else "first-order"
-    tracker = tracker_bandwidth_for(kind)
-    lg, est = with_base_state(robot, log_from_dict(log, robot), "imu", velocity_bandwidth=tracker)
-    ft = list(lg.ft_frames)
-    cov = estimator_covariance(robot, lg)
-    nz = (
-        standard_noise(robot.n, len(ft)) if noisy else noise_from_mapping({}, robot.joint_names, ft)
-    )
-    nz = noise_for_base_state(nz, est, cov, tracker)
-    mn = momentum_noise(robot, lg.state(0), nz, ft, lg.ft_force[0], lg.ft_moment[0], dt=lg.dt)
-    obs = make_observer(kind, robot, lg.dt, noise=mn, ft_frames=ft, torque_hold="previous")
-    R = run_on_log(obs, lg)
-    sigma = observer_noise_std(obs, mn, DetectorConfig().smoothing)
-    flags, det = detect(robot, lg, R, sigma, cov, BASE_STATE_SETTLE_S, velocity_bandwidth=tracker)
-    return lg, R[:, : robot.n], R[:, robot.n :], sigma, flags, det
-
-
-def _base_arrays(log: Any) -> tuple[Array, Array, Array]:
-    """q, base_quaternion, base_position of a log dictionary or RobotLog."""
-    if isinstance(log, dict):
-        return log["q"], log["base_quaternion"], log["base_position"]
-    return log.q, log.base_quaternion, log.base_position
-
-
 def _true_point_world(
     robot: RobotModel, loc: ContactLocalizer, log: dict[str, Any], k: int, c: SampledContact
 ) -> Array:
@@ -307,7 +252,7 @@ def _evaluate_single(
     if base_state == "imu":
         from contact_residuals.pipeline.estimated_base import BASE_STATE_SETTLE_S
 
-        used, ri, re, sigma, flags0, det = _estimated_residuals(robot, log, log is not clean)
+        used, ri, re, sigma, flags0, det = estimated_residuals(robot, log, log is not clean)
         extra = {"contact_detected": flags0, "detector": det, "settle_time": BASE_STATE_SETTLE_S}
     else:
         ri, re, sigma = _residuals(robot, log, log is not clean)
@@ -350,37 +295,15 @@ def _evaluate_single(
             # above: the sway after a release)
             rel = np.sum((time_[rise] >= t0 - gap - 1e-9) & (time_[rise] < quiet0)) if i else 0
             rows.setdefault("fd_release", []).append(int(rel))
+            # every rising edge between the previous release (the log's start) and the push:
+            # its time after that release
+            start = t0 - gap if i else 0.0
+            between = time_[rise][(time_[rise] >= start - 1e-9) & (time_[rise] < t0 - 1e-9)]
+            rows.setdefault("fd_after", []).append([float(x - start) for x in between])
+            rows.setdefault("first", []).append(i == 0)
         if base_state == "imu":
-            _base_frame_rows(rows, clean, used, k, p_true, p_est)
+            base_frame_rows(rows, clean, used, k, p_true, p_est)
     return rows
-
-
-def _base_frame_rows(
-    rows: dict[str, list[Any]], clean: dict[str, Any], used: Any, k: int, p_true: Array,
-    p_est: Array,
-) -> None:  # fmt: skip
-    """Append the error of a localized point in the base frame (true point in the true base
-    frame, localized one in the estimated base frame: the estimate's pose error removed)
-    and the estimated base pose's error at sample k (position m, rotation deg, yaw deg)."""
-    from contact_residuals.dynamics.spatial import quaternion_to_rotation
-
-    _, quat_est, pos_est = _base_arrays(used)
-    world_R_base = quaternion_to_rotation(clean["base_quaternion"][k])
-    world_R_base_est = quaternion_to_rotation(quat_est[k])
-    base_p_true = world_R_base.T @ (p_true - clean["base_position"][k])
-    base_p_est = world_R_base_est.T @ (p_est - pos_est[k])
-    rows.setdefault("err_base", []).append(
-        float(np.linalg.norm(base_p_est - base_p_true)) if np.all(np.isfinite(p_est)) else np.inf
-    )
-    rows.setdefault("base_pos_err", []).append(
-        float(np.linalg.norm(pos_est[k] - clean["base_position"][k]))
-    )
-    dR = world_R_base_est @ world_R_base.T
-    cos = np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)
-    rows.setdefault("base_rot_err_deg", []).append(float(np.degrees(np.arccos(cos))))
-    rows.setdefault("base_yaw_err_deg", []).append(
-        float(np.degrees(np.arctan2(dR[1, 0] - dR[0, 1], dR[0, 0] + dR[1, 1])))
-    )
 
 
 def _evaluate_pairs(
@@ -400,11 +323,11 @@ def _evaluate_pairs(
     dt = float(np.median(np.diff(time_)))
     used: Any = log
     if base_state == "imu":
-        used, ri, re, sigma, _, det = _estimated_residuals(robot, log, log is not clean)
+        used, ri, re, sigma, _, det = estimated_residuals(robot, log, log is not clean)
     else:
         ri, re, sigma = _residuals(robot, log, log is not clean)
         det = ContactDetector.from_noise(sigma)
-    q_used, quat_used, pos_used = _base_arrays(used)
+    q_used, quat_used, pos_used = base_arrays(used)
     X = np.hstack([ri, re])
     m = max(1, int(round(window / dt)))
     noise = np.maximum(det.sigma * np.sqrt(det.config.smoothing / m), 1e-6)
@@ -458,53 +381,8 @@ def _summary_single(rows: dict[str, list[Any]]) -> dict[str, Any]:
         "false_detections": int(np.sum(rows["fd"])),
         "localize_log_time_per_push_ms": float(np.mean(rows["t_batch"]) * 1e3),
         "slowest_detections": slowest_detections(rows),
-        **_details(rows),
+        **push_details(rows),
     }
-
-
-def _details(rows: dict[str, list[Any]], count: int = 20) -> dict[str, Any]:
-    """With per-push details (``--base-state imu``): the estimated base state's figures and
-    the pushes not localized within 3 cm (link, force, onset, errors, delay)."""
-    out: dict[str, Any] = {}
-    err = np.array(rows["err"])
-    if "err_base" in rows:
-        eb = np.array(rows["err_base"])
-        out["within_2cm_base_frame"] = float(np.mean(eb < 0.02))
-        out["within_3cm_base_frame"] = float(np.mean(eb < 0.03))
-        out["median_error_base_frame_m"] = float(np.median(eb))
-        for key, name in (
-            ("base_pos_err", "base_position_error_m"),
-            ("base_rot_err_deg", "base_rotation_error_deg"),
-            ("base_yaw_err_deg", "base_yaw_error_deg"),
-        ):
-            v = np.abs(np.array(rows[key]))
-            out[f"median_{name}"] = float(np.median(v))
-            out[f"max_{name}"] = float(np.max(v))
-    if "t0" in rows:
-        out["false_detections_after_release"] = int(np.sum(rows["fd_release"]))
-        miss = np.flatnonzero(~(err < 0.03))
-        out["misses_3cm"] = [
-            {
-                "link": str(rows["push_link"][i]),
-                "force_N": round(float(rows["push_force"][i]), 1),
-                "onset_s": round(float(rows["t0"][i]), 3),
-                "error_cm": round(float(err[i]) * 100, 2) if np.isfinite(err[i]) else None,
-                **(
-                    {"error_base_frame_cm": round(float(rows["err_base"][i]) * 100, 2)}
-                    if "err_base" in rows and np.isfinite(rows["err_base"][i])
-                    else {}
-                ),
-                "body_ok": bool(rows["body"][i]),
-                "force_error_N": round(float(rows["ferr"][i]), 2)
-                if np.isfinite(rows["ferr"][i])
-                else None,
-                "delay_ms": round(float(rows["delay"][i]) * 1e3, 1)
-                if np.isfinite(rows["delay"][i])
-                else None,
-            }
-            for i in miss[:count]
-        ]
-    return out
 
 
 def slowest_detections(rows: dict[str, list[Any]], count: int = 10) -> list[dict[str, Any]]:
@@ -594,6 +472,7 @@ def run_localization_benchmark(
     progress: Callable[[int], object] | None = None,
     base_state: str = "given",
     timing: bool = True,
+    max_falls: int | None = None,
 ) -> dict[str, Any]:
     """Simulate random contacts in MuJoCo and report localization figures.
 
@@ -618,6 +497,9 @@ def run_localization_benchmark(
             in the world frame of the estimate (its yaw and horizontal position drift) and
             in the base frame (``*_base_frame``).
         timing: also time single localization queries (``timing``).
+        max_falls: fallen runs tolerated (singles and pairs) before giving up
+            (default: 10 + 5 % of the pushes; a 10-50 N push topples the 35 kg G1 in about
+            one run of 10 in 1: run it with a small ``chunk`` and more falls).
 
     Returns:
         ``{"noise_free": {...}, "standard_noise": {...}, "pairs_noise_free": {...},
@@ -670,7 +552,8 @@ def run_localization_benchmark(
                     for c in cs
                 ]
                 falls.append({"kind": kind, "time_s": round(fall, 3), "pushes_before": recent})
-                if len(falls) > 10 + total // 20:
+                limit = 10 + total // 20 if max_falls is None else max_falls
+                if len(falls) > limit:
                     raise RuntimeError("the simulated robot keeps falling; see 'falls'")
                 continue
             noisy = with_standard_noise(clean, rng)
@@ -731,6 +614,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chunk", type=int, default=10)
     ap.add_argument("--base-state", choices=BASE_STATES, default="given")
+    ap.add_argument("--max-falls", type=int, default=None)
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     from tqdm import tqdm
@@ -739,7 +623,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     res = run_localization_benchmark(
         args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk,
-        progress=bar.update, base_state=args.base_state,
+        progress=bar.update, base_state=args.base_state, max_falls=args.max_falls,
     )  # fmt: skip
     bar.close()
     res["wall_time_s"] = time.time() - t0
