@@ -22,8 +22,18 @@ listed under ``falls``. Pairs are reported also split by identifiability: with f
 joints on one contact's chain and not on the other's, the residuals give fewer equations
 (6 + that count) than the 10 unknowns of two point forces.
 
-Usage: ``python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]``
-or ``contact-residuals benchmark-localization``.
+With ``--base-state imu`` the robot's IMU is simulated with the standard IMU profile and
+the residuals use the base state estimated from it, the encoders and the feet, as
+``estimate --noise standard --base-state imu`` does (initial yaw and horizontal position,
+unobservable, from the simulator's; the first push of a run at 0.5-1.3 s, after the
+estimator's settle and convergence). Only the standard-noise figures are computed then
+(``standard_noise``: on the estimate, errors against the simulator's truth in the world
+frame and, ``*_base_frame``, in the base frame; ``standard_noise_given_base``: the given
+base state on the same logs), with the estimate's base pose error and the pushes missed by
+3 cm.
+
+Usage: ``python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]
+[--base-state given|imu]`` or ``contact-residuals benchmark-localization``.
 """
 
 from __future__ import annotations
@@ -42,6 +52,13 @@ from contact_residuals.contacts.localizer import ContactLocalizer
 from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import SampledContact, sample_surface_contacts
 from contact_residuals.dynamics.model import RobotModel, load_robot
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.experiments.localization_imu import (
+    base_arrays,
+    base_frame_rows,
+    estimated_residuals,
+    push_details,
+)
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.residual import ResidualObserver
 
@@ -49,6 +66,8 @@ Array = np.ndarray
 
 
 __all__ = [
+    "BASE_STATES",
+    "IMU_FIRST_PUSH_S",
     "identifiable",
     "fell",
     "with_standard_noise",
@@ -57,6 +76,16 @@ __all__ = [
     "slowest_detections",
     "main",
 ]
+
+
+#: base state of the residuals: the simulator's (noisy when the measurements are) or estimated
+#: from the IMU, encoders and feet (``estimate --base-state imu``)
+BASE_STATES = ("given", "imu")
+#: earliest first push with an estimated base state (s): the estimator's settle
+#: (BASE_STATE_SETTLE_S, 0.2 s) plus its convergence (accelerometer bias, 0.1-0.3 s)
+IMU_FIRST_PUSH_S = 0.5
+#: the evaluations of a run with the given base state: the noise-free logs, the noisy ones
+EVALUATIONS = ("noise_free", "standard_noise")
 
 
 def identifiable(loc: ContactLocalizer, posed: Any, c: SampledContact) -> bool:
@@ -80,9 +109,13 @@ def _sim_chunk(
     gap: float,
     calibration: float,
     bodies: list[int],
+    imu_seed: int | None = None,
 ) -> tuple[dict[str, Any], list[list[SampledContact]], list[float], list[bool]]:
-    """One MuJoCo run with ``count`` sequential pushes (single or pairs)."""
+    """One MuJoCo run with ``count`` sequential pushes (single or pairs); with ``imu_seed``
+    the robot's IMU (its default frame) carries the standard IMU profile drawn from that
+    seed, the given base state kept in the log (initial yaw / position, truth)."""
     from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
+    from contact_residuals.sim.scenario import STANDARD_IMU_NOISE
 
     base = load_scenario("standing")
     # No clipping at the URDF effort limits: a 50 N push on a Talos gripper finger needs up
@@ -94,6 +127,10 @@ def _sim_chunk(
         robot=robot.name,
         controller=replace(base.controller, torque_limit=False),
     )
+    if imu_seed is not None:
+        # the scenario seed draws only the noise (the IMU's own stream: no other noise here)
+        imu = replace(base.imu, noise=dict(STANDARD_IMU_NOISE), base_state=True)
+        base = base.with_(imu=imu, seed=imu_seed)
     key = id(robot)
     if key not in _INITIAL:
         log0 = simulate(base, robot=robot)
@@ -201,15 +238,30 @@ def _evaluate_single(
     hold: float,
     gap: float,
     window: float,
+    base_state: str = "given",
+    details: bool = False,
 ) -> dict[str, list[Any]]:
+    """Per push: error (m, world), link/body right, force error (N, world), detection delay
+    (s), false detections before it; with ``details`` also its onset (s) and, on an
+    estimated base state (``base_state="imu"``), the error in the base frame and the
+    estimate's base position / rotation error at the evaluated sample."""
     time_ = log["time"]
     dt = float(np.median(np.diff(time_)))
-    ri, re, sigma = _residuals(robot, log, log is not clean)
+    used: Any = log
+    extra: dict[str, Any] = {}
+    if base_state == "imu":
+        from contact_residuals.pipeline.estimated_base import BASE_STATE_SETTLE_S
+
+        used, ri, re, sigma, flags0, det = estimated_residuals(robot, log, log is not clean)
+        extra = {"contact_detected": flags0, "detector": det, "settle_time": BASE_STATE_SETTLE_S}
+    else:
+        ri, re, sigma = _residuals(robot, log, log is not clean)
     ends = [int(round((t0 + hold) / dt)) - 1 for t0 in onsets]
     t_q0 = time.perf_counter()
     est = localize_log(
-        robot, log, ri, re, window=window, samples=ends, localizer=loc, residual_noise=sigma
-    )
+        robot, used, ri, re, window=window, samples=ends, localizer=loc, residual_noise=sigma,
+        **extra,
+    )  # fmt: skip
     t_total = time.perf_counter() - t_q0
     flags = est["contact_detected"]
     keys = ("err", "link", "body", "ferr", "delay", "fd", "push_link", "push_force")
@@ -237,6 +289,20 @@ def _evaluate_single(
         # false detections: rising edges in the quiet part before the push
         quiet0 = t0 - gap + 0.25 if i > 0 else 0.1
         rows["fd"].append(int(np.sum((time_[rise] >= quiet0) & (time_[rise] < t0 - 1e-9))))
+        if details:
+            rows.setdefault("t0", []).append(float(t0))
+            # rising edges in the 0.25 s after the previous push's release (not counted
+            # above: the sway after a release)
+            rel = np.sum((time_[rise] >= t0 - gap - 1e-9) & (time_[rise] < quiet0)) if i else 0
+            rows.setdefault("fd_release", []).append(int(rel))
+            # every rising edge between the previous release (the log's start) and the push:
+            # its time after that release
+            start = t0 - gap if i else 0.0
+            between = time_[rise][(time_[rise] >= start - 1e-9) & (time_[rise] < t0 - 1e-9)]
+            rows.setdefault("fd_after", []).append([float(x - start) for x in between])
+            rows.setdefault("first", []).append(i == 0)
+        if base_state == "imu":
+            base_frame_rows(rows, clean, used, k, p_true, p_est)
     return rows
 
 
@@ -249,14 +315,20 @@ def _evaluate_pairs(
     onsets: list[float],
     hold: float,
     window: float,
+    base_state: str = "given",
 ) -> dict[str, list[Any]]:
     from contact_residuals.contacts.detection import ContactDetector
 
     time_ = log["time"]
     dt = float(np.median(np.diff(time_)))
-    ri, re, sigma = _residuals(robot, log, log is not clean)
+    used: Any = log
+    if base_state == "imu":
+        used, ri, re, sigma, _, det = estimated_residuals(robot, log, log is not clean)
+    else:
+        ri, re, sigma = _residuals(robot, log, log is not clean)
+        det = ContactDetector.from_noise(sigma)
+    q_used, quat_used, pos_used = base_arrays(used)
     X = np.hstack([ri, re])
-    det = ContactDetector.from_noise(sigma)
     m = max(1, int(round(window / dt)))
     noise = np.maximum(det.sigma * np.sqrt(det.config.smoothing / m), 1e-6)
     rows: dict[str, list[Any]] = {"ok": [], "err": [], "bodies": [], "t": [], "determined": []}
@@ -264,7 +336,7 @@ def _evaluate_pairs(
     for cs, t0 in zip(events, onsets, strict=True):
         k = int(round((t0 + hold) / dt)) - 1
         xm = X[k - m + 1 : k + 1].mean(axis=0) - det.bias
-        posed = loc.pose_arrays(log["q"][k], log["base_quaternion"][k], log["base_position"][k])
+        posed = loc.pose_arrays(q_used[k], quat_used[k], pos_used[k])
         tq = time.perf_counter()
         res = loc.localize_pair(posed, xm[: robot.n], xm[robot.n :], noise)
         rows["t"].append(time.perf_counter() - tq)
@@ -309,6 +381,7 @@ def _summary_single(rows: dict[str, list[Any]]) -> dict[str, Any]:
         "false_detections": int(np.sum(rows["fd"])),
         "localize_log_time_per_push_ms": float(np.mean(rows["t_batch"]) * 1e3),
         "slowest_detections": slowest_detections(rows),
+        **push_details(rows),
     }
 
 
@@ -397,6 +470,9 @@ def run_localization_benchmark(
     chunk: int = 10,
     window: float = 0.15,
     progress: Callable[[int], object] | None = None,
+    base_state: str = "given",
+    timing: bool = True,
+    max_falls: int | None = None,
 ) -> dict[str, Any]:
     """Simulate random contacts in MuJoCo and report localization figures.
 
@@ -409,18 +485,42 @@ def run_localization_benchmark(
             number of force specs of a run, active or not: keep it small).
         window: residual averaging window of the localization (s).
         progress: called with the number of pushes done after each chunk.
+        base_state: ``"given"`` (the simulator's base state, with the standard noise on the
+            noisy logs) or ``"imu"``: the robot's IMU is simulated with the standard IMU
+            profile and the residuals use the base state estimated from it, the encoders and
+            the feet as ``estimate --noise standard --base-state imu`` does (initial yaw and
+            position from the given base state); the first push of a run is at
+            :data:`IMU_FIRST_PUSH_S`-1.3 s (after the estimator's settle and convergence).
+            The IMU is noisy, so only the standard-noise figures are computed, on the
+            estimated base state (``standard_noise``) and, on the same logs, on the given one
+            (``standard_noise_given_base``); the truth is the simulator's, the errors are
+            in the world frame of the estimate (its yaw and horizontal position drift) and
+            in the base frame (``*_base_frame``).
+        timing: also time single localization queries (``timing``).
+        max_falls: fallen runs tolerated (singles and pairs) before giving up
+            (default: 10 + 5 % of the pushes; a 10-50 N push topples the 35 kg G1 in about
+            one run of 10 in 1: run it with a small ``chunk`` and more falls).
 
     Returns:
         ``{"noise_free": {...}, "standard_noise": {...}, "pairs_noise_free": {...},
-        "pairs_standard_noise": {...}, "timing": {...}}``.
+        "pairs_standard_noise": {...}, "timing": {...}}`` (``base_state="imu"``:
+        ``standard_noise``, ``standard_noise_given_base`` and their ``pairs_``).
+
+    Raises:
+        ContactResidualsError: unknown ``base_state``.
     """
+    if base_state not in BASE_STATES:
+        raise ContactResidualsError(f"base state must be one of {', '.join(BASE_STATES)}")
+    imu = base_state == "imu"
+    names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
     model = robot if isinstance(robot, RobotModel) else load_robot(robot)
     loc = ContactLocalizer(model)
     rng = np.random.default_rng(seed)
     feet = {model.frame(f).body for f in model.feet if f}
     bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
-    single: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
-    pair: dict[str, dict[str, list[Any]]] = {"noise_free": {}, "standard_noise": {}}
+    single: dict[str, dict[str, list[Any]]] = {name: {} for name in names}
+    pair: dict[str, dict[str, list[Any]]] = {name: {} for name in names}
+    runs = 0
 
     falls: list[dict[str, Any]] = []
 
@@ -432,10 +532,16 @@ def run_localization_benchmark(
         done = 0
         while done < total:
             cnt = min(chunk, total - done)
+            calibration = float(rng.uniform(0.2, 1.0))
+            if imu:
+                calibration += IMU_FIRST_PUSH_S - 0.2
+            # with the IMU: its noise stream per run and seed (no draw from rng: the pushes
+            # are those of --base-state given up to the later first push)
             clean, events, onsets, ident = _sim_chunk(
-                model, loc, rng, cnt, kind == "pairs", hold, gap, float(rng.uniform(0.2, 1.0)),
-                bodies,
+                model, loc, rng, cnt, kind == "pairs", hold, gap, calibration, bodies,
+                imu_seed=seed * 100_003 + runs if imu else None,
             )  # fmt: skip
+            runs += 1
             fall = fell(clean)
             if fall is not None:
                 # not "a push on the standing robot": run other pushes instead, report it
@@ -446,19 +552,22 @@ def run_localization_benchmark(
                     for c in cs
                 ]
                 falls.append({"kind": kind, "time_s": round(fall, 3), "pushes_before": recent})
-                if len(falls) > 10 + total // 20:
+                limit = 10 + total // 20 if max_falls is None else max_falls
+                if len(falls) > limit:
                     raise RuntimeError("the simulated robot keeps falling; see 'falls'")
                 continue
             noisy = with_standard_noise(clean, rng)
-            for name, log in (("noise_free", clean), ("standard_noise", noisy)):
+            for name in names:
+                log = clean if name == "noise_free" else noisy
+                bs = "imu" if imu and name == "standard_noise" else "given"
                 if kind == "single":
                     rows = _evaluate_single(
-                        model, loc, clean, log, events, onsets, hold, gap, window
+                        model, loc, clean, log, events, onsets, hold, gap, window, bs, imu
                     )
                     rows["ident"] = list(ident)
                     merge(single[name], rows)
                 else:
-                    rows = _evaluate_pairs(model, loc, clean, log, events, onsets, hold, window)
+                    rows = _evaluate_pairs(model, loc, clean, log, events, onsets, hold, window, bs)
                     rows["ident"] = list(ident)
                     merge(pair[name], rows)
             done += cnt
@@ -469,9 +578,10 @@ def run_localization_benchmark(
         "contacts": contacts,
         "pairs": pairs,
         "seed": seed,
+        "base_state": "estimated" if imu else "given",
         "falls": falls,
     }
-    for name in ("noise_free", "standard_noise"):
+    for name in names:
         if contacts:
             out[name] = _summary_single(single[name])
         if pairs:
@@ -491,7 +601,8 @@ def run_localization_benchmark(
                 "median_error_m": float(np.median(r["err"])),
                 "median_query_ms": float(np.median(r["t"]) * 1e3),
             }
-    out["timing"] = time_queries(model, loc)
+    if timing:
+        out["timing"] = time_queries(model, loc)
     return out
 
 
@@ -502,6 +613,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chunk", type=int, default=10)
+    ap.add_argument("--base-state", choices=BASE_STATES, default="given")
+    ap.add_argument("--max-falls", type=int, default=None)
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     from tqdm import tqdm
@@ -509,8 +622,9 @@ def main(argv: list[str] | None = None) -> int:
     bar = tqdm(total=args.contacts + args.pairs, unit="push", desc="localization benchmark")
     t0 = time.time()
     res = run_localization_benchmark(
-        args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk, progress=bar.update
-    )
+        args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk,
+        progress=bar.update, base_state=args.base_state, max_falls=args.max_falls,
+    )  # fmt: skip
     bar.close()
     res["wall_time_s"] = time.time() - t0
     text = json.dumps(res, indent=2)
