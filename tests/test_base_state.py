@@ -324,12 +324,12 @@ def test_bad_input() -> None:
 
 
 def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    """With an estimated base state the estimator's first samples (gyro bias, output tracker)
-    and its accelerometer-bias convergence move r_ext by several N·m / N: without the settle
-    floor (and without the tracker-lag thresholds, which also cover the output tracker's
-    start) the standing robot is flagged in contact; with it and the thresholds that follow the
-    estimator's covariance (the default) nothing is flagged, and a push present from the first
-    sample is still reported as starting in contact."""
+    """With an estimated base state the estimator's accelerometer-bias convergence moves r_ext
+    by several N / N·m over its first ≈ 0.5 s: without the thresholds that follow the
+    estimator's covariance (``base_state_transient``) the standing robot is flagged in contact
+    (from the first samples, and again at the settle floor's end); with them and the settle
+    floor (the default) nothing is flagged, and a push present from the first sample is still
+    reported as starting in contact."""
     import dataclasses
 
     from contact_residuals.pipeline import estimated_base
@@ -339,10 +339,11 @@ def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None: 
     log = log_from_dict(simulate(standing, robot=robot), robot)
     opts = dict(localize=True, noise="standard", classical=False)
     with monkeypatch.context() as mp:
-        mp.setattr(estimated_base, "LAG_MARGIN", 0.0)
-        with pytest.warns(UserWarning, match="starts in contact"):
-            raw = estimate_log(robot, log, settle_s=0.0, **opts)  # type: ignore[arg-type]
-    assert raw["contact_detected"].any()  # the transient the settle window is for
+        mp.setattr(estimated_base, "base_state_transient", lambda r, c, s: np.zeros((1, r.n + 6)))
+        for settle in (0.0, None):
+            with pytest.warns(UserWarning, match="starts in contact"):
+                raw = estimate_log(robot, log, settle_s=settle, **opts)  # type: ignore[arg-type]
+            assert raw["contact_detected"].any()  # the transient the thresholds are for
     est = estimate_log(robot, log, **opts)  # type: ignore[arg-type]
     assert not est["contact_detected"].any() and not bool(est["starts_in_contact"])
     from contact_residuals.pipeline.estimated_base import BASE_STATE_SETTLE_S

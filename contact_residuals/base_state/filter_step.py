@@ -345,17 +345,22 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def _fuse_foot_rates(xs, kin, k, st, par, rs, out):  # type: ignore[no-untyped-def]
     """ω0 = −(angular velocity of a flat stance foot relative to F0), from the encoders,
-    fused with the gyro's ω0 by inverse variances (σ_foot² = 2 σ_dq² per axis); a foot
-    whose rate disagrees by more than 3σ or that rolls (:mod:`.contact_point`) is left out."""
+    fused with the gyro's ω0 by inverse variances: σ_foot² = 2 σ_dq² per axis plus the
+    square of the foot's own low-passed world tilt rate (:mod:`.contact_point`; a foot turning
+    in a compliant floor is not still: in MuJoCo, the feet of a pushed Talos turn at 4-15
+    mrad/s while its base does at 15-35, ≤ 1 mrad/s standing); a foot whose rate disagrees by
+    more than 3σ or that rolls is left out."""
     vg = par[P_GYRO] * par[P_GYRO]
-    vk = par[P_FOOT_RATE] * par[P_FOOT_RATE]
-    lim = 9.0 * (vg + vk)
-    r = vg / vk  # weight of a foot relative to the gyro
+    vk0 = par[P_FOOT_RATE] * par[P_FOOT_RATE]
     s0, s1, s2 = out[4], out[5], out[6]
     wsum = 1.0
     for j in range(k):
-        if xs[st + 2 * k + j] < 0.5 or rs[ROLL_STATE * j + 8] > 0.0:
+        o = ROLL_STATE * j
+        if xs[st + 2 * k + j] < 0.5 or rs[o + 8] > 0.0:
             continue
+        vk = vk0 + rs[o + 6] * rs[o + 6] + rs[o + 7] * rs[o + 7]
+        lim = 9.0 * (vg + vk)
+        r = vg / vk  # weight of this foot relative to the gyro
         f0, f1, f2 = -kin[1 + j, 12], -kin[1 + j, 13], -kin[1 + j, 14]
         d0, d1, d2 = f0 - out[4], f1 - out[5], f2 - out[6]
         if d0 * d0 > lim or d1 * d1 > lim or d2 * d2 > lim:
