@@ -326,7 +326,8 @@ def test_bad_input() -> None:
 def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """With an estimated base state the estimator's accelerometer-bias convergence moves r_ext
     by several N / N·m over its first ≈ 0.5 s: without the thresholds that follow the
-    estimator's covariance (``base_state_transient``) the standing robot is flagged in contact
+    estimator's covariance (``base_state_transient``) and the motion term (``LAG_MARGIN``)
+    the standing robot is flagged in contact
     (from the first samples, and again at the settle floor's end); with them and the settle
     floor (the default) nothing is flagged, and a push present from the first sample is still
     reported as starting in contact."""
@@ -340,6 +341,7 @@ def test_detection_waits_for_the_estimated_base_to_settle(monkeypatch) -> None: 
     opts = dict(localize=True, noise="standard", classical=False)
     with monkeypatch.context() as mp:
         mp.setattr(estimated_base, "base_state_transient", lambda r, c, s: np.zeros((1, r.n + 6)))
+        mp.setattr(estimated_base, "LAG_MARGIN", 0.0)  # the motion term would also hide it
         for settle in (0.0, None):
             with pytest.warns(UserWarning, match="starts in contact"):
                 raw = estimate_log(robot, log, settle_s=settle, **opts)  # type: ignore[arg-type]

@@ -226,3 +226,36 @@ def test_kalman_on_an_estimated_base_state(name: str, link: str, force: tuple) -
         tracked = estimation.estimate_log(robot, log, base_state="imu", **kw)
     assert json.loads(str(tracked["metadata"]))["base_state_tracker_hz"] == 8.0
     assert errors(tracked)[0] > 1.2 * e_est[0], (errors(tracked), e_est)
+
+
+def test_untracked_detection_keeps_the_motion_term(standing) -> None:  # type: ignore[no-untyped-def]
+    """With the untracked estimate (the Kalman observers') the r_ext on-thresholds still
+    follow the 8 Hz tracker's lag term while the base accelerates (a bound on the estimate's
+    own error in the sway after a release): on a base swaying at 4 Hz they are raised as for
+    the tracked estimate, on a still one they are not."""
+    import dataclasses
+
+    robot = robot_named("talos")
+    n = robot.n
+    est_log, _ = with_base_state(robot, log_from_dict(standing, robot), "imu", 0.0)
+    t = est_log.time
+    still = dataclasses.replace(
+        est_log,
+        base_angular_velocity=np.zeros((t.size, 3)),
+        base_linear_velocity=np.zeros((t.size, 3)),
+    )
+    nu_v = np.zeros((t.size, 3))
+    nu_v[:, 1] = 0.01 * np.sin(2.0 * np.pi * 4.0 * t)
+    sway = dataclasses.replace(still, base_linear_velocity=nu_v)
+    cov = estimator_covariance(robot, est_log)
+    sigma = np.full(n + 6, 0.2)
+    R = np.zeros((t.size, n + 6))
+    R[:, n:] = 1.0
+    late = t > t[-1] - 0.3
+    z = {}
+    for name, lg, bw in (("still", still, 0.0), ("sway", sway, 0.0), ("tracked", sway, 8.0)):
+        _, det = detect(robot, lg, R, sigma, cov, BASE_STATE_SETTLE_S, velocity_bandwidth=bw)
+        z[name] = det.normalized(R)[late][:, n:].min(axis=0)
+    assert np.all(z["sway"][[3, 4, 5]] <= z["tracked"][[3, 4, 5]] * (1 + 1e-12))
+    assert np.all(z["sway"][[3, 4, 5]] >= z["tracked"][[3, 4, 5]] * (1 - 1e-12))
+    assert z["sway"][4] < 0.7 * z["still"][4], (z["sway"], z["still"])

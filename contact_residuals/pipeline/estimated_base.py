@@ -371,7 +371,13 @@ def detect(
         settle: seconds not evaluated at the start.
         config: detector parameters.
         velocity_bandwidth: the estimator's output tracker (Hz) as :func:`with_base_state`
-            ran it (0: none, no lag term).
+            ran it. 0 (untracked, the Kalman observers'): the lag term of an 8 Hz tracker
+            (:data:`TRACKER_BANDWIDTH_HZ`) is kept as a bound on the untracked estimate's own
+            error while the base accelerates (the sway after a release: feet turning in a
+            compliant floor, the filter's response). Measured (``benchmark-localization
+            --base-state imu``, Talos, seeds 1-2, 200 pushes each): false detections 1 / 8 →
+            0 / 0, rises 0.06-0.25 s after a release 16 / 19 → 1 / 0, within 3 cm 96.0 / 96.0 %
+            unchanged, detection delay max 31 / 26 → 36 / 27 ms.
 
     Returns:
         (flags (T,), the detector as used after ``settle``: thresholds, bias, config).
@@ -388,11 +394,11 @@ def detect(
         c = base_state_transient(robot, cov, sigma)[:T]
         conv[: c.shape[0]] = c
         extra = conv.copy()
-        if velocity_bandwidth > 0.0:
-            lag = base_tracker_lag(
-                robot, log, cfg.smoothing, LAG_WINDOW_S, bandwidth=velocity_bandwidth
-            )
-            extra[:, n:] = np.hypot(conv[:, n:], (LAG_MARGIN / cfg.n_sigma) * lag)
+        # untracked (Kalman): the term at the tracker's frequency bounds the estimate's own
+        # error while the base accelerates (see the docstring)
+        bw = velocity_bandwidth if velocity_bandwidth > 0.0 else TRACKER_BANDWIDTH_HZ
+        lag = base_tracker_lag(robot, log, cfg.smoothing, LAG_WINDOW_S, bandwidth=bw)
+        extra[:, n:] = np.hypot(conv[:, n:], (LAG_MARGIN / cfg.n_sigma) * lag)
         det = det.with_transient(extra[k0:], conv[k0:])
     flags = np.zeros(T, dtype=bool)
     if k0 < T:
