@@ -30,6 +30,11 @@ estimation* (IJRR 2020), with two additions for humanoids with F/T-sensed flat f
   trackers run 3× faster.
   (Measured on G1 pushed, rocking on its heels for ≈ 10 s: roll/pitch RMS 0.14° → 0.02°,
   v0 2.9 → 1.8 mm/s; ``benchmarks/bench_base_state.py``.)
+* Output ω0 (*beyond the reference*, which outputs the bias-corrected gyro): fused with each
+  flat stance foot's encoder rate (−ω of the foot relative to F0) by inverse variances, the
+  foot's variance raised by the square of its own low-passed world tilt rate (a foot turning
+  in a compliant floor is not still); then an optional critically damped output tracker on
+  ω0 and v0 (``velocity_bandwidth``; the pipeline uses it for the first-order residual only).
 
 The IMU need not be on the base: the filter runs on the IMU frame and the base state is
 obtained through the encoders (Talos's ``imu_link`` hangs on ``torso_2_link``). Outputs
