@@ -259,3 +259,27 @@ def test_untracked_detection_keeps_the_motion_term(standing) -> None:  # type: i
     assert np.all(z["sway"][[3, 4, 5]] <= z["tracked"][[3, 4, 5]] * (1 + 1e-12))
     assert np.all(z["sway"][[3, 4, 5]] >= z["tracked"][[3, 4, 5]] * (1 - 1e-12))
     assert z["sway"][4] < 0.7 * z["still"][4], (z["sway"], z["still"])
+
+
+@pytest.mark.parametrize("observer", ["kalman", "first-order"])
+def test_a_short_imu_only_log_is_estimated(standing, observer: str) -> None:  # type: ignore[no-untyped-def]
+    """A log of 6 samples without base state, with ``--noise standard``: the estimate's own
+    noise level cannot be measured from 6 samples (robust_sigma needs 8), so the estimator's
+    covariance alone sets it (was an error naming a "noise estimation" the user never asked
+    for); without the covariance the error names the estimated base state."""
+    robot = robot_named("talos")
+    short = {k: (v[:6] if isinstance(v, np.ndarray) and v.ndim and len(v) == 1000 else v)
+             for k, v in standing.items()}  # fmt: skip
+    log = log_from_dict(short, robot)
+    out = estimation.estimate_log(
+        robot, log, noise="standard", observer=observer, base_state="imu", localize=True
+    )
+    assert out["r_ext_force"].shape == (6, 3) and np.all(np.isfinite(out["r_ext_force"]))
+    est_log, est = with_base_state(robot, log, "imu", 0.0)
+    cov = estimator_covariance(robot, est_log)
+    nz = noise_for_base_state(standard_noise(robot.n, 2), est, cov, 0.0)
+    np.testing.assert_allclose(nz.base_angular_velocity, cov.angular_velocity_std)
+    from contact_residuals.errors import ContactResidualsError
+
+    with pytest.raises(ContactResidualsError, match="6 samples"):
+        noise_for_base_state(standard_noise(robot.n, 2), est, None, 0.0)

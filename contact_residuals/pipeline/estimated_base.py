@@ -50,6 +50,8 @@ BASE_STATE_MODES = ("auto", "given", "imu")
 #: with the GLR Kalman observer a standing Talos was flagged at 0.10-0.16 s in 1 of 5 seeds
 #: with 0.1 s, in none of 20 contact-free logs with 0.2 s.
 BASE_STATE_SETTLE_S = 0.2
+#: fewest samples from which the white level of an estimate is measured (robust_sigma)
+MIN_NOISE_SAMPLES = 8
 #: the estimator's covariance is followed for at most this long (s)
 TRANSIENT_HORIZON_S = 2.0
 
@@ -162,9 +164,15 @@ def noise_for_base_state(
     """
     if not base_est:
         return noise
+    w, v = base_est["base_angular_velocity"], base_est["base_linear_velocity"]
+    short = len(w) < MIN_NOISE_SAMPLES  # too short to measure: the covariance's level alone
+    if short and cov is None:
+        raise ContactResidualsError(
+            f"the estimated base state has {len(w)} samples: its noise level needs at "
+            f"least {MIN_NOISE_SAMPLES} (or the estimator's covariance)"
+        )
     if velocity_bandwidth <= 0.0:
-        sw = robust_sigma(base_est["base_angular_velocity"])
-        sv = robust_sigma(base_est["base_linear_velocity"])
+        sw, sv = (np.zeros(3), np.zeros(3)) if short else (robust_sigma(w), robust_sigma(v))
         if cov is not None:
             sw, sv = np.hypot(sw, cov.angular_velocity_std), np.hypot(sv, cov.velocity_std)
         return dataclasses.replace(
@@ -175,9 +183,15 @@ def noise_for_base_state(
             base_linear_velocity_walk=np.zeros(3),
             source=f"{noise.source}+estimated base (untracked)",
         )
-    out = with_estimated_base(
-        noise, base_est["base_angular_velocity"], base_est["base_linear_velocity"]
-    )
+    if short:
+        out = dataclasses.replace(
+            noise,
+            base_angular_velocity_walk=np.zeros(3),
+            base_linear_velocity_walk=np.zeros(3),
+            source=f"{noise.source}+estimated base",
+        )
+    else:
+        out = with_estimated_base(noise, w, v)
     if cov is None:
         return out
     return dataclasses.replace(
