@@ -115,35 +115,31 @@ def work_shape(nb: int, k: int) -> tuple[int, int]:
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _phi_translation_rows(P, N, G, r, gb, hb, c, dv, ig, ia):  # type: ignore[no-untyped-def]
+    """P[r:r+3] += (Φ − I) rows of the velocity (r = 3, gb = 9, hb = 18, c = g dt, dv = 0) or
+    position block (r = 6, gb = 27, hb = 36, c = g dt²/2, dv = dt): the [g]× c column on R,
+    dv × the velocity rows, G's gyro- and accel-bias blocks."""
+    for a in range(3):
+        e0 = -c if a == 1 else 0.0
+        e1 = c if a == 0 else 0.0
+        g0, g1, g2 = G[gb + 3 * a], G[gb + 1 + 3 * a], G[gb + 2 + 3 * a]
+        h0, h1, h2 = G[hb + 3 * a], G[hb + 1 + 3 * a], G[hb + 2 + 3 * a]
+        for j in range(N):
+            P[r + a, j] += (
+                dv * P[3 + a, j] + e0 * P[0, j] + e1 * P[1, j]
+                + g0 * P[ig, j] + g1 * P[ig + 1, j] + g2 * P[ig + 2, j]
+                + h0 * P[ia, j] + h1 * P[ia + 1, j] + h2 * P[ia + 2, j]
+            )  # fmt: skip
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def _phi_rows(P, N, G, k, ig, ia, c1, c2, dt):  # type: ignore[no-untyped-def]
     """P ← Φ P in place, row by row: Φ − I is G's blocks (see :func:`propagate`) and the
     state-independent (v, R) = [g]× dt, (p, R) = [g]× dt²/2, (p, v) = I dt with
     g = (0, 0, −g) (c1 = g dt, c2 = g dt²/2). Rows go p, v, R, d: each reads only rows
     not yet updated (the bias rows of Φ are the identity's)."""
-    for a in range(3):
-        r = 6 + a
-        e0 = -c2 if a == 1 else 0.0
-        e1 = c2 if a == 0 else 0.0
-        g0, g1, g2 = G[27 + 3 * a], G[28 + 3 * a], G[29 + 3 * a]
-        h0, h1, h2 = G[36 + 3 * a], G[37 + 3 * a], G[38 + 3 * a]
-        for j in range(N):
-            P[r, j] += (
-                dt * P[3 + a, j] + e0 * P[0, j] + e1 * P[1, j]
-                + g0 * P[ig, j] + g1 * P[ig + 1, j] + g2 * P[ig + 2, j]
-                + h0 * P[ia, j] + h1 * P[ia + 1, j] + h2 * P[ia + 2, j]
-            )  # fmt: skip
-    for a in range(3):
-        r = 3 + a
-        e0 = -c1 if a == 1 else 0.0
-        e1 = c1 if a == 0 else 0.0
-        g0, g1, g2 = G[9 + 3 * a], G[10 + 3 * a], G[11 + 3 * a]
-        h0, h1, h2 = G[18 + 3 * a], G[19 + 3 * a], G[20 + 3 * a]
-        for j in range(N):
-            P[r, j] += (
-                e0 * P[0, j] + e1 * P[1, j]
-                + g0 * P[ig, j] + g1 * P[ig + 1, j] + g2 * P[ig + 2, j]
-                + h0 * P[ia, j] + h1 * P[ia + 1, j] + h2 * P[ia + 2, j]
-            )  # fmt: skip
+    _phi_translation_rows(P, N, G, 6, 27, 36, c2, dt, ig, ia)  # p: reads v before it moves
+    _phi_translation_rows(P, N, G, 3, 9, 18, c1, 0.0, ig, ia)
     for blk in range(1 + k):
         r0 = 0 if blk == 0 else 9 + 3 * (blk - 1)
         o = 0 if blk == 0 else 45 + 9 * (blk - 1)

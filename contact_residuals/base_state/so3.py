@@ -47,16 +47,18 @@ def _rodrigues(a, b, w0, w1, w2, R):  # type: ignore[no-untyped-def]
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _exp_coefficients(th2):  # type: ignore[no-untyped-def]
+    """(sin θ / θ, (1 − cos θ) / θ²) of Rodrigues' formula from θ², series below 1e-12."""
+    if th2 < 1e-12:
+        return 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    th = np.sqrt(th2)
+    return np.sin(th) / th, (1.0 - np.cos(th)) / th2
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
 def exp_so3(w0, w1, w2, R):  # type: ignore[no-untyped-def]
     """Rodrigues: R = Exp([w]×), row-major (9,)."""
-    th2 = w0 * w0 + w1 * w1 + w2 * w2
-    if th2 < 1e-12:
-        a = 1.0 - th2 / 6.0
-        b = 0.5 - th2 / 24.0
-    else:
-        th = np.sqrt(th2)
-        a = np.sin(th) / th
-        b = (1.0 - np.cos(th)) / th2
+    a, b = _exp_coefficients(w0 * w0 + w1 * w1 + w2 * w2)
     _rodrigues(a, b, w0, w1, w2, R)
 
 
@@ -68,13 +70,7 @@ def exp_so3_left_jacobian(w0, w1, w2, R):  # type: ignore[no-untyped-def]
     if th2 < 1e-10:
         jb = 0.5 - th2 / 24.0
         jc = 1.0 / 6.0 - th2 / 120.0
-        if th2 < 1e-12:
-            a = 1.0 - th2 / 6.0
-            b = 0.5 - th2 / 24.0
-        else:
-            th = np.sqrt(th2)
-            a = np.sin(th) / th
-            b = (1.0 - np.cos(th)) / th2
+        a, b = _exp_coefficients(th2)
     else:
         th = np.sqrt(th2)
         sn = np.sin(th)
