@@ -36,6 +36,12 @@ from contact_residuals.dynamics.calibrated import (
     read_calibration,
     read_calibration_header,
 )
+from contact_residuals.dynamics.inertia_consistency import (
+    NEGLIGIBLE_EFFECT,
+    InertiaCorrection,
+    apply_corrections,
+    inertia_corrections,
+)
 from contact_residuals.dynamics.robot_files import (
     ROBOTS,
     example_robot_data_dir,
@@ -103,6 +109,19 @@ def _as_bundled(robot: RobotModel) -> RobotModel:
             srdf = example_robot_data_dir() / entry.srdf if entry.srdf else None
             return replace(robot, name=key, feet=entry.feet, srdf_path=str(srdf) if srdf else None)
     return robot
+
+
+def _projected_clause(negligible: list[InertiaCorrection], combined: float) -> str:
+    """What was done to the negligible inconsistencies, one clause for the warning line."""
+    if not negligible:
+        return ""
+    k = len(negligible)
+    return (
+        f"projected {k} negligible inertia inconsistenc{'ies' if k > 1 else 'y'} onto the "
+        f"nearest consistent inertia (kinetic energy changed by at most {combined:.1e}, "
+        f"accepted up to {NEGLIGIBLE_EFFECT:g}): "
+        + "; ".join(c.describe() for c in negligible)
+    )
 
 
 @dataclass(frozen=True)
@@ -230,6 +249,7 @@ class RobotModel:
     calibration: RobotCalibration | None = None
     _pin_model: Any = field(default=None, repr=False)
     validation_warnings: tuple[str, ...] = ()
+    projected_inertias: tuple[InertiaCorrection, ...] = ()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -286,10 +306,27 @@ class RobotModel:
         if exc is not None and not parser_errors:
             text = str(exc).strip()
             parser_errors = [text.splitlines()[0] if text else type(exc).__name__]
-        if any(not p.keepable for p in problems) or parser_errors:
+        if any(not p.keepable and not p.link for p in problems) or parser_errors:
             raise_or_warn(urdf, problems, parser_errors)
         if pm is None:  # pragma: no cover - Pinocchio raised, so parser_errors was not empty
             raise ContactResidualsError(f"URDF {urdf} could not be parsed")
+        projected: tuple[InertiaCorrection, ...] = ()
+        projected_text = ""
+        if any(p.link for p in problems):  # a negligible inconsistency is projected
+            found: dict[str, list[str]] = {}
+            for p in problems:
+                if p.link:
+                    found.setdefault(p.link, []).append(p.problem)
+            negligible, _, combined = inertia_corrections(
+                pm, xml, {k: "; ".join(v) for k, v in found.items()}
+            )
+            apply_corrections(pm, negligible)
+            projected = tuple(negligible)
+            done = {c.link for c in negligible}
+            problems = [p for p in problems if not (p.link and p.link in done)]
+            projected_text = _projected_clause(negligible, combined)
+            if any(not p.keepable for p in problems):
+                raise_or_warn(urdf, problems)
         parser_errors = check_parsed_model(
             xml, float(sum(Y.mass for Y in pm.inertias)), pm.njoints - (2 if floating else 1)
         )
@@ -310,8 +347,14 @@ class RobotModel:
         bodies = [body_link.get(b, f"#{b}") for b in range(model.nbodies)]
         problems += check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
         kept = raise_or_warn(
-            urdf, problems, parser_errors, allow_inconsistent=allow_inconsistent, stacklevel=3
+            urdf,
+            problems,
+            parser_errors,
+            allow_inconsistent=allow_inconsistent,
+            projected=projected_text,
+            stacklevel=3,
         )
+        kept = [c.report() for c in projected] + kept
         kept += [f"URDF parser: {w}" for w in parser_warnings]
         if parser_warnings:
             warnings.warn(
@@ -319,7 +362,7 @@ class RobotModel:
                 ModelWarning,
                 stacklevel=2,
             )
-        return replace(model, validation_warnings=tuple(kept))
+        return replace(model, validation_warnings=tuple(kept), projected_inertias=projected)
 
     @classmethod
     def _from_directory(cls, folder: Path, floating: bool, allow_inconsistent: bool) -> RobotModel:

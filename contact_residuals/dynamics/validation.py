@@ -44,7 +44,7 @@ import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TypeVar
 
@@ -92,11 +92,16 @@ class ModelProblem:
         problem: what is wrong, e.g. ``"mass is nan (must be finite and >= 0)"``.
         keepable: True for an inconsistency a user may knowingly keep (triangle inequality,
             inertia without mass), False for an error.
+        link: for a URDF link's inconsistent inertia (triangle inequality, inertia without
+            mass, not positive semi-definite), the link's name: the nearest consistent inertia
+            may replace it when the change is negligible (see
+            :mod:`~contact_residuals.dynamics.inertia_consistency`); else ``""``.
     """
 
     where: str
     problem: str
     keepable: bool = False
+    link: str = ""
 
     def __str__(self) -> str:
         return f"{self.where}: {self.problem}" if self.where else self.problem
@@ -233,7 +238,7 @@ def _origin(elem: ET.Element, what: str, where: str, out: list[ModelProblem]) ->
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 
 
-def _check_inertial(link: ET.Element, where: str, out: list[ModelProblem]) -> None:
+def _check_inertial(link: ET.Element, name: str, where: str, out: list[ModelProblem]) -> None:
     inertials = link.findall("inertial")
     if len(inertials) > 1:
         out.append(ModelProblem(where, f"has {len(inertials)} <inertial> elements"))
@@ -256,7 +261,7 @@ def _check_inertial(link: ET.Element, where: str, out: list[ModelProblem]) -> No
         return
     xx, xy, xz, yy, yz, zz = (float(v) for v in vals)  # type: ignore[arg-type]
     inertia = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
-    out += check_inertia(mass, inertia, where)
+    out += [replace(p, link=name) for p in check_inertia(mass, inertia, where)]
 
 
 def _check_geometry(link: ET.Element, where: str, out: list[ModelProblem]) -> None:
@@ -396,7 +401,7 @@ def validate_urdf_xml(xml: ET.Element) -> list[ModelProblem]:
         elif name in links:
             out.append(ModelProblem(where, "is defined twice (link names must be unique)"))
         links.append(name)
-        _check_inertial(lk, where, out)
+        _check_inertial(lk, name, where, out)
         _check_geometry(lk, where, out)
     joints: set[str] = set()
     link_set = set(links)
@@ -527,15 +532,19 @@ def raise_or_warn(
     parser_errors: Sequence[str] = (),
     *,
     allow_inconsistent: bool = False,
+    projected: str = "",
     stacklevel: int = 3,
 ) -> list[str]:
-    """Raise one error for all problems, or warn once for kept inconsistencies.
+    """Raise one error for all problems, or warn once for kept and projected inconsistencies.
 
     Args:
         source: the URDF path (named in the message).
         problems: from :func:`validate_urdf_xml` and :func:`check_body_inertias`.
         parser_errors: what the C++ parser reported (see :func:`parser_problems`).
         allow_inconsistent: keep inconsistencies (``keepable`` problems) with a warning.
+        projected: what was done to the negligible inconsistencies (one clause, see
+            :mod:`~contact_residuals.dynamics.inertia_consistency`), '' when none; it joins
+            the kept inconsistencies in the one warning line.
 
     Returns:
         The kept inconsistencies as one-line strings (for reports).
@@ -559,11 +568,12 @@ def raise_or_warn(
                 "command line --allow-inconsistent-inertia)"
             )
         raise ContactResidualsError(f"URDF {name}: {text}")
+    parts = [projected] if projected else []
     if kept:
-        warnings.warn(
-            f"URDF {name}: kept {len(kept)} inconsistenc{'ies' if len(kept) > 1 else 'y'} "
-            f"(allow_inconsistent): {_listing(kept)}",
-            ModelWarning,
-            stacklevel=stacklevel,
+        parts.append(
+            f"kept {len(kept)} inconsistenc{'ies' if len(kept) > 1 else 'y'} "
+            f"(allow_inconsistent): {_listing(kept)}"
         )
+    if parts:
+        warnings.warn(f"URDF {name}: {'; '.join(parts)}", ModelWarning, stacklevel=stacklevel)
     return kept

@@ -1,0 +1,319 @@
+"""Negligible inertia inconsistencies: the nearest consistent inertia and its effect on the
+joint-space inertia, for the links of a URDF whose inertia is not physically consistent.
+
+A rigid body's rotational inertia about its centre of mass I (3×3, symmetric) is physically
+consistent when its principal moments λ satisfy the triangle inequalities
+``λ_i + λ_j ≥ λ_k`` (which imply λ ≥ 0), i.e. when ``Σ = ½ tr(I)·1 − I ⪰ 0`` (Σ is the
+body's second moment of mass); a body without mass has I = 0. Shipped URDFs carry
+placeholders that break this (ANYmal C's depth cameras, a 1e-6 kg ``base`` link with six
+entries of 1e-6, massless feet with an inertia, antennas at −3.5e-8 kg·m²).
+
+**Nearest consistent inertia** (:func:`nearest_consistent_inertia`): the closest tensor in the
+Frobenius norm. The consistent set is a convex spectral set (a linear image of the PSD cone),
+so the nearest point keeps I's principal axes and projects λ onto the polyhedral cone
+``{λ : λ_i + λ_j ≥ λ_k}`` (A. S. Lewis, "Convex analysis on the Hermitian matrices", 1996);
+the cone's faces are enumerated (3 coordinates, 2^3 active sets). Mass and CoM are unchanged,
+so the correction ``ΔI = P(I) − I`` changes nothing but the rotational inertia.
+
+**Effect on the dynamics** (:func:`inertia_corrections`): a link's ΔI, rotated into the frame
+of the moving body that carries it, changes the joint-space inertia by ``ΔM(q)``, linear in ΔI
+(``ΔM = J_ωᵀ ΔI J_ω`` with J_ω the body's angular Jacobian in its own frame: ΔI has no mass). Its size is measured by
+
+    δ = max_q max_{v ≠ 0} |vᵀ ΔM(q) v| / vᵀ M(q) v,
+
+the largest relative change of the kinetic energy ½ vᵀ M v over every generalized velocity
+(floating base included). δ bounds the relative change of every entry of M
+(``|ΔM_ij| ≤ δ √(M_ii M_jj)``, so of the smallest joint-space inertia the link touches), of the
+generalized momentum p = M v and of the inertial torques in the M⁻¹ norm, hence of what the
+residuals (eq. 11, 16) see. M is the model with every inconsistent link projected; q runs
+over the neutral configuration and :data:`EFFECT_CONFIGURATIONS` seeded random configurations
+within the joint limits (±π where a joint is unbounded).
+
+**Rule**: the links are taken in increasing δ while the combined correction of the links
+taken so far has δ ≤ :data:`NEGLIGIBLE_EFFECT` (1 %); those are *negligible* and projected
+for the estimator. The others stay what they were (errors, or inconsistencies kept only on
+request). Placeholders fall far below the bound (shipped URDFs: ≤ 2.2e-3), a wrong inertia
+of a real link far above it (≥ 6e-2).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from itertools import combinations
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "EFFECT_CONFIGURATIONS",
+    "NEGLIGIBLE_EFFECT",
+    "InertiaCorrection",
+    "apply_corrections",
+    "inertia_corrections",
+    "nearest_consistent_inertia",
+]
+
+Array = NDArray[np.float64]
+
+NEGLIGIBLE_EFFECT = 1e-2  # relative change of the kinetic energy accepted (see module doc)
+EFFECT_CONFIGURATIONS = 8  # random configurations besides the neutral one
+_SEED = 26
+
+# triangle inequalities on sorted or unsorted λ: rows a with a·λ ≥ 0
+_TRIANGLE = np.array([[1.0, 1.0, -1.0], [1.0, -1.0, 1.0], [-1.0, 1.0, 1.0]])
+
+
+def _project_moments(lam: Array) -> Array:
+    """Euclidean projection of λ (3,) onto the cone {λ : λ_i + λ_j ≥ λ_k}.
+
+    The projection onto a polyhedral cone is the projection onto the linear span of one of its
+    faces: every active set is tried and the closest feasible candidate is the answer (the true
+    projection is feasible and no feasible point is closer).
+    """
+    scale = max(float(np.max(np.abs(lam))), 1e-300)
+    best, best_d = np.zeros(3), math.inf  # the apex 0 is always feasible
+    for k in range(3):
+        for active in combinations(range(3), k):
+            x = lam.copy()
+            if active:
+                A = _TRIANGLE[list(active)]
+                x = lam - A.T @ np.linalg.solve(A @ A.T, A @ lam)
+            if np.all(_TRIANGLE @ x >= -1e-12 * scale):
+                d = float(np.linalg.norm(x - lam))
+                if d < best_d:
+                    best, best_d = x, d
+    return best
+
+
+def nearest_consistent_inertia(mass: float, inertia: Array) -> Array:
+    """The physically consistent rotational inertia nearest to ``inertia`` (Frobenius norm).
+
+    Args:
+        mass: kg (≥ 0); a body without mass has the zero inertia.
+        inertia: (3, 3) symmetric rotational inertia about the CoM, kg·m², in any frame.
+
+    Returns:
+        (3, 3) consistent inertia in the same frame, same principal axes.
+    """
+    if mass == 0.0:
+        return np.zeros((3, 3))
+    sym = 0.5 * (inertia + inertia.T)
+    lam, Q = np.linalg.eigh(sym)
+    out: Array = (Q * _project_moments(lam)) @ Q.T
+    return 0.5 * (out + out.T)
+
+
+@dataclass(frozen=True)
+class InertiaCorrection:
+    """The projection of one URDF link's inertia and its effect on the joint-space inertia.
+
+    Attributes:
+        link: URDF link name.
+        problem: what the validator found, e.g. ``"inertia violates the triangle inequality
+            (...)"``.
+        mass: the link's mass, kg.
+        moments: principal moments as written (3,), kg·m², ascending.
+        projected: principal moments of the nearest consistent inertia (3,), kg·m², ascending.
+        joint: index of the Pinocchio joint (moving body) the link is attached to.
+        delta_joint: ΔI = P(I) − I in that joint's frame (3, 3), kg·m².
+        effect: δ of the correction alone (module docstring), dimensionless.
+    """
+
+    link: str
+    problem: str
+    mass: float
+    moments: Array
+    projected: Array
+    joint: int
+    delta_joint: Array
+    effect: float
+
+    def describe(self) -> str:
+        """One clause, e.g. ``link 'hatch' (moments -7.7e-19, 1.2e-19, 0.003 -> 0.001, ...)``."""
+        before = ", ".join(f"{v:.3g}" for v in self.moments)
+        after = ", ".join(f"{v:.3g}" for v in self.projected)
+        return f"link {self.link!r} ({before} -> {after} kg m^2, effect {self.effect:.1e})"
+
+    def report(self) -> str:
+        """One line for ``inspect``: the problem as found and what was done."""
+        after = ", ".join(f"{v:.4g}" for v in self.projected)
+        return (
+            f"link {self.link!r}: {self.problem}: negligible, projected onto the nearest "
+            f"consistent inertia (principal moments {after} kg m^2; kinetic energy changed by "
+            f"at most {self.effect:.1e})"
+        )
+
+
+def _rpy_matrix(rpy: Array) -> Array:
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def _link_inertial(link: ET.Element) -> tuple[float, Array, Array]:
+    """(mass, link_R_inertial, inertia in the inertial frame) of a validated ``<link>``."""
+    ine = link.find("inertial")
+    assert ine is not None
+    m_el, i_el, org = ine.find("mass"), ine.find("inertia"), ine.find("origin")
+    mass = float(m_el.get("value", "0")) if m_el is not None else 0.0
+    rpy = org.get("rpy") if org is not None else None
+    R = _rpy_matrix(np.array([float(t) for t in rpy.split()])) if rpy else np.eye(3)
+    g = {k: float(i_el.get(k, "0")) if i_el is not None else 0.0 for k in _KEYS}
+    inertia = np.array(
+        [
+            [g["ixx"], g["ixy"], g["ixz"]],
+            [g["ixy"], g["iyy"], g["iyz"]],
+            [g["ixz"], g["iyz"], g["izz"]],
+        ]
+    )
+    return mass, R, inertia
+
+
+_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _configurations(pm: Any, count: int) -> list[Array]:
+    """The neutral configuration and ``count`` seeded random ones within the joint limits."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(_SEED)
+    q0 = np.array(pin.neutral(pm))
+    out = [q0]
+    for _ in range(count):
+        q = q0.copy()
+        for jm in list(pm.joints)[1:]:
+            iq = jm.idx_q
+            if jm.nq == 1:
+                lo = max(float(pm.lowerPositionLimit[iq]), -math.pi)
+                hi = min(float(pm.upperPositionLimit[iq]), math.pi)
+                q[iq] = rng.uniform(lo, hi) if hi > lo else lo
+            elif jm.nq == 2:  # continuous joint: (cos, sin)
+                a = rng.uniform(-math.pi, math.pi)
+                q[iq], q[iq + 1] = math.cos(a), math.sin(a)
+            # the free flyer stays at the origin: M in base coordinates ignores the base pose
+        out.append(q)
+    return out
+
+
+def _crba(pm: Any, data: Any, q: Array) -> Array:
+    import pinocchio as pin
+
+    M = np.array(pin.crba(pm, data, q))
+    return np.triu(M) + np.triu(M, 1).T
+
+
+def _angular_jacobians(pm: Any, q: Array, joints: list[int]) -> dict[int, Array]:
+    """Angular rows of each joint's Jacobian in its own frame (3, nv), at q."""
+    import pinocchio as pin
+
+    data = pm.createData()
+    pin.computeJointJacobians(pm, data, q)
+    return {
+        j: np.array(pin.getJointJacobian(pm, data, j, pin.ReferenceFrame.LOCAL))[3:]
+        for j in joints
+    }
+
+
+def _metric(M: Array) -> Array:
+    """``L⁻¹`` of the Cholesky factor of M (regularized at 1e-12 of its largest diagonal: a
+    change where M has no inertia at all is then a huge relative change)."""
+    reg = 1e-12 * max(float(np.max(np.diag(M))), 1e-300)
+    L = np.linalg.cholesky(M + reg * np.eye(M.shape[0]))
+    return np.asarray(np.linalg.inv(L))
+
+
+def inertia_corrections(
+    pm: Any, xml: ET.Element, links: dict[str, str]
+) -> tuple[list[InertiaCorrection], list[InertiaCorrection], float]:
+    """Project the inertia of each of ``links`` and split them into negligible and not.
+
+    Args:
+        pm: the Pinocchio model parsed from the URDF (not modified).
+        xml: the validated ``<robot>`` element.
+        links: ``{link name: problem}`` for the links whose inertia is inconsistent.
+
+    Returns:
+        (negligible, others, combined effect of the negligible ones), each list in increasing
+        effect; the combined effect is ≤ :data:`NEGLIGIBLE_EFFECT` (module docstring).
+    """
+    import pinocchio as pin
+
+    link_el = {lk.get("name", ""): lk for lk in xml.findall("link")}
+    raw = []
+    for name in links:
+        mass, R_li, inertia = _link_inertial(link_el[name])
+        fid = pm.getFrameId(name, pin.FrameType.BODY)
+        frame = pm.frames[fid]
+        joint_R_inertial = np.array(frame.placement.rotation) @ R_li
+        dI = nearest_consistent_inertia(mass, inertia) - 0.5 * (inertia + inertia.T)
+        raw.append(
+            (
+                name,
+                mass,
+                np.linalg.eigvalsh(0.5 * (inertia + inertia.T)),
+                np.linalg.eigvalsh(nearest_consistent_inertia(mass, inertia)),
+                int(frame.parentJoint),
+                joint_R_inertial @ dI @ joint_R_inertial.T,
+            )
+        )
+    ref = pin.Model(pm)  # every inconsistent link projected: the metric M(q)
+    for _, _, _, _, j, dJ in raw:
+        Y = ref.inertias[j]
+        ref.inertias[j] = pin.Inertia(Y.mass, np.array(Y.lever), np.array(Y.inertia) + dJ)
+    configurations = _configurations(pm, EFFECT_CONFIGURATIONS)
+    ref_data = ref.createData()
+    metrics = [_metric(_crba(ref, ref_data, q)) for q in configurations]
+
+    # ΔM(q) = J_ωᵀ ΔI J_ω: the body's angular velocity in its frame is J_ω v
+    jac = [_angular_jacobians(pm, q, sorted({r[4] for r in raw})) for q in configurations]
+
+    def delta_matrices(deltas: dict[int, Array]) -> list[Array]:
+        return [sum((J[j].T @ d @ J[j] for j, d in deltas.items()), np.zeros((pm.nv, pm.nv)))
+                for J in jac]  # fmt: skip
+
+    def effect(dMs: list[Array]) -> float:
+        worst = 0.0
+        for W, dM in zip(metrics, dMs):
+            worst = max(worst, float(np.max(np.abs(np.linalg.eigvalsh(W @ dM @ W.T)))))
+        return worst
+
+    per_link = [delta_matrices({r[4]: r[5]}) for r in raw]
+    corrections = [
+        InertiaCorrection(name, links[name], mass, lam, lam_p, j, dJ, effect(dMs))
+        for (name, mass, lam, lam_p, j, dJ), dMs in zip(raw, per_link)
+    ]
+    order = sorted(range(len(corrections)), key=lambda i: corrections[i].effect)
+    negligible: list[InertiaCorrection] = []
+    others: list[InertiaCorrection] = []
+    total = [np.zeros_like(m) for m in metrics]
+    combined = 0.0
+    for i in order:
+        trial = [t + d for t, d in zip(total, per_link[i])]
+        trial_effect = effect(trial)
+        if not others and trial_effect <= NEGLIGIBLE_EFFECT:
+            negligible.append(corrections[i])
+            total, combined = trial, trial_effect
+        else:
+            others.append(corrections[i])
+    return negligible, others, combined
+
+
+def apply_corrections(pm: Any, corrections: list[InertiaCorrection]) -> None:
+    """Add each correction's ΔI to the inertia of its moving body in ``pm`` (in place).
+
+    Mass and CoM are unchanged (ΔI has no mass), so the body's rotational inertia about its
+    CoM changes by exactly the rotated ΔI (Pinocchio merges fixed links the same way).
+    """
+    import pinocchio as pin
+
+    for c in corrections:
+        Y = pm.inertias[c.joint]
+        pm.inertias[c.joint] = pin.Inertia(
+            Y.mass, np.array(Y.lever), np.array(Y.inertia) + c.delta_joint
+        )
