@@ -52,6 +52,7 @@ __all__ = [
     "NEGLIGIBLE_EFFECT",
     "InertiaCorrection",
     "apply_corrections",
+    "effect_configurations",
     "inertia_corrections",
     "nearest_consistent_inertia",
 ]
@@ -131,12 +132,6 @@ class InertiaCorrection:
     delta_joint: Array
     effect: float
 
-    def describe(self) -> str:
-        """One clause, e.g. ``link 'hatch' (moments -7.7e-19, 1.2e-19, 0.003 -> 0.001, ...)``."""
-        before = ", ".join(f"{v:.3g}" for v in self.moments)
-        after = ", ".join(f"{v:.3g}" for v in self.projected)
-        return f"link {self.link!r} ({before} -> {after} kg m^2, effect {self.effect:.1e})"
-
     def report(self) -> str:
         """One line for ``inspect``: the problem as found and what was done."""
         after = ", ".join(f"{v:.4g}" for v in self.projected)
@@ -178,7 +173,7 @@ def _link_inertial(link: ET.Element) -> tuple[float, Array, Array]:
 _KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 
 
-def _configurations(pm: Any, count: int) -> list[Array]:
+def effect_configurations(pm: Any, count: int = EFFECT_CONFIGURATIONS) -> list[Array]:
     """The neutral configuration and ``count`` seeded random ones within the joint limits."""
     import pinocchio as pin
 
@@ -266,7 +261,7 @@ def inertia_corrections(
     for _, _, _, _, j, dJ in raw:
         Y = ref.inertias[j]
         ref.inertias[j] = pin.Inertia(Y.mass, np.array(Y.lever), np.array(Y.inertia) + dJ)
-    configurations = _configurations(pm, EFFECT_CONFIGURATIONS)
+    configurations = effect_configurations(pm)
     ref_data = ref.createData()
     metrics = [_metric(_crba(ref, ref_data, q)) for q in configurations]
 

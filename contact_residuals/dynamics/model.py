@@ -116,11 +116,12 @@ def _projected_clause(negligible: list[InertiaCorrection], combined: float) -> s
     if not negligible:
         return ""
     k = len(negligible)
+    links = ", ".join(repr(c.link) for c in negligible)
     return (
-        f"projected {k} negligible inertia inconsistenc{'ies' if k > 1 else 'y'} onto the "
-        f"nearest consistent inertia (kinetic energy changed by at most {combined:.1e}, "
-        f"accepted up to {NEGLIGIBLE_EFFECT:g}): "
-        + "; ".join(c.describe() for c in negligible)
+        f"projected the inertia of {k} link{'s' if k > 1 else ''} ({links}) onto the nearest "
+        f"physically consistent inertia for the estimator: a negligible inconsistency "
+        f"(kinetic energy changed by at most {combined:.1e}, accepted up to "
+        f"{NEGLIGIBLE_EFFECT:g}; see inspect)"
     )
 
 
