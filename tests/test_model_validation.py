@@ -271,6 +271,94 @@ def test_bundled_robots_load_without_warnings() -> None:
         assert robot.validation_warnings == ()
 
 
+# ---------------------------------------------------------------------------- shipped URDFs
+# example-robot-data's URDFs refused before issue 26 over their inertias: accepted now with one
+# warning (negligible placeholders projected), or refused as before (a wrong real inertia)
+ERD_NEGLIGIBLE = {
+    "anymal_c_simple_description/urdf/anymal.urdf": 5,  # 4 depth cameras, hatch
+    "b1_description/urdf/b1-z1.urdf": 1,  # 1e-6 kg base
+    "go1_description/urdf/go1.urdf": 1,
+    "b1_description/urdf/b1.urdf": 1,
+    "anymal_b_simple_description/robots/anymal.urdf": 1,
+    "anymal_b_simple_description/robots/anymal-kinova.urdf": 1,
+    "hyq_description/robots/hyq_no_sensors.urdf": 5,  # base_link, 4 feet
+    "bolt_description/robots/bolt.urdf": 2,  # massless feet with an inertia
+    "tiago_description/robots/tiago.urdf": 2,  # antennas at -3.5e-8 kg m^2
+    "tiago_description/robots/tiago_dual.urdf": 2,
+    "tiago_description/robots/tiago_no_hand.urdf": 2,
+}
+ERD_REFUSED = {  # effect of the smallest correction on the kinetic energy: 2.4 % .. 47 %
+    "alex_description/urdf/alex_psyonic_hands.urdf": "'LeftPsyonicAbilityBaseLink': inertia violates",
+    "allegro_hand_description/urdf/allegro_left_hand.urdf": "'link_11.0': inertia violates",
+    "allegro_hand_description/urdf/allegro_right_hand.urdf": "'link_3.0': inertia violates",
+    "pr2_description/urdf/pr2.urdf": "'sensor_mount_link': inertia violates the triangle",
+    "romeo_description/urdf/romeo_small.urdf": "'RShoulderYawLink': inertia violates",
+    "romeo_description/urdf/romeo_laas_small.urdf": "'body': inertia is not positive semi-def",
+}
+
+
+@pytest.mark.parametrize("rel", list(ERD_NEGLIGIBLE))
+def test_shipped_placeholders_are_accepted_with_one_warning(
+    rel: str, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """`inspect` and `estimate` on the URDF as shipped: exit 0, one warning line naming the
+    projected links; `inspect` lists each of them."""
+    urdf = robot_urdf_path("talos").parents[2] / rel
+    with pytest.warns(ModelWarning, match="projected the inertia of") as rec:
+        robot = cr.RobotModel.from_urdf(urdf)
+    assert len(rec) == 1
+    links = [c.link for c in robot.projected_inertias]
+    assert len(links) == ERD_NEGLIGIBLE[rel]
+    assert main(["inspect", "--robot", str(urdf)]) == 0
+    out, err = capfd.readouterr()
+    assert err.count("\n") == 1 and err.startswith("warning: ") and "negligible" in err, err
+    assert all(f"'{lk}'" in err for lk in links)
+    assert f"validation: {len(links)} warnings" in out
+    for lk in links:
+        assert f"warning: link '{lk}': " in out and "negligible, projected" in out
+    log = tmp_path / "log.npz"
+    with open(log, "wb") as f:
+        np.savez(f, **make_log(robot, T=6, ft_frames=(), truth=False))
+    est = tmp_path / "est.npz"
+    rc = main(["estimate", str(log), "--robot", str(urdf), "--out", str(est), "--no-progress"])
+    err = capfd.readouterr().err
+    assert rc == 0 and est.exists(), err
+    assert err.count("\n") == 1 and err.startswith("warning: ") and "negligible" in err, err
+
+
+@pytest.mark.parametrize("rel", list(ERD_REFUSED))
+def test_shipped_wrong_inertias_are_still_refused(
+    rel: str, capfd: pytest.CaptureFixture[str]
+) -> None:
+    urdf = robot_urdf_path("talos").parents[2] / rel
+    line = one_line_error(main(["inspect", "--robot", str(urdf)]), capfd.readouterr().err)
+    assert ERD_REFUSED[rel] in line and "kg m^2" in line
+
+
+def test_a_small_placeholder_on_talos(tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    """A 1e-6 kg placeholder fixed to Talos's torso (Go1's 'base': six entries 1e-6): projected
+    with one warning; the same entries of 1e-3 kg m^2 (a 3e-3 change on a 17 kg link) stay the
+    error of today, and --allow-inconsistent-inertia keeps them."""
+    block = (
+        '<link name="placeholder"><inertial><origin xyz="0 0 0" rpy="0 0 0"/>'
+        '<mass value="1e-06"/><inertia ixx="{v}" ixy="{v}" ixz="{v}" iyy="{v}" iyz="{v}" '
+        'izz="{v}"/></inertial></link><joint name="placeholder_joint" type="fixed">'
+        '<parent link="torso_2_link"/><child link="placeholder"/></joint></robot>'
+    )
+    urdf = write(tmp_path, TALOS.replace("</robot>", block.format(v="1e-06")))
+    with pytest.warns(ModelWarning, match="projected the inertia of 1 link .'placeholder'."):
+        robot = cr.RobotModel.from_urdf(urdf)
+    (c,) = robot.projected_inertias
+    assert c.effect < 1e-5
+    bad = write(tmp_path, TALOS.replace("</robot>", block.format(v="0.1")), "bad.urdf")
+    line = one_line_error(main(["inspect", "--robot", str(bad)]), capfd.readouterr().err)
+    assert "link 'placeholder': inertia violates the triangle inequality (principal" in line
+    assert "--allow-inconsistent-inertia" in line
+    assert main(["inspect", "--robot", str(bad), "--allow-inconsistent-inertia"]) == 0
+    out, err = capfd.readouterr()
+    assert err.count("\n") == 1 and "kept 1 inconsistency" in err
+
+
 # ---------------------------------------------------------------------------- structure
 def _mini(joints: str, links: str = "abc") -> str:
     inertial = (

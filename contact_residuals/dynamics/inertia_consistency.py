@@ -203,24 +203,24 @@ def _crba(pm: Any, data: Any, q: Array) -> Array:
     return np.triu(M) + np.triu(M, 1).T
 
 
-def _angular_jacobians(pm: Any, q: Array, joints: list[int]) -> dict[int, Array]:
-    """Angular rows of each joint's Jacobian in its own frame (3, nv), at q."""
-    import pinocchio as pin
+def _link_inverse_inertia(M: Array, J: Array) -> Array:
+    """``G = J M⁻¹ Jᵀ`` for the stacked angular Jacobians J (3L, nv) of the corrected links.
 
-    data = pm.createData()
-    pin.computeJointJacobians(pm, data, q)
-    return {
-        j: np.array(pin.getJointJacobian(pm, data, j, pin.ReferenceFrame.LOCAL))[3:]
-        for j in joints
-    }
-
-
-def _metric(M: Array) -> Array:
-    """``L⁻¹`` of the Cholesky factor of M (regularized at 1e-12 of its largest diagonal: a
-    change where M has no inertia at all is then a huge relative change)."""
+    M is regularized at 1e-12 of its largest diagonal: a change where M has no inertia at all
+    is then a huge relative change.
+    """
     reg = 1e-12 * max(float(np.max(np.diag(M))), 1e-300)
     L = np.linalg.cholesky(M + reg * np.eye(M.shape[0]))
-    return np.asarray(np.linalg.inv(L))
+    B = np.linalg.solve(L, J.T)  # L⁻¹ Jᵀ
+    return np.asarray(B.T @ B)
+
+
+def _effect(G: Array, D: Array) -> float:
+    """max_v |vᵀ Jᵀ D J v| / vᵀ M v = max |eig(G^½ D G^½)| with G = J M⁻¹ Jᵀ (Jᵀ D J has rank
+    ≤ 3L: the eigenproblem shrinks from nv to 3L)."""
+    w, V = np.linalg.eigh(G)
+    root = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
+    return float(np.max(np.abs(np.linalg.eigvalsh(root @ D @ root))))
 
 
 def inertia_corrections(
@@ -261,39 +261,42 @@ def inertia_corrections(
     for _, _, _, _, j, dJ in raw:
         Y = ref.inertias[j]
         ref.inertias[j] = pin.Inertia(Y.mass, np.array(Y.lever), np.array(Y.inertia) + dJ)
-    configurations = effect_configurations(pm)
-    ref_data = ref.createData()
-    metrics = [_metric(_crba(ref, ref_data, q)) for q in configurations]
+    # ΔM(q) = Σ_l J_lᵀ ΔI_l J_l with J_l the angular rows of the link's body Jacobian in the
+    # body frame (the body's angular velocity is J_l v): the effect needs only G = J M⁻¹ Jᵀ
+    L3 = 3 * len(raw)
+    inverse_inertias = []
+    ref_data, data = ref.createData(), pm.createData()
+    for q in effect_configurations(pm):
+        pin.computeJointJacobians(pm, data, q)
+        J = np.zeros((L3, pm.nv))
+        for k, r in enumerate(raw):
+            J[3 * k : 3 * k + 3] = np.array(
+                pin.getJointJacobian(pm, data, r[4], pin.ReferenceFrame.LOCAL)
+            )[3:]
+        inverse_inertias.append(_link_inverse_inertia(_crba(ref, ref_data, q), J))
 
-    # ΔM(q) = J_ωᵀ ΔI J_ω: the body's angular velocity in its frame is J_ω v
-    jac = [_angular_jacobians(pm, q, sorted({r[4] for r in raw})) for q in configurations]
+    def effect(chosen: list[int]) -> float:
+        idx = np.concatenate([np.arange(3 * k, 3 * k + 3) for k in chosen])
+        D = np.zeros((idx.size, idx.size))
+        for i, k in enumerate(chosen):
+            D[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = raw[k][5]
+        return max(_effect(G[np.ix_(idx, idx)], D) for G in inverse_inertias)
 
-    def delta_matrices(deltas: dict[int, Array]) -> list[Array]:
-        return [sum((J[j].T @ d @ J[j] for j, d in deltas.items()), np.zeros((pm.nv, pm.nv)))
-                for J in jac]  # fmt: skip
-
-    def effect(dMs: list[Array]) -> float:
-        worst = 0.0
-        for W, dM in zip(metrics, dMs):
-            worst = max(worst, float(np.max(np.abs(np.linalg.eigvalsh(W @ dM @ W.T)))))
-        return worst
-
-    per_link = [delta_matrices({r[4]: r[5]}) for r in raw]
     corrections = [
-        InertiaCorrection(name, links[name], mass, lam, lam_p, j, dJ, effect(dMs))
-        for (name, mass, lam, lam_p, j, dJ), dMs in zip(raw, per_link)
+        InertiaCorrection(name, links[name], mass, lam, lam_p, j, dJ, effect([k]))
+        for k, (name, mass, lam, lam_p, j, dJ) in enumerate(raw)
     ]
     order = sorted(range(len(corrections)), key=lambda i: corrections[i].effect)
     negligible: list[InertiaCorrection] = []
     others: list[InertiaCorrection] = []
-    total = [np.zeros_like(m) for m in metrics]
+    taken: list[int] = []
     combined = 0.0
     for i in order:
-        trial = [t + d for t, d in zip(total, per_link[i])]
-        trial_effect = effect(trial)
+        trial_effect = effect([*taken, i])
         if not others and trial_effect <= NEGLIGIBLE_EFFECT:
             negligible.append(corrections[i])
-            total, combined = trial, trial_effect
+            taken.append(i)
+            combined = trial_effect
         else:
             others.append(corrections[i])
     return negligible, others, combined
