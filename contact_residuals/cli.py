@@ -85,7 +85,10 @@ def _positive_int(text: str) -> int:
 
 
 # ---------------------------------------------------------------------------- parser
-_ALLOW_HELP = "keep inertias that violate the triangle inequality (with a warning)"
+_ALLOW_HELP = (
+    "keep inertias that violate the triangle inequality or have no mass beyond the negligible "
+    "ones (those are projected onto the nearest consistent inertia by default), with a warning"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

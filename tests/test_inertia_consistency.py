@@ -48,7 +48,10 @@ def _point_cloud_inertia(rng: np.random.Generator) -> np.ndarray:
     m = rng.uniform(0.1, 2.0, 6)
     x = rng.normal(size=(6, 3)) * rng.uniform(0.01, 0.5, 3)
     x -= (m[:, None] * x).sum(0) / m.sum()
-    return sum((mi * (xi @ xi * np.eye(3) - np.outer(xi, xi)) for mi, xi in zip(m, x)), np.zeros((3, 3)))
+    return sum(
+        (mi * (xi @ xi * np.eye(3) - np.outer(xi, xi)) for mi, xi in zip(m, x, strict=True)),
+        np.zeros((3, 3)),
+    )
 
 
 def test_nearest_consistent_inertia_is_the_projection() -> None:
@@ -74,7 +77,8 @@ def test_nearest_consistent_inertia_is_the_projection() -> None:
 
 
 def _inertia_element(I: np.ndarray) -> str:
-    keys = {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1), "iyz": (1, 2), "izz": (2, 2)}
+    keys = {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1), "iyz": (1, 2)}
+    keys["izz"] = (2, 2)
     return "<inertia " + " ".join(f'{k}="{float(I[ij])!r}"' for k, ij in keys.items()) + "/>"
 
 
@@ -104,14 +108,14 @@ def _crba(pm: pin.Model, q: np.ndarray) -> np.ndarray:
     return np.triu(M) + np.triu(M, 1).T
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_projection_and_effect_against_pinocchio(seed: int, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("seed", "floating"), [(0, True), (1, True), (2, False), (3, False)])
+def test_projection_and_effect_against_pinocchio(seed: int, floating: bool, tmp_path: Path) -> None:
     rng = np.random.default_rng(seed)
     text, inertial, I = _inconsistent_tree(rng, 1e-5)
     path = tmp_path / "tree.urdf"
     path.write_text(text)
     with pytest.warns(ModelWarning, match="projected the inertia of 2 links") as rec:
-        robot = cr.RobotModel.from_urdf(path)
+        robot = cr.RobotModel.from_urdf(path, floating=floating)
     assert len(rec) == 1 and "'fixed0'" in str(rec[0].message) and "'fixed1'" in str(rec[0].message)
     assert {c.link for c in robot.projected_inertias} == {"fixed0", "fixed1"}
     assert len(robot.validation_warnings) == 2
@@ -120,11 +124,15 @@ def test_projection_and_effect_against_pinocchio(seed: int, tmp_path: Path) -> N
     P = nearest_consistent_inertia(0.1, I)
     fixed = inertial.split("<inertia ")[0] + f"{_inertia_element(P)}</inertial>"
     text_ref = text.replace(inertial, fixed)
-    text_ref = re.sub(r'(<link name="fixed1"><inertial>.*?)<inertia [^>]*/>', r'\1<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>', text_ref)  # fmt: skip
-    pm_ref = pin.buildModelFromXML(text_ref, pin.JointModelFreeFlyer())
-    pm_written = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+    zero = _inertia_element(np.zeros((3, 3)))
+    text_ref = re.sub(
+        r'(<link name="fixed1"><inertial>.*?)<inertia [^>]*/>', rf"\1{zero}", text_ref
+    )
+    root = (pin.JointModelFreeFlyer(),) if floating else ()
+    pm_ref = pin.buildModelFromXML(text_ref, *root)
+    pm_written = pin.buildModelFromXML(text, *root)
     for b in range(robot.nbodies):
-        Y = pm_ref.inertias[b + 1]
+        Y = pm_ref.inertias[b + 1 if floating else b]
         ref = spatial_inertia(float(Y.mass), np.array(Y.lever), np.array(Y.inertia))
         assert np.allclose(robot.inertia[b], ref, rtol=1e-9, atol=1e-14)
     # the effect: the largest relative change of the kinetic energy, from Pinocchio's CRBA

@@ -288,7 +288,7 @@ ERD_NEGLIGIBLE = {
     "tiago_description/robots/tiago_no_hand.urdf": 2,
 }
 ERD_REFUSED = {  # effect of the smallest correction on the kinetic energy: 2.4 % .. 47 %
-    "alex_description/urdf/alex_psyonic_hands.urdf": "'LeftPsyonicAbilityBaseLink': inertia violates",
+    "alex_description/urdf/alex_psyonic_hands.urdf": "'LeftPsyonicAbilityBaseLink': inertia",
     "allegro_hand_description/urdf/allegro_left_hand.urdf": "'link_11.0': inertia violates",
     "allegro_hand_description/urdf/allegro_right_hand.urdf": "'link_3.0': inertia violates",
     "pr2_description/urdf/pr2.urdf": "'sensor_mount_link': inertia violates the triangle",

@@ -16,8 +16,8 @@ the cone's faces are enumerated (3 coordinates, 2^3 active sets). Mass and CoM a
 so the correction ``ΔI = P(I) − I`` changes nothing but the rotational inertia.
 
 **Effect on the dynamics** (:func:`inertia_corrections`): a link's ΔI, rotated into the frame
-of the moving body that carries it, changes the joint-space inertia by ``ΔM(q)``, linear in ΔI
-(``ΔM = J_ωᵀ ΔI J_ω`` with J_ω the body's angular Jacobian in its own frame: ΔI has no mass). Its size is measured by
+of the moving body that carries it, changes the joint-space inertia by ``ΔM(q) = J_ωᵀ ΔI J_ω``
+(J_ω: the body's angular Jacobian in its own frame; ΔI has no mass). Its size is measured by
 
     δ = max_q max_{v ≠ 0} |vᵀ ΔM(q) v| / vᵀ M(q) v,
 
@@ -32,8 +32,8 @@ within the joint limits (±π where a joint is unbounded).
 **Rule**: the links are taken in increasing δ while the combined correction of the links
 taken so far has δ ≤ :data:`NEGLIGIBLE_EFFECT` (1 %); those are *negligible* and projected
 for the estimator. The others stay what they were (errors, or inconsistencies kept only on
-request). Placeholders fall far below the bound (shipped URDFs: ≤ 2.2e-3), a wrong inertia
-of a real link far above it (≥ 6e-2).
+request). On example-robot-data, the placeholders fall below the bound (δ ≤ 2.4e-3), the
+wrong inertias of real links above it (δ ≥ 2.4e-2).
 """
 
 from __future__ import annotations
@@ -240,27 +240,20 @@ def inertia_corrections(
     import pinocchio as pin
 
     link_el = {lk.get("name", ""): lk for lk in xml.findall("link")}
-    raw = []
+    raw: list[tuple[str, float, Array, Array, int, Array]] = []
     for name in links:
         mass, R_li, inertia = _link_inertial(link_el[name])
-        fid = pm.getFrameId(name, pin.FrameType.BODY)
-        frame = pm.frames[fid]
+        frame = pm.frames[pm.getFrameId(name, pin.FrameType.BODY)]
         joint_R_inertial = np.array(frame.placement.rotation) @ R_li
-        dI = nearest_consistent_inertia(mass, inertia) - 0.5 * (inertia + inertia.T)
-        raw.append(
-            (
-                name,
-                mass,
-                np.linalg.eigvalsh(0.5 * (inertia + inertia.T)),
-                np.linalg.eigvalsh(nearest_consistent_inertia(mass, inertia)),
-                int(frame.parentJoint),
-                joint_R_inertial @ dI @ joint_R_inertial.T,
-            )
-        )
+        written = 0.5 * (inertia + inertia.T)
+        nearest = nearest_consistent_inertia(mass, inertia)
+        dI = joint_R_inertial @ (nearest - written) @ joint_R_inertial.T  # in the joint frame
+        lam = np.asarray(np.linalg.eigvalsh(written), dtype=np.float64)
+        lam_p = np.asarray(np.linalg.eigvalsh(nearest), dtype=np.float64)
+        raw.append((name, mass, lam, lam_p, int(frame.parentJoint), dI))
     ref = pin.Model(pm)  # every inconsistent link projected: the metric M(q)
     for _, _, _, _, j, dJ in raw:
-        Y = ref.inertias[j]
-        ref.inertias[j] = pin.Inertia(Y.mass, np.array(Y.lever), np.array(Y.inertia) + dJ)
+        _add_rotational_inertia(ref, j, dJ)
     # ΔM(q) = Σ_l J_lᵀ ΔI_l J_l with J_l the angular rows of the link's body Jacobian in the
     # body frame (the body's angular velocity is J_l v): the effect needs only G = J M⁻¹ Jᵀ
     L3 = 3 * len(raw)
@@ -308,10 +301,16 @@ def apply_corrections(pm: Any, corrections: list[InertiaCorrection]) -> None:
     Mass and CoM are unchanged (ΔI has no mass), so the body's rotational inertia about its
     CoM changes by exactly the rotated ΔI (Pinocchio merges fixed links the same way).
     """
+    for c in corrections:
+        _add_rotational_inertia(pm, c.joint, c.delta_joint)
+
+
+def _add_rotational_inertia(pm: Any, joint: int, delta: Array) -> None:
+    """``pm.inertias[joint]`` += a massless rotational inertia about its CoM. (The attribute
+    is set on a copy: Pinocchio's constructor refuses a moment of −1e-22 kg·m², which the
+    validator accepts as round-off.)"""
     import pinocchio as pin
 
-    for c in corrections:
-        Y = pm.inertias[c.joint]
-        pm.inertias[c.joint] = pin.Inertia(
-            Y.mass, np.array(Y.lever), np.array(Y.inertia) + c.delta_joint
-        )
+    Y = pin.Inertia(pm.inertias[joint])
+    Y.inertia = np.array(Y.inertia) + delta
+    pm.inertias[joint] = Y

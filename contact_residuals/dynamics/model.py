@@ -279,7 +279,12 @@ class RobotModel:
             feet: names of the two sole frames, for simulation and F/T defaults.
             allow_inconsistent: keep inertia inconsistencies (a triangle inequality or an
                 inertia without mass beyond round-off) and warn once (:class:`ModelWarning`);
-                they are listed in :attr:`validation_warnings`.
+                they are listed in :attr:`validation_warnings`. Without it they are errors,
+                except the negligible ones (any link inertia inconsistency, negative moments
+                included, whose correction changes the kinetic energy by ≤ 1 %, see
+                :mod:`~contact_residuals.dynamics.inertia_consistency`): those are always
+                projected onto the nearest consistent inertia, with one warning, and listed in
+                :attr:`projected_inertias` and :attr:`validation_warnings`.
 
         Raises:
             ContactResidualsError: missing/unparsable file, invalid model (one line listing
@@ -536,7 +541,8 @@ class RobotModel:
 
     @property
     def pinocchio_model(self) -> Any:
-        """The Pinocchio model parsed from the same URDF (free-flyer root if floating)."""
+        """The Pinocchio model parsed from the same URDF (free-flyer root if floating), with
+        the same inertias as this model (negligible inconsistencies projected)."""
         return self._pin_model
 
     def frame(self, name: str) -> Frame:

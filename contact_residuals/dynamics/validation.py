@@ -31,6 +31,12 @@ kg·m² is a millionth of the smallest real link inertia of the bundled robots, 
 at 100 rad/s² a torque of 1e-10 N·m). A negative principal moment beyond it is an error;
 a triangle inequality or an inertia without mass beyond it is an *inconsistency*, which a user
 may knowingly keep (``allow_inconsistent``) and then gets a one-line :class:`ModelWarning`.
+
+A URDF link's inconsistent inertia (triangle inequality, inertia without mass, negative
+principal moment) carries the link's name (:attr:`ModelProblem.link`): when replacing it by the
+nearest consistent inertia changes the dynamics negligibly
+(:mod:`~contact_residuals.dynamics.inertia_consistency`), the model loader does so and the
+problem becomes part of the one warning line (``projected`` of :func:`raise_or_warn`).
 """
 
 from __future__ import annotations
