@@ -249,7 +249,7 @@ def inertia_corrections(
         nearest = nearest_consistent_inertia(mass, inertia)
         dI = joint_R_inertial @ (nearest - written) @ joint_R_inertial.T  # in the joint frame
         lam = np.asarray(np.linalg.eigvalsh(written), dtype=np.float64)
-        lam_p = np.asarray(np.linalg.eigvalsh(nearest), dtype=np.float64)
+        lam_p = np.sort(_project_moments(lam)) if mass > 0 else np.zeros(3)  # exact zeros
         raw.append((name, mass, lam, lam_p, int(frame.parentJoint), dI))
     ref = pin.Model(pm)  # every inconsistent link projected: the metric M(q)
     for _, _, _, _, j, dJ in raw:
