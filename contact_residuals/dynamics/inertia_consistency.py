@@ -47,6 +47,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.validation import ModelProblem
+
 __all__ = [
     "EFFECT_CONFIGURATIONS",
     "NEGLIGIBLE_EFFECT",
@@ -55,6 +57,7 @@ __all__ = [
     "effect_configurations",
     "inertia_corrections",
     "nearest_consistent_inertia",
+    "project_negligible",
 ]
 
 Array = NDArray[np.float64]
@@ -314,3 +317,41 @@ def _add_rotational_inertia(pm: Any, joint: int, delta: Array) -> None:
     Y = pin.Inertia(pm.inertias[joint])
     Y.inertia = np.array(Y.inertia) + delta
     pm.inertias[joint] = Y
+
+
+def project_negligible(
+    pm: Any, xml: ET.Element, problems: list[ModelProblem]
+) -> tuple[list[ModelProblem], tuple[InertiaCorrection, ...], str]:
+    """Project the negligible link inertia inconsistencies among ``problems`` in ``pm``.
+
+    Args:
+        pm: the Pinocchio model parsed from the URDF (modified in place).
+        xml: the validated ``<robot>`` element.
+        problems: the validator's problems (those with a ``link`` are candidates).
+
+    Returns:
+        (the problems that remain, the corrections applied, one clause saying what was done
+        for the warning line, '' when nothing was projected).
+    """
+    found: dict[str, list[str]] = {}
+    for p in problems:
+        if p.link:
+            found.setdefault(p.link, []).append(p.problem)
+    if not found:
+        return problems, (), ""
+    negligible, _, combined = inertia_corrections(
+        pm, xml, {k: "; ".join(v) for k, v in found.items()}
+    )
+    if not negligible:
+        return problems, (), ""
+    apply_corrections(pm, negligible)
+    done = {c.link for c in negligible}
+    k = len(negligible)
+    links = ", ".join(repr(c.link) for c in negligible)
+    clause = (
+        f"projected the inertia of {k} link{'s' if k > 1 else ''} ({links}) onto the nearest "
+        f"physically consistent inertia for the estimator: a negligible inconsistency "
+        f"(kinetic energy changed by at most {combined:.1e}, accepted up to "
+        f"{NEGLIGIBLE_EFFECT:g}; see inspect)"
+    )
+    return [p for p in problems if p.link not in done], tuple(negligible), clause

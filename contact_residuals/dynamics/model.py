@@ -36,12 +36,7 @@ from contact_residuals.dynamics.calibrated import (
     read_calibration,
     read_calibration_header,
 )
-from contact_residuals.dynamics.inertia_consistency import (
-    NEGLIGIBLE_EFFECT,
-    InertiaCorrection,
-    apply_corrections,
-    inertia_corrections,
-)
+from contact_residuals.dynamics.inertia_consistency import InertiaCorrection, project_negligible
 from contact_residuals.dynamics.robot_files import (
     ROBOTS,
     example_robot_data_dir,
@@ -109,20 +104,6 @@ def _as_bundled(robot: RobotModel) -> RobotModel:
             srdf = example_robot_data_dir() / entry.srdf if entry.srdf else None
             return replace(robot, name=key, feet=entry.feet, srdf_path=str(srdf) if srdf else None)
     return robot
-
-
-def _projected_clause(negligible: list[InertiaCorrection], combined: float) -> str:
-    """What was done to the negligible inconsistencies, one clause for the warning line."""
-    if not negligible:
-        return ""
-    k = len(negligible)
-    links = ", ".join(repr(c.link) for c in negligible)
-    return (
-        f"projected the inertia of {k} link{'s' if k > 1 else ''} ({links}) onto the nearest "
-        f"physically consistent inertia for the estimator: a negligible inconsistency "
-        f"(kinetic energy changed by at most {combined:.1e}, accepted up to "
-        f"{NEGLIGIBLE_EFFECT:g}; see inspect)"
-    )
 
 
 @dataclass(frozen=True)
@@ -316,23 +297,9 @@ class RobotModel:
             raise_or_warn(urdf, problems, parser_errors)
         if pm is None:  # pragma: no cover - Pinocchio raised, so parser_errors was not empty
             raise ContactResidualsError(f"URDF {urdf} could not be parsed")
-        projected: tuple[InertiaCorrection, ...] = ()
-        projected_text = ""
-        if any(p.link for p in problems):  # a negligible inconsistency is projected
-            found: dict[str, list[str]] = {}
-            for p in problems:
-                if p.link:
-                    found.setdefault(p.link, []).append(p.problem)
-            negligible, _, combined = inertia_corrections(
-                pm, xml, {k: "; ".join(v) for k, v in found.items()}
-            )
-            apply_corrections(pm, negligible)
-            projected = tuple(negligible)
-            done = {c.link for c in negligible}
-            problems = [p for p in problems if not (p.link and p.link in done)]
-            projected_text = _projected_clause(negligible, combined)
-            if any(not p.keepable for p in problems):
-                raise_or_warn(urdf, problems)
+        problems, projected, projected_text = project_negligible(pm, xml, problems)
+        if any(not p.keepable for p in problems):
+            raise_or_warn(urdf, problems)
         parser_errors = check_parsed_model(
             xml, float(sum(Y.mass for Y in pm.inertias)), pm.njoints - (2 if floating else 1)
         )
