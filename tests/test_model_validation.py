@@ -273,24 +273,26 @@ def test_bundled_robots_load_without_warnings() -> None:
 
 # ---------------------------------------------------------------------------- shipped URDFs
 # example-robot-data's URDFs refused before issue 26 over their inertias: accepted now with one
-# warning (negligible placeholders projected), or refused as before (a wrong real inertia)
+# warning (negligible placeholders projected), or refused as before (a wrong real inertia).
+# Values: (links projected, of which accepted on the joint-torque arm).
 ERD_NEGLIGIBLE = {
-    "anymal_c_simple_description/urdf/anymal.urdf": 5,  # 4 depth cameras, hatch
-    "b1_description/urdf/b1-z1.urdf": 1,  # 1e-6 kg base
-    "go1_description/urdf/go1.urdf": 1,
-    "b1_description/urdf/b1.urdf": 1,
-    "anymal_b_simple_description/robots/anymal.urdf": 1,
-    "anymal_b_simple_description/robots/anymal-kinova.urdf": 1,
-    "hyq_description/robots/hyq_no_sensors.urdf": 5,  # base_link, 4 feet
-    "bolt_description/robots/bolt.urdf": 2,  # massless feet with an inertia
-    "tiago_description/robots/tiago.urdf": 2,  # antennas at -3.5e-8 kg m^2
-    "tiago_description/robots/tiago_dual.urdf": 2,
-    "tiago_description/robots/tiago_no_hand.urdf": 2,
+    "anymal_c_simple_description/urdf/anymal.urdf": (5, 0),  # 4 depth cameras, hatch: 1.5e-3
+    "b1_description/urdf/b1-z1.urdf": (1, 1),  # 1e-6 kg base: 7.5e-5 N m
+    "go1_description/urdf/go1.urdf": (1, 1),
+    "b1_description/urdf/b1.urdf": (1, 1),
+    "anymal_b_simple_description/robots/anymal.urdf": (1, 1),
+    "anymal_b_simple_description/robots/anymal-kinova.urdf": (1, 1),
+    "hyq_description/robots/hyq_no_sensors.urdf": (5, 5),  # base_link, 4 feet: 3.8e-4 N m
+    "bolt_description/robots/bolt.urdf": (2, 2),  # massless feet with an inertia
+    "tiago_description/robots/tiago.urdf": (2, 2),  # antennas at -3.5e-8 kg m^2
+    "tiago_description/robots/tiago_dual.urdf": (2, 2),
+    "tiago_description/robots/tiago_no_hand.urdf": (2, 2),
+    # finger links: delta 2.4 % .. 6.7 % (refused on the energy), 3.2e-4 N m in all
+    "allegro_hand_description/urdf/allegro_left_hand.urdf": (4, 4),
+    "allegro_hand_description/urdf/allegro_right_hand.urdf": (4, 4),
 }
-ERD_REFUSED = {  # effect of the smallest correction on the kinetic energy: 2.4 % .. 47 %
+ERD_REFUSED = {  # joint torques changed by >= 4e-3 N m per link, and kinetic energy by >= 3 %
     "alex_description/urdf/alex_psyonic_hands.urdf": "'LeftPsyonicAbilityBaseLink': inertia",
-    "allegro_hand_description/urdf/allegro_left_hand.urdf": "'link_11.0': inertia violates",
-    "allegro_hand_description/urdf/allegro_right_hand.urdf": "'link_3.0': inertia violates",
     "pr2_description/urdf/pr2.urdf": "'sensor_mount_link': inertia violates the triangle",
     "romeo_description/urdf/romeo_small.urdf": "'RShoulderYawLink': inertia violates",
     "romeo_description/urdf/romeo_laas_small.urdf": "'body': inertia is not positive semi-def",
@@ -308,14 +310,17 @@ def test_shipped_placeholders_are_accepted_with_one_warning(
         robot = cr.RobotModel.from_urdf(urdf)
     assert len(rec) == 1
     links = [c.link for c in robot.projected_inertias]
-    assert len(links) == ERD_NEGLIGIBLE[rel]
+    assert (len(links), sum(c.arm == "torque" for c in robot.projected_inertias)) == (
+        ERD_NEGLIGIBLE[rel]
+    )
     assert main(["inspect", "--robot", str(urdf)]) == 0
     out, err = capfd.readouterr()
     assert err.count("\n") == 1 and err.startswith("warning: ") and "negligible" in err, err
     assert all(f"'{lk}'" in err for lk in links)
     assert f"validation: {len(links)} warnings" in out
-    for lk in links:
-        assert f"warning: link '{lk}': " in out and "negligible, projected" in out
+    for c in robot.projected_inertias:
+        assert f"warning: link '{c.link}': " in out and "negligible, projected" in out
+        assert f"accepted on the {'joint torques' if c.arm == 'torque' else 'kinetic'}" in out
     log = tmp_path / "log.npz"
     with open(log, "wb") as f:
         np.savez(f, **make_log(robot, T=6, ft_frames=(), truth=False))
@@ -350,6 +355,8 @@ def test_a_small_placeholder_on_talos(tmp_path: Path, capfd: pytest.CaptureFixtu
         robot = cr.RobotModel.from_urdf(urdf)
     (c,) = robot.projected_inertias
     assert c.effect < 1e-5
+    # ΔI has eigenvalues ±1e-6 kg m^2: 1e-6 (50 rad/s^2 + (5 rad/s)^2) = 7.5e-5 N m
+    assert c.arm == "torque" and c.torque == pytest.approx(7.5e-5, rel=1e-6)
     bad = write(tmp_path, TALOS.replace("</robot>", block.format(v="0.1")), "bad.urdf")
     line = one_line_error(main(["inspect", "--robot", str(bad)]), capfd.readouterr().err)
     assert "link 'placeholder': inertia violates the triangle inequality (principal" in line

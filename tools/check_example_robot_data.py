@@ -47,9 +47,11 @@ def _effects(path: str) -> str:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pm = pin.buildModelFromUrdf(path, pin.JointModelFreeFlyer())
-    negligible, others, _ = inertia_corrections(pm, xml, links)
-    effects = ", ".join(f"{c.link} {c.effect:.1e}" for c in negligible + others)
-    return f" [effect of each projection: {effects}]"
+    negligible, others, _, _ = inertia_corrections(pm, xml, links)
+    effects = ", ".join(
+        f"{c.link} {c.torque:.1e} N m / {c.effect:.1e}" for c in negligible + others
+    )
+    return f" [effect of each projection on the joint torques / the kinetic energy: {effects}]"
 
 
 def classify(path: str) -> tuple[str, str]:
@@ -79,8 +81,8 @@ def main(argv: list[str]) -> int:
         rel = path.relative_to(root)
         short = ""
         if outcome == "projected":
-            short = detail.split(": ", 1)[1].split(" onto ")[0]
-            short += " (" + detail.split("(kinetic energy ")[1].split(",")[0] + ")"
+            short = detail.split(": ", 1)[1].split(" onto ")[0] + ": "
+            short += detail.split("negligible inconsistency: ")[1].split("; see inspect")[0]
         elif outcome == "refused (inertia)":
             short = detail.split(": ", 1)[1][:60] + "... " + detail[detail.rfind(" [") + 1 :]
         print(f"{outcome:18s} {rel}" + (f"  {short}" if short else ""))

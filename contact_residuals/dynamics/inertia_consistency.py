@@ -1,5 +1,6 @@
 """Negligible inertia inconsistencies: the nearest consistent inertia and its effect on the
-joint-space inertia, for the links of a URDF whose inertia is not physically consistent.
+joint-space inertia and on the joint torques, for the links of a URDF whose inertia is not
+physically consistent.
 
 A rigid body's rotational inertia about its centre of mass I (3×3, symmetric) is physically
 consistent when its principal moments λ satisfy the triangle inequalities
@@ -29,18 +30,58 @@ residuals (eq. 11, 16) see. M is the model with every inconsistent link projecte
 over the neutral configuration and :data:`EFFECT_CONFIGURATIONS` seeded random configurations
 within the joint limits (±π where a joint is unbounded).
 
-**Rule**: the links are taken in increasing δ while the combined correction of the links
-taken so far has δ ≤ :data:`NEGLIGIBLE_EFFECT` (1 %); those are *negligible* and projected
-for the estimator. The others stay what they were (errors, or inconsistencies kept only on
-request). On example-robot-data, the placeholders fall below the bound (δ ≤ 2.4e-3), the
-wrong inertias of real links above it (δ ≥ 2.4e-2).
+**Effect on the joint torques** (the absolute arm): ΔI has no mass and keeps the CoM, so by
+Euler's equation it changes the moment the body needs by ``Δn = ΔI α + ω × (ΔI ω)`` (ω, α: the
+body's angular velocity and acceleration, body frame) and nothing else; the generalized
+forces of inverse dynamics change by exactly ``Δτ = Σ_l J_ω,lᵀ Δn_l``. Under the stated motion
+bound ``‖ω‖ ≤`` :data:`MOTION_ANGULAR_VELOCITY` (5 rad/s), ``‖α‖ ≤``
+:data:`MOTION_ANGULAR_ACCELERATION` (50 rad/s²) for every body,
+
+    |Δτ_i| ≤ Σ_l ‖J_ω,l[:, i]‖ τ_l,   τ_l = ‖ΔI_l‖₂ ᾱ + ½ (λ_max − λ_min)(ΔI_l) ω̄²
+
+(:func:`torque_bound`; ‖ΔI‖₂ = max |λ(ΔI)|, and ``max_{‖u‖=1} ‖u × A u‖ = ½ (λ_max − λ_min)(A)``
+for a symmetric A; a column norm is 1 for every revolute joint the link hangs from, the
+floating base's rotation included, and 0 otherwise; it is taken over q like δ). The residuals
+(eq. 11, 16) low-pass the inverse-dynamics error with unit DC gain, so they change by at most
+the same amount.
+
+**Rule**: a link's correction is *negligible* when one of two arms accepts it, and is then
+projected for the estimator:
+
+1. *absolute*: the links are taken in increasing τ_l while the combined bound
+   ``max_i Σ_l ‖J_ω,l[:, i]‖ τ_l`` of the links taken so far is ≤ :data:`NEGLIGIBLE_TORQUE`
+   (5e-3 N·m, 1/10 of the standard joint-torque noise of DESIGN.md, 0.05 N·m): no torque sensor
+   can see it;
+2. *relative*: of the remaining links, those taken in increasing δ while the combined δ of the
+   links taken on this arm is ≤ :data:`NEGLIGIBLE_EFFECT` (1 %).
+
+The whole correction then changes the generalized forces by at most NEGLIGIBLE_TORQUE (under
+the motion bound) plus what a 1 % change of M makes of the inertial forces. The others stay
+what they were (errors, or inconsistencies kept only on request).
+
+The motion bound is a stated assumption, not a measurement: it is ~6× the joint velocities of
+the bundled scenarios (squats and presses at 0.25-0.5 Hz, ≤ 0.8 rad/s) and covers manipulation
+and walking at human speeds; a faster robot (a quadruped's legs at 20 rad/s) exceeds it. τ is
+linear in ᾱ + ω̄², so the 1/10 fraction leaves a 10× margin on that sum: the change reaches
+one per-sample noise σ (0.05 N·m) only at ᾱ + ω̄² = 750 (27 rad/s, or 750 rad/s²). The
+residual averages the noise: with K = 50 s⁻¹ at 1 kHz its std from joint noise is ≈ 6e-3 N·m,
+so a correction at the bound, under the worst motion at every instant, would be ≈ 0.9 of it;
+on a hand moving within the bound the change measured is 0.2 of the bound
+(tests/test_inertia_consistency.py).
+
+On example-robot-data the placeholders fall under one arm or the other, and so do Allegro's
+finger links (3.2e-4 N·m in all, δ 2.4-6.7 %). The wrong inertias of real links are visible
+on both: PR2's sensor mount (0.2 N·m, δ 5 %), Romeo's arms (0.04-0.13 N·m, δ ≥ 38 %) and body
+(1.7 N·m, δ 10 %); Alex's four Psyonic hand links are 3.1e-3 N·m each (δ ≈ 3 %), but
+1.2e-2 N·m together on the base's rotation and 6.2e-3 N·m on each arm's joints, so one is taken.
 """
 
 from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from itertools import combinations
 from typing import Any
 
@@ -51,18 +92,26 @@ from contact_residuals.dynamics.validation import ModelProblem
 
 __all__ = [
     "EFFECT_CONFIGURATIONS",
+    "MOTION_ANGULAR_ACCELERATION",
+    "MOTION_ANGULAR_VELOCITY",
     "NEGLIGIBLE_EFFECT",
+    "NEGLIGIBLE_TORQUE",
     "InertiaCorrection",
     "apply_corrections",
     "effect_configurations",
     "inertia_corrections",
     "nearest_consistent_inertia",
     "project_negligible",
+    "torque_bound",
 ]
 
 Array = NDArray[np.float64]
 
 NEGLIGIBLE_EFFECT = 1e-2  # relative change of the kinetic energy accepted (see module doc)
+# the absolute arm (module doc): generalized-force change accepted, N m, under the motion bound
+NEGLIGIBLE_TORQUE = 0.1 * 0.05  # 1/10 of the standard joint-torque noise (DESIGN.md tau_motor)
+MOTION_ANGULAR_VELOCITY = 5.0  # rad/s, largest angular velocity of any body
+MOTION_ANGULAR_ACCELERATION = 50.0  # rad/s^2, largest angular acceleration of any body
 EFFECT_CONFIGURATIONS = 8  # random configurations besides the neutral one
 _SEED = 26
 
@@ -124,6 +173,10 @@ class InertiaCorrection:
         joint: index of the Pinocchio joint (moving body) the link is attached to.
         delta_joint: ΔI = P(I) − I in that joint's frame (3, 3), kg·m².
         effect: δ of the correction alone (module docstring), dimensionless.
+        torque: the bound on the generalized-force change of the correction alone under the
+            motion bound (module docstring), N·m.
+        arm: which arm accepted it, ``"torque"`` (absolute) or ``"energy"`` (relative);
+            ``""`` if neither did.
     """
 
     link: str
@@ -134,15 +187,43 @@ class InertiaCorrection:
     joint: int
     delta_joint: Array
     effect: float
+    torque: float = 0.0
+    arm: str = ""
 
     def report(self) -> str:
-        """One line for ``inspect``: the problem as found and what was done."""
+        """One line for ``inspect``: the problem as found, what was done and which arm
+        accepted it."""
         after = ", ".join(f"{v:.4g}" for v in self.projected)
+        by = {
+            "torque": f"accepted on the joint torques, <= {NEGLIGIBLE_TORQUE:g} N m",
+            "energy": f"accepted on the kinetic energy, <= {NEGLIGIBLE_EFFECT:g}",
+        }[self.arm]
         return (
             f"link {self.link!r}: {self.problem}: negligible, projected onto the nearest "
-            f"consistent inertia (principal moments {after} kg m^2; kinetic energy changed by "
-            f"at most {self.effect:.1e})"
+            f"consistent inertia (principal moments {after} kg m^2; joint torques changed by "
+            f"at most {self.torque:.1e} N m {_MOTION}, kinetic energy by at most "
+            f"{self.effect:.1e}; {by})"
         )
+
+
+_MOTION = (
+    f"while every body turns at <= {MOTION_ANGULAR_VELOCITY:g} rad/s and "
+    f"<= {MOTION_ANGULAR_ACCELERATION:g} rad/s^2"
+)
+
+
+def torque_bound(delta: Array) -> float:
+    """Largest ``‖ΔI α + ω × (ΔI ω)‖`` over ``‖ω‖ ≤`` :data:`MOTION_ANGULAR_VELOCITY`,
+    ``‖α‖ ≤`` :data:`MOTION_ANGULAR_ACCELERATION` (bounded as in the module docstring), N·m.
+
+    Args:
+        delta: (3, 3) symmetric ΔI, kg·m², in any frame.
+    """
+    lam = np.linalg.eigvalsh(0.5 * (delta + delta.T))
+    return float(
+        np.max(np.abs(lam)) * MOTION_ANGULAR_ACCELERATION
+        + 0.5 * (lam[-1] - lam[0]) * MOTION_ANGULAR_VELOCITY**2
+    )
 
 
 def _rpy_matrix(rpy: Array) -> Array:
@@ -228,7 +309,7 @@ def _effect(G: Array, D: Array) -> float:
 
 def inertia_corrections(
     pm: Any, xml: ET.Element, links: dict[str, str]
-) -> tuple[list[InertiaCorrection], list[InertiaCorrection], float]:
+) -> tuple[list[InertiaCorrection], list[InertiaCorrection], float, float]:
     """Project the inertia of each of ``links`` and split them into negligible and not.
 
     Args:
@@ -237,8 +318,11 @@ def inertia_corrections(
         links: ``{link name: problem}`` for the links whose inertia is inconsistent.
 
     Returns:
-        (negligible, others, combined effect of the negligible ones), each list in increasing
-        effect; the combined effect is ≤ :data:`NEGLIGIBLE_EFFECT` (module docstring).
+        (negligible, others, combined δ of the negligible ones accepted on the kinetic energy,
+        combined torque bound of those accepted on the joint torques, N·m): the negligible
+        ones first those on the torques in increasing torque, then those on the energy in
+        increasing δ, each with its ``arm``; the others in increasing δ. The combined values
+        are ≤ :data:`NEGLIGIBLE_EFFECT` and :data:`NEGLIGIBLE_TORQUE` (module docstring).
     """
     import pinocchio as pin
 
@@ -262,6 +346,7 @@ def inertia_corrections(
     L3 = 3 * len(raw)
     inverse_inertias = []
     ref_data, data = ref.createData(), pm.createData()
+    columns = np.zeros((len(raw), pm.nv))  # max over q of ‖J_ω,l[:, i]‖ (0 or 1 in practice)
     for q in effect_configurations(pm):
         pin.computeJointJacobians(pm, data, q)
         J = np.zeros((L3, pm.nv))
@@ -269,7 +354,13 @@ def inertia_corrections(
             J[3 * k : 3 * k + 3] = np.array(
                 pin.getJointJacobian(pm, data, r[4], pin.ReferenceFrame.LOCAL)
             )[3:]
+        columns = np.maximum(columns, np.linalg.norm(J.reshape(len(raw), 3, pm.nv), axis=1))
         inverse_inertias.append(_link_inverse_inertia(_crba(ref, ref_data, q), J))
+    bounds = np.array([torque_bound(r[5]) for r in raw])
+
+    def torque(chosen: list[int]) -> float:
+        """max_i Σ_l ‖J_ω,l[:, i]‖ τ_l: the bound on |Δτ_i| (module docstring)."""
+        return float(np.max(bounds[chosen] @ columns[chosen])) if pm.nv else 0.0
 
     def effect(chosen: list[int]) -> float:
         idx = np.concatenate([np.arange(3 * k, 3 * k + 3) for k in chosen])
@@ -279,23 +370,32 @@ def inertia_corrections(
         return max(_effect(G[np.ix_(idx, idx)], D) for G in inverse_inertias)
 
     corrections = [
-        InertiaCorrection(name, links[name], mass, lam, lam_p, j, dJ, effect([k]))
+        InertiaCorrection(name, links[name], mass, lam, lam_p, j, dJ, effect([k]), torque([k]))
         for k, (name, mass, lam, lam_p, j, dJ) in enumerate(raw)
     ]
-    order = sorted(range(len(corrections)), key=lambda i: corrections[i].effect)
-    negligible: list[InertiaCorrection] = []
-    others: list[InertiaCorrection] = []
-    taken: list[int] = []
-    combined = 0.0
-    for i in order:
-        trial_effect = effect([*taken, i])
-        if not others and trial_effect <= NEGLIGIBLE_EFFECT:
-            negligible.append(corrections[i])
+
+    def arm(
+        candidates: list[int], size: Callable[[list[int]], float], bound: float
+    ) -> tuple[list[int], list[int], float]:
+        """(taken, left, combined): the prefix in increasing single size whose combined size
+        stays ≤ bound."""
+        taken: list[int] = []
+        combined = 0.0
+        order = sorted(candidates, key=lambda i: size([i]))
+        for n, i in enumerate(order):
+            trial = size([*taken, i])
+            if trial > bound:
+                return taken, order[n:], combined
             taken.append(i)
-            combined = trial_effect
-        else:
-            others.append(corrections[i])
-    return negligible, others, combined
+            combined = trial
+        return taken, [], combined
+
+    on_torque, rest, combined_torque = arm(list(range(len(raw))), torque, NEGLIGIBLE_TORQUE)
+    on_energy, left, combined_effect = arm(rest, effect, NEGLIGIBLE_EFFECT)
+    negligible = [replace(corrections[i], arm="torque") for i in on_torque]
+    negligible += [replace(corrections[i], arm="energy") for i in on_energy]
+    others = sorted((corrections[i] for i in left), key=lambda c: c.effect)
+    return negligible, others, combined_effect, combined_torque
 
 
 def apply_corrections(pm: Any, corrections: list[InertiaCorrection]) -> None:
@@ -339,7 +439,7 @@ def project_negligible(
             found.setdefault(p.link, []).append(p.problem)
     if not found:
         return problems, (), ""
-    negligible, _, combined = inertia_corrections(
+    negligible, _, combined_effect, combined_torque = inertia_corrections(
         pm, xml, {k: "; ".join(v) for k, v in found.items()}
     )
     if not negligible:
@@ -348,10 +448,19 @@ def project_negligible(
     done = {c.link for c in negligible}
     k = len(negligible)
     links = ", ".join(repr(c.link) for c in negligible)
+    parts = []
+    for name, text in (
+        ("torque", f"joint torques changed by at most {combined_torque:.1e} N m {_MOTION} "
+                   f"(accepted up to {NEGLIGIBLE_TORQUE:g} N m)"),
+        ("energy", f"kinetic energy changed by at most {combined_effect:.1e} "
+                   f"(accepted up to {NEGLIGIBLE_EFFECT:g})"),
+    ):  # fmt: skip
+        on = [repr(c.link) for c in negligible if c.arm == name]
+        if on:
+            parts.append(f"{text} by {', '.join(on)}")
     clause = (
         f"projected the inertia of {k} link{'s' if k > 1 else ''} ({links}) onto the nearest "
-        f"physically consistent inertia for the estimator: a negligible inconsistency "
-        f"(kinetic energy changed by at most {combined:.1e}, accepted up to "
-        f"{NEGLIGIBLE_EFFECT:g}; see inspect)"
+        f"physically consistent inertia for the estimator, a negligible inconsistency: "
+        f"{'; '.join(parts)}; see inspect"
     )
     return [p for p in problems if p.link not in done], tuple(negligible), clause

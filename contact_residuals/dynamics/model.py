@@ -297,9 +297,10 @@ class RobotModel:
             raise_or_warn(urdf, problems, parser_errors)
         if pm is None:  # pragma: no cover - Pinocchio raised, so parser_errors was not empty
             raise ContactResidualsError(f"URDF {urdf} could not be parsed")
+        written = problems  # a refusal lists them all, the negligible ones too (as before)
         problems, projected, projected_text = project_negligible(pm, xml, problems)
         if any(not p.keepable for p in problems):
-            raise_or_warn(urdf, problems)
+            raise_or_warn(urdf, written)
         parser_errors = check_parsed_model(
             xml, float(sum(Y.mass for Y in pm.inertias)), pm.njoints - (2 if floating else 1)
         )
@@ -318,7 +319,10 @@ class RobotModel:
             if fr.kind == "link":
                 body_link.setdefault(fr.body, fr.name)
         bodies = [body_link.get(b, f"#{b}") for b in range(model.nbodies)]
-        problems += check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
+        body_problems = check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
+        problems += body_problems
+        if parser_errors or any(not p.keepable or not allow_inconsistent for p in problems):
+            raise_or_warn(urdf, written + body_problems, parser_errors)
         kept = raise_or_warn(
             urdf,
             problems,
