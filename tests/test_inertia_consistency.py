@@ -400,3 +400,25 @@ def test_hand_residuals_change_less_than_the_torque_bound() -> None:
     assert total == pytest.approx(3.2e-4, rel=0.02)
     assert 0 < change.max() <= total, (change.max(), total)
     assert np.all(change[:n] < 0.1 * noise[:n]), (change[:n] / noise[:n]).round(3)
+
+
+def test_both_arms_in_one_warning(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """'fixed0' (moments (0.2, 0.3, 0.9)s: ΔI eigenvalues ±0.4s/3, bound 0.4s/3 (ᾱ + ω̄²)) and
+    'fixed1' (no mass, inertia s·1: ΔI = −s·1, bound s ᾱ) with NEGLIGIBLE_TORQUE between the
+    two: the first is accepted on the joint torques, the second on the kinetic energy, both
+    named in one warning line."""
+    s = 1e-5
+    tau0 = 0.4 * s / 3 * (MOTION_ANGULAR_ACCELERATION + MOTION_ANGULAR_VELOCITY**2)
+    tau1 = s * MOTION_ANGULAR_ACCELERATION
+    monkeypatch.setattr(inertia_consistency, "NEGLIGIBLE_TORQUE", 0.5 * (tau0 + tau1))
+    text, _, _ = _inconsistent_tree(np.random.default_rng(0), s)
+    path = tmp_path / "tree.urdf"
+    path.write_text(text)
+    with pytest.warns(ModelWarning) as rec:
+        robot = cr.RobotModel.from_urdf(path)
+    (msg,) = [str(w.message) for w in rec]
+    c0, c1 = robot.projected_inertias
+    assert (c0.link, c0.arm, c1.link, c1.arm) == ("fixed0", "torque", "fixed1", "energy")
+    assert c0.torque == pytest.approx(tau0, rel=1e-9) and c1.torque == pytest.approx(tau1, rel=1e-9)
+    assert re.search(r"joint torques changed by at most [^;]* by 'fixed0'; kinetic energy", msg)
+    assert msg.endswith("(accepted up to 0.01) by 'fixed1'; see inspect"), msg

@@ -291,7 +291,7 @@ ERD_NEGLIGIBLE = {
     "allegro_hand_description/urdf/allegro_left_hand.urdf": (4, 4),
     "allegro_hand_description/urdf/allegro_right_hand.urdf": (4, 4),
 }
-ERD_REFUSED = {  # joint torques changed by >= 4e-3 N m per link, and kinetic energy by >= 3 %
+ERD_REFUSED = {  # seen by a torque sensor (>= 1.2e-2 N m combined) and kinetic energy >= 3 %
     "alex_description/urdf/alex_psyonic_hands.urdf": "'LeftPsyonicAbilityBaseLink': inertia",
     "pr2_description/urdf/pr2.urdf": "'sensor_mount_link': inertia violates the triangle",
     "romeo_description/urdf/romeo_small.urdf": "'RShoulderYawLink': inertia violates",

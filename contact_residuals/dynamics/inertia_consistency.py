@@ -456,7 +456,9 @@ def project_negligible(
                    f"(accepted up to {NEGLIGIBLE_EFFECT:g})"),
     ):  # fmt: skip
         on = [repr(c.link) for c in negligible if c.arm == name]
-        if on:
+        if len(on) == k:  # one arm: the links are named once
+            parts.append(text)
+        elif on:
             parts.append(f"{text} by {', '.join(on)}")
     clause = (
         f"projected the inertia of {k} link{'s' if k > 1 else ''} ({links}) onto the nearest "

@@ -262,7 +262,8 @@ class RobotModel:
                 inertia without mass beyond round-off) and warn once (:class:`ModelWarning`);
                 they are listed in :attr:`validation_warnings`. Without it they are errors,
                 except the negligible ones (any link inertia inconsistency, negative moments
-                included, whose correction changes the kinetic energy by ≤ 1 %, see
+                included, whose correction changes the joint torques by ≤ 5e-3 N·m under a
+                stated motion bound or the kinetic energy by ≤ 1 %, see
                 :mod:`~contact_residuals.dynamics.inertia_consistency`): those are always
                 projected onto the nearest consistent inertia, with one warning, and listed in
                 :attr:`projected_inertias` and :attr:`validation_warnings`.
