@@ -36,6 +36,7 @@ from contact_residuals.dynamics.calibrated import (
     read_calibration,
     read_calibration_header,
 )
+from contact_residuals.dynamics.inertia_consistency import InertiaCorrection, project_negligible
 from contact_residuals.dynamics.robot_files import (
     ROBOTS,
     example_robot_data_dir,
@@ -230,6 +231,7 @@ class RobotModel:
     calibration: RobotCalibration | None = None
     _pin_model: Any = field(default=None, repr=False)
     validation_warnings: tuple[str, ...] = ()
+    projected_inertias: tuple[InertiaCorrection, ...] = ()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -258,7 +260,13 @@ class RobotModel:
             feet: names of the two sole frames, for simulation and F/T defaults.
             allow_inconsistent: keep inertia inconsistencies (a triangle inequality or an
                 inertia without mass beyond round-off) and warn once (:class:`ModelWarning`);
-                they are listed in :attr:`validation_warnings`.
+                they are listed in :attr:`validation_warnings`. Without it they are errors,
+                except the negligible ones (any link inertia inconsistency, negative moments
+                included, whose correction changes the joint torques by ≤ 5e-3 N·m under a
+                stated motion bound or the kinetic energy by ≤ 1 %, see
+                :mod:`~contact_residuals.dynamics.inertia_consistency`): those are always
+                projected onto the nearest consistent inertia, with one warning, and listed in
+                :attr:`projected_inertias` and :attr:`validation_warnings`.
 
         Raises:
             ContactResidualsError: missing/unparsable file, invalid model (one line listing
@@ -286,10 +294,14 @@ class RobotModel:
         if exc is not None and not parser_errors:
             text = str(exc).strip()
             parser_errors = [text.splitlines()[0] if text else type(exc).__name__]
-        if any(not p.keepable for p in problems) or parser_errors:
+        if any(not p.keepable and not p.link for p in problems) or parser_errors:
             raise_or_warn(urdf, problems, parser_errors)
         if pm is None:  # pragma: no cover - Pinocchio raised, so parser_errors was not empty
             raise ContactResidualsError(f"URDF {urdf} could not be parsed")
+        written = problems  # a refusal lists them all, the negligible ones too (as before)
+        problems, projected, projected_text = project_negligible(pm, xml, problems)
+        if any(not p.keepable for p in problems):
+            raise_or_warn(urdf, written)
         parser_errors = check_parsed_model(
             xml, float(sum(Y.mass for Y in pm.inertias)), pm.njoints - (2 if floating else 1)
         )
@@ -308,10 +320,19 @@ class RobotModel:
             if fr.kind == "link":
                 body_link.setdefault(fr.body, fr.name)
         bodies = [body_link.get(b, f"#{b}") for b in range(model.nbodies)]
-        problems += check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
+        body_problems = check_body_inertias(bodies, model.mass, model.com, model.inertia_com)
+        problems += body_problems
+        if parser_errors or any(not p.keepable or not allow_inconsistent for p in problems):
+            raise_or_warn(urdf, written + body_problems, parser_errors)
         kept = raise_or_warn(
-            urdf, problems, parser_errors, allow_inconsistent=allow_inconsistent, stacklevel=3
+            urdf,
+            problems,
+            parser_errors,
+            allow_inconsistent=allow_inconsistent,
+            projected=projected_text,
+            stacklevel=3,
         )
+        kept = [c.report() for c in projected] + kept
         kept += [f"URDF parser: {w}" for w in parser_warnings]
         if parser_warnings:
             warnings.warn(
@@ -319,7 +340,7 @@ class RobotModel:
                 ModelWarning,
                 stacklevel=2,
             )
-        return replace(model, validation_warnings=tuple(kept))
+        return replace(model, validation_warnings=tuple(kept), projected_inertias=projected)
 
     @classmethod
     def _from_directory(cls, folder: Path, floating: bool, allow_inconsistent: bool) -> RobotModel:
@@ -492,7 +513,8 @@ class RobotModel:
 
     @property
     def pinocchio_model(self) -> Any:
-        """The Pinocchio model parsed from the same URDF (free-flyer root if floating)."""
+        """The Pinocchio model parsed from the same URDF (free-flyer root if floating), with
+        the same inertias as this model (negligible inconsistencies projected)."""
         return self._pin_model
 
     def frame(self, name: str) -> Frame:
