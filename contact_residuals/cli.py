@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from contact_residuals.commands import (
+    cmd_batch,
     cmd_benchmark,
     cmd_benchmark_localization,
     cmd_benchmark_noise,
@@ -82,6 +83,78 @@ def _positive_int(text: str) -> int:
     if value == 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
+
+
+def _add_estimate_options(p: argparse.ArgumentParser) -> None:
+    """The estimate options (``estimate``, ``batch``): one argument per field of
+    :class:`~contact_residuals.pipeline.options.EstimateOptions`, its ``dest`` the field's
+    name and its default None (= the field's default; see ``commands.estimate_options``)."""
+    p.add_argument(
+        "--gain-int",
+        dest="gain_internal",
+        metavar="K",
+        default=None,
+        help="internal residual gain, 1/s: one value or one per joint (comma-separated)",
+    )
+    p.add_argument(
+        "--gain-ext",
+        dest="gain_external",
+        metavar="K",
+        default=None,
+        help="external residual gain, 1/s: one value or 6 (comma-separated)",
+    )
+    p.add_argument(
+        "--no-classical",
+        dest="classical",
+        action="store_false",
+        default=None,
+        help="skip the (slower) classical residual",
+    )
+    p.add_argument("--localize", action="store_true", default=None, help="localize single contacts")
+    p.add_argument(
+        "--observer",
+        choices=("first-order", "kalman", "kalman-steady"),
+        default=None,
+        help="residual observer: kalman = three-state Kalman filter with GLR jump estimation,"
+        " kalman-steady = the steady two-state one (default: kalman with --noise,"
+        " else first-order)",
+    )
+    p.add_argument(
+        "--noise",
+        metavar="standard|FILE.toml",
+        default=None,
+        help="sensor noise model; selects the Kalman observer with gains from it",
+    )
+    p.add_argument(
+        "--calibration",
+        choices=("noise", "window"),
+        default=None,
+        help="detection thresholds from the propagated noise (default) or the first second",
+    )
+    p.add_argument(
+        "--base-state",
+        choices=("auto", "given", "imu"),
+        default=None,
+        help="base state: the log's (given), estimated from the IMU, encoders and feet (imu), "
+        "or estimated when the log has none (auto, default)",
+    )
+
+
+def _add_scheduler_options(p: argparse.ArgumentParser, default: str) -> None:
+    """Where the tasks of a job run (``batch``, ``benchmark-*``): see ``jobs.cluster``."""
+    p.add_argument(
+        "--scheduler",
+        default=default,
+        metavar="serial|local|ADDRESS",
+        help="run the tasks here one by one (serial), on a local Dask cluster (local) or on "
+        f"the Dask scheduler at ADDRESS, e.g. tcp://127.0.0.1:8786 (default: {default})",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="worker processes of the local cluster (default: one per core)",
+    )
 
 
 # ---------------------------------------------------------------------------- parser
@@ -151,51 +224,36 @@ def build_parser() -> argparse.ArgumentParser:
         help="bundled robot name, URDF path or calibrated robot directory",
     )
     p.add_argument("--out", required=True, metavar="EST.npz|EST.mcap", help="output estimate")
-    p.add_argument(
-        "--gain-int",
-        metavar="K",
-        default=None,
-        help="internal residual gain, 1/s: one value or one per joint (comma-separated)",
-    )
-    p.add_argument(
-        "--gain-ext",
-        metavar="K",
-        default=None,
-        help="external residual gain, 1/s: one value or 6 (comma-separated)",
-    )
-    p.add_argument(
-        "--no-classical", action="store_true", help="skip the (slower) classical residual"
-    )
-    p.add_argument("--localize", action="store_true", help="localize single contacts")
+    _add_estimate_options(p)
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
-    p.add_argument(
-        "--observer",
-        choices=("first-order", "kalman", "kalman-steady"),
-        default=None,
-        help="residual observer: kalman = three-state Kalman filter with GLR jump estimation,"
-        " kalman-steady = the steady two-state one (default: kalman with --noise,"
-        " else first-order)",
-    )
-    p.add_argument(
-        "--noise",
-        metavar="standard|FILE.toml",
-        default=None,
-        help="sensor noise model; selects the Kalman observer with gains from it",
-    )
-    p.add_argument(
-        "--calibration",
-        choices=("noise", "window"),
-        default="noise",
-        help="detection thresholds from the propagated noise (default) or the first second",
-    )
-    p.add_argument(
-        "--base-state",
-        choices=("auto", "given", "imu"),
-        default="auto",
-        help="base state: the log's (given), estimated from the IMU, encoders and feet (imu), "
-        "or estimated when the log has none (auto, default)",
-    )
     p.set_defaults(func=cmd_estimate)
+
+    p = sub.add_parser(
+        "batch",
+        parents=[common],
+        help="estimate many logs on a Dask cluster (one task per log) and write a summary table",
+    )
+    p.add_argument(
+        "logs", nargs="+", metavar="LOG|BAG|CSV|DIR", help="robot logs, bags, CSV files, folders"
+    )
+    p.add_argument("--map", metavar="MAP.toml", default=None, help="topic mapping of the bags")
+    p.add_argument(
+        "--robot",
+        required=True,
+        metavar="NAME|URDF|CAL_DIR",
+        help="bundled robot name, URDF path or calibrated robot directory",
+    )
+    p.add_argument(
+        "--out", required=True, metavar="OUT_DIR", help="output folder: <name>.est.npz, summary"
+    )
+    p.add_argument(
+        "--format", choices=("npz", "mcap"), default="npz", help="estimate files (default npz)"
+    )
+    _add_estimate_options(p)
+    p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    _add_scheduler_options(p, default="local")
+    p.add_argument("--force", action="store_true", help="redo the logs already estimated")
+    p.set_defaults(func=cmd_batch)
 
     p = sub.add_parser("inspect", parents=[common], help="report and validate a robot model")
     p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="robot to inspect")

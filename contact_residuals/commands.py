@@ -185,121 +185,79 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_source(args: argparse.Namespace, robot: Any) -> Any:
-    """The log of ``args.log``: an npz log, a CSV file or (with --map) a bag, in memory."""
-    from contact_residuals.io.bag_mapping import is_bag, read_mapping
-    from contact_residuals.io.bags import read_bag
-    from contact_residuals.io.csv_log import is_csv, read_csv
+def estimate_options(args: argparse.Namespace, robot: Any) -> Any:
+    """The :class:`~contact_residuals.pipeline.options.EstimateOptions` of a command line:
+    every argument whose ``dest`` is a field name and whose value is not None (the gains
+    parsed and, with a ``robot``, counted against it)."""
+    from dataclasses import fields as dc_fields
 
-    if is_bag(args.log):
-        if not getattr(args, "map", None):
-            raise ContactResidualsError(f"{args.log} is a bag: give its topics with --map MAP.toml")
-        return read_bag(args.log, robot, read_mapping(args.map))
-    if is_csv(args.log):
-        return read_csv(args.log, robot)
-    from contact_residuals.io.log import read_log
+    from contact_residuals.pipeline.options import EstimateOptions
 
-    return read_log(args.log, robot)
-
-
-def _estimate_bag_stream(args: argparse.Namespace, robot: Any, out: Path, **kwargs: Any) -> int:
-    """``estimate BAG``: chunk by chunk (memory of one chunk), progress in messages."""
-    from tqdm import tqdm
-
-    from contact_residuals.io.bag_export import estimate_writer
-    from contact_residuals.io.bag_mapping import read_mapping
-    from contact_residuals.io.bags import bag_message_count, iter_bag
-    from contact_residuals.pipeline.estimation import estimate_chunks
-
-    mapping = read_mapping(args.map)
-    bar = tqdm(total=bag_message_count(args.log, mapping), unit="msg", desc="bag",
-               file=sys.stderr, disable=not _progress(args), leave=False)  # fmt: skip
-    T = 0
-    with bar:
-        chunks = iter_bag(args.log, robot, mapping, progress=bar.update)
-        first = next(chunks)
-        meta = first[1].extra.get("metadata")
-
-        def all_chunks() -> Any:
-            yield first
-            yield from chunks
-
-        with estimate_writer(out, robot.joint_names, robot.root_link, meta) as w:
-            for est in estimate_chunks(robot, all_chunks(), classical=not args.no_classical,
-                                       **kwargs):  # fmt: skip
-                w.write(est)
-                T += est["time"].shape[0]
-    print(f"wrote {out} ({T} samples, {robot.n} joints)")
-    return 0
+    given: dict[str, Any] = {}
+    for f in dc_fields(EstimateOptions):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            given[f.name] = value
+    n, name_ = (robot.n, robot.name) if robot is not None else (0, "")
+    for name, option, count, what in (
+        ("gain_internal", "--gain-int", n, f"one per joint of {name_}"),
+        ("gain_external", "--gain-ext", 6, "one per wrench channel"),
+    ):
+        if name in given:
+            given[name] = parse_gains(given[name], option)
+            if robot is not None:
+                _check_gain_count(given[name], option, count, what)
+    return EstimateOptions(**given)
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
-    import json
-
     from contact_residuals.dynamics.model import load_robot
-    from contact_residuals.io.bag_mapping import is_bag
-    from contact_residuals.io.estimate import write_estimate
     from contact_residuals.io.files import check_output_path
+    from contact_residuals.pipeline.estimate_file import estimate_file
 
     out = check_output_path(args.out, [args.log])
-    gain_int = parse_gains(args.gain_int, "--gain-int") if args.gain_int is not None else None
-    gain_ext = parse_gains(args.gain_ext, "--gain-ext") if args.gain_ext is not None else None
     robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
-    kwargs: dict[str, Any] = {}
-    if gain_int is not None:
-        _check_gain_count(gain_int, "--gain-int", robot.n, f"one per joint of {robot.name}")
-        kwargs["gain_internal"] = gain_int
-    if gain_ext is not None:
-        _check_gain_count(gain_ext, "--gain-ext", 6, "one per wrench channel")
-        kwargs["gain_external"] = gain_ext
-    if args.noise is not None:
-        kwargs["noise"] = args.noise
-    if args.observer is not None:
-        kwargs["observer"] = args.observer
-    if args.calibration != "noise":
-        kwargs["calibration"] = args.calibration
-    # a long bag streams (memory of one chunk) with the first-order residual; localization and
-    # the Kalman observer (its gains come from the whole log's noise) read it in memory
-    streamable = not (
-        args.localize
-        or "noise" in kwargs
-        or str(args.observer).startswith("kalman")
-        or args.base_state == "imu"
-    )
-    if is_bag(args.log) and args.map and streamable:
-        return _estimate_bag_stream(args, robot, out, **kwargs)
-    log = _read_source(args, robot)
-    if str(args.observer).startswith("kalman") and args.noise is None:
-        # the Kalman gains need a noise model: the log's metadata, else estimated from the log
-        from contact_residuals.observers.noise import resolve_noise
+    options = estimate_options(args, robot)
+    # a clear one-line error where the estimator is missing from an installation
+    _require("contact_residuals.pipeline.estimation", "estimate_log", "estimation")
+    done = estimate_file(
+        robot, args.log, out, options, mapping=getattr(args, "map", None),
+        progress=_progress(args),
+    )  # fmt: skip
+    print(f"wrote {out} ({done.samples} samples, {robot.n} joints)")
+    return 0
 
-        kwargs["noise"] = resolve_noise(None, log, robot.joint_names, log.ft_frames)
-    estimate_log = _require("contact_residuals.pipeline.estimation", "estimate_log", "estimation")
-    result = dict(
-        _as_mapping(
-            estimate_log(
-                robot,
-                log,
-                classical=not args.no_classical,
-                localize=args.localize,
-                progress=_progress(args),
-                base_state=args.base_state,
-                **kwargs,
-            ),
-            "estimate_log",
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    from contact_residuals.dynamics.model import load_robot
+    from contact_residuals.jobs.batch import run_batch
+
+    options = estimate_options(args, None)
+
+    def check_robot() -> None:
+        # the robot and the gain counts, once, before any worker starts (a re-run with
+        # nothing to do loads no robot)
+        robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+        estimate_options(args, robot)
+
+    scheduler = None if args.scheduler == "serial" else args.scheduler
+    res = run_batch(
+        args.logs, args.robot, args.out, options, mapping=args.map, scheduler=scheduler,
+        workers=args.workers, force=args.force, fmt=args.format,
+        allow_inconsistent=args.allow_inconsistent_inertia, progress=_progress(args),
+        before_run=check_robot,
+    )  # fmt: skip
+    n, failed, skipped = len(res.rows), res.failed, res.skipped
+    print(
+        f"{n} log(s): {n - len(failed) - len(skipped)} estimated, {len(skipped)} up to date, "
+        f"{len(failed)} failed, in {res.seconds:.1f} s; summary {res.parquet}, {res.csv}"
+    )
+    if failed:
+        first = failed[0]
+        raise ContactResidualsError(
+            f"{len(failed)} of {n} logs failed (first: {first['log']}: {first['error']}); "
+            f"see {res.csv}"
         )
-    )
-    if "time_origin_ns" in log.metadata:  # a bag's clock, for the exported stamps
-        meta = json.loads(str(result["metadata"][()])) if "metadata" in result else {}
-        meta["time_origin_ns"] = log.metadata["time_origin_ns"]
-        result["metadata"] = np.array(json.dumps(meta))
-    if out.suffix == ".mcap":
-        from contact_residuals.io.bag_export import export_estimate
-
-        export_estimate(result, out, robot.root_link)
-    else:
-        write_estimate(out, result)
-    print(f"wrote {out} ({len(log)} samples, {robot.n} joints)")
     return 0
 
 

@@ -286,16 +286,17 @@ def test_estimate_wiring(
     (call,) = calls
     assert call["robot"].joint_names == robot.joint_names
     assert call["log"].joint_names == robot.joint_names
-    assert call["gain_internal"] == 20.0
-    np.testing.assert_array_equal(call["gain_external"], [1, 2, 3, 4, 5, 6])
-    assert call["classical"] is True and call["localize"] is False
+    opts = call["options"]
+    assert opts.gain_internal == 20.0
+    np.testing.assert_array_equal(opts.gain_external, [1, 2, 3, 4, 5, 6])
+    assert opts.classical is True and opts.localize is False
     assert call["progress"] is False  # stderr is not a TTY under pytest
     assert read_estimate(out)["r_int"].shape == (T, robot.n)
     rc, _, err = run_main(["--progress", *argv, "--no-classical", "--localize"], capsys)
     assert rc == 0, err
-    assert calls[-1]["classical"] is False and calls[-1]["localize"] is True
+    assert calls[-1]["options"].classical is False and calls[-1]["options"].localize is True
     assert calls[-1]["progress"] is True
-    assert "gain_internal" not in calls[-1]  # the library's defaults
+    assert calls[-1]["options"].gain_internal == 50.0  # the library's defaults
     rc, _, err = run_main([*argv, "--no-progress"], capsys)
     assert rc == 0 and calls[-1]["progress"] is False
 

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
 from contact_residuals.dynamics.model import RobotModel
@@ -31,6 +32,7 @@ from contact_residuals.observers.kalman import (
 from contact_residuals.observers.noise import (
     SensorNoise,
     momentum_noise,
+    noise_from_mapping,
     resolve_noise,
 )
 from contact_residuals.observers.residual import ResidualObserver
@@ -42,12 +44,15 @@ from contact_residuals.pipeline.estimated_base import (
     tracker_bandwidth_for,
     with_base_state,
 )
+from contact_residuals.pipeline.options import EstimateOptions
 
 __all__ = [
+    "EstimateOptions",
     "estimate_chunks",
     "estimate_log",
     "run_on_log",
     "torque_hold_of",
+    "with_settings",
 ]
 
 CHUNK = 2000
@@ -123,63 +128,58 @@ def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
 def estimate_log(
     robot: RobotModel,
     log: RobotLog,
-    gain_internal: float | ArrayLike = 50.0,
-    gain_external: float | ArrayLike = 50.0,
-    classical: bool = True,
-    localize: bool = False,
+    options: EstimateOptions | None = None,
+    *,
     progress: bool = False,
     friction: JointFriction | None = None,
-    torque_hold: str | None = None,
-    wrench_hold: str | None = None,
-    gain_classical: float | ArrayLike | None = None,
-    observer: str | None = None,
-    noise: str | SensorNoise | None = None,
-    calibration: str = "noise",
-    base_state: str = "auto",
-    settle_s: float | None = None,
+    **settings: Any,
 ) -> dict[str, NDArray[Any]]:
     """Internal, external (and classical) residuals of every sample of a log.
 
     Args:
         robot: the robot of the log (joints already in robot order, see ``io.read_log``).
         log: the validated log.
-        gain_internal: K_int, scalar or (n,).
-        gain_external: K_ext, scalar or (6,) ([moment; force] channels).
-        classical: also compute the classical residual on the virtual-joint model (8)
-            (O(n²) per sample).
-        localize: detect and localize a single unknown contact (§VI).
+        options: the estimate options
+            (:class:`~contact_residuals.pipeline.options.EstimateOptions`): gains, observer,
+            noise, calibration, base state, holds, settle time, whether to compute the
+            classical residual and to localize. Default: ``EstimateOptions()``.
         progress: show a progress bar on stderr.
-        friction: optional joint friction model.
-        torque_hold: "previous" or "trapezoid"; default from the log's metadata.
-        wrench_hold: the same for the F/T wrenches (default: as torque_hold).
-        gain_classical: gain of the classical residual (default: gain_internal when it is a
-            scalar, else 50).
-        observer: "first-order" (the paper's residual at the given gains), "kalman" (the
-            three-state Kalman filter with GLR jump estimation,
-            :mod:`~contact_residuals.observers.jump_filter`, gains from the noise model) or
-            "kalman-steady" (the steady two-state filter of
-            :mod:`~contact_residuals.observers.kalman`); default: "kalman" when ``noise`` is
-            given, else "first-order".
-        noise: sensor noise model: "standard", a TOML file or a SensorNoise. Without it the
-            log's metadata noise, else levels estimated from the log, serve detection only.
-            With an estimated base state its base-velocity levels are replaced by the
-            estimate's own (:func:`noise_for_base_state`): the Kalman gains and the
-            detection thresholds follow the estimator.
-        calibration: detection thresholds from the propagated noise ("noise") or from the
-            log's first second ("window", refused with a warning when it holds a contact).
-        base_state: ``"auto"``, ``"given"`` or ``"imu"`` (see :func:`with_base_state`); an
-            estimated base state goes through the estimator's output tracker for the
-            first-order observer only (:func:`tracker_bandwidth_for`; metadata
-            ``base_state_tracker_hz``).
-        settle_s: seconds at the log's start not evaluated for contacts (default:
-            :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0; recorded in
-            the metadata as ``detection_settle_s``). After it, with an estimated base state,
-            the thresholds follow the estimator's covariance (:func:`detect`).
+        friction: optional joint friction model (part of the robot model, not an option).
+        **settings: option fields given one by one (``gain_internal=20.0, localize=True``,
+            the keyword arguments of earlier versions), applied over ``options``; a
+            :class:`~contact_residuals.observers.noise.SensorNoise` is accepted for
+            ``noise``.
+
+    The options in short (see their fields): ``observer`` "first-order" (the paper's
+    residual at the given gains), "kalman" (the three-state Kalman filter with GLR jump
+    estimation, :mod:`~contact_residuals.observers.jump_filter`, gains from the noise model)
+    or "kalman-steady" (the steady two-state filter of
+    :mod:`~contact_residuals.observers.kalman`), by default "kalman" when ``noise`` is given.
+    Without ``noise`` the log's metadata noise, else levels estimated from the log, serve
+    detection only; with an estimated base state its base-velocity levels are replaced by
+    the estimate's own (:func:`noise_for_base_state`): the Kalman gains and the detection
+    thresholds follow the estimator. ``base_state`` ``"auto"``, ``"given"`` or ``"imu"``
+    (:func:`with_base_state`): an estimated base state goes through the estimator's output
+    tracker for the first-order observer only (:func:`tracker_bandwidth_for`; metadata
+    ``base_state_tracker_hz``). ``settle_s``: seconds at the log's start not evaluated for
+    contacts (default :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0;
+    metadata ``detection_settle_s``); after it, with an estimated base state, the thresholds
+    follow the estimator's covariance (:func:`detect`).
 
     Returns:
-        The estimate dictionary (DESIGN.md keys).
+        The estimate dictionary (DESIGN.md keys); its metadata records the options
+        (``options``).
+
+    Raises:
+        TypeError: a setting that is not an option field.
     """
-    kind = observer or ("kalman" if noise is not None else "first-order")
+    opts = with_settings(options, settings)
+    noise = opts.noise
+    gain_internal, gain_external = opts.gain_internal, opts.gain_external
+    classical, localize, calibration = opts.classical, opts.localize, opts.calibration
+    wrench_hold, settle_s = opts.wrench_hold, opts.settle_s
+    torque_hold, base_state = opts.torque_hold, opts.base_state
+    kind = opts.observer_kind
     tracker = tracker_bandwidth_for(kind)
     log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
@@ -187,9 +187,7 @@ def estimate_log(
     dt = log.dt
     T, n = len(log), robot.n
     cov = estimator_covariance(robot, log) if base_est else None
-    sensor_noise = noise_for_base_state(
-        resolve_noise(noise, log, robot.joint_names, log.ft_frames), base_est, cov, tracker
-    )
+    sensor_noise = noise_for_base_state(_sensor_noise(noise, log, robot), base_est, cov, tracker)
     m_noise = momentum_noise(
         robot, log.state(0), sensor_noise, log.ft_frames, log.ft_force[0], log.ft_moment[0],
         dt=dt,
@@ -217,13 +215,10 @@ def estimate_log(
             "r_ext_force": R[:, n + 3 :],
         }
         if classical:
-            if gain_classical is None:
-                g = np.asarray(gain_internal, dtype=float)
-                gain_classical = float(g) if g.ndim == 0 else 50.0
             obs_c = ClassicalResidualObserver(
                 robot,
                 dt,
-                gain_classical,
+                opts.classical_gain,
                 ft_frames=log.ft_frames,
                 friction=friction,
                 torque_hold=hold,
@@ -244,6 +239,7 @@ def estimate_log(
                 "base_state": "estimated" if base_est else "given",
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
+                "options": opts.to_dict(),
             }
         )
     )
@@ -273,6 +269,28 @@ def estimate_log(
     return out
 
 
+def with_settings(options: EstimateOptions | None, settings: Mapping[str, Any]) -> EstimateOptions:
+    """``options`` (default ``EstimateOptions()``) with the option fields of ``settings``.
+
+    Raises:
+        TypeError: a key of ``settings`` is not an option field.
+    """
+    opts = options if options is not None else EstimateOptions()
+    unknown = sorted(set(settings) - {f.name for f in fields(EstimateOptions)})
+    if unknown:
+        raise TypeError(f"unexpected estimate setting {unknown[0]!r}")
+    return opts.replace(**settings) if settings else opts
+
+
+def _sensor_noise(
+    spec: str | Mapping[str, Any] | None, log: RobotLog, robot: RobotModel
+) -> SensorNoise:
+    """The noise model of an option value (a mapping: inline levels) for ``log``."""
+    if isinstance(spec, Mapping):
+        return noise_from_mapping(spec, robot.joint_names, log.ft_frames)
+    return resolve_noise(spec, log, robot.joint_names, log.ft_frames)
+
+
 def _with_previous(prev: RobotLog, log: RobotLog) -> RobotLog:
     """``log`` preceded by the last sample of ``prev`` (the overlap of a resumed run)."""
 
@@ -298,13 +316,10 @@ def _with_previous(prev: RobotLog, log: RobotLog) -> RobotLog:
 def estimate_chunks(
     robot: RobotModel,
     chunks: Iterable[tuple[int, RobotLog]],
-    gain_internal: float | ArrayLike = 50.0,
-    gain_external: float | ArrayLike = 50.0,
-    classical: bool = True,
+    options: EstimateOptions | None = None,
+    *,
     friction: JointFriction | None = None,
-    torque_hold: str = "trapezoid",
-    wrench_hold: str | None = None,
-    gain_classical: float | ArrayLike | None = None,
+    **settings: Any,
 ) -> Iterator[dict[str, NDArray[Any]]]:
     """:func:`estimate_log` on a log given as consecutive chunks, in memory of one chunk.
 
@@ -313,22 +328,25 @@ def estimate_chunks(
         chunks: (segment, chunk) pairs as yielded by :func:`~contact_residuals.io.bags.iter_bag`;
             a new segment restarts the observers (warm start), chunks of one segment continue
             them.
-        gain_internal, gain_external, classical, friction, torque_hold, wrench_hold,
-        gain_classical: as :func:`estimate_log`.
+        options, friction, settings: as :func:`estimate_log`; only the first-order residuals
+            run (:attr:`EstimateOptions.streamable`): the gains, ``classical`` and the holds
+            (``torque_hold`` default "trapezoid") are used.
 
     Yields:
         One estimate dictionary per chunk (``time``, ``r_int``, ``r_ext_force``,
         ``r_ext_moment``, ``r_classical`` when classical), equal to the rows of
         :func:`estimate_log` on the joined segment.
     """
+    opts = with_settings(options, settings)
+    gain_internal, gain_external = opts.gain_internal, opts.gain_external
+    classical, gain_classical = opts.classical, opts.classical_gain
+    torque_hold = opts.torque_hold or "trapezoid"
+    wrench_hold = opts.wrench_hold
     n = robot.n
     obs: ResidualObserver | None = None
     obs_c: ClassicalResidualObserver | None = None
     prev: RobotLog | None = None
     segment = None
-    if gain_classical is None:
-        g = np.asarray(gain_internal, dtype=float)
-        gain_classical = float(g) if g.ndim == 0 else 50.0
     for seg, log in chunks:
         if obs is None:
             dt = log.dt if len(log) > 1 else 1e-3
