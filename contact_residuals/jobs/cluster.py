@@ -164,8 +164,10 @@ def open_client(
                 "--workers sets the size of a local cluster; a scheduler at an address has "
                 "the workers started for it"
             )
-        try:
-            client = Client(scheduler, timeout="10s")
+        import dask
+
+        try:  # Dask's connect timeout (DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT)
+            client = Client(scheduler, timeout=dask.config.get("distributed.comm.timeouts.connect"))
         except (OSError, TimeoutError, ValueError) as exc:
             raise ContactResidualsError(
                 f"cannot reach the Dask scheduler at {scheduler} ({exc})"
