@@ -7,7 +7,7 @@ Usage: python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [
 
 import sys
 
-from contact_residuals.experiments.localization_benchmark import main
+from contact_residuals.jobs.localization_benchmark import main
 
 if __name__ == "__main__":
     sys.exit(main())

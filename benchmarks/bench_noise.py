@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from contact_residuals.experiments.noise_benchmark import main
+from contact_residuals.jobs.noise_benchmark import main
 
 if __name__ == "__main__":
     sys.exit(main())

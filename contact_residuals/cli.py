@@ -1,6 +1,6 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``calibrate``, ``import``, ``export``,
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``batch``, ``calibrate``, ``import``, ``export``,
 ``view``, ``inspect``, ``benchmark``, ``benchmark-localization``, ``benchmark-noise``,
 ``list-robots``. Every error a user can cause ends with ``error: <one line>`` on stderr and exit
 status 2, never a traceback and never a partly written output file (outputs are written
@@ -334,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
         "simulated IMU, encoders and feet (standard-noise figures only)",
     )
     p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
+    _add_scheduler_options(p, default="serial")
     p.set_defaults(func=cmd_benchmark_localization)
 
     p = sub.add_parser(
@@ -348,6 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="a short run (tests)")
     p.add_argument("--cache", default="", metavar="DIR", help="cache the simulated logs here")
     p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
+    _add_scheduler_options(p, default="serial")
     p.set_defaults(func=cmd_benchmark_noise)
 
     p = sub.add_parser("list-robots", parents=[common], help="list the bundled robots")

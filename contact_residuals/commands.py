@@ -368,6 +368,14 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scheduler(args: argparse.Namespace) -> dict[str, Any]:
+    """``--scheduler serial|local|ADDRESS`` and ``--workers`` of a job command."""
+    scheduler = None if args.scheduler == "serial" else args.scheduler
+    if scheduler is None and args.workers is not None:
+        raise ContactResidualsError("--workers needs --scheduler local")
+    return {"scheduler": scheduler, "workers": args.workers}
+
+
 def cmd_benchmark_localization(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.robot_files import robot_info
 
@@ -378,7 +386,7 @@ def cmd_benchmark_localization(args: argparse.Namespace) -> int:
 
         out = check_output_path(args.json)
     run = _require(
-        "contact_residuals.experiments.localization_benchmark",
+        "contact_residuals.jobs.localization_benchmark",
         "run_localization_benchmark",
         "the localization benchmark",
     )
@@ -394,7 +402,7 @@ def cmd_benchmark_localization(args: argparse.Namespace) -> int:
     try:
         res = run(
             args.robot, args.contacts, args.pairs, args.seed, progress=bar.update,
-            base_state=args.base_state,
+            base_state=args.base_state, **_scheduler(args),
         )  # fmt: skip
     finally:
         bar.close()
@@ -414,12 +422,12 @@ def cmd_benchmark_noise(args: argparse.Namespace) -> int:
         from contact_residuals.io.files import check_output_path
 
         out = check_output_path(args.json)
-    module = "contact_residuals.experiments.noise_benchmark"
+    module = "contact_residuals.jobs.noise_benchmark"
     run = _require(module, "run_noise_benchmark", "the benchmark")
     table = _require(module, "format_table", "the benchmark")
     res = run(
         seeds=args.seeds, quick=args.quick, progress=_progress(args),
-        seed_offset=args.seed_offset, cache=args.cache,
+        seed_offset=args.seed_offset, cache=args.cache, **_scheduler(args),
     )  # fmt: skip
     print(table(res))
     if out is not None:

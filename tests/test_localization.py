@@ -204,7 +204,7 @@ def test_localize_log_keys(talos: cr.RobotModel) -> None:
 def test_monte_carlo_mujoco_few(talos: cr.RobotModel) -> None:
     """A few random pushes simulated in MuJoCo (independent truth), noise-free."""
     pytest.importorskip("mujoco")
-    from contact_residuals.experiments import localization_benchmark as bl
+    from contact_residuals.jobs import localization_benchmark as bl
 
     loc = ContactLocalizer(talos)
     rng = np.random.default_rng(11)
@@ -378,7 +378,7 @@ def test_entry_tiers_and_effective_noise(boxes: cr.RobotModel) -> None:
 
 def test_benchmark_fall_check() -> None:
     """A run in which the base sinks or tilts is flagged at the first bad sample."""
-    from contact_residuals.experiments.localization_benchmark import fell
+    from contact_residuals.jobs.localization_benchmark import fell
 
     T = 100
     log = {

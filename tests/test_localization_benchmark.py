@@ -3,12 +3,14 @@ Monte-Carlo run itself is a benchmark, not a test)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from contact_residuals.cli import main
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.experiments.localization_benchmark import (
+from contact_residuals.jobs.localization_benchmark import (
     run_localization_benchmark,
     slowest_detections,
 )
@@ -50,3 +52,20 @@ def test_bad_base_state_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) 
     assert "--base-state" in err and "Traceback" not in err
     with pytest.raises(ContactResidualsError, match="base state must be one of given, imu"):
         run_localization_benchmark("talos", contacts=1, pairs=0, base_state="estimated")
+
+
+def test_figures_equal_on_a_local_cluster() -> None:
+    """Each run of pushes is a task with its own random stream: on a Dask LocalCluster of 2
+    workers the figures are a serial run's (the timings aside)."""
+    kw = {"contacts": 1, "pairs": 1, "chunk": 1, "seed": 5, "timing": False}
+    serial = run_localization_benchmark("talos", **kw)  # type: ignore[arg-type]
+    dist = run_localization_benchmark("talos", scheduler="local", workers=2, **kw)  # type: ignore[arg-type]
+    timings = {"localize_log_time_per_push_ms", "median_query_ms"}
+
+    def figures(res: dict) -> str:  # type: ignore[type-arg]
+        out = {k: ({kk: vv for kk, vv in v.items() if kk not in timings}
+                   if isinstance(v, dict) else v) for k, v in res.items()}  # fmt: skip
+        return json.dumps(out, sort_keys=True, default=float)  # NaN-safe
+
+    assert figures(dist) == figures(serial)
+    assert serial["noise_free"]["n"] == 1 and serial["pairs_noise_free"]["n"] == 1

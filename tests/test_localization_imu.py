@@ -10,9 +10,9 @@ import numpy as np
 
 from contact_residuals.dynamics.model import load_robot
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
-from contact_residuals.experiments.localization_benchmark import with_standard_noise
-from contact_residuals.experiments.localization_imu import base_frame_rows, estimated_residuals
 from contact_residuals.io.log import log_from_dict
+from contact_residuals.jobs.localization_benchmark import with_standard_noise
+from contact_residuals.jobs.localization_imu import base_frame_rows, estimated_residuals
 from contact_residuals.pipeline.estimation import estimate_log
 from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
 from contact_residuals.sim.scenario import STANDARD_IMU_NOISE

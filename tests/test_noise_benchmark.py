@@ -3,9 +3,11 @@ gain and Kalman, each with the given and the IMU-estimated base state)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
-from contact_residuals.experiments.noise_benchmark import (
+from contact_residuals.jobs.noise_benchmark import (
     COLUMNS,
     format_table,
     run_noise_benchmark,
@@ -31,18 +33,26 @@ def test_quick_benchmark_runs(tmp_path, capsys) -> None:  # type: ignore[no-unty
     assert r["timing"]["kalman_over_first_order"] > 0
     text = format_table(res)
     assert "FO est." in text and "kalman est." in text and "seeds 3-3" in text
-    # the cache is reused (no new simulation) and gives the same figures
+    # the cache is reused (no new simulation) and gives the same figures, also with the tasks
+    # (a seed's pushes, the contact-free log) on a local Dask cluster of 2 workers
     cached = sorted((tmp_path / "cache").glob("*.pkl"))
     assert len(cached) == 4  # three pushes and the contact-free log
-    again = run_noise_benchmark(quick=True, seed_offset=3, cache=str(tmp_path / "cache"))
-    assert again["all"]["estimated"]["kalman"] == res["all"]["estimated"]["kalman"]
+    again = run_noise_benchmark(
+        quick=True, seed_offset=3, cache=str(tmp_path / "cache"), scheduler="local", workers=2
+    )
+
+    def figures(r: dict) -> str:  # type: ignore[type-arg]
+        talos = {k: v for k, v in r["robots"]["talos"].items() if k != "timing"}
+        return json.dumps([talos, r["all"]], sort_keys=True, default=float)  # NaN-safe
+
+    assert figures(again) == figures(res)
     assert sorted((tmp_path / "cache").glob("*.pkl")) == cached
 
 
 def test_a_push_after_which_the_robot_falls_is_drawn_again(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """A run in which the simulated robot falls is not "a push on the standing robot": it is
     listed under falls and replaced by a new draw (one more simulation), not scored."""
-    from contact_residuals.experiments import noise_benchmark as nb
+    from contact_residuals.jobs import noise_benchmark as nb
 
     calls: list[float | None] = []
     real = nb.fell

@@ -17,7 +17,7 @@ from contact_residuals.errors import ContactResidualsError
 
 Array = NDArray[np.float64]
 
-__all__ = ["SampledContact", "sample_surface_contacts"]
+__all__ = ["SampledContact", "identifiable", "sample_surface_contacts"]
 
 
 @dataclass(frozen=True)
@@ -109,3 +109,11 @@ def sample_surface_contacts(
             out.append(SampledContact(link, b, point_link, p, nrm, mag * d))
             break
     return out
+
+
+def identifiable(loc: ContactLocalizer, posed: PosedRobot, c: SampledContact) -> bool:
+    """True when, given the body and the exact line of action, the localizer's geometric
+    tie-break (:meth:`ContactLocalizer.entry_on_body`) finds the contact point: what the
+    residuals cannot tell apart (several valid entry points of one body) is excluded."""
+    hit = loc.entry_on_body(posed, c.point_base, c.force_base, c.body)
+    return hit is not None and float(np.linalg.norm(hit[0] - c.point_base)) < 1e-6

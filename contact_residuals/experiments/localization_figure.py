@@ -29,8 +29,7 @@ CALIBRATION_S, HOLD_S = 0.5, 0.8
 
 def _push_log(robot: Any, seed: int = 3) -> tuple[Any, Any, Any]:
     """Simulate one push on the standing robot; return (log, estimate residuals, contact)."""
-    from contact_residuals.contacts.sampling import sample_surface_contacts
-    from contact_residuals.experiments.localization_benchmark import identifiable
+    from contact_residuals.contacts.sampling import identifiable, sample_surface_contacts
     from contact_residuals.io.log import log_from_dict
     from contact_residuals.observers.residual import ResidualObserver
     from contact_residuals.pipeline.estimation import run_on_log

@@ -39,6 +39,7 @@ __all__ = [
     "TaskFailure",
     "WarmUp",
     "open_client",
+    "run_jobs",
     "run_tasks",
     "cached_robot",
     "warm_up",
@@ -205,6 +206,7 @@ def run_tasks(
     desc: str = "tasks",
     unit: str = "task",
     retries: int = 1,
+    on_done: Callable[[int], object] | None = None,
 ) -> list[Any]:
     """``[fn(item) for item in items]`` on a Dask client, or here when ``client`` is None.
 
@@ -216,6 +218,7 @@ def run_tasks(
         desc, unit: the bar's label and unit.
         retries: re-runs of a task whose function raised (a dead worker's task is
             rescheduled by the scheduler regardless).
+        on_done: called with the index of each task when it is done.
 
     Returns:
         The results in the order of ``items``; on a client, a :class:`TaskFailure` in place
@@ -227,9 +230,11 @@ def run_tasks(
     with bar:
         if client is None:
             out = []
-            for item in items:
+            for i, item in enumerate(items):
                 out.append(fn(item))
                 bar.update(1)
+                if on_done is not None:
+                    on_done(i)
             return out
         from distributed import as_completed
 
@@ -248,4 +253,30 @@ def run_tasks(
                 results[i] = TaskFailure(_text(exc) if exc is not None else fut.status)
             fut.release()
             bar.update(1)
+            if on_done is not None:
+                on_done(i)
         return results
+
+
+def run_jobs(
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    scheduler: str | None = None,
+    workers: int | None = None,
+    robot: str | None = None,
+    on_done: Callable[[int], object] | None = None,
+) -> list[Any]:
+    """The tasks of a benchmark: :func:`run_tasks` here (``scheduler`` None) or on a cluster
+    of :func:`open_client` (workers warmed up with ``robot``); every task must succeed.
+
+    Raises:
+        RuntimeError: a task failed on the cluster (its exception, one line).
+    """
+    if scheduler is None:
+        return run_tasks(fn, items, None, on_done=on_done)
+    with open_client(scheduler, workers, warm=WarmUp(robot)) as client:
+        results = run_tasks(fn, items, client, on_done=on_done)
+    for res in results:
+        if isinstance(res, TaskFailure):
+            raise RuntimeError(f"a task of the benchmark failed: {res.text}")
+    return results

@@ -7,5 +7,6 @@ metadata; the core never does.
 """
 
 from contact_residuals.pipeline.estimation import estimate_log, run_on_log, torque_hold_of
+from contact_residuals.pipeline.options import EstimateOptions
 
-__all__ = ["estimate_log", "run_on_log", "torque_hold_of"]
+__all__ = ["EstimateOptions", "estimate_log", "run_on_log", "torque_hold_of"]

@@ -43,17 +43,21 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from contact_residuals.contacts.localizer import ContactLocalizer
 from contact_residuals.contacts.log_localization import localize_log
-from contact_residuals.contacts.sampling import SampledContact, sample_surface_contacts
-from contact_residuals.dynamics.model import RobotModel, load_robot
+from contact_residuals.contacts.sampling import (
+    SampledContact,
+    identifiable,
+    sample_surface_contacts,
+)
+from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.experiments.localization_imu import (
+from contact_residuals.jobs.localization_imu import (
     base_arrays,
     base_frame_rows,
     estimated_residuals,
@@ -67,6 +71,8 @@ Array = np.ndarray
 
 __all__ = [
     "BASE_STATES",
+    "PushRun",
+    "push_run",
     "IMU_FIRST_PUSH_S",
     "identifiable",
     "fell",
@@ -86,14 +92,6 @@ BASE_STATES = ("given", "imu")
 IMU_FIRST_PUSH_S = 0.5
 #: the evaluations of a run with the given base state: the noise-free logs, the noisy ones
 EVALUATIONS = ("noise_free", "standard_noise")
-
-
-def identifiable(loc: ContactLocalizer, posed: Any, c: SampledContact) -> bool:
-    """True when, given the body and the exact line of action, the localizer's geometric
-    tie-break (:meth:`ContactLocalizer.entry_on_body`) finds the contact point: what the
-    residuals cannot tell apart (several valid entry points of one body) is excluded."""
-    hit = loc.entry_on_body(posed, c.point_base, c.force_base, c.body)
-    return hit is not None and float(np.linalg.norm(hit[0] - c.point_base)) < 1e-6
 
 
 _INITIAL: dict[int, tuple[Array, Array, Array]] = {}
@@ -460,6 +458,105 @@ def time_queries(
     return out
 
 
+#: the kinds of push runs, in the order of the results
+KINDS = ("single", "pairs")
+
+
+@dataclass(frozen=True)
+class PushRun:
+    """One task of the benchmark: a MuJoCo run of ``count`` pushes and its evaluations.
+
+    Its random stream is its own (``seed``, kind, run index, attempt), so that a run gives
+    the same figures on any worker and in any order; a run in which the robot fell is
+    simulated again with the next attempt's stream, at most ``attempts`` times.
+    """
+
+    robot: str
+    kind: str
+    index: int
+    count: int
+    seed: int
+    hold: float
+    gap: float
+    window: float
+    base_state: str
+    attempts: int
+
+
+_SETUP: dict[str, tuple[RobotModel, ContactLocalizer, list[int]]] = {}
+
+
+def _setup(robot: str | RobotModel) -> tuple[RobotModel, ContactLocalizer, list[int]]:
+    """The robot, its localizer and the bodies pushed (not the feet), once per process."""
+    name = robot.name if isinstance(robot, RobotModel) else robot
+    if name not in _SETUP:
+        from contact_residuals.jobs.cluster import cached_robot
+
+        model = robot if isinstance(robot, RobotModel) else cached_robot(robot)
+        loc = ContactLocalizer(model)
+        feet = {model.frame(f).body for f in model.feet if f}
+        bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
+        _SETUP[name] = (model, loc, bodies)
+    return _SETUP[name]
+
+
+def push_run(task: PushRun) -> dict[str, Any]:
+    """Simulate and evaluate one run (a Dask task, or called in turn by a serial run).
+
+    Returns:
+        ``rows`` (evaluation name → per-push rows, with ``ident``), ``falls`` (the runs in
+        which the robot fell, each replaced by the next attempt) and ``pushes`` (0 when
+        every attempt fell).
+    """
+    model, loc, bodies = _setup(task.robot)
+    imu = task.base_state == "imu"
+    names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
+    kind_index = KINDS.index(task.kind)
+    falls: list[dict[str, Any]] = []
+    for attempt in range(task.attempts):
+        stream = np.random.SeedSequence([task.seed, kind_index, task.index, attempt])
+        rng = np.random.default_rng(stream)
+        calibration = float(rng.uniform(0.2, 1.0))
+        if imu:
+            calibration += IMU_FIRST_PUSH_S - 0.2
+        # with the IMU: its noise stream of its own (no draw from rng: the pushes are those
+        # of --base-state given up to the later first push)
+        imu_seed = int(stream.spawn(1)[0].generate_state(1)[0]) if imu else None
+        clean, events, onsets, ident = _sim_chunk(
+            model, loc, rng, task.count, task.kind == "pairs", task.hold, task.gap,
+            calibration, bodies, imu_seed=imu_seed,
+        )  # fmt: skip
+        fall = fell(clean)
+        if fall is not None:
+            # not "a push on the standing robot": run other pushes instead, report it
+            recent = [
+                (c.link, round(float(np.linalg.norm(c.force_base)), 1))
+                for cs, t0 in zip(events, onsets, strict=True)
+                if fall - 1.5 <= t0 <= fall
+                for c in cs
+            ]
+            falls.append({"kind": task.kind, "time_s": round(fall, 3), "pushes_before": recent})
+            continue
+        noisy = with_standard_noise(clean, rng)
+        out: dict[str, dict[str, list[Any]]] = {}
+        for name in names:
+            log = clean if name == "noise_free" else noisy
+            bs = "imu" if imu and name == "standard_noise" else "given"
+            if task.kind == "single":
+                rows = _evaluate_single(
+                    model, loc, clean, log, events, onsets, task.hold, task.gap, task.window,
+                    bs, imu,
+                )  # fmt: skip
+            else:
+                rows = _evaluate_pairs(
+                    model, loc, clean, log, events, onsets, task.hold, task.window, bs
+                )
+            rows["ident"] = list(ident)
+            out[name] = rows
+        return {"rows": out, "falls": falls, "pushes": task.count}
+    return {"rows": {}, "falls": falls, "pushes": 0}
+
+
 def run_localization_benchmark(
     robot: str | RobotModel = "talos",
     contacts: int = 1000,
@@ -473,18 +570,22 @@ def run_localization_benchmark(
     base_state: str = "given",
     timing: bool = True,
     max_falls: int | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Simulate random contacts in MuJoCo and report localization figures.
 
     Args:
         robot: robot name or model.
         contacts: number of single contacts; pairs: number of two-contact events.
-        seed: random seed (contacts and added noise).
+        seed: random seed (contacts and added noise): run ``i`` of each kind draws from its
+            own stream (``seed``, kind, ``i``), so the figures do not depend on where or in
+            which order the runs are done.
         hold: push duration (s); gap: quiet time between pushes (s).
-        chunk: pushes per simulation run (the simulator's cost per step grows with the
-            number of force specs of a run, active or not: keep it small).
+        chunk: pushes per simulation run, one task each (the simulator's cost per step
+            grows with the number of force specs of a run, active or not: keep it small).
         window: residual averaging window of the localization (s).
-        progress: called with the number of pushes done after each chunk.
+        progress: called with the number of pushes done after each run.
         base_state: ``"given"`` (the simulator's base state, with the standard noise on the
             noisy logs) or ``"imu"``: the robot's IMU is simulated with the standard IMU
             profile and the residuals use the base state estimated from it, the encoders and
@@ -496,10 +597,14 @@ def run_localization_benchmark(
             (``standard_noise_given_base``); the truth is the simulator's, the errors are
             in the world frame of the estimate (its yaw and horizontal position drift) and
             in the base frame (``*_base_frame``).
-        timing: also time single localization queries (``timing``).
+        timing: also time single localization queries (``timing``, here, after the runs).
         max_falls: fallen runs tolerated (singles and pairs) before giving up
             (default: 10 + 5 % of the pushes; a 10-50 N push topples the 35 kg G1 in about
             one run of 10 in 1: run it with a small ``chunk`` and more falls).
+        scheduler: None (the runs one after the other here), ``"local"`` (a Dask
+            LocalCluster of ``workers`` processes) or a Dask scheduler address
+            (:mod:`~contact_residuals.jobs.cluster`); the figures are the same.
+        workers: worker processes of the LocalCluster.
 
     Returns:
         ``{"noise_free": {...}, "standard_noise": {...}, "pairs_noise_free": {...},
@@ -508,71 +613,45 @@ def run_localization_benchmark(
 
     Raises:
         ContactResidualsError: unknown ``base_state``.
+        RuntimeError: the robot fell more than ``max_falls`` times.
     """
     if base_state not in BASE_STATES:
         raise ContactResidualsError(f"base state must be one of {', '.join(BASE_STATES)}")
     imu = base_state == "imu"
     names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
-    model = robot if isinstance(robot, RobotModel) else load_robot(robot)
-    loc = ContactLocalizer(model)
-    rng = np.random.default_rng(seed)
-    feet = {model.frame(f).body for f in model.feet if f}
-    bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
+    model, loc, _ = _setup(robot)
+    limit = 10 + (contacts + pairs) // 20 if max_falls is None else max_falls
+    tasks = [
+        PushRun(
+            model.name,
+            kind,
+            i,
+            min(chunk, total - start),
+            seed,
+            hold,
+            gap,
+            window,
+            base_state,
+            limit + 1,
+        )  # fmt: skip
+        for kind, total in (("single", contacts), ("pairs", pairs))
+        for i, start in enumerate(range(0, total, chunk))
+    ]
+    results = _run(tasks, scheduler, workers, progress)
     single: dict[str, dict[str, list[Any]]] = {name: {} for name in names}
     pair: dict[str, dict[str, list[Any]]] = {name: {} for name in names}
-    runs = 0
-
     falls: list[dict[str, Any]] = []
 
     def merge(acc: dict[str, list[Any]], rows: dict[str, list[Any]]) -> None:
         for key, v in rows.items():
             acc.setdefault(key, []).extend(v)
 
-    for kind, total in (("single", contacts), ("pairs", pairs)):
-        done = 0
-        while done < total:
-            cnt = min(chunk, total - done)
-            calibration = float(rng.uniform(0.2, 1.0))
-            if imu:
-                calibration += IMU_FIRST_PUSH_S - 0.2
-            # with the IMU: its noise stream per run and seed (no draw from rng: the pushes
-            # are those of --base-state given up to the later first push)
-            clean, events, onsets, ident = _sim_chunk(
-                model, loc, rng, cnt, kind == "pairs", hold, gap, calibration, bodies,
-                imu_seed=seed * 100_003 + runs if imu else None,
-            )  # fmt: skip
-            runs += 1
-            fall = fell(clean)
-            if fall is not None:
-                # not "a push on the standing robot": run other pushes instead, report it
-                recent = [
-                    (c.link, round(float(np.linalg.norm(c.force_base)), 1))
-                    for cs, t0 in zip(events, onsets, strict=True)
-                    if fall - 1.5 <= t0 <= fall
-                    for c in cs
-                ]
-                falls.append({"kind": kind, "time_s": round(fall, 3), "pushes_before": recent})
-                limit = 10 + total // 20 if max_falls is None else max_falls
-                if len(falls) > limit:
-                    raise RuntimeError("the simulated robot keeps falling; see 'falls'")
-                continue
-            noisy = with_standard_noise(clean, rng)
-            for name in names:
-                log = clean if name == "noise_free" else noisy
-                bs = "imu" if imu and name == "standard_noise" else "given"
-                if kind == "single":
-                    rows = _evaluate_single(
-                        model, loc, clean, log, events, onsets, hold, gap, window, bs, imu
-                    )
-                    rows["ident"] = list(ident)
-                    merge(single[name], rows)
-                else:
-                    rows = _evaluate_pairs(model, loc, clean, log, events, onsets, hold, window, bs)
-                    rows["ident"] = list(ident)
-                    merge(pair[name], rows)
-            done += cnt
-            if progress is not None:
-                progress(cnt)
+    for task, res in zip(tasks, results, strict=True):
+        falls.extend(res["falls"])
+        if len(falls) > limit or not res["pushes"]:
+            raise RuntimeError("the simulated robot keeps falling; see 'falls'")
+        for name, rows in res["rows"].items():
+            merge((single if task.kind == "single" else pair)[name], rows)
     out: dict[str, Any] = {
         "robot": model.name,
         "contacts": contacts,
@@ -606,6 +685,21 @@ def run_localization_benchmark(
     return out
 
 
+def _run(
+    tasks: list[PushRun],
+    scheduler: str | None,
+    workers: int | None,
+    progress: Callable[[int], object] | None,
+) -> list[dict[str, Any]]:
+    """The tasks' results in order: here one after the other, or on a Dask cluster."""
+    from contact_residuals.jobs.cluster import run_jobs
+
+    return run_jobs(
+        push_run, tasks, scheduler, workers, tasks[0].robot if tasks else None,
+        on_done=(lambda i: progress(tasks[i].count)) if progress is not None else None,
+    )  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="talos")
@@ -615,6 +709,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chunk", type=int, default=10)
     ap.add_argument("--base-state", choices=BASE_STATES, default="given")
     ap.add_argument("--max-falls", type=int, default=None)
+    ap.add_argument("--scheduler", default=None, help="local or a Dask scheduler address")
+    ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     from tqdm import tqdm
@@ -624,6 +720,7 @@ def main(argv: list[str] | None = None) -> int:
     res = run_localization_benchmark(
         args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk,
         progress=bar.update, base_state=args.base_state, max_falls=args.max_falls,
+        scheduler=args.scheduler, workers=args.workers,
     )  # fmt: skip
     bar.close()
     res["wall_time_s"] = time.time() - t0

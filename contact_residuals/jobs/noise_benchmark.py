@@ -34,7 +34,7 @@ import argparse
 import json
 import pickle
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +44,10 @@ from contact_residuals.contacts.detection import DetectorConfig
 from contact_residuals.contacts.localizer import ContactLocalizer
 from contact_residuals.contacts.log_localization import localize_log
 from contact_residuals.contacts.sampling import sample_surface_contacts
-from contact_residuals.dynamics.model import RobotModel, load_robot
+from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
-from contact_residuals.experiments.localization_benchmark import fell, with_standard_noise
 from contact_residuals.io.log import RobotLog, log_from_dict
+from contact_residuals.jobs.localization_benchmark import fell, with_standard_noise
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.kalman import (
     KalmanResidualObserver,
@@ -65,7 +65,15 @@ from contact_residuals.pipeline.estimated_base import (
     with_base_state,
 )
 
-__all__ = ["GAINS", "run_noise_benchmark", "format_table", "time_updates", "main"]
+__all__ = [
+    "GAINS",
+    "NoiseTask",
+    "noise_task",
+    "run_noise_benchmark",
+    "format_table",
+    "time_updates",
+    "main",
+]
 
 Array = np.ndarray
 
@@ -356,6 +364,51 @@ def time_updates(robot: RobotModel, rounds: int = 15) -> dict[str, float]:
     }
 
 
+@dataclass(frozen=True)
+class NoiseTask:
+    """One task of the benchmark: a seed's three pushes on one robot (``seed``), or the
+    robot's contact-free log (``seed`` None, ``quiet_duration`` s). Its random streams are
+    its own (per seed, and 99 for the contact-free log), as in a serial run."""
+
+    robot: str
+    seed: int | None
+    hold: float
+    quiet_duration: float
+    cache: str
+
+
+_SETUP: dict[str, tuple[RobotModel, ContactLocalizer, Any, list[int]]] = {}
+
+
+def _setup(name: str) -> tuple[RobotModel, ContactLocalizer, Any, list[int]]:
+    """The robot, its localizer, its standing pose and the bodies pushed, once per process."""
+    from contact_residuals.jobs.cluster import cached_robot
+    from contact_residuals.sim import simulate
+
+    if name not in _SETUP:
+        robot = cached_robot(name)
+        loc = ContactLocalizer(robot)
+        log0 = simulate(_standing(robot, 0.002), robot=robot)
+        posed = loc.pose_arrays(log0["q"][0], log0["base_quaternion"][0], log0["base_position"][0])
+        feet = {robot.frame(f).body for f in robot.feet if f}
+        bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
+        _SETUP[name] = (robot, loc, posed, bodies)
+    return _SETUP[name]
+
+
+def noise_task(task: NoiseTask) -> dict[str, Any]:
+    """The accumulated sums of one task (a Dask task, or called in turn by a serial run)."""
+    robot, loc, posed, bodies = _setup(task.robot)
+    acc = _new_acc()
+    if task.seed is None:
+        _quiet(robot, loc, task.quiet_duration, np.random.default_rng(99), task.cache, acc)
+        return acc
+    rng = np.random.default_rng(1000 * task.seed + 17)
+    for kind in KINDS:
+        _one_push(robot, loc, posed, bodies, rng, kind, task.hold, acc, task.seed, task.cache)
+    return acc
+
+
 def run_noise_benchmark(
     robots: tuple[str, ...] = ("talos", "g1"),
     seeds: int = 3,
@@ -365,6 +418,8 @@ def run_noise_benchmark(
     progress: bool = False,
     seed_offset: int = 0,
     cache: str = "",
+    scheduler: str | None = None,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark (module docstring); returns the figures per robot and pooled.
 
@@ -372,34 +427,45 @@ def run_noise_benchmark(
         robots: bundled robot names; seeds: seeds per robot (three pushes each).
         quick: one robot, one seed, 0.5 s pushes, 1 s contact-free log (tests).
         hold: push duration (s); quiet_duration: contact-free log per robot (s).
-        progress: report each push on stderr.
+        progress: report each task on stderr.
         seed_offset: first seed (held-out seeds: e.g. 3 after tuning on 0-2).
         cache: directory for the simulated logs (reused by later runs), "" for none.
+        scheduler: None (the tasks one after the other here), ``"local"`` (a Dask
+            LocalCluster of ``workers`` processes) or a Dask scheduler address: one task per
+            robot and seed and one per contact-free log, summed in the same order (the
+            figures are the same); the update timings run here, after them.
+        workers: worker processes of the LocalCluster.
     """
-    from contact_residuals.sim import simulate
+    from contact_residuals.jobs.cluster import run_jobs
 
     if quick:
         robots, seeds, quiet_duration, hold = robots[:1], 1, 1.0, 0.5
     seed_list = list(range(seed_offset, seed_offset + seeds))
     results: dict[str, Any] = {"gains": list(GAINS), "seeds": seed_list, "robots": {}}
+    tasks = [
+        NoiseTask(name, seed, hold, quiet_duration, cache)
+        for name in robots
+        for seed in [*seed_list, None]
+    ]
+
+    def report(i: int) -> None:
+        t = tasks[i]
+        what = f"seed {t.seed}" if t.seed is not None else "contact-free log"
+        print(f"{t.robot} {what} done", file=sys.stderr)
+
+    sums = run_jobs(
+        noise_task, tasks, scheduler, workers, robots[0] if robots else None,
+        on_done=report if progress else None,
+    )  # fmt: skip
     pooled = _new_acc()
     for name in robots:
-        robot = load_robot(name)
-        loc = ContactLocalizer(robot)
-        log0 = simulate(_standing(robot, 0.002), robot=robot)
-        posed = loc.pose_arrays(log0["q"][0], log0["base_quaternion"][0], log0["base_position"][0])
-        feet = {robot.frame(f).body for f in robot.feet if f}
-        bodies = [int(b) for b in np.flatnonzero(loc.body_ok) if b not in feet]
         acc = _new_acc()
-        for seed in seed_list:
-            rng = np.random.default_rng(1000 * seed + 17)
-            for kind in KINDS:
-                _one_push(robot, loc, posed, bodies, rng, kind, hold, acc, seed, cache)
-                if progress:
-                    print(f"{name} seed {seed} {kind} done", file=sys.stderr)
-        _quiet(robot, loc, quiet_duration, np.random.default_rng(99), cache, acc)
+        for task, part in zip(tasks, sums, strict=True):
+            if task.robot == name:
+                _merge(acc, part)
         results["robots"][name] = _summary(acc)
         _merge(pooled, acc)
+        robot = _setup(name)[0]
         results["robots"][name]["timing"] = time_updates(robot, rounds=5 if quick else 15)
     results["all"] = _summary(pooled)
     return results
@@ -542,11 +608,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed-offset", type=int, default=0, help="first seed (held-out: 3)")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--cache", default="", help="directory caching the simulated logs")
+    parser.add_argument("--scheduler", default=None, help="local or a Dask scheduler address")
+    parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--json", default="")
     args = parser.parse_args(argv)
     res = run_noise_benchmark(
         seeds=args.seeds, quick=args.quick, progress=True, seed_offset=args.seed_offset,
-        cache=args.cache,
+        cache=args.cache, scheduler=args.scheduler, workers=args.workers,
     )  # fmt: skip
     print(format_table(res))
     if args.json:
