@@ -4,6 +4,7 @@ on 2 workers.
 
 Usage:
     python benchmarks/bench_batch.py logs [--data DIR] [--logs 8] [--repeats 2]
+    python benchmarks/bench_batch.py address [--data DIR] [--logs 8]
     python benchmarks/bench_batch.py many [--data DIR] [--logs 100]
     python benchmarks/bench_batch.py localization [--contacts 100] [--repeats 1]
 
@@ -11,10 +12,10 @@ Usage:
 estimated) simulated with seeds 0..7 (cached under --data), estimated with
 ``--noise standard --localize`` by ``estimate``'s function serially (the reference), then as
 batch tasks on a LocalCluster of 1 and of 2 workers, alternately (the task phase timed after
-the cluster started and warmed up; the whole ``run_batch`` too), then through a
-``dask scheduler`` with two ``dask worker`` processes, one of them SIGKILLed mid-run. Every
-output is compared with the reference (bit-identical). The per-task cost (CPU seconds per
-second of log) is what the README's scale-out figures use.
+the cluster started and warmed up; the whole ``run_batch`` too). ``address``: the same logs
+through a ``dask scheduler`` with two ``dask worker`` processes, one of them SIGKILLed
+mid-run. Every output is compared with the reference (bit-identical). The per-task cost
+(CPU seconds per second of log) is what the README's scale-out figures use.
 
 ``many``: 100 short logs (1 s slices of the simulated logs, 10 of them bad), a batch, its
 summary's row count, then the re-run (nothing to do) timed in-process and as a command.
@@ -63,15 +64,19 @@ def _same(a: Path, b: Path) -> bool:
     return sorted(x) == sorted(y) and all(np.array_equal(x[k], y[k]) for k in x)
 
 
-def _reference(robot: Any, logs: list[Path], opts: Any, ref: Path) -> list[float]:
+def _reference(
+    robot: Any, logs: list[Path], opts: Any, ref: Path
+) -> tuple[list[float], list[float]]:
+    """``estimate``'s function on each log, here: wall and CPU seconds per log."""
     from contact_residuals.pipeline.estimate_file import estimate_file
 
-    walls = []
+    walls, cpus = [], []
     for p in logs:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         estimate_file(robot, p, ref / f"{p.stem}.est.npz", opts)
         walls.append(time.perf_counter() - t0)
-    return walls
+        cpus.append(time.process_time() - c0)
+    return walls, cpus
 
 
 def bench_logs(args: argparse.Namespace) -> dict[str, Any]:
@@ -85,7 +90,7 @@ def bench_logs(args: argparse.Namespace) -> dict[str, Any]:
     opts = EstimateOptions(noise="standard", localize=True)
     tmp = Path(tempfile.mkdtemp(prefix="bench_batch_"))
     ref = tmp / "ref"
-    serial = _reference(robot, logs, opts, ref)
+    serial, cpu = _reference(robot, logs, opts, ref)
     log_s = sum(20.0 for _ in logs)
     res: dict[str, Any] = {
         "logs": len(logs),
@@ -93,9 +98,14 @@ def bench_logs(args: argparse.Namespace) -> dict[str, Any]:
         "options": opts.to_dict(),
         "serial_estimate_s": serial,
         "serial_total_s": sum(serial),
-        "cpu_s_per_log_s": sum(serial) / log_s,
+        "serial_cpu_s": cpu,
+        "cpu_s_per_log_s": sum(cpu) / log_s,
     }
     phases: dict[int, list[float]] = {1: [], 2: []}
+    # per phase: Σ task wall / phase wall (tasks running at once), Σ task CPU / phase wall
+    # (cores actually got: the machine is shared)
+    overlap: dict[int, list[float]] = {1: [], 2: []}
+    cores: dict[int, list[float]] = {1: [], 2: []}
     identical = True
     for rep in range(args.repeats):
         for n in (1, 2):
@@ -107,10 +117,18 @@ def bench_logs(args: argparse.Namespace) -> dict[str, Any]:
                 rows = run_tasks(estimate_task, tasks, client)
                 phases[n].append(time.perf_counter() - t0)
             assert all(r["status"] == "ok" for r in rows), rows
+            overlap[n].append(sum(r["wall_s"] for r in rows) / phases[n][-1])
+            cores[n].append(sum(r.get("cpu_s", 0.0) for r in rows) / phases[n][-1])
             identical &= all(_same(out / f"{p.stem}.est.npz", ref / f"{p.stem}.est.npz")
                              for p in logs)  # fmt: skip
-            print(f"repeat {rep}: {n} worker(s) {phases[n][-1]:.1f} s", file=sys.stderr)
+            print(
+                f"repeat {rep}: {n} worker(s) {phases[n][-1]:.1f} s, tasks at once "
+                f"{overlap[n][-1]:.2f}, cores used {cores[n][-1]:.2f}",
+                file=sys.stderr,
+            )
     res["task_phase_s"] = {str(k): v for k, v in phases.items()}
+    res["tasks_at_once"] = {str(k): v for k, v in overlap.items()}
+    res["cores_used"] = {str(k): v for k, v in cores.items()}
     res["speedup_2_over_1_per_repeat"] = [a / b for a, b in zip(phases[1], phases[2], strict=True)]
     res["identical_to_estimate"] = identical
     # the whole command path (cluster start and warm-up included)
@@ -118,8 +136,18 @@ def bench_logs(args: argparse.Namespace) -> dict[str, Any]:
     whole = run_batch(logs, "talos", tmp / "whole", opts, workers=2)
     res["run_batch_2_workers_total_s"] = time.perf_counter() - t0
     res["run_batch_ok"] = sum(r["status"] == "ok" for r in whole.rows)
-    res["address"] = _through_address(logs, opts, ref, tmp)
     return res
+
+
+def bench_address(args: argparse.Namespace) -> dict[str, Any]:
+    from contact_residuals.dynamics.model import load_robot
+    from contact_residuals.pipeline.options import EstimateOptions
+
+    logs = _logs(Path(args.data), args.logs)
+    opts = EstimateOptions(noise="standard", localize=True)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_address_"))
+    _reference(load_robot("talos"), logs, opts, tmp / "ref")
+    return _through_address(logs, opts, tmp / "ref", tmp)
 
 
 def _dask(*a: str) -> list[str]:
@@ -180,11 +208,14 @@ def _through_address(logs: list[Path], opts: Any, ref: Path, tmp: Path) -> dict[
             "temporary_files_left": leftovers,
         }
     finally:
-        for p in procs:
+        for p in reversed(procs):  # the workers first: they wait for a lost scheduler
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            p.wait(timeout=30)
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
 
 
 def bench_many(args: argparse.Namespace) -> dict[str, Any]:
@@ -260,9 +291,9 @@ def bench_localization(args: argparse.Namespace) -> dict[str, Any]:
 
     out: dict[str, Any] = {"contacts": args.contacts, "pairs": args.pairs, "repeats": []}
     for _ in range(args.repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         serial = run_localization_benchmark("talos", args.contacts, args.pairs, timing=False)
-        t_serial = time.perf_counter() - t0
+        t_serial, c_serial = time.perf_counter() - t0, time.process_time() - c0
         t0 = time.perf_counter()
         dist = run_localization_benchmark(
             "talos", args.contacts, args.pairs, timing=False, scheduler="local", workers=2
@@ -273,6 +304,7 @@ def bench_localization(args: argparse.Namespace) -> dict[str, Any]:
             "same_figures": json.dumps(figures(serial), sort_keys=True, default=float)
             == json.dumps(figures(dist), sort_keys=True, default=float),
             "serial_s_per_push": t_serial / max(args.contacts + args.pairs, 1),
+            "serial_cpu_s_per_push": c_serial / max(args.contacts + args.pairs, 1),
         })  # fmt: skip
         print(json.dumps(out["repeats"][-1]), file=sys.stderr)
     out["noise_free_within_2cm"] = serial.get("noise_free", {}).get("within_2cm")
@@ -286,6 +318,9 @@ def main() -> int:
     p.add_argument("--data", default=str(DATA))
     p.add_argument("--logs", type=int, default=8)
     p.add_argument("--repeats", type=int, default=2)
+    p = sub.add_parser("address")
+    p.add_argument("--data", default=str(DATA))
+    p.add_argument("--logs", type=int, default=8)
     p = sub.add_parser("many")
     p.add_argument("--data", default=str(DATA))
     p.add_argument("--logs", type=int, default=100)
@@ -294,7 +329,8 @@ def main() -> int:
     p.add_argument("--pairs", type=int, default=0)
     p.add_argument("--repeats", type=int, default=1)
     args = ap.parse_args()
-    fn = {"logs": bench_logs, "many": bench_many, "localization": bench_localization}[args.what]
+    fn = {"logs": bench_logs, "address": bench_address, "many": bench_many,
+          "localization": bench_localization}[args.what]  # fmt: skip
     print(json.dumps(fn(args), indent=2, default=float))
     return 0
 

@@ -88,7 +88,15 @@ def _positive_int(text: str) -> int:
 def _add_estimate_options(p: argparse.ArgumentParser) -> None:
     """The estimate options (``estimate``, ``batch``): one argument per field of
     :class:`~contact_residuals.pipeline.options.EstimateOptions`, its ``dest`` the field's
-    name and its default None (= the field's default; see ``commands.estimate_options``)."""
+    name and its default None (= the field's default; see ``commands.estimate_options``),
+    over the options of ``--options FILE.json`` (``EstimateOptions.to_json``)."""
+    p.add_argument(
+        "--options",
+        dest="options_file",
+        metavar="OPTIONS.json",
+        default=None,
+        help="estimate options as JSON (the metadata's 'options'); the flags below override",
+    )
     p.add_argument(
         "--gain-int",
         dest="gain_internal",
@@ -153,6 +161,7 @@ def _add_scheduler_options(p: argparse.ArgumentParser, default: str) -> None:
         "--workers",
         type=_positive_int,
         default=None,
+        metavar="N",
         help="worker processes of the local cluster (default: one per core)",
     )
 

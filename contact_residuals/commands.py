@@ -188,7 +188,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def estimate_options(args: argparse.Namespace, robot: Any) -> Any:
     """The :class:`~contact_residuals.pipeline.options.EstimateOptions` of a command line:
     every argument whose ``dest`` is a field name and whose value is not None (the gains
-    parsed and, with a ``robot``, counted against it)."""
+    parsed and, with a ``robot``, counted against it), over ``--options FILE.json``."""
     from dataclasses import fields as dc_fields
 
     from contact_residuals.pipeline.options import EstimateOptions
@@ -207,7 +207,24 @@ def estimate_options(args: argparse.Namespace, robot: Any) -> Any:
             given[name] = parse_gains(given[name], option)
             if robot is not None:
                 _check_gain_count(given[name], option, count, what)
-    return EstimateOptions(**given)
+    base = EstimateOptions()
+    if getattr(args, "options_file", None):
+        path = Path(args.options_file)
+        if not path.is_file():
+            raise ContactResidualsError(f"options file not found: {path}")
+        try:
+            base = EstimateOptions.from_json(path.read_text())
+        except ContactResidualsError as exc:
+            raise ContactResidualsError(f"{path}: {exc}") from None
+        if robot is not None:
+            for name, option, count, what in (
+                ("gain_internal", "gain_internal", n, f"one per joint of {name_}"),
+                ("gain_external", "gain_external", 6, "one per wrench channel"),
+            ):
+                g = getattr(base, name)
+                if isinstance(g, tuple) and name not in given:
+                    _check_gain_count(np.array(g), f"{path}: {option}", count, what)
+    return base.replace(**given) if given else base
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:

@@ -268,3 +268,56 @@ def test_stale_temporaries_removed(tmp_path: Path) -> None:
     assert not stale.exists()
     _no_partial(out)
     assert batch_mod.find_inputs([tmp_path / "logs", out], out) == paths
+
+
+def test_batch_of_a_bag_streams_like_estimate(tmp_path: Path) -> None:
+    """A bag with its mapping goes the way of ``estimate BAG``: chunk by chunk (first-order,
+    no localization), the same estimate; the summary has its figures."""
+    from bag_helpers import write_bag
+
+    from contact_residuals.sim import load_scenario, simulate
+
+    robot = robot_named("talos")
+    log = simulate(load_scenario("shoulder-sine").with_(duration=0.3), robot=robot)
+    m = write_bag(tmp_path / "run", log, extra_joint=None)
+    lines = ["[topics]", *(f'{k} = "{v}"' for k, v in m["topics"].items())]
+    lines += ["[imu]", f'frame = "{m["imu"]["frame"]}"']
+    for ft in m["ft"]:
+        lines += ["[[ft]]", f'topic = "{ft["topic"]}"', f'frame = "{ft["frame"]}"']
+    mapping = tmp_path / "map.toml"
+    mapping.write_text("\n".join(lines) + "\n")
+    opts = EstimateOptions()
+    assert opts.streamable
+    out = tmp_path / "out"
+    res = run_batch([tmp_path / "run"], "talos", out, opts, mapping=str(mapping),
+                    scheduler=None)  # fmt: skip
+    (row,) = res.rows
+    assert row["status"] == "ok", row
+    assert row["samples"] == 300 and row["peak_r_ext_force_N"] > 0
+    ref = tmp_path / "ref.npz"
+    argv = ["estimate", str(tmp_path / "run"), "--map", str(mapping), "--robot", "talos",
+            "--out", str(ref)]  # fmt: skip
+    assert main(argv) == 0
+    _same(read_estimate(out / "run.est.npz"), read_estimate(ref))
+
+
+def test_options_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--options FILE.json`` (the serialised options), the flags over it."""
+    (log,) = _logs(tmp_path / "logs", 1, 20, bad=False)
+    f = tmp_path / "opts.json"
+    f.write_text(EstimateOptions(classical=False, gain_internal=20.0).to_json())
+    out = tmp_path / "est.npz"
+    argv = ["estimate", str(log), "--robot", "talos", "--out", str(out), "--options", str(f)]
+    assert main([*argv, "--gain-ext", "30"]) == 0
+    meta = json.loads(str(read_estimate(out)["metadata"][()]))
+    want = EstimateOptions(classical=False, gain_internal=20.0, gain_external=30.0)
+    assert EstimateOptions.from_dict(meta["options"]) == want
+    assert "r_classical" not in read_estimate(out)
+    capsys.readouterr()
+    f.write_text('{"gain": 1}')
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown estimate option 'gain'" in err[0]
+    f.write_text(EstimateOptions(gain_internal=(1.0, 2.0)).to_json())
+    assert main(argv) == 2
+    assert "gain_internal has 2 values, expected 1 or 32" in capsys.readouterr().err

@@ -247,7 +247,7 @@ def estimate_task(task: BatchTask) -> dict[str, Any]:
     from contact_residuals.jobs.summary import SummaryAccumulator
     from contact_residuals.pipeline.estimate_file import estimate_file
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row = _base_row(task)
     bad_input = False
     with warnings.catch_warnings(record=True) as caught:
@@ -266,6 +266,7 @@ def estimate_task(task: BatchTask) -> dict[str, Any]:
     messages = dict.fromkeys(" ".join(str(w.message).split()) for w in caught)
     row["warnings"] = "; ".join(messages)
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     row["error"] = " ".join(str(row["error"]).split())
     # a bad input fails again until it changes: recorded like a result; an internal error

@@ -9,7 +9,8 @@ peak of the external residual's force ``peak_r_ext_force_N`` (F0, any run); the 
 figures over the log (estimated base state when there is one, else the given one):
 ``base_tilt_max_deg`` (base z axis from world up), ``base_travel_m`` (largest horizontal
 distance from the start), ``base_speed_max_m_s``; the warnings of the estimate (one line
-each, ``; ``-separated); and the task's ``wall_s`` and ``worker``.
+each, ``; ``-separated); and the task's ``wall_s``, ``cpu_s`` (its process's CPU time: the
+per-task cost of the scale-out figures) and ``worker``.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ COLUMNS: dict[str, str] = {
     "base_speed_max_m_s": "float64",
     "warnings": "string",
     "wall_s": "float64",
+    "cpu_s": "float64",
     "worker": "string",
 }
 
