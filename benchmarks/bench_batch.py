@@ -61,7 +61,11 @@ def _same(a: Path, b: Path) -> bool:
     from contact_residuals.io.estimate import read_estimate
 
     x, y = read_estimate(a), read_estimate(b)
-    return sorted(x) == sorted(y) and all(np.array_equal(x[k], y[k]) for k in x)
+
+    def equal(u: np.ndarray, v: np.ndarray) -> bool:  # NaN (no contact) equals NaN
+        return bool(np.array_equal(u, v, equal_nan=u.dtype.kind == "f"))
+
+    return sorted(x) == sorted(y) and all(equal(x[k], y[k]) for k in x)
 
 
 def _reference(

@@ -5,7 +5,8 @@ run of pushes or per seed, on the cluster of :mod:`.cluster` (an in-process Loca
 any scheduler address) or serially with the same figures.
 
 This package sits above ``experiments`` and ``pipeline`` (DESIGN.md "Layout"); nothing below
-imports it or Dask. Its modules import Dask when they run, so importing them stays cheap.
+imports it or Dask (import-linter contracts). Only :mod:`.cluster` imports Dask, and the other
+modules import it when they run, so importing them (``--help``) stays cheap.
 """
 
 __all__: list[str] = []
