@@ -2,11 +2,21 @@
 ``batch`` commands, :func:`~contact_residuals.pipeline.estimation.estimate_log`,
 :func:`~contact_residuals.pipeline.estimation.estimate_chunks` and each Dask task.
 
-A field is one line of :class:`EstimateOptions` (name, type, default, its ``#:`` comment);
-a field with a closed set of values also gets one line in :data:`CHOICES`. ``to_dict`` /
-``from_dict`` and the JSON forms follow the fields by themselves, and :meth:`digest` (the
-batch's "options changed" test) covers every field. The joint friction model stays a
-separate argument of the estimators: it is part of the robot model, not a setting.
+Adding an option (e.g. ``smooth: bool = False``):
+
+1. one line in :class:`EstimateOptions` (name, type, default, its ``#:`` comment), and one in
+   :data:`CHOICES` if its values are a closed set of strings (a bool or number needs a line
+   in ``__post_init__`` only to be validated beyond its type);
+2. one ``add_argument`` in ``cli._add_estimate_options`` with ``dest`` = the field's name and
+   ``default=None`` (``commands.estimate_options`` picks it up by name; ``estimate`` and
+   ``batch`` both get it);
+3. its use in :func:`~contact_residuals.pipeline.estimation.estimate_log` (``opts.smooth``),
+   and in :attr:`EstimateOptions.streamable` if a bag can then no longer stream.
+
+``to_dict`` / ``from_dict``, the JSON forms, the keyword arguments of ``estimate_log``, the
+estimate's metadata (``options``) and :meth:`digest` (the batch's "options changed" test)
+follow the fields by themselves. The joint friction model stays a separate argument of the
+estimators: it is part of the robot model, not a setting.
 """
 
 from __future__ import annotations
