@@ -1,7 +1,7 @@
 """The ``contact-residuals`` command line (DESIGN.md "Command line").
 
-Subcommands: ``demo``, ``simulate``, ``estimate``, ``calibrate``, ``import``, ``export``,
-``view``, ``inspect``, ``benchmark``, ``benchmark-localization``, ``benchmark-noise``,
+Subcommands: ``demo``, ``simulate``, ``estimate``, ``base-state``, ``calibrate``, ``import``,
+``export``, ``view``, ``inspect``, ``benchmark``, ``benchmark-localization``, ``benchmark-noise``,
 ``list-robots``. Every error a user can cause ends with ``error: <one line>`` on stderr and exit
 status 2, never a traceback and never a partly written output file (outputs are written
 atomically, after validation). Unexpected failures print one ``internal error:`` line (exit
@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from contact_residuals.commands import (
+    cmd_base_state,
     cmd_benchmark,
     cmd_benchmark_localization,
     cmd_benchmark_noise,
@@ -64,6 +65,23 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
     if not math.isfinite(value) or value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _nonnegative_float(text: str) -> float:
+    value = _finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
     return value
 
 
@@ -196,6 +214,32 @@ def build_parser() -> argparse.ArgumentParser:
         "or estimated when the log has none (auto, default)",
     )
     p.set_defaults(func=cmd_estimate)
+
+    p = sub.add_parser(
+        "base-state",
+        parents=[common],
+        help="estimate the base state alone (IMU, encoders, feet; no torques needed)",
+    )
+    p.add_argument("log", metavar="LOG.npz|BAG|CSV", help="robot log, ROS bag or CSV file")
+    p.add_argument("--map", metavar="MAP.toml", default=None, help="topic mapping of a bag")
+    p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="the robot")
+    p.add_argument("--out", required=True, metavar="BASE.npz", help="output base state")
+    p.add_argument(
+        "--initial-yaw", type=_finite_float, default=None, metavar="RAD",
+        help="yaw of the base at the first sample (unobservable; default 0)",
+    )  # fmt: skip
+    p.add_argument(
+        "--initial-position", type=_finite_float, nargs=3, default=None,
+        metavar=("X", "Y", "Z"),
+        help="base position at the first sample, world (default: the stance feet centred on "
+        "the origin, the lowest sole at z = 0)",
+    )  # fmt: skip
+    p.add_argument(
+        "--velocity-bandwidth", type=_nonnegative_float, default=None, metavar="HZ",
+        help="the output tracker on ω0, v0 (0: none; default the estimator's)",
+    )  # fmt: skip
+    p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.set_defaults(func=cmd_base_state)
 
     p = sub.add_parser("inspect", parents=[common], help="report and validate a robot model")
     p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="robot to inspect")

@@ -185,8 +185,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_source(args: argparse.Namespace, robot: Any) -> Any:
-    """The log of ``args.log``: an npz log, a CSV file or (with --map) a bag, in memory."""
+def _read_source(args: argparse.Namespace, robot: Any, torques: bool = True) -> Any:
+    """The log of ``args.log``: an npz log, a CSV file or (with --map) a bag, in memory
+    (``torques=False``: an npz or CSV log may lack ``tau_motor``)."""
     from contact_residuals.io.bag_mapping import is_bag, read_mapping
     from contact_residuals.io.bags import read_bag
     from contact_residuals.io.csv_log import is_csv, read_csv
@@ -196,10 +197,10 @@ def _read_source(args: argparse.Namespace, robot: Any) -> Any:
             raise ContactResidualsError(f"{args.log} is a bag: give its topics with --map MAP.toml")
         return read_bag(args.log, robot, read_mapping(args.map))
     if is_csv(args.log):
-        return read_csv(args.log, robot)
+        return read_csv(args.log, robot, torques)
     from contact_residuals.io.log import read_log
 
-    return read_log(args.log, robot)
+    return read_log(args.log, robot, torques)
 
 
 def _estimate_bag_stream(args: argparse.Namespace, robot: Any, out: Path, **kwargs: Any) -> int:
@@ -300,6 +301,53 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     else:
         write_estimate(out, result)
     print(f"wrote {out} ({len(log)} samples, {robot.n} joints)")
+    return 0
+
+
+def cmd_base_state(args: argparse.Namespace) -> int:
+    """``base-state LOG``: the base state alone, from the IMU, encoders and feet (no torques
+    needed), written as ``time``, the DESIGN.md ``base_*`` keys, ``ft_frames``, ``stance``
+    (T, k: the feet whose kinematics were fused) and ``metadata``."""
+    from contact_residuals.base_state.estimator import estimate_base_state
+    from contact_residuals.dynamics.model import load_robot
+    from contact_residuals.io.files import check_output_path, write_npz
+
+    out = check_output_path(args.out, [args.log])
+    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+    log = _read_source(args, robot, torques=False)
+    if log.imu_frame is None or log.imu_angular_velocity is None:
+        raise ContactResidualsError(f"{args.log} has no IMU keys: cannot estimate the base state")
+    if not log.ft_frames:
+        raise ContactResidualsError(f"{args.log} has no foot F/T sensors (ft_frames)")
+    quat = None
+    if args.initial_yaw is not None:
+        quat = np.array([0.0, 0.0, math.sin(args.initial_yaw / 2), math.cos(args.initial_yaw / 2)])
+    options: dict[str, Any] = {}
+    if args.velocity_bandwidth is not None:
+        options["velocity_bandwidth"] = args.velocity_bandwidth
+    est = estimate_base_state(
+        robot, log.time, log.q, log.dq, log.imu_frame, log.imu_angular_velocity,
+        log.imu_linear_acceleration, log.ft_frames, log.ft_force, initial_quaternion=quat,
+        initial_position=args.initial_position, ft_moment=log.ft_moment, **options,
+    )  # fmt: skip
+    meta = {
+        "robot": robot.name,
+        "imu_frame": log.imu_frame,
+        "initial_yaw": args.initial_yaw,
+        "initial_position": args.initial_position,
+        "base_state_tracker_hz": options.get("velocity_bandwidth", "default"),
+    }
+    write_npz(
+        out,
+        {
+            "time": log.time,
+            **{k: v for k, v in est.items() if k != "stance"},
+            "ft_frames": np.array(log.ft_frames, dtype=str),
+            "stance": est["stance"],
+            "metadata": np.array(json.dumps(meta)),
+        },
+    )
+    print(f"wrote {out} ({len(log)} samples, base state of {robot.name})")
     return 0
 
 

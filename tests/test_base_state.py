@@ -380,3 +380,64 @@ def test_a_log_that_starts_with_no_foot_loaded_is_anchored_at_the_first_stance()
     # no foot loaded anywhere: said, not silently anchored
     with pytest.warns(UserWarning, match="no foot is loaded"):
         cr.estimate_base_state(*args, *imu, np.zeros_like(ftf), ft_moment=ftm)
+
+
+def test_100_hz_with_27_ms_gaps_stays_finite_and_accurate() -> None:
+    """A real robot's logger (the iCub recordings of ``benchmarks/bench_icub.py``): ≈ 100 Hz
+    with gaps up to 27 ms. The pushed Talos' log resampled so, at the default settings (8 Hz
+    output tracker, 3× while a foot rolls: its old α-β form diverged once 2ω dt > 2): every
+    output finite, the goals of issue 12 loosened for the 10 × coarser IMU sampling, the
+    feet fused."""
+    log = sim_log("talos-imu-push", 9.5)
+    t = log["time"]
+    rng = np.random.default_rng(5)
+    steps = np.where(rng.random(len(t) // 10) < 0.1, 27, 10)  # ms; 1 in 10 steps a gap
+    idx = np.cumsum(np.r_[0, steps])
+    idx = idx[idx < len(t)]
+    sub = {k: (v[idx] if isinstance(v, np.ndarray) and v.shape[:1] == t.shape else v)
+           for k, v in log.items()}  # fmt: skip
+    assert np.diff(sub["time"]).max() > 0.026
+    est = run_estimator(sub)
+    for key in ("base_quaternion", "base_angular_velocity", "base_linear_velocity",
+                "base_position"):  # fmt: skip
+        assert np.all(np.isfinite(est[key])), key
+    e = errors(sub, est)
+    assert e["v"] < 6e-3 and e["tilt"] < 0.2 and e["p"] < 0.01, e
+    assert est["stance"].all(axis=1).mean() > 0.95
+
+
+def test_base_state_command_on_a_log_without_torques(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """``contact-residuals base-state``: a log with no ``tau_motor`` and no base state (a
+    robot that logs no torques) gets its base state alone, the same as
+    :func:`estimate_base_state`; ``estimate`` still needs the torques; bad input is one line."""
+    raw = sim_log("talos-imu-standing", 2.0)
+    raw = {k: v for k, v in raw.items() if k != "tau_motor"}
+    path = tmp_path / "log.npz"
+    write_npz(path, raw)
+    out = tmp_path / "base.npz"
+    q0 = raw["truth_base_quaternion"][0]
+    R0 = quaternion_to_rotation(q0)
+    yaw = float(np.arctan2(R0[1, 0], R0[0, 0]))
+    p0 = [str(x) for x in raw["truth_base_position"][0]]
+    args = ["base-state", str(path), "--robot", "talos", "--out", str(out)]
+    assert main([*args, "--initial-yaw", repr(yaw), "--initial-position", *p0]) == 0
+    ref = run_estimator(raw)
+    with np.load(out) as z:
+        for key in ("base_quaternion", "base_angular_velocity", "base_linear_velocity",
+                    "base_position", "stance"):  # fmt: skip
+            np.testing.assert_allclose(z[key], ref[key], atol=1e-12, err_msg=key)
+        assert list(z["ft_frames"]) == list(raw["ft_frames"])
+        np.testing.assert_array_equal(z["time"], raw["time"])
+    capsys.readouterr()
+    assert main(["estimate", str(path), "--robot", "talos", "--out", str(tmp_path / "e.npz")]) == 2
+    assert "tau_motor" in capsys.readouterr().err
+    no_imu = {k: v for k, v in raw.items() if not k.startswith("imu_")}
+    no_imu["base_quaternion"] = raw["truth_base_quaternion"]
+    no_imu["base_angular_velocity"] = raw["truth_base_angular_velocity"]
+    no_imu["base_linear_velocity"] = raw["truth_base_linear_velocity"]
+    write_npz(path, no_imu)
+    assert main([*args[:-1], str(tmp_path / "b2.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "no IMU" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "b2.npz").exists()
+    assert main([*args, "--initial-yaw", "nan"]) == 2

@@ -112,20 +112,21 @@ def test_anchor_follows_the_cop_through_the_foot() -> None:
 
 def test_rolling_flag_from_the_foot_tilt_rate() -> None:
     """A foot turning about a horizontal world axis faster than the threshold is flagged and
-    stays flagged for the hold; turning about the vertical does not flag it."""
+    stays flagged for the hold; turning about the vertical does not flag it. The hold and the
+    settling time count seconds (as long at any rate)."""
     k = 1
     xs = np.zeros(40)
     xs[0:9] = np.eye(3).reshape(-1)
     kin = np.zeros((2, 18))
     kin[0, 0:9] = np.eye(3).reshape(-1)
     rp = np.zeros(CP.ROLL_PARAMETERS)
-    rp[CP.R_RATE], rp[CP.R_TAU], rp[CP.R_HOLD], rp[CP.R_SETTLE] = 0.01, 0.02, 300, 50
+    rp[CP.R_RATE], rp[CP.R_TAU], rp[CP.R_HOLD], rp[CP.R_SETTLE] = 0.01, 0.02, 0.3, 0.05
     rs = np.zeros(CP.ROLL_STATE)
     xs[30] = 1.0  # in stance
     kin[1, 12:15] = [0.0, 0.05, 0.0]  # pitching from the start of the stance: not flagged
     for _ in range(40):
         CP.rolling_update(xs, kin, np.zeros(3), k, 1e-3, rp, rs, 30)
-    assert rs[8] == 0.0 and rs[9] == 40
+    assert rs[8] == 0.0 and rs[9] == pytest.approx(0.04)
     kin[1, 12:15] = 0.0
     for _ in range(400):  # (the decaying low-passed rate may flag it once settled)
         CP.rolling_update(xs, kin, np.zeros(3), k, 1e-3, rp, rs, 30)
@@ -135,14 +136,24 @@ def test_rolling_flag_from_the_foot_tilt_rate() -> None:
     kin[1, 12:15] = [0.0, 0.05, 0.0]  # the foot pitches relative to a still base
     for _ in range(100):
         CP.rolling_update(xs, kin, np.zeros(3), k, 1e-3, rp, rs, 30)
-    assert rs[8] == 300
+    assert rs[8] == 0.3
     kin[1, 12:15] = 0.0
     for _ in range(200):  # the low-passed rate decays in ≈ 30 ms, then the hold counts down
         CP.rolling_update(xs, kin, np.zeros(3), k, 1e-3, rp, rs, 30)
-    assert 100 < rs[8] < 300
+    assert 0.1 < rs[8] < 0.3
     for _ in range(300):
         CP.rolling_update(xs, kin, np.zeros(3), k, 1e-3, rp, rs, 30)
     assert rs[8] == 0.0
+    # at 100 Hz the same hold lasts as long: 0.3 s = 30 samples after the last excess
+    kin[1, 12:15] = [0.0, 0.05, 0.0]
+    for _ in range(10):
+        CP.rolling_update(xs, kin, np.zeros(3), k, 1e-2, rp, rs, 30)
+    kin[1, 12:15] = 0.0
+    n = 0
+    while rs[8] > 0.0:
+        CP.rolling_update(xs, kin, np.zeros(3), k, 1e-2, rp, rs, 30)
+        n += 1
+    assert 30 <= n <= 36  # the hold, plus the few samples the low-passed rate takes to decay
 
 
 def test_g1_rocking_on_its_heels() -> None:

@@ -19,12 +19,13 @@ level. Two rules, used by :mod:`~contact_residuals.base_state.filter_step`:
   CoP does, and that of a rolling foot is the edge's.
 * **Rolling gate.** The sole-normal measurement ("sole normal = world up") and the foot's
   angular-rate fusion assume a flat foot. A foot whose world tilt rate (horizontal part of
-  R (ω̃ − b_g) + R I_R_0 (ω_F − ω_I), encoders + gyro, low-passed over ``tau``) exceeds
-  ``rate`` rad/s is rolling; it is left out of both until ``hold`` s after its last excess.
+  R (ω̃ − b_g) + R I_R_0 (ω_F − ω_I), encoders + gyro, low-passed over ``tau``, exactly
+  discretized: 1 − e^(−dt/τ) at any dt) exceeds ``rate`` rad/s is rolling; it is left out
+  of both until ``hold`` s after its last excess.
 
 State per foot (``ROLL_STATE`` floats, after the filter state): c_{t−1} (3) | c_t (3) |
-low-passed tilt rate (2) | hold counter | stance age (samples). A foot is taken as flat for
-its first ``settle`` samples of stance (the log's start: the filter initializes from level
+low-passed tilt rate (2) | hold (remaining s) | stance age (s). A foot is taken as flat for
+its first ``settle`` s of stance (the log's start: the filter initializes from level
 stance feet with an unknown gyro bias). Parameters: ``ROLL_PARAMETERS`` floats
 after the filter parameters (``R_*`` indices).
 """
@@ -51,18 +52,27 @@ __all__ = [
     "contact_points",
     "follow_contact_points",
     "rolling_update",
+    "countdown",
 ]
 
 ROLL_STATE = 10
 ROLL_PARAMETERS = 9
 #: parameter indices: use the CoP (1/0) | sole plane depth h below the F/T origin (m) |
 #: CoP clamp radius (m) | tilt-rate threshold (rad/s) | its low-pass time constant (s) |
-#: hold after the last excess (samples) | natural frequency (rad/s, 0: off) of the output
+#: hold after the last excess (s) | natural frequency (rad/s, 0: off) of the output
 #: tracker on v0 (separate from ω0's: the base of a rocking robot accelerates fast, and v0,
 #: unlike the raw gyro, carries little white noise) | factor on the ω0 tracker's natural
-#: frequency while a stance foot rolls | samples after the start of a stance in which the foot
+#: frequency while a stance foot rolls | seconds after the start of a stance in which the foot
 #: is taken as flat (the filter starts from level stance feet, its gyro bias unknown)
 R_COP, R_SOLE, R_CMAX, R_RATE, R_TAU, R_HOLD, R_WN_V, R_WN_ROLL, R_SETTLE = range(9)
+
+
+@njit(inline="always", cache=True)
+def countdown(remaining, dt):  # type: ignore[no-untyped-def]
+    """A hold's remaining time (s) after a step of ``dt`` s, 0 once it is (within 1 ns) over:
+    holds count time, not samples, so that they last as long at any rate and across gaps."""
+    r = remaining - dt
+    return r if r > 1e-9 else 0.0
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
@@ -141,7 +151,7 @@ def rolling_update(xs, kin, gyro, k, dt, rp, rs, stance):  # type: ignore[no-unt
     RI = kin[0, 0:9]
     xb = 15 + 3 * k
     g0, g1, g2 = gyro[0] - xs[xb], gyro[1] - xs[xb + 1], gyro[2] - xs[xb + 2]
-    al = dt / (rp[R_TAU] + dt)
+    al = 1.0 - np.exp(-dt / rp[R_TAU])  # exact first-order low-pass for any dt
     lim = rp[R_RATE] * rp[R_RATE]
     for j in range(k):
         o = ROLL_STATE * j
@@ -150,8 +160,8 @@ def rolling_update(xs, kin, gyro, k, dt, rp, rs, stance):  # type: ignore[no-unt
         w0, w1, _ = K.rot(R, g0 + r0, g1 + r1, g2 + r2)
         rs[o + 6] += al * (w0 - rs[o + 6])
         rs[o + 7] += al * (w1 - rs[o + 7])
-        rs[o + 9] = rs[o + 9] + 1.0 if xs[stance + j] > 0.5 else 0.0
+        rs[o + 9] = rs[o + 9] + dt if xs[stance + j] > 0.5 else 0.0
         if rs[o + 9] > rp[R_SETTLE] and rs[o + 6] * rs[o + 6] + rs[o + 7] * rs[o + 7] > lim:
             rs[o + 8] = rp[R_HOLD]
         elif rs[o + 8] > 0.0:
-            rs[o + 8] -= 1.0
+            rs[o + 8] = countdown(rs[o + 8], dt)

@@ -46,6 +46,7 @@ the lowest stance sole at z = 0).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -63,7 +64,14 @@ from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.dynamics.spatial import quaternion_to_rotation
 from contact_residuals.errors import ContactResidualsError
 
-__all__ = ["BaseStateEstimator", "BaseStateNoise", "BaseStateOutput", "estimate_base_state"]
+__all__ = [
+    "BaseStateEstimator",
+    "BaseStateNoise",
+    "BaseStateOutput",
+    "estimate_base_state",
+    "noise_from_log",
+    "white_level",
+]
 
 Array = NDArray[np.float64]
 
@@ -152,7 +160,9 @@ class BaseStateEstimator:
         rolling_bandwidth_factor: both trackers' bandwidths are multiplied by it while a
             stance foot rolls or a foot is off (a rocking base accelerates fast; measured on
             G1 pushed: 3 gives v0 1.8 mm/s instead of 2.7, r_ext moment error ratio 0.85
-            instead of 1.14; standing unchanged).
+            instead of 1.14; standing unchanged). 3.6 since the tracker's poles sit exactly
+            at the bandwidth: its former first-order gains put them, at 1 kHz, at 0.72 and
+            1.66 × 3 ω_n (mean 3.6 ω_n), where the figures above were measured.
         initial_yaw: yaw of the base at the first sample (rad); default 0.
         initial_position: base position at the first sample (world); default: the stance
             feet centred on the world origin, the lowest stance sole at z = 0.
@@ -171,7 +181,7 @@ class BaseStateEstimator:
         gate_tilt: float = 9.0,
         velocity_bandwidth: float = 8.0,
         linear_velocity_bandwidth: float | None = None,
-        rolling_bandwidth_factor: float = 3.0,
+        rolling_bandwidth_factor: float = 3.6,
         slip: float = 1.5e-3,
         rolling_feet: bool = True,
         sole_depth: float = 0.0,
@@ -220,7 +230,7 @@ class BaseStateEstimator:
         par[I.P_GATE_TILT] = gate_tilt
         par[I.P_FOOT_RATE] = nz.foot_rate
         par[I.P_WN] = 2.0 * np.pi * velocity_bandwidth
-        par[I.P_SLIP], par[I.P_SLIP_TAU], par[I.P_SLIP_HOLD] = slip, 0.02, round(0.1 / dt)
+        par[I.P_SLIP], par[I.P_SLIP_TAU], par[I.P_SLIP_HOLD] = slip, 0.02, 0.1  # s
         par[I.P_TILT0], par[I.P_V0] = nz.initial_tilt, nz.initial_velocity
         par[I.P_BG0], par[I.P_BA0] = nz.gyro_bias, nz.accel_bias
         par[I.P_YAW0], par[I.P_P0] = nz.initial_yaw, nz.initial_position
@@ -237,11 +247,11 @@ class BaseStateEstimator:
         rpar = np.zeros(CP.ROLL_PARAMETERS)
         rpar[CP.R_COP], rpar[CP.R_SOLE], rpar[CP.R_CMAX] = float(rolling_feet), sole_depth, 0.3
         rate = roll_rate if rolling_feet else 1e300  # off: no foot ever rolls
-        rpar[CP.R_RATE], rpar[CP.R_TAU], rpar[CP.R_HOLD] = rate, 0.02, round(roll_hold / dt)
+        rpar[CP.R_RATE], rpar[CP.R_TAU], rpar[CP.R_HOLD] = rate, 0.02, roll_hold  # s
         vbw = velocity_bandwidth if linear_velocity_bandwidth is None else linear_velocity_bandwidth
         rpar[CP.R_WN_V] = 2.0 * np.pi * vbw
         rpar[CP.R_WN_ROLL] = rolling_bandwidth_factor
-        rpar[CP.R_SETTLE] = round(0.5 / dt)
+        rpar[CP.R_SETTLE] = 0.5  # s
         if not (
             np.isfinite(sole_depth)
             and roll_rate > 0
@@ -465,13 +475,16 @@ def estimate_base_state(
             the default anchor (stance feet centred on the origin, the lowest at z = 0) is
             taken at the first sample with a loaded foot, also when that is not the first.
         ft_moment: optional (T, K, 3) F/T moments: the feet's centres of pressure.
-        options: further :class:`BaseStateEstimator` arguments.
+        options: further :class:`BaseStateEstimator` arguments; without ``noise``, the
+            IMU's white noise is measured from the log (:func:`noise_from_log`).
 
     Returns:
         ``base_quaternion`` (T, 4), ``base_angular_velocity``, ``base_linear_velocity``
         (T, 3, F0), ``base_position`` (T, 3, world), ``stance`` (T, K) bool.
     """
     dt = float(np.median(np.diff(time))) if len(time) > 1 else 1e-3
+    if "noise" not in options:
+        options["noise"] = noise_from_log(gyro, accel)
     yaw = None
     if initial_quaternion is not None:
         R = quaternion_to_rotation(np.asarray(initial_quaternion, dtype=float))
@@ -495,6 +508,46 @@ def estimate_base_state(
         "base_position": out[:, 10:13],
         "stance": stance,
     }
+
+
+def white_level(x: ArrayLike) -> float:
+    """Per-sample white-noise level of a sampled signal (T, c), the largest over its
+    columns: the robust (MAD) standard deviation of its second differences / √6, on the
+    samples that differ from their predecessor (a logger that repeats a stale sample adds no
+    information). NaN when fewer than 8 such samples."""
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    fresh = np.r_[True, np.any(np.diff(a, axis=0) != 0.0, axis=1)] if len(a) else []
+    a = a[fresh]
+    if len(a) < 8:
+        return float("nan")
+    d2 = a[2:] - 2.0 * a[1:-1] + a[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    return float(np.max(1.4826 * mad / np.sqrt(6.0)))
+
+
+def noise_from_log(gyro: ArrayLike, accel: ArrayLike) -> BaseStateNoise:
+    """The default noise model, with the gyro and accelerometer white noise raised to the
+    levels the log's own IMU shows (:func:`white_level`) where they exceed the defaults (the
+    standard IMU profile's) by more than :data:`NOISE_MARGIN` (within it the defaults stay:
+    the simulated standard profile measures within 2 % of them). A real robot's IMU carries
+    vibration and impacts the simulator's does not: the iCub recordings of
+    ``benchmarks/bench_icub.py`` show 0.07 m/s² standing and 0.5 m/s² walking at 100 Hz
+    against the default 0.02, and a filter that believes 0.02 trusts its own prediction too
+    much to let the feet correct it (walking: velocity error 170 → 87 mm/s, end position
+    40 → 7 cm)."""
+    d = BaseStateNoise()
+    g, a = white_level(gyro), white_level(accel)
+    return dataclasses.replace(
+        d,
+        gyro=g if g > NOISE_MARGIN * d.gyro else d.gyro,
+        accel=a if a > NOISE_MARGIN * d.accel else d.accel,
+    )
+
+
+#: a measured IMU noise level replaces the default one above this multiple of it
+NOISE_MARGIN = 1.25
 
 
 def _anchor_at_first_stance(

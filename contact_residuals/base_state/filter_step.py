@@ -32,6 +32,7 @@ from contact_residuals.base_state.contact_point import (
     ROLL_PARAMETERS,
     ROLL_STATE,
     contact_points,
+    countdown,
     follow_contact_points,
     rolling_update,
 )
@@ -78,6 +79,7 @@ __all__ = [
     "estimator_step",
     "run_batch",
     "matrix_view",
+    "track_output",
 ]
 
 
@@ -243,14 +245,21 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
         u0, u1, u2 = 0.0, 0.0, 0.0
         nused = 0
         nlevel = 0  # flat (not rolling) fused feet
+        # pass 1: innovation, χ² value and low-passed innovation of each anchored stance foot
+        zk = work[1, 0 : 3 * k]  # innovations (3 per foot)
+        m2k = work[1, 3 * k : 4 * k]  # their χ² values (-1: not a candidate this sample)
+        al = 1.0 - np.exp(-dt / par[P_SLIP_TAU])  # exact first-order low-pass for any dt
+        ref = -1  # the most loaded candidate: the reference of the relative slip tests
+        ncand = 0
         for j in range(k):
+            m2k[j] = -1.0
             if xs[st + j] < 0.5:
                 continue
             foot_in_imu(kin, j, s, sd)
             zf = xs[st + 3 * k + 12 + 3 * j : st + 3 * k + 15 + 3 * j]
             hold = st + 6 * k + 12 + j
             if xs[hold] > 0.0:  # slipped recently: not used, re-anchored once at rest
-                xs[hold] -= 1.0
+                xs[hold] = countdown(xs[hold], dt)
                 continue
             if xs[st + k + j] < 0.5:
                 augment(xs, P, k, j, s, par)
@@ -263,7 +272,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
             z0 = r0 + xs[12] - xs[o]
             z1 = r1 + xs[13] - xs[o + 1]
             z2 = r2 + xs[14] - xs[o + 2]
-            # χ² gate on this foot alone: a slipping foot is re-anchored, not fused
+            zk[3 * j], zk[3 * j + 1], zk[3 * j + 2] = z0, z1, z2
             C = work[2, 24:33]
             for a in range(3):
                 for b in range(3):
@@ -271,13 +280,50 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
                         P[6 + a, 6 + b] - P[6 + a, e + b] - P[e + a, 6 + b] + P[e + a, e + b]
                     )
                 C[4 * a] += sk
-            m2 = mahalanobis3(C, z0, z1, z2)
-            # slow slip: the low-passed innovation drifts away although each sample passes
-            al = dt / (par[P_SLIP_TAU] + dt)
+            m2k[j] = mahalanobis3(C, z0, z1, z2)
             zf[0] += al * (z0 - zf[0])
             zf[1] += al * (z1 - zf[1])
             zf[2] += al * (z2 - zf[2])
-            drift = np.sqrt(zf[0] * zf[0] + zf[1] * zf[1] + zf[2] * zf[2])
+            if rs[ROLL_STATE * j + 8] > 0.0:  # rolling: its own motion, tested alone
+                continue
+            ncand += 1
+            if ref < 0 or ftf[j, 2] > ftf[ref, 2]:
+                ref = j
+        # pass 2: slip tests, then the rows of the feet that pass. The innovation holds the
+        # base's own prediction error (common to every stance foot: a gap in the IMU samples
+        # with the accelerometer held, a bias) besides a foot's motion. Two flat feet cannot
+        # both move the same way unless the robot slides, so with two or more flat
+        # candidates a flat foot is tested against the most loaded one (the base's error
+        # cancels; the least likely to slip is the reference, which is kept): χ² of
+        # z_j − z_ref with the covariance of d_j − d_ref and 2 σ_kin², drift of their
+        # low-passed difference. Rolling feet (which do move together: a robot rocking on
+        # its heels) and a flat foot alone are tested on their own innovation.
+        for j in range(k):
+            if m2k[j] < 0.0:
+                continue
+            zf = xs[st + 3 * k + 12 + 3 * j : st + 3 * k + 15 + 3 * j]
+            hold = st + 6 * k + 12 + j
+            e = 9 + 3 * j
+            z0, z1, z2 = zk[3 * j], zk[3 * j + 1], zk[3 * j + 2]
+            flat = rs[ROLL_STATE * j + 8] <= 0.0
+            if ncand >= 2 and flat and j != ref:
+                er = 9 + 3 * ref
+                C = work[2, 24:33]
+                for a in range(3):
+                    for b in range(3):
+                        C[3 * a + b] = (
+                            P[e + a, e + b] - P[e + a, er + b] - P[er + a, e + b]
+                            + P[er + a, er + b]
+                        )  # fmt: skip
+                    C[4 * a] += 2.0 * sk
+                zr = xs[st + 3 * k + 12 + 3 * ref : st + 3 * k + 15 + 3 * ref]
+                m2 = mahalanobis3(C, z0 - zk[3 * ref], z1 - zk[3 * ref + 1], z2 - zk[3 * ref + 2])
+                f0, f1, f2 = zf[0] - zr[0], zf[1] - zr[1], zf[2] - zr[2]
+            elif ncand >= 2 and flat:
+                m2, f0, f1, f2 = 0.0, 0.0, 0.0, 0.0  # the reference
+            else:
+                m2, f0, f1, f2 = m2k[j], zf[0], zf[1], zf[2]
+            drift = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
             if m2 > par[P_GATE] or drift > par[P_SLIP]:
                 xs[st + k + j] = 0.0
                 xs[hold] = par[P_SLIP_HOLD]
@@ -338,7 +384,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
             wn *= rp[R_WN_ROLL]
             wn_v *= rp[R_WN_ROLL]
             break
-    _smooth(xs[st + 3 * k : st + 3 * k + 12], out, dt, wn, wn_v, first)
+    track_output(xs[st + 3 * k : st + 3 * k + 12], out, dt, wn, wn_v, first)
     return OK
 
 
@@ -374,10 +420,19 @@ def _fuse_foot_rates(xs, kin, k, st, par, rs, out):  # type: ignore[no-untyped-d
 
 
 @njit(inline="always", cache=True, fastmath=K.FASTMATH)
-def _smooth(sm, out, dt, wn, wn_v, first):  # type: ignore[no-untyped-def]
+def track_output(sm, out, dt, wn, wn_v, first):  # type: ignore[no-untyped-def]
     """Critically damped α-β tracker (constant-rate model) on ω0 (out[4:7], natural
     frequency ``wn``) and v0 (out[7:10], ``wn_v``; ≤ 0: channel not smoothed): the gyro's
-    white noise is not passed on to the momenta the residuals differentiate."""
+    white noise is not passed on to the momenta the residuals differentiate.
+
+    x̂ = x + r dt, e = u − x̂, x ← x̂ + α e, r ← r + β e / dt, with the gains that put both
+    poles of the step exactly at e^{−ω_n dt} (the critically damped continuous tracker's
+    s = −ω_n, sampled): α = 1 − e^{−2 ω_n dt}, β = (1 − e^{−ω_n dt})², in (0, 1) at any
+    dt, so stable and the same filter at any rate and across gaps. The first-order gains
+    α = 2 ω_n dt, β = ω_n² dt² it replaces diverge once 2 ω_n dt > 2 (the 8 Hz tracker at
+    100 Hz with the rolling factor, or after a 27 ms gap), and at 1 kHz ran faster than
+    ω_n (poles at 0.82 and 1.29 ω_n for ω_n dt = 0.05, 0.72 and 1.66 ω_n for 0.15).
+    """
     for c in range(6):
         w = wn if c < 3 else wn_v
         if w <= 0.0:
@@ -386,10 +441,11 @@ def _smooth(sm, out, dt, wn, wn_v, first):  # type: ignore[no-untyped-def]
             sm[c] = out[4 + c]
             sm[6 + c] = 0.0
         else:
+            ex = np.exp(-w * dt)
             pred = sm[c] + sm[6 + c] * dt
             e = out[4 + c] - pred
-            sm[c] = pred + 2.0 * w * dt * e
-            sm[6 + c] += w * w * dt * e
+            sm[c] = pred + (1.0 - ex * ex) * e
+            sm[6 + c] += (1.0 - ex) * (1.0 - ex) / dt * e
         out[4 + c] = sm[c]
 
 

@@ -149,13 +149,14 @@ def _is_float(text: str) -> bool:
     return True
 
 
-def read_csv(path: PathLike, robot: RobotModel | None = None) -> RobotLog:
+def read_csv(path: PathLike, robot: RobotModel | None = None, torques: bool = True) -> RobotLog:
     """Read and validate a CSV log (columns in the module docstring).
 
     Args:
         path: the ``.csv`` file.
         robot: if given, joints are matched by name (extra joints ignored with a warning,
             missing ones an error) and put into the robot's order; frames must be the robot's.
+        torques: False: the ``tau/<joint>`` columns may be missing (``tau_motor`` NaN).
 
     Raises:
         ContactResidualsError: one line naming the file, the column and the time of the
@@ -237,7 +238,8 @@ def read_csv(path: PathLike, robot: RobotModel | None = None) -> RobotLog:
         data["joint_names"] = np.zeros(0, dtype="<U1")
     data["q"] = cols([f"q/{j}" for j in joints])
     data["dq"] = cols([f"dq/{j}" for j in joints])
-    data["tau_motor"] = cols([f"tau/{j}" for j in joints])
+    if torques or any(f"tau/{j}" in index for j in joints):
+        data["tau_motor"] = cols([f"tau/{j}" for j in joints])
     T = time.shape[0]
     data["ft_frames"] = np.array(ft, dtype=str) if ft else np.zeros(0, dtype="<U1")
     data["ft_force"] = cols([f"ft/{f}/force_{c}" for f in ft for c in _XYZ]).reshape(T, -1, 3)
@@ -258,7 +260,7 @@ def read_csv(path: PathLike, robot: RobotModel | None = None) -> RobotLog:
     if meta is not None:
         data["metadata"] = json.dumps(meta)
     try:
-        return log_from_dict(data, robot)
+        return log_from_dict(data, robot, torques)
     except ContactResidualsError as exc:
         raise ContactResidualsError(f"CSV {p}: {exc}") from None
 

@@ -189,13 +189,17 @@ class RobotLog:
         return d
 
 
-def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> RobotLog:
+def log_from_dict(
+    data: Mapping[str, Any], robot: RobotModel | None = None, torques: bool = True
+) -> RobotLog:
     """Validate a log given as key → array and build a :class:`RobotLog`.
 
     Args:
         data: the arrays (e.g. the output of ``sim.simulate`` or a loaded npz).
         robot: if given, joints are matched by name and reordered into ``robot.joint_names``
             order, and F/T frames (and truth contact links) must be frames of the robot.
+        torques: False: ``tau_motor`` may be missing (a log for the base state alone,
+            ``contact-residuals base-state``); it is then NaN.
 
     Raises:
         ContactResidualsError: one line naming the first problem found.
@@ -205,6 +209,9 @@ def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> R
         missing = next(key for key in IMU_KEYS if key not in data)
         raise ContactResidualsError(f"missing key {missing!r} (the IMU keys come together)")
     base_given = any(key in data for key in BASE_KEYS) or not imu_present
+    no_torques = not torques and "tau_motor" not in data
+    if no_torques and "q" in data:
+        data = {**data, "tau_motor": np.full(np.shape(data["q"]), np.nan)}
     for key in LOG_KEYS:
         if key not in data and (base_given or key not in BASE_KEYS):
             raise ContactResidualsError(f"missing key {key!r}")
@@ -240,7 +247,7 @@ def log_from_dict(data: Mapping[str, Any], robot: RobotModel | None = None) -> R
         a = as_float(key, arr[key])
         check_shape(key, a, shape, sym)
         num[key] = a
-    for key in ("q", "dq", "tau_motor"):
+    for key in ("q", "dq") if no_torques else ("q", "dq", "tau_motor"):
         check_finite(key, num[key], joint_names)
     for key in ("ft_force", "ft_moment"):
         check_finite(key, num[key], ft_frames)
@@ -343,13 +350,14 @@ def _split_truth_extra(
     return truth, extra
 
 
-def read_log(path: PathLike, robot: RobotModel | None = None) -> RobotLog:
+def read_log(path: PathLike, robot: RobotModel | None = None, torques: bool = True) -> RobotLog:
     """Read and validate a robot log ``.npz`` (DESIGN.md "Robot log").
 
     Args:
         path: the log file.
         robot: if given, joint columns are reordered into ``robot.joint_names`` order (matched
             by name) and F/T frames must be frames of the robot.
+        torques: False: ``tau_motor`` may be missing (then NaN), see :func:`log_from_dict`.
 
     Returns:
         The validated log.
@@ -359,7 +367,7 @@ def read_log(path: PathLike, robot: RobotModel | None = None) -> RobotLog:
     """
     data = read_npz(path, "log")
     try:
-        return log_from_dict(data, robot)
+        return log_from_dict(data, robot, torques)
     except ContactResidualsError as exc:
         raise ContactResidualsError(f"log {path}: {one_line(exc)}") from None
 

@@ -304,7 +304,7 @@ def base_tracker_lag(
     """Predicted error of the r_ext channels from the lag of the estimator's output tracker.
 
     The estimated ν0 = [ω0; v0] (F0) leaves :class:`~contact_residuals.base_state.
-    BaseStateEstimator` through a critically damped α-β tracker of natural frequency
+    BaseStateEstimator` through a critically damped tracker of natural frequency
     w = 2π ``bandwidth``: its error to a base that accelerates is δν = −s²/(s + w)² ν
     (a rate change is followed only after ≈ 2/w), and the residuals, which differentiate the
     momentum, see ≈ d/dt(I0c δν) on r_ext (a robot swaying at 4 Hz after a push release:
@@ -329,18 +329,20 @@ def base_tracker_lag(
     T = nu.shape[0]
     w = 2.0 * np.pi * bandwidth
     dt = log.dt
-    a, b = 2.0 * w * dt, w * w * dt
+    steps = np.diff(log.time)
     x, rate = nu[0].copy(), np.zeros(6)
     lag = np.zeros_like(nu)
-    for k in range(1, T):  # the estimator's tracker (filter_step._smooth) on its own output
-        pred = x + rate * dt
+    for k in range(1, T):  # the estimator's tracker (filter_step.track_output) on its output
+        h = steps[k - 1]
+        ex = np.exp(-w * h)
+        pred = x + rate * h
         e = nu[k] - pred
-        x = pred + a * e
-        rate += b * e
+        x = pred + (1.0 - ex * ex) * e
+        rate += (1.0 - ex) ** 2 / h * e
         lag[k] = nu[k] - x
     I0c = floating_base_terms(robot, log.state(0)).I0c
     d_lag = np.zeros_like(lag)
-    d_lag[1:] = np.diff(lag, axis=0) / dt
+    d_lag[1:] = np.diff(lag, axis=0) / steps[:, None]
     # the estimate's own noise, differentiated, is no lag (the noise model covers it): a
     # critically damped low-pass at LAG_LOWPASS × w (a 4 Hz sway: 0.94 passed)
     g = LAG_LOWPASS * w * dt / (1.0 + LAG_LOWPASS * w * dt)
