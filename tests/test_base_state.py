@@ -421,7 +421,13 @@ def test_base_state_command_on_a_log_without_torques(tmp_path: Path, capsys) -> 
     p0 = [str(x) for x in raw["truth_base_position"][0]]
     args = ["base-state", str(path), "--robot", "talos", "--out", str(out)]
     assert main([*args, "--initial-yaw", repr(yaw), "--initial-position", *p0]) == 0
-    ref = run_estimator(raw)
+    robot = robot_named("talos")
+    ref = estimate_base_state(
+        robot, raw["time"], raw["q"], raw["dq"], str(raw["imu_frame"]),
+        raw["imu_angular_velocity"], raw["imu_linear_acceleration"], list(raw["ft_frames"]),
+        raw["ft_force"], initial_quaternion=[0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)],
+        initial_position=raw["truth_base_position"][0], ft_moment=raw["ft_moment"],
+    )  # fmt: skip
     with np.load(out) as z:
         for key in ("base_quaternion", "base_angular_velocity", "base_linear_velocity",
                     "base_position", "stance"):  # fmt: skip

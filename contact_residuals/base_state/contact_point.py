@@ -20,7 +20,8 @@ level. Two rules, used by :mod:`~contact_residuals.base_state.filter_step`:
 * **Rolling gate.** The sole-normal measurement ("sole normal = world up") and the foot's
   angular-rate fusion assume a flat foot. A foot whose world tilt rate (horizontal part of
   R (ω̃ − b_g) + R I_R_0 (ω_F − ω_I), encoders + gyro, low-passed over ``tau``, exactly
-  discretized: 1 − e^(−dt/τ) at any dt) exceeds ``rate`` rad/s is rolling; it is left out
+  discretized: 1 − e^(−dt/τ) at any dt) exceeds ``rate`` rad/s (or 3 σ of its own noise,
+  if more) is rolling; it is left out
   of both until ``hold`` s after its last excess.
 
 State per foot (``ROLL_STATE`` floats, after the filter state): c_{t−1} (3) | c_t (3) |
@@ -49,6 +50,7 @@ __all__ = [
     "R_WN_V",
     "R_WN_ROLL",
     "R_SETTLE",
+    "R_RATE_NOISE",
     "contact_points",
     "follow_contact_points",
     "rolling_update",
@@ -56,7 +58,7 @@ __all__ = [
 ]
 
 ROLL_STATE = 10
-ROLL_PARAMETERS = 9
+ROLL_PARAMETERS = 10
 #: parameter indices: use the CoP (1/0) | sole plane depth h below the F/T origin (m) |
 #: CoP clamp radius (m) | tilt-rate threshold (rad/s) | its low-pass time constant (s) |
 #: hold after the last excess (s) | natural frequency (rad/s, 0: off) of the output
@@ -64,7 +66,8 @@ ROLL_PARAMETERS = 9
 #: unlike the raw gyro, carries little white noise) | factor on the ω0 tracker's natural
 #: frequency while a stance foot rolls | seconds after the start of a stance in which the foot
 #: is taken as flat (the filter starts from level stance feet, its gyro bias unknown)
-R_COP, R_SOLE, R_CMAX, R_RATE, R_TAU, R_HOLD, R_WN_V, R_WN_ROLL, R_SETTLE = range(9)
+#: | per-sample white noise (rad/s) of a foot's world tilt rate (gyro and encoders)
+R_COP, R_SOLE, R_CMAX, R_RATE, R_TAU, R_HOLD, R_WN_V, R_WN_ROLL, R_SETTLE, R_RATE_NOISE = range(10)
 
 
 @njit(inline="always", cache=True)
@@ -152,7 +155,9 @@ def rolling_update(xs, kin, gyro, k, dt, rp, rs, stance):  # type: ignore[no-unt
     xb = 15 + 3 * k
     g0, g1, g2 = gyro[0] - xs[xb], gyro[1] - xs[xb + 1], gyro[2] - xs[xb + 2]
     al = 1.0 - np.exp(-dt / rp[R_TAU])  # exact first-order low-pass for any dt
-    lim = rp[R_RATE] * rp[R_RATE]
+    # the threshold, or 3 σ of the low-passed rate's own noise if above (a real robot's gyro
+    # and quantized encoders: iCub's feet read 0.01 rad/s standing still at 100 Hz)
+    lim = max(rp[R_RATE] * rp[R_RATE], 9.0 * rp[R_RATE_NOISE] ** 2 * al / (2.0 - al))
     for j in range(k):
         o = ROLL_STATE * j
         f = kin[1 + j]

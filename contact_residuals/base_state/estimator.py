@@ -252,6 +252,7 @@ class BaseStateEstimator:
         rpar[CP.R_WN_V] = 2.0 * np.pi * vbw
         rpar[CP.R_WN_ROLL] = rolling_bandwidth_factor
         rpar[CP.R_SETTLE] = 0.5  # s
+        rpar[CP.R_RATE_NOISE] = float(np.hypot(self.noise.gyro, self.noise.foot_rate))
         if not (
             np.isfinite(sole_depth)
             and roll_rate > 0
@@ -484,7 +485,7 @@ def estimate_base_state(
     """
     dt = float(np.median(np.diff(time))) if len(time) > 1 else 1e-3
     if "noise" not in options:
-        options["noise"] = noise_from_log(gyro, accel)
+        options["noise"] = noise_from_log(gyro, accel, dq)
     yaw = None
     if initial_quaternion is not None:
         R = quaternion_to_rotation(np.asarray(initial_quaternion, dtype=float))
@@ -527,7 +528,9 @@ def white_level(x: ArrayLike) -> float:
     return float(np.max(1.4826 * mad / np.sqrt(6.0)))
 
 
-def noise_from_log(gyro: ArrayLike, accel: ArrayLike) -> BaseStateNoise:
+def noise_from_log(
+    gyro: ArrayLike, accel: ArrayLike, dq: ArrayLike | None = None
+) -> BaseStateNoise:
     """The default noise model, with the gyro and accelerometer white noise raised to the
     levels the log's own IMU shows (:func:`white_level`) where they exceed the defaults (the
     standard IMU profile's) by more than :data:`NOISE_MARGIN` (within it the defaults stay:
@@ -536,13 +539,16 @@ def noise_from_log(gyro: ArrayLike, accel: ArrayLike) -> BaseStateNoise:
     ``benchmarks/bench_icub.py`` show 0.07 m/s² standing and 0.5 m/s² walking at 100 Hz
     against the default 0.02, and a filter that believes 0.02 trusts its own prediction too
     much to let the feet correct it (walking: velocity error 170 → 87 mm/s, end position
-    40 → 7 cm)."""
+    40 → 7 cm). With ``dq`` (T, n), the feet's encoder rate noise ``foot_rate`` likewise
+    (√2 × the noisiest joint's: iCub's quantized encoders read 0.01 rad/s standing)."""
     d = BaseStateNoise()
     g, a = white_level(gyro), white_level(accel)
+    f = np.sqrt(2.0) * white_level(dq) if dq is not None and np.size(dq) else float("nan")
     return dataclasses.replace(
         d,
         gyro=g if g > NOISE_MARGIN * d.gyro else d.gyro,
         accel=a if a > NOISE_MARGIN * d.accel else d.accel,
+        foot_rate=f if f > NOISE_MARGIN * d.foot_rate else d.foot_rate,
     )
 
 

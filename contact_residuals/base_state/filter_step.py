@@ -284,20 +284,17 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
             zf[0] += al * (z0 - zf[0])
             zf[1] += al * (z1 - zf[1])
             zf[2] += al * (z2 - zf[2])
-            if rs[ROLL_STATE * j + 8] > 0.0:  # rolling: its own motion, tested alone
-                continue
             ncand += 1
             if ref < 0 or ftf[j, 2] > ftf[ref, 2]:
                 ref = j
         # pass 2: slip tests, then the rows of the feet that pass. The innovation holds the
         # base's own prediction error (common to every stance foot: a gap in the IMU samples
-        # with the accelerometer held, a bias) besides a foot's motion. Two flat feet cannot
-        # both move the same way unless the robot slides, so with two or more flat
-        # candidates a flat foot is tested against the most loaded one (the base's error
-        # cancels; the least likely to slip is the reference, which is kept): χ² of
-        # z_j − z_ref with the covariance of d_j − d_ref and 2 σ_kin², drift of their
-        # low-passed difference. Rolling feet (which do move together: a robot rocking on
-        # its heels) and a flat foot alone are tested on their own innovation.
+        # with the accelerometer held, a bias) besides a foot's motion. Two loaded feet do
+        # not slip the same way unless the robot slides, so with two or more candidates a
+        # foot is tested against the most loaded one (the base's error cancels; the least
+        # likely to slip is the reference, which is kept): χ² of z_j − z_ref with the
+        # covariance of d_j − d_ref and 2 σ_kin², drift of their low-passed difference. A
+        # foot alone is tested on its own innovation.
         for j in range(k):
             if m2k[j] < 0.0:
                 continue
@@ -305,8 +302,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
             hold = st + 6 * k + 12 + j
             e = 9 + 3 * j
             z0, z1, z2 = zk[3 * j], zk[3 * j + 1], zk[3 * j + 2]
-            flat = rs[ROLL_STATE * j + 8] <= 0.0
-            if ncand >= 2 and flat and j != ref:
+            if ncand >= 2 and j != ref:
                 er = 9 + 3 * ref
                 C = work[2, 24:33]
                 for a in range(3):
@@ -319,7 +315,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
                 zr = xs[st + 3 * k + 12 + 3 * ref : st + 3 * k + 15 + 3 * ref]
                 m2 = mahalanobis3(C, z0 - zk[3 * ref], z1 - zk[3 * ref + 1], z2 - zk[3 * ref + 2])
                 f0, f1, f2 = zf[0] - zr[0], zf[1] - zr[1], zf[2] - zr[2]
-            elif ncand >= 2 and flat:
+            elif ncand >= 2:
                 m2, f0, f1, f2 = 0.0, 0.0, 0.0, 0.0  # the reference
             else:
                 m2, f0, f1, f2 = m2k[j], zf[0], zf[1], zf[2]
