@@ -18,8 +18,7 @@ held at 0 (:data:`HELD_JOINTS`).
 :func:`icub_log` returns the DESIGN.md robot-log keys without ``tau_motor`` and without the
 ``base_*`` keys (the base state is to be estimated; ``contact-residuals base-state``), with the
 soles (``l_sole``, ``r_sole``) as the F/T frames (force (0, 0, f_z), moment 0), the Vicon as
-``truth_base_position`` / ``truth_base_quaternion`` and ``initial_*`` helpers for the first
-sample. Usage::
+``truth_base_position`` / ``truth_base_quaternion``. Usage::
 
     python benchmarks/icub_log.py /work/data/icub/walking.mat --out walking.npz
 """
@@ -129,17 +128,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mat", help="walking.mat or com-sinusoid.mat")
     ap.add_argument("--out", required=True, help="robot log .npz (no tau_motor, no base_*)")
-    ap.add_argument(
-        "--initial-pose",
-        action="store_true",
-        help="also write the Vicon's first-sample pose as base_position / base_quaternion "
-        "initial values (keys initial_base_position, initial_base_quaternion)",
-    )
     a = ap.parse_args()
     log = icub_log(a.mat)
-    if a.initial_pose:
-        log["initial_base_position"] = log["truth_base_position"][0]
-        log["initial_base_quaternion"] = log["truth_base_quaternion"][0]
     np.savez(a.out, **log)
     print(f"wrote {a.out} ({len(log['time'])} samples)")
 
