@@ -15,7 +15,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
-from contact_residuals.base_state.estimator import BaseStateEstimator, estimate_base_state
+from contact_residuals.base_state.estimator import (
+    BaseStateEstimator,
+    estimate_base_state,
+    noise_from_log,
+)
 from contact_residuals.contacts.detection import ContactDetector, DetectorConfig, moving_average
 from contact_residuals.dynamics.floating_base import floating_base_terms
 from contact_residuals.dynamics.model import RobotModel
@@ -229,11 +233,13 @@ def estimator_covariance(
 ) -> EstimatorCovariance:
     """Run :class:`~contact_residuals.base_state.BaseStateEstimator` over the first
     ``horizon`` s of a log (with its IMU keys and the *estimated* base state) and read its
-    covariance (:class:`EstimatorCovariance`)."""
+    covariance (:class:`EstimatorCovariance`), with the noise model
+    :func:`~contact_residuals.base_state.estimate_base_state` measures from the log."""
     if log.imu_frame is None or log.imu_angular_velocity is None:
         raise ContactResidualsError("the log has no IMU keys: no base-state covariance")
     assert log.imu_linear_acceleration is not None
-    est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt)
+    noise = noise_from_log(log.imu_angular_velocity, log.imu_linear_acceleration, log.dq)
+    est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt, noise=noise)
     T0 = max(1, min(len(log), int(round(horizon / log.dt))))
     force = np.zeros((T0, 3))
     m = robot.total_mass
