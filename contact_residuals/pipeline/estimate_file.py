@@ -46,8 +46,11 @@ class EstimatedFile:
     streamed: bool
 
 
-def read_source(path: PathLike, robot: RobotModel, mapping: PathLike | None = None) -> RobotLog:
-    """The log of an npz log, a CSV file or (with its topic mapping) a bag, in memory.
+def read_source(
+    path: PathLike, robot: RobotModel, mapping: PathLike | None = None, torques: bool = True
+) -> RobotLog:
+    """The log of an npz log, a CSV file or (with its topic mapping) a bag, in memory
+    (``torques=False``: an npz or CSV log may lack ``tau_motor``).
 
     Raises:
         ContactResidualsError: a bag without mapping, or any reader's error.
@@ -62,8 +65,8 @@ def read_source(path: PathLike, robot: RobotModel, mapping: PathLike | None = No
             raise ContactResidualsError(f"{path} is a bag: give its topics with --map MAP.toml")
         return read_bag(path, robot, read_mapping(mapping))
     if is_csv(path):
-        return read_csv(path, robot)
-    return read_log(path, robot)
+        return read_csv(path, robot, torques)
+    return read_log(path, robot, torques)
 
 
 def estimate_file(

@@ -15,7 +15,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
-from contact_residuals.base_state.estimator import BaseStateEstimator, estimate_base_state
+from contact_residuals.base_state.estimator import (
+    BaseStateEstimator,
+    estimate_base_state,
+    noise_from_log,
+)
 from contact_residuals.contacts.detection import ContactDetector, DetectorConfig, moving_average
 from contact_residuals.dynamics.floating_base import floating_base_terms
 from contact_residuals.dynamics.model import RobotModel
@@ -229,11 +233,13 @@ def estimator_covariance(
 ) -> EstimatorCovariance:
     """Run :class:`~contact_residuals.base_state.BaseStateEstimator` over the first
     ``horizon`` s of a log (with its IMU keys and the *estimated* base state) and read its
-    covariance (:class:`EstimatorCovariance`)."""
+    covariance (:class:`EstimatorCovariance`), with the noise model
+    :func:`~contact_residuals.base_state.estimate_base_state` measures from the log."""
     if log.imu_frame is None or log.imu_angular_velocity is None:
         raise ContactResidualsError("the log has no IMU keys: no base-state covariance")
     assert log.imu_linear_acceleration is not None
-    est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt)
+    noise = noise_from_log(log.imu_angular_velocity, log.imu_linear_acceleration, log.dq)
+    est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt, noise=noise)
     T0 = max(1, min(len(log), int(round(horizon / log.dt))))
     force = np.zeros((T0, 3))
     m = robot.total_mass
@@ -304,7 +310,7 @@ def base_tracker_lag(
     """Predicted error of the r_ext channels from the lag of the estimator's output tracker.
 
     The estimated ν0 = [ω0; v0] (F0) leaves :class:`~contact_residuals.base_state.
-    BaseStateEstimator` through a critically damped α-β tracker of natural frequency
+    BaseStateEstimator` through a critically damped tracker of natural frequency
     w = 2π ``bandwidth``: its error to a base that accelerates is δν = −s²/(s + w)² ν
     (a rate change is followed only after ≈ 2/w), and the residuals, which differentiate the
     momentum, see ≈ d/dt(I0c δν) on r_ext (a robot swaying at 4 Hz after a push release:
@@ -329,18 +335,20 @@ def base_tracker_lag(
     T = nu.shape[0]
     w = 2.0 * np.pi * bandwidth
     dt = log.dt
-    a, b = 2.0 * w * dt, w * w * dt
+    steps = np.diff(log.time)
     x, rate = nu[0].copy(), np.zeros(6)
     lag = np.zeros_like(nu)
-    for k in range(1, T):  # the estimator's tracker (filter_step._smooth) on its own output
-        pred = x + rate * dt
+    for k in range(1, T):  # the estimator's tracker (filter_step.track_output) on its output
+        h = steps[k - 1]
+        ex = np.exp(-w * h)
+        pred = x + rate * h
         e = nu[k] - pred
-        x = pred + a * e
-        rate += b * e
+        x = pred + (1.0 - ex * ex) * e
+        rate += (1.0 - ex) ** 2 / h * e
         lag[k] = nu[k] - x
     I0c = floating_base_terms(robot, log.state(0)).I0c
     d_lag = np.zeros_like(lag)
-    d_lag[1:] = np.diff(lag, axis=0) / dt
+    d_lag[1:] = np.diff(lag, axis=0) / steps[:, None]
     # the estimate's own noise, differentiated, is no lag (the noise model covers it): a
     # critically damped low-pass at LAG_LOWPASS × w (a 4 Hz sway: 0.94 passed)
     g = LAG_LOWPASS * w * dt / (1.0 + LAG_LOWPASS * w * dt)
