@@ -311,9 +311,18 @@ def _run_kalman_batch(  # type: ignore[no-untyped-def]
     misc,
     r_out,
     r1_out,
+    k_start,
+    y_out,
+    u_out,
+    onset_out,
 ):
-    """Kalman (r_out) and first-order (r1_out) residuals of every sample; −1 or bad sample."""
-    for k in range(time.shape[0]):
+    """Kalman (r_out) and first-order (r1_out) residuals of every sample from ``k_start``;
+    −1 or bad sample. With rows in ``y_out``, ``u_out`` (T, m) and ``onset_out`` (T,) it also
+    records the measured momenta, the input rates and the GLR onset of a jump declared at
+    the sample (−1 when none), the inputs of :mod:`~contact_residuals.observers.smoother`."""
+    record = y_out.shape[0] > 0
+    for k in range(k_start, time.shape[0]):
+        jumps = misc[4]
         status = kalman_step(
             ci, cf, q[k], dq[k], base[k], tau[k], ftf[k], ftm[k], time[k], st, work, kst,
             jst, sig, ring, tot, misc,
@@ -322,6 +331,10 @@ def _run_kalman_batch(  # type: ignore[no-untyped-def]
             return k * 8 + status
         r_out[k] = kst[K_D]
         r1_out[k] = st[S_R]
+        if record:
+            y_out[k] = kst[K_Y]
+            u_out[k] = kst[K_U]
+            onset_out[k] = k - int(misc[5]) if misc[4] > jumps else -1
     return -1
 
 
@@ -503,10 +516,20 @@ def run_kalman_observer(
     ft_force: Array,
     ft_moment: Array,
     progress: Callable[[int], object] | None = None,
+    record: dict[str, Any] | None = None,
+    resume: bool = False,
 ) -> tuple[Array, Array]:
     """Batch run (as :func:`~contact_residuals.observers.run_observers`): the Kalman and the
-    first-order residuals, (T, n + 6) each ``[r_int | r_ext]``."""
-    observer.reset()
+    first-order residuals, (T, n + 6) each ``[r_int | r_ext]``.
+
+    ``record`` (a dict) receives ``y``, ``u`` (T, n + 6: measured momenta, input rates) and
+    ``onsets`` (the GLR onset samples of the declared jumps), the smoother's inputs
+    (:mod:`~contact_residuals.observers.smoother`). With ``resume`` the observer is not
+    reset and sample 0 is the previous call's last sample (as ``run_observers``; its rows
+    are zero and it declares no jump).
+    """
+    if not resume:
+        observer.reset()
     T = int(np.shape(time)[0])
 
     def c(a: ArrayLike) -> Array:
@@ -531,12 +554,17 @@ def run_kalman_observer(
     ci, cf, st, work, kst, jst, sig, ring, tot, misc = observer.kernel_arrays
     m = observer.n + 6
     r_out, r1_out = np.zeros((T, m)), np.zeros((T, m))
+    rows = T if record is not None else 0
+    y_out, u_out = np.zeros((rows, m)), np.zeros((rows, m))
+    onset_out = np.full(rows, -1, dtype=np.int64)
     bad = _run_kalman_batch(
         ci, cf, c(time), c(q), c(dq), base, c(tau_motor), ftf, ftm, st, work, kst,
-        jst, sig, ring, tot, misc, r_out, r1_out,
+        jst, sig, ring, tot, misc, r_out, r1_out, 1 if resume else 0, y_out, u_out, onset_out,
     )  # fmt: skip
     if bad >= 0:
         raise ContactResidualsError(f"invalid input (NaN, size or time) at sample {bad // 8}")
+    if record is not None:
+        record.update(y=y_out, u=u_out, onsets=onset_out[onset_out >= 0])
     if progress is not None:
         progress(T)
     return r_out, r1_out
