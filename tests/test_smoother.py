@@ -180,6 +180,6 @@ def test_noise_std_matches_monte_carlo() -> None:
     y = y + DT * np.cumsum(u, axis=0)  # the input noise enters p through dt u
     d, _ = rts_smooth(model, y, np.zeros((T, m)))
     emp = d[5000:-5000].std(axis=0)
-    np.testing.assert_allclose(smoothed_noise_std(model, su), emp, rtol=0.08)
+    np.testing.assert_allclose(smoothed_noise_std(model), emp, rtol=0.08)
     five = np.convolve(d[:, 0], np.ones(5) / 5, mode="valid")[5000:-5000].std()
-    assert smoothed_noise_std(model, su, smoothing=5)[0] == pytest.approx(five, rel=0.08)
+    assert smoothed_noise_std(model, smoothing=5)[0] == pytest.approx(five, rel=0.08)

@@ -37,6 +37,7 @@ filter state at the window's start carried over, so memory is bounded by lag + o
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -44,20 +45,16 @@ from numba import njit
 from numpy.typing import NDArray
 
 from contact_residuals.errors import ContactResidualsError
-from contact_residuals.observers.jump_filter import (
-    G_MISC,
-    J_PS,
-    J_Q,
-    J_R,
-    J_V,
-    JumpFilterDesign,
-)
+from contact_residuals.observers.jump_filter import JumpFilterDesign, steady_state
 
 __all__ = [
     "BLOCK",
     "SmootherModel",
+    "Segmentation",
     "rts_smooth",
-    "jump_flags",
+    "segment",
+    "jump_index",
+    "design_rate_scale",
     "smoothed_noise_std",
     "FixedLagSmoother",
 ]
@@ -69,6 +66,7 @@ BLOCK = 256
 # rows of the block buffer: innovation e, 1/S, gain K (3), a posteriori x (3), P (6)
 B_E, B_IS, B_K, B_X, B_P = 0, 1, 2, 5, 8
 BUF_ROWS = 14
+_UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 
 
 class SmootherModel:
@@ -92,34 +90,45 @@ class SmootherModel:
         self.m = m
 
     @classmethod
-    def from_design(cls, design: JumpFilterDesign) -> SmootherModel:
-        """The model of :func:`~contact_residuals.observers.jump_filter.design_jump_filter`'s
-        filter, with its warm start (``jump_filter_warm``)."""
-        jst, _, _, _, misc = design.kernel_arrays()
-        return cls.from_kernel_arrays(jst, misc, design.dt)
+    def from_noise(
+        cls, sigma_p: Array, sigma_u: Array, q_d: Array, q_s: Array, V: Array,
+        start_prior: float, dt: float,
+    ) -> SmootherModel:  # fmt: skip
+        """The model of per-channel noise levels (as :class:`JumpFilterDesign` takes them),
+        with the filter's warm start: the steady a posteriori covariance plus R on p and
+        ``start_prior · V`` on d (``jump_filter_warm``)."""
+        P, K, S = steady_state(sigma_p, sigma_u, q_d, q_s, dt)
+        post = P - S[:, None, None] * K[:, :, None] * K[:, None, :]
+        P0 = np.stack([post[:, i, j] for i, j in _UPPER])
+        if start_prior > 0.0:
+            P0[0] += sigma_p**2
+            P0[3] += start_prior * V
+        Q = np.vstack([(dt * sigma_u) ** 2, q_d, q_s])
+        return cls(Q, sigma_p**2, np.asarray(V, dtype=float), P0, dt)
 
     @classmethod
-    def from_kernel_arrays(cls, jst: Array, misc: Array, dt: float) -> SmootherModel:
-        """From the packed filter state ``jst`` (rows ``J_*``) and GLR scalars ``misc``."""
-        if misc.shape != (G_MISC,):
-            raise ContactResidualsError("smoother: not a jump filter's kernel arrays")
-        P0 = jst[J_PS : J_PS + 6].copy()
-        if misc[8] > 0.0:  # the warm start's prior: one measurement on p, the jump prior on d
-            P0[0] += jst[J_R]
-            P0[3] += misc[8] * jst[J_V]
-        return cls(jst[J_Q : J_Q + 3].copy(), jst[J_R].copy(), jst[J_V].copy(), P0, dt)
+    def from_design(cls, design: JumpFilterDesign, rate_scale: Any = None) -> SmootherModel:
+        """The model of :func:`~contact_residuals.observers.jump_filter.design_jump_filter`'s
+        filter, optionally with its ḋ intensities q_s scaled per channel
+        (:func:`design_rate_scale`)."""
+        q_s = design.q_s * (1.0 if rate_scale is None else np.asarray(rate_scale, dtype=float))
+        return cls.from_noise(
+            design.sigma_p, design.sigma_u, design.q_d, q_s, design.jump_variance,
+            design.start_prior, design.dt,
+        )  # fmt: skip
 
 
 @njit(cache=True)
-def _forward(y, u, jump, Qr, R, V, dt, x, P, k0, k1, buf, b0):  # type: ignore[no-untyped-def]
+def _forward(y, u, jump, mask, Qr, R, V, dt, x, P, k0, k1, buf, b0):  # type: ignore[no-untyped-def]
     """Time-varying Kalman filter over samples k0 ≤ k < k1 from the a posteriori state
-    x (3, m), P (6, m) of sample k0 − 1 (updated in place); with ``buf`` of rows, the sample's
-    e, 1/S, K, x, P into ``buf[b0 + k − k0]``."""
+    x (3, m), P (6, m) of sample k0 − 1 (updated in place); ``jump[k] = j ≥ 0``: the
+    transition to k carries the jumps of row j of ``mask`` (per channel 0/1). With ``buf`` of
+    rows, the sample's e, 1/S, K, x, P into ``buf[b0 + k − k0]``."""
     m = y.shape[1]
     h = 0.5 * dt * dt
     store = buf.shape[0] > 0
     for k in range(k0, k1):
-        jv = jump[k] != 0
+        j = jump[k]
         for c in range(m):
             x0 = x[0, c] + dt * (u[k, c] + x[1, c]) + h * x[2, c]
             x1 = x[1, c] + dt * x[2, c]
@@ -136,8 +145,8 @@ def _forward(y, u, jump, Qr, R, V, dt, x, P, k0, k1, buf, b0):  # type: ignore[n
             a01 = r01 + dt * r02
             a02 = r02
             a11 = r11 + dt * r12 + Qr[1, c]
-            if jv:
-                a11 += V[c]
+            if j >= 0:
+                a11 += V[c] * mask[j, c]
             a12 = r12
             a22 = p22 + Qr[2, c]
             S = a00 + R[c]
@@ -167,9 +176,10 @@ def _forward(y, u, jump, Qr, R, V, dt, x, P, k0, k1, buf, b0):  # type: ignore[n
 
 
 @njit(cache=True)
-def _backstep(b, lam, Lam, dt, d_out, var_out, k, with_var):  # type: ignore[no-untyped-def]
+def _backstep(b, lam, Lam, dt, d_out, var_out, stat_out, k, with_var):  # type: ignore[no-untyped-def]
     """One backward MBF step at sample k (module doc): λ holds λ_k+1 on entry, λ_k on exit
-    (Λ likewise when ``with_var``); writes the smoothed d (and its variance)."""
+    (Λ likewise when ``with_var``); writes the smoothed d, its variance and the two-sided
+    jump statistic ``λ_k,d² / Λ_k,dd`` (:func:`segment`)."""
     m = lam.shape[1]
     h = 0.5 * dt * dt
     for c in range(m):
@@ -209,6 +219,9 @@ def _backstep(b, lam, Lam, dt, d_out, var_out, k, with_var):  # type: ignore[no-
             v1 = p01 * s01 + p11 * s11 + p12 * s12
             v2 = p01 * s02 + p11 * s12 + p12 * s22
             var_out[k, c] = p11 - (v0 * p01 + v1 * p11 + v2 * p12)
+            # λ_k,d = l1 and Λ_k,dd = s11 (the update changes only the p entries): the score
+            # of a jump of d in the transition to k and its variance
+            stat_out[k, c] = l1 * l1 / s11 if s11 > 0.0 else 0.0
             # Λ_k = Cᵀ C / S + (I − K C)ᵀ Λ̂ (I − K C); (I − K C) = I − K e_0ᵀ
             # w = Λ̂ K, z = Kᵀ Λ̂ K
             w0 = s00 * g0 + s01 * g1 + s02 * g2
@@ -225,8 +238,8 @@ def _backstep(b, lam, Lam, dt, d_out, var_out, k, with_var):  # type: ignore[no-
 
 @njit(cache=True)
 def _smooth(  # type: ignore[no-untyped-def]
-    y, u, jump, Qr, R, V, dt, x, P, regular0, d_out, var_out, ck_x, ck_P, buf, lam, Lam,
-    keep, x_keep, P_keep,
+    y, u, jump, mask, Qr, R, V, dt, x, P, regular0, d_out, var_out, stat_out, ck_x, ck_P, buf,
+    lam, Lam, keep, x_keep, P_keep,
 ):  # fmt: skip
     """Fixed-interval smoothing of samples 0 ≤ k < T (module doc). ``x``, ``P``: the a
     posteriori state of sample −1 when ``regular0`` (sample 0 is then a measurement update),
@@ -244,7 +257,7 @@ def _smooth(  # type: ignore[no-untyped-def]
         ck_P[j] = P
         a = k_lo + j * B
         b = min(a + B, T)
-        _forward(y, u, jump, Qr, R, V, dt, x, P, a, b, empty, 0)
+        _forward(y, u, jump, mask, Qr, R, V, dt, x, P, a, b, empty, 0)
     for r in range(3):
         for c in range(m):
             lam[r, c] = 0.0
@@ -256,14 +269,14 @@ def _smooth(  # type: ignore[no-untyped-def]
         b = min(a + B, T)
         x[:, :] = ck_x[j]
         P[:, :] = ck_P[j]
-        _forward(y, u, jump, Qr, R, V, dt, x, P, a, b, buf, 0)
+        _forward(y, u, jump, mask, Qr, R, V, dt, x, P, a, b, buf, 0)
         if a <= keep < b:
             for r in range(3):
                 x_keep[r] = buf[keep - a, B_X + r]
             for r in range(6):
                 P_keep[r] = buf[keep - a, B_P + r]
         for k in range(b - 1, a - 1, -1):
-            _backstep(buf[k - a], lam, Lam, dt, d_out, var_out, k, with_var)
+            _backstep(buf[k - a], lam, Lam, dt, d_out, var_out, stat_out, k, with_var)
     if not regular0:  # the warm-start sample: x̂_0|N = x̂_0 + P_0 Aᵀ λ_1
         b0 = buf[0]
         x[:, :] = ck_x[0]
@@ -276,21 +289,28 @@ def _smooth(  # type: ignore[no-untyped-def]
                 b0[B_X + r, c] = x[r, c]
             for r in range(6):
                 b0[B_P + r, c] = P[r, c]
-        _backstep(b0, lam, Lam, dt, d_out, var_out, 0, with_var)
+        _backstep(b0, lam, Lam, dt, d_out, var_out, stat_out, 0, with_var)
         if keep == 0:
             x_keep[:, :] = x
             P_keep[:, :] = P
 
 
-def jump_flags(T: int, onsets: Any, first: int = 1) -> NDArray[np.int8]:
-    """Per-sample flags (T,) of the transitions that carry a jump of d: sample ``θ − 1`` for
-    every GLR onset θ (its first effect on p_θ; module doc); transitions before ``first``
-    (1: the warm-start sample has none) mark nothing."""
-    flags = np.zeros(T, dtype=np.int8)
-    on = np.asarray(onsets, dtype=np.int64).reshape(-1) - 1
-    on = on[(on >= first) & (on < T)]
-    flags[on] = 1
-    return flags
+def jump_index(
+    T: int, onsets: Any, m: int, masks: Any = None, first: int = 1
+) -> tuple[NDArray[np.int32], Array]:
+    """Per-sample row (T,) into the jump mask table (nj, m) (−1: no jump) of the transitions
+    that carry a jump of d: sample ``θ − 1`` for every onset θ (its first effect on p_θ;
+    module doc), on the channels of its mask row (default all); transitions before ``first``
+    (1: the warm-start sample has none) carry nothing."""
+    on = np.asarray(onsets, dtype=np.int64).reshape(-1)
+    mask = np.ones((on.size, m)) if masks is None else np.asarray(masks, dtype=float)
+    if mask.shape != (on.size, m):
+        raise ContactResidualsError(f"smoother: jump masks must be ({on.size}, {m})")
+    idx = np.full(T, -1, dtype=np.int32)
+    b = on - 1
+    ok = np.flatnonzero((b >= first) & (b < T))
+    idx[b[ok]] = ok.astype(np.int32)
+    return idx, np.ascontiguousarray(mask if on.size else np.zeros((1, m)))
 
 
 def _c(a: Any) -> Array:
@@ -305,31 +325,36 @@ def rts_smooth(
     variance: bool = False,
     start: tuple[Array, Array] | None = None,
     block: int = BLOCK,
+    masks: Any = None,
 ) -> tuple[Array, Array | None]:
     """Fixed-interval smoothed d̂_k|N (T, m) of every channel (module doc).
 
     Args:
         model: the per-channel model (:meth:`SmootherModel.from_design`).
         y: measured momenta (T, m); u: input rates (T, m) (row 0 unused at a warm start).
-        onsets: GLR onset samples θ (jumps of d enter the transition to θ − 1).
+        onsets: onset samples θ of jumps of d (they enter the transition to θ − 1).
         variance: also return the smoothed variance of d (T, m).
         start: a posteriori (x (3, m), P (6, m)) of the sample before row 0 (then row 0 is a
             measurement update); default the warm start ``x̂_0 = [y_0, 0, 0]``, P0.
         block: samples per recomputed block.
+        masks: (n_onsets, m) channels of each jump (default all).
 
     Returns:
         (d̂ (T, m), its variance (T, m) or None).
     """
-    y, u = _c(y), _c(u)
+    y, u = _check(model, y, u)
     T, m = y.shape
-    if u.shape != (T, m) or m != model.m or T < 1:
-        raise ContactResidualsError(f"smoother: y and u must be (T, {model.m}) with T >= 1")
-    d = np.zeros((T, m))
-    var = np.zeros((T, m)) if variance else np.zeros((0, m))
     x, P, regular0 = _start(model, y, start)
-    flags = jump_flags(T, onsets, 0 if regular0 else 1)
-    _run(model, y, u, flags, x, P, regular0, d, var, -1, block)
+    idx, mask = jump_index(T, onsets, m, masks, 0 if regular0 else 1)
+    d, var, _, _ = _run(model, y, u, idx, mask, x, P, regular0, variance, -1, block)
     return d, (var if variance else None)
+
+
+def _check(model: SmootherModel, y: Any, u: Any) -> tuple[Array, Array]:
+    y, u = _c(y), _c(u)
+    if y.ndim != 2 or u.shape != y.shape or y.shape[1] != model.m or y.shape[0] < 1:
+        raise ContactResidualsError(f"smoother: y and u must be (T, {model.m}) with T >= 1")
+    return y, u
 
 
 def _start(model: SmootherModel, y: Array, start: tuple[Array, Array] | None) -> tuple[Any, ...]:
@@ -341,40 +366,176 @@ def _start(model: SmootherModel, y: Array, start: tuple[Array, Array] | None) ->
 
 
 def _run(
-    model: SmootherModel, y: Array, u: Array, flags: Any, x: Array, P: Array, regular0: bool,
-    d: Array, var: Array, keep: int, block: int,
-) -> tuple[Array, Array]:  # fmt: skip
+    model: SmootherModel, y: Array, u: Array, idx: Any, mask: Array, x: Array, P: Array,
+    regular0: bool, variance: bool, keep: int, block: int,
+) -> tuple[Array, Array, Array, tuple[Array, Array]]:  # fmt: skip
+    """One smoothing pass: d̂, its variance and the jump statistic ((0, m) unless
+    ``variance``), and the filtered state of sample ``keep``."""
     T, m = y.shape
     B = max(1, min(int(block), T))
     nb = (T + B - 1) // B + 1
     ck_x, ck_P = np.zeros((nb, 3, m)), np.zeros((nb, 6, m))
     buf = np.zeros((B, BUF_ROWS, m))
     x_keep, P_keep = np.zeros((3, m)), np.zeros((6, m))
+    d = np.zeros((T, m))
+    rows = T if variance else 0
+    var, stat = np.zeros((rows, m)), np.zeros((rows, m))
     _smooth(
-        y, u, flags, model.Q, model.R, model.V, model.dt, x, P, regular0, d, var, ck_x, ck_P,
-        buf, np.zeros((3, m)), np.zeros((6, m)), keep, x_keep, P_keep,
+        y, u, idx, mask, model.Q, model.R, model.V, model.dt, x, P, regular0, d, var, stat,
+        ck_x, ck_P, buf, np.zeros((3, m)), np.zeros((6, m)), keep, x_keep, P_keep,
     )  # fmt: skip
-    return x_keep, P_keep
+    return d, var, stat, (x_keep, P_keep)
 
 
-def smoothed_noise_std(
-    model: SmootherModel, sigma_u: Array, smoothing: int = 1, samples: int = 4001
+@dataclass
+class Segmentation:
+    """Result of :func:`segment`: smoothed d̂ (T, m), the jump onsets θ (nj,) with their
+    channels ``masks`` (nj, m), and how many of them the two-sided test added."""
+
+    d: Array
+    onsets: NDArray[np.int64]
+    masks: Array
+    added: int
+
+
+def _peaks(L: Array, radius: int, threshold: float) -> NDArray[np.int64]:
+    """Samples where L > threshold is the maximum within ± radius."""
+    from scipy.ndimage import maximum_filter1d
+
+    top = maximum_filter1d(L, size=2 * radius + 1, mode="constant")
+    return np.flatnonzero((L > threshold) & (L >= top))
+
+
+def segment(
+    model: SmootherModel,
+    y: Array,
+    u: Array,
+    onsets: Any = (),
+    window: int = 40,
+    threshold: float = 200.0,
+    kappa: float = 9.0,
+    iterations: int = 6,
+) -> Segmentation:
+    """Smoothing with the jumps of d placed two-sidedly (offline segmentation).
+
+    The backward pass gives, at every transition k, the score of a jump of d_c and its
+    variance (λ_k,d and Λ_k,dd): ``l_c(k) = λ_k,d² / Λ_k,dd`` is the likelihood ratio of a
+    jump at k given the *whole* log (χ²₁ without one; the smoothed-disturbance test of
+    structural breaks, de Jong 1989), the two-sided counterpart of the online GLR's
+    ``a_c² / b_c``. As online, a contact is a common onset: ``L(k) = Σ_c max(l_c(k) − κ, 0)``.
+
+    1. Without jumps: every online onset θ moves to the maximum of L within ± ``window`` of
+       its transition (the online estimate sees W samples after it, this one all), its
+       channels are those with ``l_c > κ`` (all when none is); every other maximum of L
+       above ``threshold`` (± 5 windows) is a jump the online GLR missed (a small push).
+    2. With those jumps, again: new maxima of L above the threshold, away (≥ window) from the
+       jumps found, are added; until none (``iterations`` at most).
+
+    The threshold and κ are the online GLR's (``GLR_THRESHOLD``, ``GLR_KAPPA``).
+    """
+    y, u = _check(model, y, u)
+    T, m = y.shape
+    x0, P0, _ = _start(model, y, None)
+    found: list[int] = []  # transitions b = θ − 1 of the jumps
+    masks: list[Array] = []
+    online = sorted({int(t) - 1 for t in np.asarray(onsets, dtype=np.int64).reshape(-1)})
+    added = 0
+
+    def run(variance: bool) -> tuple[Array, Array]:
+        ons = np.array(found, dtype=np.int64) + 1
+        idx, mask = jump_index(T, ons, m, np.array(masks) if masks else None)
+        d, _, stat, _ = _run(model, y, u, idx, mask, x0.copy(), P0.copy(), False, variance,
+                             -1, BLOCK)  # fmt: skip
+        return d, stat
+
+    for it in range(iterations):
+        d, stat = run(True)
+        L = np.maximum(stat - kappa, 0.0).sum(axis=1)
+        L[:1] = 0.0
+        new: list[int] = []
+        if it == 0:
+            for b in online:
+                lo, hi = max(1, b - window), min(T, b + window + 1)
+                if lo < hi:
+                    k = lo + int(np.argmax(L[lo:hi]))
+                    new.append(k if L[k] > 0.0 else b)
+        taken = np.array(sorted(found + new), dtype=np.int64)
+        n_online = len(new)
+        for k in _peaks(L, 5 * window if it == 0 else window, threshold):
+            if not (taken.size and np.min(np.abs(taken - k)) < window):
+                new.append(int(k))
+        added += len(new) - n_online
+        new = sorted(set(new) - set(found))
+        if not new:
+            break
+        found += new
+        masks += [_mask(stat[k], kappa) for k in new]
+    else:
+        d, _ = run(False)
+    order = np.argsort(found)
+    ons = np.array(found, dtype=np.int64)[order] + 1
+    mk = np.array(masks)[order] if found else np.zeros((0, m))
+    return Segmentation(d, ons, mk, added)
+
+
+def _mask(stat: Array, kappa: float) -> Array:
+    on = stat > kappa
+    return (on if on.any() else np.ones_like(on)).astype(float)
+
+
+def design_rate_scale(
+    model: SmootherModel,
+    D: Array,
+    frequency: float = 1.0,
+    hold: float = 1.0,
+    grid: Any = None,
 ) -> Array:
+    """Per-channel scale of the ḋ intensity q_s for the *smoother*, by the online design's
+    criterion (:func:`~contact_residuals.observers.jump_filter.design_jump_filter`) on the
+    smoothed estimate: the squared error of the smoothed reference push
+    ``D_c (1 − cos 2π f t) / 2`` held ``hold`` s (noise-free, from 0.5 s before to 0.5 s after
+    it: a two-sided estimate errs before the onset too) plus ``hold/dt`` times the smoothed
+    noise variance. A smoother averages both sides and has no lag to trade against, so its
+    best intensity is lower than the filter's."""
+    scales = np.logspace(-3.0, 1.0, 17) if grid is None else np.asarray(grid, dtype=float)
+    m, G, dt = model.m, scales.size, model.dt
+    R, V = np.tile(model.R, G), np.tile(model.V, G)
+    sp, su = np.sqrt(R), np.sqrt(np.tile(model.Q[0], G)) / dt
+    q_s = np.outer(scales, model.Q[2]).reshape(-1)
+    tiled = SmootherModel.from_noise(sp, su, np.tile(model.Q[1], G), q_s, V, 0.0, dt)
+    pre, k_hold = int(round(0.5 / dt)), max(int(round(hold / dt)), 10)
+    T = 2 * pre + k_hold
+    t = (np.arange(T) - pre) * dt
+    shape = np.where((t >= 0) & (t < hold), 0.5 * (1.0 - np.cos(2.0 * np.pi * frequency * t)), 0.0)
+    Dg = np.tile(np.asarray(D, dtype=float), G)
+    d_true = shape[:, None] * Dg[None, :]
+    y = np.zeros((T, m * G))
+    y[1:] = dt * np.cumsum(d_true[:-1], axis=0)
+    steady = _steady_post(tiled)
+    d, _ = rts_smooth(tiled, y, np.zeros_like(y), start=(np.zeros((3, m * G)), steady))
+    err2 = ((d - d_true) ** 2).sum(axis=0)
+    var = smoothed_noise_std(tiled) ** 2
+    J = (err2 + k_hold * var).reshape(G, m)
+    return np.asarray(scales[np.argmin(J, axis=0)], dtype=np.float64)
+
+
+def smoothed_noise_std(model: SmootherModel, smoothing: int = 1, samples: int = 4001) -> Array:
     """Per-channel std (m,) of the smoothed d̂'s noise in steady state: its two-sided impulse
     responses to a unit measurement and a unit input rate at the centre of a contact-free
     window (no jumps), optionally after a causal moving average of ``smoothing`` samples (as
-    the detector applies), weighted by R = σ_p² and σ_u² (the counterpart of
-    :func:`~contact_residuals.observers.kalman.residual_noise_std`)."""
+    the detector applies), weighted by the model's R = σ_p² and σ_u² = Q_pp / dt² (the
+    counterpart of :func:`~contact_residuals.observers.kalman.residual_noise_std`)."""
     m, mid = model.m, samples // 2
     out = np.zeros(m)
-    for kind, scale2 in ((0, model.R), (1, np.asarray(sigma_u, dtype=float) ** 2)):
+    steady = _steady_post(model)
+    for kind, scale2 in ((0, model.R), (1, model.Q[0] / model.dt**2)):
         y, u = np.zeros((samples, m)), np.zeros((samples, m))
         if kind == 0:
             y[mid] = 1.0
         else:  # a unit input rate at mid: p follows by dt from mid on
             u[mid] = 1.0
         # a long window from the steady state: start at the filter's steady covariance
-        d, _ = rts_smooth(model, y, u, start=(np.zeros((3, m)), _steady_post(model)))
+        d, _ = rts_smooth(model, y, u, start=(np.zeros((3, m)), steady))
         if smoothing > 1:
             c = np.cumsum(d, axis=0)
             c[smoothing:] = c[smoothing:] - c[:-smoothing]
@@ -390,8 +551,8 @@ def _steady_post(model: SmootherModel) -> Array:
     T = int(round(2.0 / model.dt))
     x, P = np.zeros((3, m)), model.P0.copy()
     z = np.zeros((T, m))
-    _forward(z, z, np.zeros(T, np.int8), model.Q, model.R, model.V, model.dt, x, P, 0, T,
-             np.zeros((0, BUF_ROWS, m)), 0)  # fmt: skip
+    _forward(z, z, np.full(T, -1, np.int32), np.zeros((1, m)), model.Q, model.R, model.V,
+             model.dt, x, P, 0, T, np.zeros((0, BUF_ROWS, m)), 0)  # fmt: skip
     return P
 
 
@@ -402,7 +563,8 @@ class FixedLagSmoother:
 
     The GLR declares a jump up to its window W after the onset, so ``lag`` must be ≥ W: an
     onset then always falls in the unreleased window, whose forward pass is redone with it.
-    Memory: the window of lag + one chunk samples.
+    The jumps are the online onsets on every channel (no two-sided segmentation: a window
+    is too short a look-ahead for it). Memory: the window of lag + one chunk samples.
     """
 
     def __init__(self, model: SmootherModel, lag: int, min_lag: int = 1) -> None:
@@ -410,16 +572,17 @@ class FixedLagSmoother:
             raise ContactResidualsError(
                 f"smoothing lag must be at least {min_lag} samples (the GLR window), got {lag}"
             )
-        self.model, self.lag = model, int(lag)
+        self.model, self.lag, self.min_lag = model, int(lag), int(min_lag)
         self._y = np.zeros((0, model.m))
         self._u = np.zeros((0, model.m))
-        self._flags = np.zeros(0, np.int8)
+        self._idx = np.zeros(0, np.int32)
+        self._mask = np.ones((1, model.m))
         self._start: tuple[Array, Array] | None = None
         self._base = 0  # absolute index of the window's first sample
 
     def reset(self) -> None:
         """A new segment: the next sample is a warm start."""
-        self.__init__(self.model, self.lag)  # type: ignore[misc]
+        self.__init__(self.model, self.lag, self.min_lag)  # type: ignore[misc]
 
     def push(self, y: Array, u: Array, onsets: Any = ()) -> Array:
         """Append a chunk (y, u (C, m); onsets: absolute sample indices θ of the GLR jumps
@@ -429,13 +592,13 @@ class FixedLagSmoother:
             raise ContactResidualsError(f"smoother: chunks must be (C, {self.model.m})")
         self._y = np.concatenate([self._y, y])
         self._u = np.concatenate([self._u, u])
-        self._flags = np.concatenate([self._flags, np.zeros(y.shape[0], np.int8)])
+        self._idx = np.concatenate([self._idx, np.full(y.shape[0], -1, np.int32)])
         for theta in np.asarray(onsets, dtype=np.int64).reshape(-1):
             i = int(theta) - 1 - self._base
             if i < 0:
                 raise ContactResidualsError("smoother: a jump onset before the unreleased window")
-            if i < self._flags.shape[0] and (i > 0 or self._start is not None):
-                self._flags[i] = 1
+            if i < self._idx.shape[0] and (i > 0 or self._start is not None):
+                self._idx[i] = 0
         release = self._y.shape[0] - self.lag
         if release <= 0:
             return np.zeros((0, self.model.m))
@@ -450,16 +613,14 @@ class FixedLagSmoother:
         return out
 
     def _smooth(self, release: int) -> Array:
-        T = self._y.shape[0]
-        d = np.zeros((T, self.model.m))
         x, P, regular0 = _start(self.model, self._y, self._start)
-        x_keep, P_keep = _run(
-            self.model, self._y, self._u, self._flags, x, P, regular0, d,
-            np.zeros((0, self.model.m)), release - 1, BLOCK,
+        d, _, _, keep = _run(
+            self.model, self._y, self._u, self._idx, self._mask, x, P, regular0, False,
+            release - 1, BLOCK,
         )  # fmt: skip
-        self._start = (x_keep, P_keep)
+        self._start = keep
         self._y = self._y[release:].copy()
         self._u = self._u[release:].copy()
-        self._flags = self._flags[release:].copy()
+        self._idx = self._idx[release:].copy()
         self._base += release
         return d[:release]

@@ -42,6 +42,15 @@ from contact_residuals.pipeline.estimated_base import (
     tracker_bandwidth_for,
     with_base_state,
 )
+from contact_residuals.pipeline.smoothing import (
+    SMOOTHED_FORCE_WINDOW,
+    SMOOTHED_WINDOW,
+    SNAP_S,
+    check_smoothing,
+    smooth_residuals,
+    smoothed_chunks,
+    two_sided_flags,
+)
 
 __all__ = [
     "estimate_chunks",
@@ -137,6 +146,8 @@ def estimate_log(
     calibration: str = "noise",
     base_state: str = "auto",
     settle_s: float | None = None,
+    smooth: bool = False,
+    smooth_lag: float | None = None,
 ) -> dict[str, NDArray[Any]]:
     """Internal, external (and classical) residuals of every sample of a log.
 
@@ -175,11 +186,19 @@ def estimate_log(
             :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0; recorded in
             the metadata as ``detection_settle_s``). After it, with an estimated base state,
             the thresholds follow the estimator's covariance (:func:`detect`).
+        smooth: two-sided estimate (:mod:`~contact_residuals.pipeline.smoothing`): the
+            Kalman observer's states smoothed over the whole log (RTS, the GLR onsets as
+            jumps); ``r_int``, ``r_ext_*`` are then the smoothed residuals, the causal ones
+            ``r_int_causal``, ``r_ext_*_causal``; detection and localization use the smoothed
+            ones. Selects the kalman observer when ``observer`` is not given.
+        smooth_lag: smooth with this fixed lag (s) instead, as a stream does.
 
     Returns:
         The estimate dictionary (DESIGN.md keys).
     """
-    kind = observer or ("kalman" if noise is not None else "first-order")
+    two_sided = smooth or smooth_lag is not None
+    kind = observer or ("kalman" if noise is not None or two_sided else "first-order")
+    two_sided = check_smoothing(kind, smooth, smooth_lag)
     tracker = tracker_bandwidth_for(kind)
     log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
@@ -208,7 +227,13 @@ def estimate_log(
     )
     work = T * (2 if classical else 1)
     with _progress_bar(work, progress, "residuals") as bar:
-        R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update)
+        sm = None
+        if two_sided:
+            assert isinstance(obs, KalmanResidualObserver)
+            sm = smooth_residuals(obs, log, smooth_lag, progress=bar.update)
+            R = sm.R
+        else:
+            R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update)
         out: dict[str, NDArray[Any]] = {
             "time": log.time.copy(),
             "joint_names": np.array(robot.joint_names),
@@ -233,6 +258,10 @@ def estimate_log(
     smoothing = DetectorConfig().smoothing
     sigma = observer_noise_std(obs, m_noise, smoothing)
     out["residual_noise_std"] = observer_noise_std(obs, m_noise)
+    if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
+        out.update(sm.causal_keys(n))
+        out["residual_noise_std_causal"] = out["residual_noise_std"]
+        sigma, out["residual_noise_std"] = sm.noise_std(smoothing), sm.noise_std()
     out["metadata"] = np.array(
         json.dumps(
             {
@@ -244,6 +273,7 @@ def estimate_log(
                 "base_state": "estimated" if base_est else "given",
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
+                **(sm.metadata() if sm is not None else {"smoothed": False}),
             }
         )
     )
@@ -253,6 +283,14 @@ def estimate_log(
         flags, detector = (None, None)
         if calibration == "noise":
             flags, detector = detect(robot, log, R, sigma, cov, settle, velocity_bandwidth=tracker)
+            if sm is not None:
+                k_settle = int(np.searchsorted(log.time, log.time[0] + settle, side="left"))
+                snap = int(round(SNAP_S / dt))
+                flags = two_sided_flags(flags, R, detector, k_settle, sm.onsets, snap)
+        force_window = KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None
+        window = {} if sm is None else {"window": SMOOTHED_WINDOW}
+        if sm is not None:
+            force_window = SMOOTHED_FORCE_WINDOW
         loc = localize_log(
             robot,
             log,
@@ -262,8 +300,9 @@ def estimate_log(
             progress=progress,
             residual_noise=sigma,
             calibration=calibration,
-            force_window=KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None,
+            force_window=force_window,
             settle_time=settle,
+            **window,
         )
         out.update(loc)
         meta = json.loads(str(out["metadata"][()]))
