@@ -55,6 +55,7 @@ __all__ = [
     "segment",
     "jump_index",
     "design_rate_scale",
+    "fit_rate",
     "smoothed_noise_std",
     "FixedLagSmoother",
 ]
@@ -78,7 +79,10 @@ class SmootherModel:
         rows P00, P01, P02, P11, P12, P22).
     """
 
-    def __init__(self, Q: Array, R: Array, V: Array, P0: Array, dt: float) -> None:
+    def __init__(
+        self, Q: Array, R: Array, V: Array, P0: Array, dt: float, P_steady: Array | None = None,
+        start_prior: float = 0.0,
+    ) -> None:  # fmt: skip
         m = R.shape[0]
         if Q.shape != (3, m) or V.shape != (m,) or P0.shape != (6, m) or not dt > 0:
             raise ContactResidualsError("smoother model: Q (3, m), R, V (m,), P0 (6, m), dt > 0")
@@ -88,6 +92,24 @@ class SmootherModel:
         self.P0 = np.ascontiguousarray(P0, dtype=float)
         self.dt = float(dt)
         self.m = m
+        self.start_prior = float(start_prior)
+        self._steady = None if P_steady is None else np.ascontiguousarray(P_steady, dtype=float)
+
+    @property
+    def P_steady(self) -> Array:
+        """The filter's steady a posteriori covariance (6, m)."""
+        if self._steady is None:
+            self._steady = _steady_post(self)
+        return self._steady
+
+    def with_rate(self, q_s: Any) -> SmootherModel:
+        """The same model with the ḋ intensities ``q_s`` (m,) (its steady state and start
+        covariance recomputed)."""
+        return SmootherModel.from_noise(
+            np.sqrt(self.R), np.sqrt(self.Q[0]) / self.dt, self.Q[1],
+            np.broadcast_to(np.asarray(q_s, dtype=float), (self.m,)).copy(), self.V,
+            self.start_prior, self.dt,
+        )  # fmt: skip
 
     @classmethod
     def from_noise(
@@ -99,12 +121,13 @@ class SmootherModel:
         ``start_prior · V`` on d (``jump_filter_warm``)."""
         P, K, S = steady_state(sigma_p, sigma_u, q_d, q_s, dt)
         post = P - S[:, None, None] * K[:, :, None] * K[:, None, :]
-        P0 = np.stack([post[:, i, j] for i, j in _UPPER])
+        steady = np.stack([post[:, i, j] for i, j in _UPPER])
+        P0 = steady.copy()
         if start_prior > 0.0:
             P0[0] += sigma_p**2
             P0[3] += start_prior * V
         Q = np.vstack([(dt * sigma_u) ** 2, q_d, q_s])
-        return cls(Q, sigma_p**2, np.asarray(V, dtype=float), P0, dt)
+        return cls(Q, sigma_p**2, np.asarray(V, dtype=float), P0, dt, steady, start_prior)
 
     @classmethod
     def from_design(cls, design: JumpFilterDesign, rate_scale: Any = None) -> SmootherModel:
@@ -119,14 +142,16 @@ class SmootherModel:
 
 
 @njit(cache=True)
-def _forward(y, u, jump, mask, Qr, R, V, dt, x, P, k0, k1, buf, b0):  # type: ignore[no-untyped-def]
+def _forward(y, u, jump, mask, Qr, R, V, dt, x, P, k0, k1, buf, b0, ll):  # type: ignore[no-untyped-def]
     """Time-varying Kalman filter over samples k0 ≤ k < k1 from the a posteriori state
     x (3, m), P (6, m) of sample k0 − 1 (updated in place); ``jump[k] = j ≥ 0``: the
     transition to k carries the jumps of row j of ``mask`` (per channel 0/1). With ``buf`` of
-    rows, the sample's e, 1/S, K, x, P into ``buf[b0 + k − k0]``."""
+    rows, the sample's e, 1/S, K, x, P into ``buf[b0 + k − k0]``; with entries in ``ll``
+    (m,), the innovations' Gaussian log-likelihood accumulated per channel."""
     m = y.shape[1]
     h = 0.5 * dt * dt
     store = buf.shape[0] > 0
+    lik = ll.shape[0] > 0
     for k in range(k0, k1):
         j = jump[k]
         for c in range(m):
@@ -153,6 +178,8 @@ def _forward(y, u, jump, mask, Qr, R, V, dt, x, P, k0, k1, buf, b0):  # type: ig
             iS = 1.0 / S
             k0_, k1_, k2_ = a00 * iS, a01 * iS, a02 * iS
             e = y[k, c] - x0
+            if lik:
+                ll[c] -= 0.5 * (np.log(S) + e * e * iS)
             x[0, c] = x0 + k0_ * e
             x[1, c] = x1 + k1_ * e
             x[2, c] = x2 + k2_ * e
@@ -252,12 +279,13 @@ def _smooth(  # type: ignore[no-untyped-def]
     # forward: checkpoint j holds the a posteriori state of sample k_lo − 1 + j B
     nb = (T - k_lo + B - 1) // B
     empty = buf[:0]
+    no_ll = lam[0, :0]
     for j in range(nb):
         ck_x[j] = x
         ck_P[j] = P
         a = k_lo + j * B
         b = min(a + B, T)
-        _forward(y, u, jump, mask, Qr, R, V, dt, x, P, a, b, empty, 0)
+        _forward(y, u, jump, mask, Qr, R, V, dt, x, P, a, b, empty, 0, no_ll)
     for r in range(3):
         for c in range(m):
             lam[r, c] = 0.0
@@ -269,7 +297,7 @@ def _smooth(  # type: ignore[no-untyped-def]
         b = min(a + B, T)
         x[:, :] = ck_x[j]
         P[:, :] = ck_P[j]
-        _forward(y, u, jump, mask, Qr, R, V, dt, x, P, a, b, buf, 0)
+        _forward(y, u, jump, mask, Qr, R, V, dt, x, P, a, b, buf, 0, no_ll)
         if a <= keep < b:
             for r in range(3):
                 x_keep[r] = buf[keep - a, B_X + r]
@@ -511,12 +539,72 @@ def design_rate_scale(
     d_true = shape[:, None] * Dg[None, :]
     y = np.zeros((T, m * G))
     y[1:] = dt * np.cumsum(d_true[:-1], axis=0)
-    steady = _steady_post(tiled)
+    steady = tiled.P_steady
     d, _ = rts_smooth(tiled, y, np.zeros_like(y), start=(np.zeros((3, m * G)), steady))
     err2 = ((d - d_true) ** 2).sum(axis=0)
     var = smoothed_noise_std(tiled) ** 2
     J = (err2 + k_hold * var).reshape(G, m)
     return np.asarray(scales[np.argmin(J, axis=0)], dtype=np.float64)
+
+
+def fit_rate(
+    model: SmootherModel,
+    y: Array,
+    u: Array,
+    onsets: Any,
+    active: NDArray[np.bool_],
+    grid: Any = None,
+    margin: int = 200,
+) -> Array:
+    """Per-channel ḋ intensity q_s (m,) of maximum likelihood on the log's contacts.
+
+    The designed intensity is for a reference push (:func:`design_rate_scale`); a log's own
+    contacts vary more slowly or faster, and in many channels (the legs of a pushed torso)
+    they barely show. Offline, the intensity is a parameter of the log: per channel the
+    member of ``grid × q_s`` maximizing the innovations' likelihood of the filter (with the
+    jumps of ``onsets``) over the ``active`` samples (the contacts, where the intensity is
+    observable; elsewhere d ≈ 0 drives q_s to 0). Each active run, widened by ``margin``
+    samples, starts from the steady state of its grid member (d unknown: + V) at the run's
+    measured momentum (the margin is its burn-in: not counted). Cost: the active samples
+    × the grid size, vectorized over channels.
+    """
+    scales = np.logspace(-5.0, 1.0, 13) if grid is None else np.asarray(grid, dtype=float)
+    y, u = _check(model, y, u)
+    T, m = y.shape
+    G = scales.size
+    act = np.asarray(active, dtype=bool).reshape(-1)
+    if act.shape != (T,):
+        raise ContactResidualsError(f"smoother: active must be ({T},)")
+    if not act[1:].any():
+        return model.Q[2].copy()
+    tiled = SmootherModel.from_noise(
+        np.tile(np.sqrt(model.R), G), np.tile(np.sqrt(model.Q[0]) / model.dt, G),
+        np.tile(model.Q[1], G), np.outer(scales, model.Q[2]).reshape(-1),
+        np.tile(model.V, G), 0.0, model.dt,
+    )  # fmt: skip
+    idx, mask = jump_index(T, onsets, m * G)
+    f = np.concatenate([[False], act, [False]]).astype(np.int8)
+    starts, ends = np.flatnonzero(np.diff(f) == 1), np.flatnonzero(np.diff(f) == -1)
+    ll = np.zeros(m * G)
+    empty = np.zeros((0, BUF_ROWS, m * G))
+    for a, b in zip(starts, ends, strict=True):
+        a0 = max(1, a - margin)
+        if b - a < 2:
+            continue
+        yw = np.ascontiguousarray(np.tile(y[a0:b], (1, G)))
+        uw = np.ascontiguousarray(np.tile(u[a0:b], (1, G)))
+        x = np.zeros((3, m * G))
+        x[0] = yw[0]
+        P = tiled.P_steady.copy()
+        P[3] += tiled.V  # d unknown at the run's start
+        jw = np.ascontiguousarray(idx[a0:b])
+        k1 = max(1, a - a0)  # burn-in up to the run's start, then the likelihood
+        _forward(yw, uw, jw, mask, tiled.Q, tiled.R, tiled.V, tiled.dt, x, P, 1, k1, empty, 0,
+                 np.zeros(0))  # fmt: skip
+        _forward(yw, uw, jw, mask, tiled.Q, tiled.R, tiled.V, tiled.dt, x, P, k1, b - a0,
+                 empty, 0, ll)  # fmt: skip
+    best = np.argmax(ll.reshape(G, m), axis=0)
+    return np.asarray(scales[best] * model.Q[2], dtype=np.float64)
 
 
 def smoothed_noise_std(model: SmootherModel, smoothing: int = 1, samples: int = 4001) -> Array:
@@ -527,7 +615,7 @@ def smoothed_noise_std(model: SmootherModel, smoothing: int = 1, samples: int = 
     counterpart of :func:`~contact_residuals.observers.kalman.residual_noise_std`)."""
     m, mid = model.m, samples // 2
     out = np.zeros(m)
-    steady = _steady_post(model)
+    steady = model.P_steady
     for kind, scale2 in ((0, model.R), (1, model.Q[0] / model.dt**2)):
         y, u = np.zeros((samples, m)), np.zeros((samples, m))
         if kind == 0:
@@ -552,7 +640,7 @@ def _steady_post(model: SmootherModel) -> Array:
     x, P = np.zeros((3, m)), model.P0.copy()
     z = np.zeros((T, m))
     _forward(z, z, np.full(T, -1, np.int32), np.zeros((1, m)), model.Q, model.R, model.V,
-             model.dt, x, P, 0, T, np.zeros((0, BUF_ROWS, m)), 0)  # fmt: skip
+             model.dt, x, P, 0, T, np.zeros((0, BUF_ROWS, m)), 0, np.zeros(0))  # fmt: skip
     return P
 
 

@@ -43,13 +43,9 @@ from contact_residuals.pipeline.estimated_base import (
     with_base_state,
 )
 from contact_residuals.pipeline.smoothing import (
-    SMOOTHED_FORCE_WINDOW,
-    SMOOTHED_WINDOW,
-    SNAP_S,
     check_smoothing,
     smooth_residuals,
     smoothed_chunks,
-    two_sided_flags,
 )
 
 __all__ = [
@@ -256,7 +252,7 @@ def estimate_log(
             )
             out["r_classical"] = run_on_log(obs_c, log, chunk=CHUNK // 10, progress=bar.update)
     smoothing = DetectorConfig().smoothing
-    sigma = observer_noise_std(obs, m_noise, smoothing)
+    sigma = causal = observer_noise_std(obs, m_noise, smoothing)
     out["residual_noise_std"] = observer_noise_std(obs, m_noise)
     if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
         out.update(sm.causal_keys(n))
@@ -281,16 +277,13 @@ def estimate_log(
         from contact_residuals.contacts.log_localization import localize_log
 
         flags, detector = (None, None)
+        loc_kw: dict[str, Any] = {
+            "force_window": KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None
+        }
         if calibration == "noise":
             flags, detector = detect(robot, log, R, sigma, cov, settle, velocity_bandwidth=tracker)
-            if sm is not None:
-                k_settle = int(np.searchsorted(log.time, log.time[0] + settle, side="left"))
-                snap = int(round(SNAP_S / dt))
-                flags = two_sided_flags(flags, R, detector, k_settle, sm.onsets, snap)
-        force_window = KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None
-        window = {} if sm is None else {"window": SMOOTHED_WINDOW}
-        if sm is not None:
-            force_window = SMOOTHED_FORCE_WINDOW
+        if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
+            flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
         loc = localize_log(
             robot,
             log,
@@ -300,10 +293,11 @@ def estimate_log(
             progress=progress,
             residual_noise=sigma,
             calibration=calibration,
-            force_window=force_window,
             settle_time=settle,
-            **window,
+            **loc_kw,
         )
+        if sm is not None:
+            loc = sm.hold_contacts(robot, log, loc, detector)
         out.update(loc)
         meta = json.loads(str(out["metadata"][()]))
         meta["starts_in_contact"] = bool(loc["starts_in_contact"])

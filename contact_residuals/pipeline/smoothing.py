@@ -38,6 +38,8 @@ from contact_residuals.observers.smoother import (
     FixedLagSmoother,
     SmootherModel,
     design_rate_scale,
+    fit_rate,
+    rts_smooth,
     segment,
     smoothed_noise_std,
 )
@@ -66,6 +68,8 @@ SMOOTHED_WINDOW = 0.03
 SNAP_S = 0.03
 #: samples on each side of a jump that tell a step's edge (in / out of contact)
 _QUIET = 5
+#: samples around the contacts whose likelihood fits the smoother's intensities, s
+ACTIVE_MARGIN_S = 0.2
 #: chunk of the in-memory fixed-lag run, samples
 _LAG_CHUNK = 2000
 
@@ -126,6 +130,58 @@ class SmoothedResiduals:
         causal moving average of ``smoothing`` samples."""
         return smoothed_noise_std(self.model, smoothing)
 
+    def localization_inputs(
+        self,
+        log: RobotLog,
+        flags: NDArray[np.bool_] | None,
+        detector: ContactDetector | None,
+        settle: float,
+        causal_sigma: Array,
+    ) -> tuple[Any, ContactDetector | None, dict[str, Any]]:
+        """Contact flags, detector and ``localize_log`` options for the smoothed residuals.
+
+        The flags' edges are placed two-sidedly (:func:`two_sided_flags`); the residuals
+        are averaged over :data:`SMOOTHED_WINDOW` for the point and not at all for its force
+        (they are low-noise and lag-free already: a causal average would add the lag back);
+        the channels are weighted by the *causal* observer's noise levels: the smoothed
+        residuals' error is mostly model error, not the propagated noise (with the log's own
+        intensities some channels' σ are tiny, and 1/σ² weights made the fit follow their
+        model error: a pushed G1 shoulder localized on a hip).
+        """
+        kw: dict[str, Any] = {"window": SMOOTHED_WINDOW, "force_window": SMOOTHED_FORCE_WINDOW}
+        if flags is None or detector is None:
+            return flags, detector, kw
+        T = log.time.shape[0]
+        k_settle = int(np.searchsorted(log.time, log.time[0] + settle, side="left")) if T else 0
+        snap = int(round(SNAP_S / log.dt)) if T > 1 else 0
+        flags = two_sided_flags(flags, self.R, detector, k_settle, self.onsets, snap)
+        weights = ContactDetector(
+            detector.bias, np.asarray(causal_sigma, dtype=float), detector.on, detector.off,
+            detector.config,
+        )  # fmt: skip
+        return flags, weights, kw
+
+    def hold_contacts(
+        self, robot: RobotModel, log: RobotLog, loc: dict[str, NDArray[Any]],
+        detector: ContactDetector | None,
+    ) -> dict[str, NDArray[Any]]:  # fmt: skip
+        """``localize_log``'s output with one contact point per interval
+        (:func:`~contact_residuals.contacts.interval_contacts.hold_interval_contacts`), the
+        force at it from the smoothed residuals, weighted as the localization was."""
+        from contact_residuals.contacts.interval_contacts import hold_interval_contacts
+        from contact_residuals.contacts.localizer import contact_localizer
+
+        if detector is None:
+            return loc
+        dt = log.dt if log.time.shape[0] > 1 else 1e-3
+        m_avg = max(1, int(round(SMOOTHED_WINDOW / dt)))
+        s = detector.sigma * np.sqrt(detector.config.smoothing / m_avg)
+        noise = np.maximum(s, 1e-6 * np.maximum(np.abs(detector.on), 1e-3))
+        return hold_interval_contacts(
+            robot, contact_localizer(robot), log.q, log.base_quaternion, log.base_position,
+            self.R, loc, noise, detector.bias,
+        )  # fmt: skip
+
     def metadata(self) -> dict[str, Any]:
         return {
             "smoothed": True,
@@ -157,8 +213,12 @@ def smooth_residuals(
     if lag is None:
         assert obs.jumps is not None
         seg = segment(model, y, u, onsets, obs.jumps.window, GLR_THRESHOLD, GLR_KAPPA)
-        import sys; print("online", onsets, "found", seg.onsets, seg.masks.sum(axis=1), file=sys.stderr)
-        return SmoothedResiduals(seg.d, causal, seg.onsets, model, None, int(onsets.size))
+        active = _active(seg.d, model, int(round(ACTIVE_MARGIN_S / obs.dt)))
+        fitted = model.with_rate(fit_rate(model, y, u, seg.onsets, active))
+        # the jumps on every channel: with the log's own (often low) intensities a channel
+        # left without its small jump would be fit across it
+        R, _ = rts_smooth(fitted, y, u, seg.onsets)
+        return SmoothedResiduals(R, causal, seg.onsets, fitted, None, int(onsets.size))
     else:
         fl = FixedLagSmoother(model, _lag_samples(obs, lag), min_lag=obs.jumps.window)  # type: ignore[union-attr]
         parts, T = [], y.shape[0]
@@ -169,6 +229,16 @@ def smooth_residuals(
         parts.append(fl.flush())
         R = np.concatenate(parts)
     return SmoothedResiduals(R, causal, onsets, model, lag, int(onsets.size))
+
+
+def _active(d: Array, model: SmootherModel, margin: int) -> NDArray[np.bool_]:
+    """Samples near a contact: some channel of the smoothed d beyond the detector's
+    noise thresholds (:meth:`ContactDetector.from_noise`, no hysteresis), ± ``margin``."""
+    from scipy.ndimage import maximum_filter1d
+
+    det = ContactDetector.from_noise(smoothed_noise_std(model))
+    hit = np.any(np.abs(d) > det.on, axis=1)
+    return np.asarray(maximum_filter1d(hit, size=2 * margin + 1, mode="constant"), dtype=bool)
 
 
 def two_sided_flags(
