@@ -62,6 +62,8 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
+#: log-likelihood tolerance of :func:`fit_rate` (χ²₁ 95 % / 2)
+LR_TOLERANCE = 1.92
 #: samples per recomputed block of the backward pass
 BLOCK = 256
 # rows of the block buffer: innovation e, 1/S, gain K (3), a posteriori x (3), P (6)
@@ -555,8 +557,9 @@ def fit_rate(
     active: NDArray[np.bool_],
     grid: Any = None,
     margin: int = 200,
+    tolerance: float = LR_TOLERANCE,
 ) -> Array:
-    """Per-channel ḋ intensity q_s (m,) of maximum likelihood on the log's contacts.
+    """Per-channel ḋ intensity q_s (m,) from the likelihood of the log's contacts.
 
     The designed intensity is for a reference push (:func:`design_rate_scale`); a log's own
     contacts vary more slowly or faster, and in many channels (the legs of a pushed torso)
@@ -567,6 +570,12 @@ def fit_rate(
     samples, starts from the steady state of its grid member (d unknown: + V) at the run's
     measured momentum (the margin is its burn-in: not counted). Cost: the active samples
     × the grid size, vectorized over channels.
+
+    Of the intensities inside the likelihood-ratio interval of the maximum (log-likelihood
+    within ``tolerance``: 1.92 = χ²₁(95 %) / 2) the largest is kept: a contact's variations
+    that the noise hides from the likelihood (a G1's base moment following its sway after
+    an onset) still cost the rigid model's error (G1 6-8 N shoulder sine, r_ext moment:
+    9.5 % at the maximum, 6.5 % so).
     """
     scales = np.logspace(-5.0, 1.0, 13) if grid is None else np.asarray(grid, dtype=float)
     y, u = _check(model, y, u)
@@ -603,7 +612,10 @@ def fit_rate(
                  np.zeros(0))  # fmt: skip
         _forward(yw, uw, jw, mask, tiled.Q, tiled.R, tiled.V, tiled.dt, x, P, k1, b - a0,
                  empty, 0, ll)  # fmt: skip
-    best = np.argmax(ll.reshape(G, m), axis=0)
+    L = ll.reshape(G, m)
+    # the most flexible member inside the likelihood-ratio interval of the maximum
+    ok = L >= L.max(axis=0) - tolerance
+    best = G - 1 - np.argmax(ok[::-1], axis=0)
     return np.asarray(scales[best] * model.Q[2], dtype=np.float64)
 
 
