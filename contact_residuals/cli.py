@@ -195,6 +195,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="base state: the log's (given), estimated from the IMU, encoders and feet (imu), "
         "or estimated when the log has none (auto, default)",
     )
+    p.add_argument(
+        "--smooth",
+        action="store_true",
+        help="offline two-sided estimate: the Kalman observer's states smoothed over the whole"
+        " log (RTS; the causal residuals kept as r_*_causal)",
+    )
+    p.add_argument(
+        "--smooth-lag",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="smooth with a fixed lag of S seconds instead (a bag then streams, memory bounded)",
+    )
     p.set_defaults(func=cmd_estimate)
 
     p = sub.add_parser("inspect", parents=[common], help="report and validate a robot model")

@@ -219,6 +219,14 @@ def _estimate_bag_stream(args: argparse.Namespace, robot: Any, out: Path, **kwar
         chunks = iter_bag(args.log, robot, mapping, progress=bar.update)
         first = next(chunks)
         meta = first[1].extra.get("metadata")
+        if kwargs.get("smooth_lag") is not None:  # the estimate says it is two-sided
+            import json
+
+            info = json.loads(str(meta)) if meta is not None else {}
+            info = info if isinstance(info, dict) else {}
+            info.update(smoothed=True, two_sided=True, smoother="rts-fixed-lag",
+                        smooth_lag_s=kwargs["smooth_lag"], observer="kalman")  # fmt: skip
+            meta = json.dumps(info)
 
         def all_chunks() -> Any:
             yield first
@@ -231,6 +239,20 @@ def _estimate_bag_stream(args: argparse.Namespace, robot: Any, out: Path, **kwar
                 T += est["time"].shape[0]
     print(f"wrote {out} ({T} samples, {robot.n} joints)")
     return 0
+
+
+def _smoothing_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``estimate_log`` / ``estimate_chunks`` keywords of --smooth and --smooth-lag."""
+    out: dict[str, Any] = {}
+    if getattr(args, "smooth", False):
+        out["smooth"] = True
+    if getattr(args, "smooth_lag", None) is not None:
+        out["smooth_lag"] = float(args.smooth_lag)
+    if out and args.observer not in (None, "kalman"):
+        raise ContactResidualsError(
+            f"--smooth and --smooth-lag need the kalman observer, not {args.observer}"
+        )
+    return out
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
@@ -258,18 +280,23 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         kwargs["observer"] = args.observer
     if args.calibration != "noise":
         kwargs["calibration"] = args.calibration
-    # a long bag streams (memory of one chunk) with the first-order residual; localization and
-    # the Kalman observer (its gains come from the whole log's noise) read it in memory
+    smooth = _smoothing_options(args)
+    # a long bag streams (memory of one chunk) with the first-order residual, or with the
+    # Kalman observer smoothed at a fixed lag (--smooth-lag); localization and the other
+    # Kalman estimates (gains from the whole log's noise) read it in memory
     streamable = not (
         args.localize
-        or "noise" in kwargs
-        or str(args.observer).startswith("kalman")
+        or ("noise" in kwargs and "smooth_lag" not in smooth)
+        or (str(args.observer).startswith("kalman") and "smooth_lag" not in smooth)
         or args.base_state == "imu"
+        or smooth.get("smooth", False)
     )
     if is_bag(args.log) and args.map and streamable:
-        return _estimate_bag_stream(args, robot, out, **kwargs)
+        kwargs.pop("observer", None)  # kalman with --smooth-lag: estimate_chunks' own
+        return _estimate_bag_stream(args, robot, out, **kwargs, **smooth)
+    kwargs.update(smooth)
     log = _read_source(args, robot)
-    if str(args.observer).startswith("kalman") and args.noise is None:
+    if (str(args.observer).startswith("kalman") or smooth) and args.noise is None:
         # the Kalman gains need a noise model: the log's metadata, else estimated from the log
         from contact_residuals.observers.noise import resolve_noise
 

@@ -115,6 +115,27 @@ def test_streaming_equals_in_memory(tmp_path: Path) -> None:
             np.testing.assert_array_equal(np.concatenate([e[k] for e in est]), ref[k])
 
 
+def test_fixed_lag_streaming_equals_in_memory(tmp_path: Path) -> None:
+    """``--smooth-lag``: chunks of any size give the in-memory fixed-lag estimate (released
+    in blocks of the lag), causal rows the Kalman observer's; the lag smooths."""
+    p, m = bag(tmp_path)
+    full = read_bag(p, robot(), m)
+    ref = estimate_log(robot(), full, noise="standard", smooth_lag=0.1, classical=False)
+    keys = ("r_int", "r_ext_force", "r_ext_moment", "r_int_causal", "r_ext_force_causal")
+    for chunk in (97, 1000):
+        parts = list(iter_bag(p, robot(), m, chunk=chunk))
+        est = list(estimate_chunks(robot(), iter(parts), classical=False, noise="standard",
+                                   smooth_lag=0.1))  # fmt: skip
+        np.testing.assert_array_equal(np.concatenate([e["time"] for e in est]), full.time)
+        for k in keys:
+            np.testing.assert_allclose(np.concatenate([e[k] for e in est]), ref[k], atol=1e-9)
+    # the causal rows are the plain Kalman estimate's
+    causal = estimate_log(robot(), full, noise="standard", classical=False)
+    np.testing.assert_array_equal(ref["r_int_causal"], causal["r_int"])
+    with pytest.raises(ContactResidualsError, match="GLR window"):
+        list(estimate_chunks(robot(), iter(parts), noise="standard", smooth_lag=0.01))
+
+
 def test_joint_order_and_extra_joints(tmp_path: Path) -> None:
     """Joints matched by name, also when the order and the frame ids change mid-bag (a new
     byte layout: decoded by rosbags again, then read at its own offsets)."""

@@ -108,26 +108,30 @@ def test_block_size_and_start_state() -> None:
     np.testing.assert_allclose(d3, d1[1:], rtol=0, atol=1e-9 * np.abs(d1).max())
 
 
-def test_fixed_lag_windows_equal_fixed_interval_on_the_data_so_far() -> None:
-    """Each push releases the samples ≥ lag before the stream's end, smoothed on the data
-    so far: exactly the fixed-interval pass over that prefix (the carried-over filter state
-    is the exact one), and the flush gives the whole log's pass on the rest."""
+def test_fixed_lag_blocks_equal_fixed_interval_on_their_horizon() -> None:
+    """Block j of ``lag`` samples is released once the data reach lag after it, smoothed on
+    exactly that prefix (the carried-over filter state is the exact one): the fixed-interval
+    pass over samples < (j + 2) lag; so any chunking gives the same output, and the flush
+    gives the whole log's pass on the rest."""
     model, y, u, onsets = _problem(3, 600, 3)
-    fl = FixedLagSmoother(model, lag=50)
-    out, end = [], 0
-    for size in (30, 97, 5, 200, 168, 100):
-        a, end = end, end + size
-        got = fl.push(y[a:end], u[a:end], [t for t in onsets if a <= t + 40 < end])
-        if got.shape[0]:
-            lo = sum(o.shape[0] for o in out)
-            seen = [t for t in onsets if t + 40 < end]
-            ref, _ = rts_smooth(model, y[:end], u[:end], seen)
-            np.testing.assert_allclose(got, ref[lo : lo + got.shape[0]], atol=1e-9)
-            assert lo + got.shape[0] == end - 50
-        out.append(got)
-    lo = sum(o.shape[0] for o in out)
-    ref, _ = rts_smooth(model, y, u, onsets)
-    np.testing.assert_allclose(fl.flush(), ref[lo:], atol=1e-9)
+    lag = 50
+    for sizes in ((30, 97, 5, 200, 168, 100), (600,), (1,) * 600):
+        fl = FixedLagSmoother(model, lag=lag)
+        out, end = [], 0
+        for size in sizes:
+            a, end = end, end + size
+            new = [t for t in onsets if a <= t + 40 < end]
+            out.append(fl.push(y[a:end], u[a:end], new, [t + 40 for t in new]))
+            assert sum(o.shape[0] for o in out) == max(0, (end // lag - 1) * lag)
+        got = np.concatenate(out)
+        for j in range(got.shape[0] // lag):
+            h = (j + 2) * lag
+            ref, _ = rts_smooth(model, y[:h], u[:h], [t for t in onsets if t + 40 < h])
+            np.testing.assert_allclose(got[j * lag : (j + 1) * lag], ref[j * lag : (j + 1) * lag],
+                                       atol=1e-9)  # fmt: skip
+        lo = got.shape[0]
+        ref, _ = rts_smooth(model, y, u, onsets)
+        np.testing.assert_allclose(fl.flush(), ref[lo:], atol=1e-9)
     with pytest.raises(ContactResidualsError, match="at least 40"):
         FixedLagSmoother(model, lag=10, min_lag=40)
 

@@ -523,7 +523,8 @@ def run_kalman_observer(
     first-order residuals, (T, n + 6) each ``[r_int | r_ext]``.
 
     ``record`` (a dict) receives ``y``, ``u`` (T, n + 6: measured momenta, input rates) and
-    ``onsets`` (the GLR onset samples of the declared jumps), the smoother's inputs
+    ``onsets`` (the GLR onset samples of the declared jumps; ``declared``: the samples that
+    declared them), the smoother's inputs
     (:mod:`~contact_residuals.observers.smoother`). With ``resume`` the observer is not
     reset and sample 0 is the previous call's last sample (as ``run_observers``; its rows
     are zero and it declares no jump).
@@ -564,7 +565,10 @@ def run_kalman_observer(
     if bad >= 0:
         raise ContactResidualsError(f"invalid input (NaN, size or time) at sample {bad // 8}")
     if record is not None:
-        record.update(y=y_out, u=u_out, onsets=onset_out[onset_out >= 0])
+        record.update(
+            y=y_out, u=u_out, onsets=onset_out[onset_out >= 0],
+            declared=np.flatnonzero(onset_out >= 0),
+        )  # fmt: skip
     if progress is not None:
         progress(T)
     return r_out, r1_out

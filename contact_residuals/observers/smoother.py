@@ -658,8 +658,11 @@ def _steady_post(model: SmootherModel) -> Array:
 
 class FixedLagSmoother:
     """Fixed-lag smoothing of a stream (module doc): :meth:`push` chunks of (y, u, onsets),
-    receive the smoothed d̂ of every sample with at least ``lag`` samples after it; :meth:`flush`
-    at the end of a segment releases the rest (fixed-interval on the tail).
+    receive the smoothed d̂ of the samples with at least ``lag`` samples after them, released
+    in blocks of ``lag``, each smoothed on the data up to ``lag`` after its end (a sample
+    sees lag to 2 lag samples of the future, whatever the chunks: the output depends on the
+    data only); :meth:`flush` at the end of a segment releases the rest (fixed-interval on
+    the tail).
 
     The GLR declares a jump up to its window W after the onset, so ``lag`` must be ≥ W: an
     onset then always falls in the unreleased window, whose forward pass is redone with it.
@@ -675,7 +678,7 @@ class FixedLagSmoother:
         self.model, self.lag, self.min_lag = model, int(lag), int(min_lag)
         self._y = np.zeros((0, model.m))
         self._u = np.zeros((0, model.m))
-        self._idx = np.zeros(0, np.int32)
+        self._jumps: list[tuple[int, int]] = []  # (onset θ, declaring sample), absolute
         self._mask = np.ones((1, model.m))
         self._start: tuple[Array, Array] | None = None
         self._base = 0  # absolute index of the window's first sample
@@ -684,43 +687,52 @@ class FixedLagSmoother:
         """A new segment: the next sample is a warm start."""
         self.__init__(self.model, self.lag, self.min_lag)  # type: ignore[misc]
 
-    def push(self, y: Array, u: Array, onsets: Any = ()) -> Array:
-        """Append a chunk (y, u (C, m); onsets: absolute sample indices θ of the GLR jumps
-        declared in it) and return the smoothed d̂ (R, m) of the next R released samples."""
+    def push(self, y: Array, u: Array, onsets: Any = (), declared: Any = None) -> Array:
+        """Append a chunk (y, u (C, m); ``onsets``: absolute sample indices θ of GLR jumps,
+        ``declared``: the absolute samples that declared them, default the chunk's last) and
+        return the smoothed d̂ (R, m) of the next R released samples."""
         y, u = _c(y), _c(u)
         if y.ndim != 2 or y.shape[1] != self.model.m or u.shape != y.shape:
             raise ContactResidualsError(f"smoother: chunks must be (C, {self.model.m})")
+        end = self._base + self._y.shape[0] + y.shape[0]
+        on = np.asarray(onsets, dtype=np.int64).reshape(-1)
+        dec = np.full(on.size, end - 1) if declared is None else np.asarray(declared).reshape(-1)
+        if np.any(on - 1 < self._base):
+            raise ContactResidualsError("smoother: a jump onset before the unreleased window")
+        self._jumps += [(int(t), int(k)) for t, k in zip(on, dec, strict=True)]
         self._y = np.concatenate([self._y, y])
         self._u = np.concatenate([self._u, u])
-        self._idx = np.concatenate([self._idx, np.full(y.shape[0], -1, np.int32)])
-        for theta in np.asarray(onsets, dtype=np.int64).reshape(-1):
-            i = int(theta) - 1 - self._base
-            if i < 0:
-                raise ContactResidualsError("smoother: a jump onset before the unreleased window")
-            if i < self._idx.shape[0] and (i > 0 or self._start is not None):
-                self._idx[i] = 0
-        release = self._y.shape[0] - self.lag
-        if release <= 0:
-            return np.zeros((0, self.model.m))
-        return self._smooth(release)
+        # released in blocks of ``lag`` samples, each smoothed on the data up to ``lag``
+        # after its end (with the jumps declared by then): the output depends on the data
+        # only, not on the stream's chunks
+        out = []
+        while self._y.shape[0] >= 2 * self.lag:
+            out.append(self._smooth(self.lag, 2 * self.lag))
+        return np.concatenate(out) if out else np.zeros((0, self.model.m))
 
     def flush(self) -> Array:
         """Release every remaining sample (end of the segment or stream)."""
         if self._y.shape[0] == 0:
             return np.zeros((0, self.model.m))
-        out = self._smooth(self._y.shape[0])
+        out = self._smooth(self._y.shape[0], self._y.shape[0])
         self.reset()
         return out
 
-    def _smooth(self, release: int) -> Array:
+    def _smooth(self, release: int, horizon: int) -> Array:
+        """Smooth the window's first ``horizon`` samples, release the first ``release``."""
         x, P, regular0 = _start(self.model, self._y, self._start)
+        idx = np.full(horizon, -1, np.int32)
+        for theta, k in self._jumps:
+            i = theta - 1 - self._base
+            if k < self._base + horizon and 0 <= i < horizon and (i > 0 or regular0):
+                idx[i] = 0
         d, _, _, keep = _run(
-            self.model, self._y, self._u, self._idx, self._mask, x, P, regular0, False,
-            release - 1, BLOCK,
+            self.model, self._y[:horizon], self._u[:horizon], idx, self._mask, x, P, regular0,
+            False, release - 1, BLOCK,
         )  # fmt: skip
         self._start = keep
         self._y = self._y[release:].copy()
         self._u = self._u[release:].copy()
-        self._idx = self._idx[release:].copy()
         self._base += release
+        self._jumps = [(t, k) for t, k in self._jumps if t - 1 >= self._base]
         return d[:release]

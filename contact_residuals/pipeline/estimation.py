@@ -338,6 +338,8 @@ def estimate_chunks(
     torque_hold: str = "trapezoid",
     wrench_hold: str | None = None,
     gain_classical: float | ArrayLike | None = None,
+    noise: str | SensorNoise | None = None,
+    smooth_lag: float | None = None,
 ) -> Iterator[dict[str, NDArray[Any]]]:
     """:func:`estimate_log` on a log given as consecutive chunks, in memory of one chunk.
 
@@ -348,12 +350,25 @@ def estimate_chunks(
             them.
         gain_internal, gain_external, classical, friction, torque_hold, wrench_hold,
         gain_classical: as :func:`estimate_log`.
+        noise, smooth_lag: with ``smooth_lag`` (s), the Kalman observer (gains from
+            ``noise`` at the first chunk: "standard", a TOML file, a SensorNoise, default the
+            log's metadata or levels estimated from the first chunk) smoothed with that
+            fixed lag (:func:`~contact_residuals.pipeline.smoothing.smoothed_chunks`, memory
+            of the lag and one chunk); the causal residuals as ``r_*_causal``.
 
     Yields:
         One estimate dictionary per chunk (``time``, ``r_int``, ``r_ext_force``,
         ``r_ext_moment``, ``r_classical`` when classical), equal to the rows of
-        :func:`estimate_log` on the joined segment.
+        :func:`estimate_log` on the joined segment (with ``smooth_lag``: the released rows,
+        those of ``estimate_log(..., smooth_lag=...)`` on a single segment).
     """
+    if smooth_lag is not None:
+        check_smoothing("kalman", False, smooth_lag)
+        yield from _smoothed_stream(
+            robot, chunks, smooth_lag, noise, classical, friction, torque_hold, wrench_hold,
+            gain_internal, gain_classical,
+        )  # fmt: skip
+        return
     n = robot.n
     obs: ResidualObserver | None = None
     obs_c: ClassicalResidualObserver | None = None
@@ -388,3 +403,45 @@ def estimate_chunks(
             out["r_classical"] = run_on_log(obs_c, run, chunk=CHUNK // 10, resume=resume)[s:]
         prev, segment = log, seg
         yield out
+
+
+def _smoothed_stream(
+    robot: RobotModel,
+    chunks: Iterable[tuple[int, RobotLog]],
+    lag: float,
+    noise: str | SensorNoise | None,
+    classical: bool,
+    friction: JointFriction | None,
+    torque_hold: str,
+    wrench_hold: str | None,
+    gain_internal: float | ArrayLike,
+    gain_classical: float | ArrayLike | None,
+) -> Iterator[dict[str, NDArray[Any]]]:
+    """:func:`estimate_chunks` with a fixed-lag smoother (the Kalman observer's states)."""
+    hold = dict(torque_hold=torque_hold, wrench_hold=wrench_hold or torque_hold)
+    if gain_classical is None:
+        g = np.asarray(gain_internal, dtype=float)
+        gain_classical = float(g) if g.ndim == 0 else 50.0
+
+    def make(log: RobotLog) -> KalmanResidualObserver:
+        dt = log.dt if len(log) > 1 else 1e-3
+        sn = resolve_noise(noise, log, robot.joint_names, log.ft_frames)
+        mn = momentum_noise(robot, log.state(0), sn, log.ft_frames, log.ft_force[0],
+                            log.ft_moment[0], dt=dt)  # fmt: skip
+        obs = make_observer("kalman", robot, dt, noise=mn, ft_frames=log.ft_frames,
+                            friction=friction, **hold)  # fmt: skip
+        assert isinstance(obs, KalmanResidualObserver)
+        return obs
+
+    def make_classical(log: RobotLog) -> ClassicalResidualObserver:
+        dt = log.dt if len(log) > 1 else 1e-3
+        return ClassicalResidualObserver(
+            robot, dt, gain_classical, ft_frames=log.ft_frames, friction=friction, **hold
+        )
+
+    def run(obs: Any, log: RobotLog, resume: bool) -> NDArray[np.float64]:
+        return run_on_log(obs, log, chunk=CHUNK // 10, resume=resume)
+
+    yield from smoothed_chunks(
+        robot, chunks, lag, make, _with_previous, make_classical if classical else None, run
+    )

@@ -225,7 +225,8 @@ def smooth_residuals(
         for a in range(0, T, _LAG_CHUNK):
             b = min(a + _LAG_CHUNK, T)
             # onsets are known when declared: up to the GLR window after them
-            parts.append(fl.push(y[a:b], u[a:b], onsets[(onsets >= a) & (onsets < b)]))
+            now = (rec["declared"] >= a) & (rec["declared"] < b)
+            parts.append(fl.push(y[a:b], u[a:b], onsets[now], rec["declared"][now]))
         parts.append(fl.flush())
         R = np.concatenate(parts)
     return SmoothedResiduals(R, causal, onsets, model, lag, int(onsets.size))
@@ -374,13 +375,14 @@ def smoothed_chunks(
         )  # fmt: skip
         C = C[s:]
         onsets = rec["onsets"] - s + base
+        declared = rec["declared"] - s + base
         new = {"time": log.time.copy(), "r_int_causal": C[:, :n],
                "r_ext_moment_causal": C[:, n : n + 3], "r_ext_force_causal": C[:, n + 3 :]}  # fmt: skip
         if obs_c is not None and run is not None:
             new["r_classical"] = run(obs_c, run_log, resume)[s:]
         for key, v in new.items():
             pend.setdefault(key, []).append(v)
-        est = release(fl.push(rec["y"][s:], rec["u"][s:], onsets))
+        est = release(fl.push(rec["y"][s:], rec["u"][s:], onsets, declared))
         base += log.time.shape[0]
         prev, segment = log, seg
         if est is not None:
