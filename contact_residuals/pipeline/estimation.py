@@ -257,7 +257,7 @@ def estimate_log(
     if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
         out.update(sm.causal_keys(n))
         out["residual_noise_std_causal"] = out["residual_noise_std"]
-        sigma, out["residual_noise_std"] = sm.noise_std(smoothing), sm.noise_std()
+        out["residual_noise_std"] = sm.noise_std()
     out["metadata"] = np.array(
         json.dumps(
             {

@@ -7,7 +7,10 @@ the onsets and releases as jumps it does not smooth across. The estimate's ``r_i
 ``r_ext_force``, ``r_ext_moment`` are the smoothed residuals; the causal ones (what a
 controller sees) stay as ``r_int_causal``, ``r_ext_force_causal``, ``r_ext_moment_causal``
 (and ``residual_noise_std_causal``). Detection runs on the smoothed residuals with the
-smoother's propagated noise; each detected interval's edges are then placed two-sidedly
+causal observer's thresholds: what limits a smoothed residual off contact is model error (the
+sway after a release, followed smoothly), not the propagated noise, whose thresholds would be
+at the model-error floor (a Talos release raised a false detection 0.2 s later with them);
+each detected interval's edges are then placed two-sidedly
 (:func:`two_sided_flags`): the hysteresis detector's causal delays (moving average, ``min_on``,
 ``min_off``) do not apply to a residual that is already known on both sides.
 
@@ -154,7 +157,10 @@ class SmoothedResiduals:
         T = log.time.shape[0]
         k_settle = int(np.searchsorted(log.time, log.time[0] + settle, side="left")) if T else 0
         snap = int(round(SNAP_S / log.dt)) if T > 1 else 0
-        flags = two_sided_flags(flags, self.R, detector, k_settle, self.onsets, snap)
+        edges = ContactDetector.from_noise(
+            self.noise_std(detector.config.smoothing), detector.config, detector.bias
+        )
+        flags = two_sided_flags(flags, self.R, detector, k_settle, self.onsets, snap, edges)
         weights = ContactDetector(
             detector.bias, np.asarray(causal_sigma, dtype=float), detector.on, detector.off,
             detector.config,
@@ -249,12 +255,15 @@ def two_sided_flags(
     k_start: int = 0,
     onsets: Any = (),
     snap: int = 0,
+    edges: ContactDetector | None = None,
 ) -> NDArray[np.bool_]:
     """Contact intervals of smoothed residuals with two-sided edges.
 
     Every interval the hysteresis detector flagged keeps its core; its start moves back to
     the first sample of the run in which some channel's ``|R − bias|`` stays above its
-    off-threshold, its end to the last such sample + 1 (the detector's moving average,
+    off-threshold (of ``edges`` when given: thresholds of the smoothed residuals' own noise,
+    which only extend an interval the detector confirmed), its end forward to the last such
+    sample + 1 (the detector's moving average,
     ``min_on`` and ``min_off`` delay both edges causally; the smoothed residual is known on
     both sides and a step is a step in it, so its off-crossings are the edges). Intervals
     never start before ``k_start`` nor merge with the previous one. A step's edges are its
@@ -267,7 +276,7 @@ def two_sided_flags(
     if T == 0 or not flags.any():
         return flags.copy()
     x = np.abs(R - detector.bias)
-    above = np.any(x >= detector.off, axis=1)
+    above = np.any(x >= (edges or detector).off, axis=1)
     # out of contact: every channel below its on-threshold, over a few samples
     quiet = np.all(x < detector.on, axis=1).astype(float)
     c = np.concatenate([[0.0], np.cumsum(quiet)])
@@ -282,7 +291,7 @@ def two_sided_flags(
     out = np.zeros(T, dtype=bool)
     prev_end = k_start
     jumps = np.asarray(onsets, dtype=np.int64).reshape(-1) - 1
-    for a, b in zip(starts, ends, strict=True):
+    for i, (a, b) in enumerate(zip(starts, ends, strict=True)):
         core = np.flatnonzero(above[a:b])
         if core.size == 0:
             out[a:b] = True
@@ -298,7 +307,13 @@ def two_sided_flags(
                 start -= 1
         off = [j for j in jumps if start < j <= b
                and quiet_between(j, j + _QUIET) and not quiet_between(j - _QUIET, j)]  # fmt: skip
-        end = int(off[-1]) if off else a + int(core[-1]) + 1
+        if off:
+            end = int(off[-1])
+        else:
+            end = a + int(core[-1]) + 1
+            limit = starts[i + 1] if i + 1 < starts.size else T
+            while end < limit and above[end]:
+                end += 1
         out[start:end] = True
         prev_end = end
     return out
