@@ -12,7 +12,9 @@ from contact_residuals.observers.jump_filter import JumpFilterDesign, jump_filte
 from contact_residuals.observers.smoother import (
     FixedLagSmoother,
     SmootherModel,
+    fit_rate,
     rts_smooth,
+    segment,
     smoothed_noise_std,
 )
 
@@ -187,3 +189,74 @@ def test_noise_std_matches_monte_carlo() -> None:
     np.testing.assert_allclose(smoothed_noise_std(model), emp, rtol=0.08)
     five = np.convolve(d[:, 0], np.ones(5) / 5, mode="valid")[5000:-5000].std()
     assert smoothed_noise_std(model, smoothing=5)[0] == pytest.approx(five, rel=0.08)
+
+
+def _steps(seed: int, T: int, edges: list[int], levels: np.ndarray, sp: np.ndarray):  # type: ignore[no-untyped-def]
+    """Momenta of piecewise-constant d (jumps at ``edges``: d takes level i + 1 from edge i)."""
+    rng = np.random.default_rng(seed)
+    m = sp.shape[0]
+    d = np.zeros((T, m))
+    for i, e in enumerate(edges):
+        d[e:] = levels[i + 1]
+    p = np.zeros((T, m))
+    p[1:] = DT * np.cumsum(d[:-1], axis=0)
+    return d, p + rng.normal(size=(T, m)) * sp
+
+
+def test_segment_places_jumps_two_sidedly() -> None:
+    """An online onset 3 samples late moves to the jump; a step the online GLR missed (small,
+    its statistic under the threshold in a 40-sample window) is found; the smoothed steps
+    then match the truth far better than without jumps."""
+    m, T = 4, 4000
+    sp = np.array([0.002, 0.004, 0.01, 0.02])
+    des = JumpFilterDesign(sp, np.full(m, 0.05), np.zeros(m), np.full(m, 1.0), DT, 40, 200.0,
+                           9.0, jump_std=np.full(m, 30.0))  # fmt: skip
+    model = SmootherModel.from_design(des)
+    levels = np.array([[0.0] * m, [3.0, -2.0, 4.0, 6.0], [0.0] * m])
+    edges = [1000, 2500]
+    d, y = _steps(2, T, edges, levels, sp)
+    u = np.zeros((T, m))
+    seg = segment(model, y, u, onsets=[edges[0] + 1 + 3], window=40)
+    np.testing.assert_array_equal(seg.onsets, [e + 1 for e in edges])
+    assert seg.added == 1
+    plain, _ = rts_smooth(model, y, u)
+    err = np.sqrt(((seg.d - d) ** 2).mean())
+    assert err < 0.3 * np.sqrt(((plain - d) ** 2).mean())
+
+
+def test_segment_adds_no_jump_to_noise() -> None:
+    """20 s of contact-free noise (white y and u noise at the model's levels): no jump."""
+    rng = np.random.default_rng(8)
+    m, T = 6, 20000
+    sp, su = np.geomspace(0.002, 0.05, m), np.full(m, 0.1)
+    des = JumpFilterDesign(sp, su, np.zeros(m), np.full(m, 2.0), DT, 40, 200.0, 9.0,
+                           jump_std=np.full(m, 30.0))  # fmt: skip
+    model = SmootherModel.from_design(des)
+    y = rng.normal(size=(T, m)) * sp + DT * np.cumsum(rng.normal(size=(T, m)) * su, axis=0)
+    seg = segment(model, y, np.zeros((T, m)))
+    assert seg.onsets.size == 0
+
+
+def test_fit_rate_follows_the_log() -> None:
+    """The fitted intensity follows the data: a channel whose d is an integrated random walk
+    of intensity q gets q within the grid's resolution (a decade either side), a constant
+    channel the grid's smallest."""
+    rng = np.random.default_rng(4)
+    m, T = 2, 6000
+    sp = np.array([0.002, 0.002])
+    q_true = 50.0
+    design_q = np.array([1.0, 1.0])
+    des = JumpFilterDesign(sp, np.full(m, 0.01), np.zeros(m), design_q, DT, 40, 200.0, 9.0,
+                           jump_std=np.full(m, 30.0))  # fmt: skip
+    model = SmootherModel.from_design(des)
+    s = np.cumsum(rng.normal(size=T) * np.sqrt(q_true))  # ḋ
+    d = np.zeros((T, m))
+    d[:, 0] = DT * np.cumsum(s)
+    d[:, 1] = 5.0
+    p = np.zeros((T, m))
+    p[1:] = DT * np.cumsum(d[:-1], axis=0)
+    y = p + rng.normal(size=(T, m)) * sp
+    q = fit_rate(model, y, np.zeros((T, m)), [], np.ones(T, bool), tolerance=0.0)
+    assert 0.1 * q_true <= q[0] <= 10.0 * q_true
+    assert q[1] == pytest.approx(1e-5 * design_q[1])
+    assert np.all(fit_rate(model, y, np.zeros((T, m)), [], np.zeros(T, bool)) == model.Q[2])

@@ -5,14 +5,13 @@ contact point per interval, the CLI options."""
 from __future__ import annotations
 
 import json
-from dataclasses import replace
-from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from conftest import robot_named
+from smoothing_helpers import noisy, push
 
 from contact_residuals.cli import main
 from contact_residuals.contacts.detection import ContactDetector
@@ -22,46 +21,6 @@ from contact_residuals.pipeline.estimation import estimate_log
 from contact_residuals.pipeline.smoothing import CAUSAL_KEYS, two_sided_flags
 
 DT = 1e-3
-
-
-@cache
-def push(robot_name: str, link: str, kind: str, force: float, t0: float, hold: float, seed: int):  # type: ignore[no-untyped-def]
-    """A standing robot pushed at a random surface point of ``link`` (noise-free log with
-    truth, the contact's link)."""
-    from contact_residuals.contacts.localizer import ContactLocalizer
-    from contact_residuals.contacts.sampling import sample_surface_contacts
-    from contact_residuals.sim import ForceProfile, ForceSpec, load_scenario, simulate
-
-    robot = robot_named(robot_name)
-    loc = ContactLocalizer(robot)
-    base = load_scenario("standing")
-    log0 = simulate(base.with_(duration=0.002, robot=robot.name), robot=robot)
-    posed = loc.pose_arrays(log0["q"][0], log0["base_quaternion"][0], log0["base_position"][0])
-    bodies = sorted({int(loc.geometry.geom_body[g]) for g in loc.geometry.link_geometries(link)})
-    c = sample_surface_contacts(loc, posed, np.random.default_rng(seed), 1, bodies=bodies)[0]
-    u = posed.world_R_base @ c.force_base
-    f = force * u / np.linalg.norm(u)
-    if kind == "step":
-        prof = ForceProfile("step", f, np.zeros(3), t0=t0, stop=t0 + hold)
-    else:  # F (1 − cos 2π t) / 2
-        prof = ForceProfile("sine", -0.5 * f, 0.5 * f, frequency=1.0, phase=np.pi / 2,
-                            start=t0, stop=t0 + hold)  # fmt: skip
-    sc = base.with_(
-        duration=t0 + hold + 0.3, robot=robot.name, seed=seed,
-        forces=(ForceSpec(c.link, c.point_link, prof),),
-        controller=replace(base.controller, torque_limit=False),
-    )  # fmt: skip
-    return simulate(sc, robot=robot), c.link
-
-
-def _noisy(log: dict[str, Any], seed: int) -> dict[str, Any]:
-    from contact_residuals.sim import STANDARD_NOISE
-
-    rng = np.random.default_rng(seed)
-    out = dict(log)
-    for key, sigma in STANDARD_NOISE.items():
-        out[key] = log[key] + rng.normal(0.0, sigma, size=np.shape(log[key]))
-    return out
 
 
 def _rel(R: np.ndarray, truth: np.ndarray, sel: np.ndarray) -> float:
@@ -82,7 +41,7 @@ def test_smoothed_estimate_against_mujoco_truth(case: tuple[Any, ...]) -> None:
     name, link, kind, force, t0, hold, seed = case
     robot = robot_named(name)
     clean, true_link = push(*case)
-    log = log_from_dict(_noisy(clean, seed + 10), robot)
+    log = log_from_dict(noisy(clean, seed + 10), robot)
     est = estimate_log(robot, log, noise="standard", classical=False, localize=True, smooth=True)
     meta = json.loads(str(est["metadata"][()]))
     assert meta["smoothed"] and meta["two_sided"] and meta["observer"] == "kalman"
@@ -116,7 +75,7 @@ def test_causal_estimate_unchanged_and_options_refused() -> None:
     observer; a lag below the GLR window is refused."""
     robot = robot_named("talos")
     clean, _ = push(*CASES[0])
-    log = log_from_dict(_noisy(clean, 3), robot)
+    log = log_from_dict(noisy(clean, 3), robot)
     causal = estimate_log(robot, log, noise="standard", classical=False)
     assert not any(k in causal for k in CAUSAL_KEYS)
     assert json.loads(str(causal["metadata"][()]))["smoothed"] is False
@@ -156,7 +115,7 @@ def test_cli_smooth(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     robot = robot_named("talos")
     clean, _ = push(*CASES[0])
     path = tmp_path / "log.npz"
-    write_log(path, _noisy(clean, 4))
+    write_log(path, noisy(clean, 4))
     out = tmp_path / "est.npz"
     base = ["estimate", str(path), "--robot", "talos", "--no-classical", "--out", str(out)]
     assert main([*base, "--smooth"]) == 0
