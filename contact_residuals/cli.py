@@ -247,6 +247,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=12000,
         help="triangle budget of the robot's meshes, 0 for no decimation (12000)",
     )
+    p.add_argument(
+        "--residuals",
+        choices=("estimate", "causal"),
+        default="estimate",
+        help="residuals shown: the estimate's (smoothed with estimate --smooth) or its causal"
+        " ones (what a controller sees)",
+    )
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser(

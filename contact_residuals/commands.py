@@ -379,6 +379,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         args.out,
         rate=args.rate,
         max_faces=args.max_faces or None,
+        residuals=getattr(args, "residuals", "estimate"),
     )
     print(summary.text())
     return 0

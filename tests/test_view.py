@@ -320,3 +320,21 @@ def test_log_without_base_state_is_posed_by_the_estimated_base(tmp_path: Path) -
     with pytest.raises(ContactResidualsError, match="no base state"):
         view.write_view(talos, log, est, tmp_path / "w.html", max_faces=2000)
     assert not (tmp_path / "w.html").exists()
+
+
+def test_view_shows_the_causal_residuals_of_a_smoothed_estimate() -> None:
+    """``view --residuals causal``: the r_*_causal keys stand in for r_*; an estimate without
+    them is refused with a one-line error."""
+    from contact_residuals.errors import ContactResidualsError
+    from contact_residuals.experiments.view import with_residuals
+
+    T = 5
+    est = {k: np.full((T, 3), 1.0) for k in ("r_ext_force", "r_ext_moment")}
+    est["r_int"] = np.ones((T, 2))
+    assert with_residuals(est, "estimate") is est
+    with pytest.raises(ContactResidualsError, match="not smoothed"):
+        with_residuals(est, "causal")
+    est.update({f"{k}_causal": 2.0 * est[k] for k in ("r_int", "r_ext_force", "r_ext_moment")})
+    shown = with_residuals(est, "causal")
+    for k in ("r_int", "r_ext_force", "r_ext_moment"):
+        np.testing.assert_array_equal(shown[k], 2.0 * est[k])

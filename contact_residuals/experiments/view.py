@@ -51,6 +51,7 @@ __all__ = [
     "ViewSummary",
     "view_html",
     "write_view",
+    "with_residuals",
     "view_files",
     "check_estimate_of_log",
     "frame_samples",
@@ -593,11 +594,31 @@ def write_view(
     )
 
 
+def with_residuals(estimate: dict[str, Any], which: str) -> dict[str, Any]:
+    """The estimate showing its ``"estimate"`` residuals (smoothed in a two-sided estimate)
+    or its ``"causal"`` ones (``r_*_causal`` of ``estimate --smooth``: what a controller
+    sees) as ``r_int``, ``r_ext_force``, ``r_ext_moment``."""
+    if which == "estimate":
+        return estimate
+    if which != "causal":
+        raise ContactResidualsError(f"residuals must be 'estimate' or 'causal', got {which!r}")
+    keys = ("r_int", "r_ext_force", "r_ext_moment")
+    if any(f"{k}_causal" not in estimate for k in keys):
+        raise ContactResidualsError(
+            "the estimate has no causal residuals (r_int_causal, ...): it is not smoothed "
+            "(estimate --smooth)"
+        )
+    out = dict(estimate)
+    out.update({k: estimate[f"{k}_causal"] for k in keys})
+    return out
+
+
 def view_files(
     log_path: PathLike,
     estimate_path: PathLike,
     robot: str | RobotModel,
     out: PathLike,
+    residuals: str = "estimate",
     **options: Any,
 ) -> ViewSummary:
     """``contact-residuals view``: read a log and its estimate, write the view page.
@@ -608,6 +629,8 @@ def view_files(
             contact point).
         robot: a bundled robot name, a URDF path, or a model.
         out: the HTML file.
+        residuals: ``"estimate"`` (the file's r_int, r_ext_*: smoothed in a two-sided
+            estimate) or ``"causal"`` (its ``r_*_causal``, :func:`with_residuals`).
         options: see :func:`view_html`.
 
     Raises:
@@ -617,6 +640,10 @@ def view_files(
     model = robot if isinstance(robot, RobotModel) else load_robot(robot)
     log = read_log(log_path, model)
     est = read_estimate(estimate_path, model)
+    try:
+        est = with_residuals(est, residuals)
+    except ContactResidualsError as exc:
+        raise ContactResidualsError(f"estimate {estimate_path}: {one_line(exc)}") from None
     try:
         check_estimate_of_log(log, est, f"estimate {estimate_path}")
     except ContactResidualsError as exc:

@@ -84,6 +84,14 @@ def validate_estimate(
     }
     if "r_classical" in out:
         shapes["r_classical"] = ((T, n + 6), "(T, n+6)")
+    # the causal residuals of a smoothed (two-sided) estimate, shaped as the smoothed ones
+    for key, shape, sym in (
+        ("r_int_causal", (T, n), "(T, n)"),
+        ("r_ext_force_causal", (T, 3), "(T, 3)"),
+        ("r_ext_moment_causal", (T, 3), "(T, 3)"),
+    ):
+        if key in out:
+            shapes[key] = (shape, sym)
     for key, width in ESTIMATE_BASE_KEYS.items():
         if key in out:
             shapes[key] = ((T, width), f"(T, {width})")
@@ -126,6 +134,8 @@ def validate_estimate(
     if robot is not None:
         perm = joint_permutation(names, robot, "estimate")
         out["r_int"] = np.ascontiguousarray(out["r_int"][:, perm])
+        if "r_int_causal" in out:
+            out["r_int_causal"] = np.ascontiguousarray(out["r_int_causal"][:, perm])
         if "r_classical" in out:
             rc = out["r_classical"]
             out["r_classical"] = np.ascontiguousarray(
