@@ -24,6 +24,11 @@ def test_quick_benchmark_runs(tmp_path, capsys) -> None:  # type: ignore[no-unty
         assert x["detection_delay_ms_max"] < 60
     g = r["given"]
     assert g["kalman"]["force"] < g["first_order_best"]["force"]["rel_rms"]
+    # the two-sided (smoothed) line: below the causal Kalman estimate, both base states
+    for v in ("given", "estimated"):
+        for m in ("r_int", "force", "moment"):
+            assert r[v]["smoothed"][m] < r[v]["kalman"][m], (v, m)
+        assert np.isfinite(r[v]["localized_force_smoothed_rel_rms"])
     # ratios are against the first column (first-order, given base state)
     ref = g["first_order_best"]["force"]["rel_rms"]
     assert np.isclose(r["ratio"]["kalman est."]["force"], r["estimated"]["kalman"]["force"] / ref)
@@ -31,6 +36,7 @@ def test_quick_benchmark_runs(tmp_path, capsys) -> None:  # type: ignore[no-unty
     assert r["timing"]["kalman_over_first_order"] > 0
     text = format_table(res)
     assert "FO est." in text and "kalman est." in text and "seeds 3-3" in text
+    assert "smoothed given" in text and "smoothed est." in text
     # the cache is reused (no new simulation) and gives the same figures
     cached = sorted((tmp_path / "cache").glob("*.pkl"))
     assert len(cached) == 4  # three pushes and the contact-free log

@@ -22,7 +22,10 @@ Kalman columns also report the force at the localized contact
 (:func:`~contact_residuals.contacts.log_localization.localize_log`, localization window
 150 ms, force window 30 ms, sampled every 10 ms from 50 ms after the onset; next to it
 eq. 19 from the same Kalman r_ext), the detection delay of every step push, and false
-detections on the push logs and on contact-free logs (60 s by default).
+detections on the push logs and on contact-free logs (60 s by default). The "smoothed" lines:
+the same Kalman observer's states smoothed over each log (``estimate --smooth``,
+:mod:`~contact_residuals.pipeline.smoothing`), its figures and the force at its localized
+contact, and the ratio to the causal Kalman estimate.
 
 Usage: ``python benchmarks/bench_noise.py [--seeds 3] [--seed-offset 3] [--quick]
 [--cache DIR]`` or ``contact-residuals benchmark-noise``.
@@ -56,6 +59,7 @@ from contact_residuals.observers.kalman import (
 )
 from contact_residuals.observers.noise import momentum_noise, standard_noise
 from contact_residuals.observers.residual import ResidualObserver
+from contact_residuals.pipeline.smoothing import SmoothedResiduals, smooth_residuals
 from contact_residuals.pipeline.estimated_base import (
     BASE_STATE_SETTLE_S,
     detect,
@@ -191,9 +195,11 @@ def _detect_localize(
     kal: KalmanResidualObserver,
     cov: Any,
     samples: Array,
+    sm: SmoothedResiduals | None = None,
 ) -> dict[str, Any]:
     """Detection and localization as ``estimate --localize`` does them
-    (:func:`~contact_residuals.pipeline.estimated_base.detect`)."""
+    (:func:`~contact_residuals.pipeline.estimated_base.detect`; with ``sm``, on the smoothed
+    residuals Rk as ``estimate --smooth --localize``)."""
     assert kal.noise is not None
     sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
     settle = BASE_STATE_SETTLE_S if cov is not None else 0.0
@@ -201,11 +207,14 @@ def _detect_localize(
         robot, lg, Rk, sigma, cov, settle, velocity_bandwidth=tracker_bandwidth_for("kalman")
     )
     n = robot.n
-    return localize_log(
+    kw: dict[str, Any] = {"window": LOC_WINDOW, "force_window": FORCE_WINDOW}
+    if sm is not None:
+        flags, det, kw = sm.localization_inputs(lg, flags, det, settle, sigma)
+    out = localize_log(
         robot, lg, Rk[:, :n], Rk[:, n:], contact_detected=flags, detector=det,
-        samples=samples, localizer=loc, window=LOC_WINDOW, force_window=FORCE_WINDOW,
-        settle_time=settle,
+        samples=samples, localizer=loc, settle_time=settle, **kw,
     )  # fmt: skip
+    return out if sm is None else sm.hold_contacts(robot, lg, out, det)
 
 
 def _rises(flags: Array) -> Array:
@@ -268,8 +277,13 @@ def _one_push(
             )
             a["fo"][K] += _sq(run_observers(obs, *_args(fo_lg)), truth, sel, n)
         kal = _kalman(robot, lg, noise)
-        Rk, _ = run_kalman_observer(kal, *_args(lg))
+        sm = smooth_residuals(kal, lg)  # the causal run, then its two-sided smoothing
+        Rk = sm.causal
         a["best"] += _sq(Rk, truth, sel, n)
+        a["smoothed"] += _sq(sm.R, truth, sel, n)
+        est_s = _detect_localize(robot, loc, lg, sm.R, kal, cov, samples, sm)
+        f_s = np.nan_to_num(est_s["contact_force_world"][samples], nan=0.0)
+        a["loc_force_smoothed"] += [float(((f_s - f_true) ** 2).sum()), float((f_true**2).sum())]
         est = _detect_localize(robot, loc, lg, Rk, kal, cov, samples)
         flags = est["contact_detected"]
         f_est = np.nan_to_num(est["contact_force_world"][samples], nan=0.0)
@@ -409,7 +423,9 @@ def _new_variant() -> dict[str, Any]:
     return {
         "fo": {K: np.zeros((3, 2)) for K in GAINS},
         "best": np.zeros((3, 2)),
+        "smoothed": np.zeros((3, 2)),
         "loc_force": np.zeros(2),
+        "loc_force_smoothed": np.zeros(2),
         "eq19_force": np.zeros(2),
         "localized": np.zeros(2),
         "delay": [],
@@ -430,7 +446,8 @@ def _merge(acc: dict[str, Any], other: dict[str, Any]) -> None:
         a, b = acc[v], other[v]
         for K in GAINS:
             a["fo"][K] += b["fo"][K]
-        for key in ("best", "loc_force", "eq19_force", "localized"):
+        for key in ("best", "smoothed", "loc_force", "loc_force_smoothed", "eq19_force",
+                    "localized"):  # fmt: skip
             a[key] += b[key]
         for key in ("delay", "delay_early", "falls", "false", "quiet_false", "quiet_duration"):
             a[key] += b[key]
@@ -447,6 +464,7 @@ def _variant_summary(a: dict[str, Any]) -> dict[str, Any]:
         K = min(GAINS, key=lambda g: fo[g][i])
         best_fo[m] = {"gain": K, "rel_rms": float(fo[K][i])}
     best = _rel(a["best"])
+    smoothed = _rel(a["smoothed"])
     delay = np.array(a["delay"], dtype=float)
     early = np.array(a["delay_early"], dtype=float)
 
@@ -457,6 +475,10 @@ def _variant_summary(a: dict[str, Any]) -> dict[str, Any]:
         "first_order_best": best_fo,
         "first_order_by_gain": {str(K): [float(x) for x in fo[K]] for K in GAINS},
         "kalman": {m: float(best[i]) for i, m in enumerate(METRICS)},
+        "smoothed": {m: float(smoothed[i]) for i, m in enumerate(METRICS)},
+        "localized_force_smoothed_rel_rms": float(
+            np.sqrt(a["loc_force_smoothed"][0] / max(a["loc_force_smoothed"][1], 1e-300))
+        ),
         "localized_force_rel_rms": float(np.sqrt(a["loc_force"][0] / a["loc_force"][1])),
         "eq19_force_rel_rms": float(np.sqrt(a["eq19_force"][0] / a["loc_force"][1])),
         "localized_link_fraction": float(a["localized"][0] / max(a["localized"][1], 1)),
@@ -529,6 +551,16 @@ def format_table(res: dict[str, Any]) -> str:
                 f"(pushes at 0.2-0.25 s: max {x['early_push_delay_ms_max']:.0f} ms), false "
                 f"detections {x['false_detections_push_logs']} (push logs), "
                 f"{x['false_detections_quiet']} in {x['quiet_seconds']:g} s contact-free"
+            )
+        for v, lab in (("given", "given"), ("estimated", "est.")):
+            x = r[v]
+            sm_, ka = x["smoothed"], x["kalman"]
+            lines.append(
+                f"{name:6} smoothed {lab:5}: "
+                + ", ".join(
+                    f"{m} {100 * sm_[m]:.1f} % ({sm_[m] / ka[m]:.2f} × causal)" for m in METRICS
+                )
+                + f"; localized force {100 * x['localized_force_smoothed_rel_rms']:.1f} %"
             )
         if r["given"]["falls"]:
             falls = ", ".join(f"{f['force_n']:g} N on {f['link']}" for f in r["given"]["falls"])
