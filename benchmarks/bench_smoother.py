@@ -64,6 +64,20 @@ CASES = (
          seed=9),
     Case("g1 12 N sine elbow 1.5 Hz", "g1", "right_elbow_link", "bump", 12.0, 0.7, 1.2, 1.5,
          seed=10),
+    # drawn once the smoother was final, never tuned on ("fresh")
+    Case("talos 18 N step wrist 0.7 s", "talos", "arm_left_5_link", "step", 18.0, 0.7, 0.9,
+         seed=21),
+    Case("talos 15 N sine arm 0.8 Hz", "talos", "arm_right_3_link", "bump", 15.0, 0.4, 1.5,
+         0.8, seed=22),
+    Case("talos 25 N step base 1.3 s", "talos", "base_link", "step", 25.0, 1.3, 0.7, seed=23),
+    Case("talos 20 N step thigh 0.5 s", "talos", "leg_left_3_link", "step", 20.0, 0.5, 0.8,
+         seed=24),
+    Case("g1 12 N step shoulder 0.35 s", "g1", "left_shoulder_pitch_link", "step", 12.0, 0.35,
+         0.8, seed=25),
+    Case("g1 10 N sine torso 1.2 Hz", "g1", "torso_link", "bump", 10.0, 0.6, 1.3, 1.2,
+         seed=26),
+    Case("g1 7-11 N sine wrist 2 Hz", "g1", "right_wrist_roll_link", "band", 9.0, 0.5, 1.0, 2.0,
+         band=2.0, seed=27),
 )  # fmt: skip
 
 
@@ -174,9 +188,29 @@ def run_case(case: Case, cache: str = "") -> dict[str, Any]:
     }  # fmt: skip
 
 
-def time_smoothing(seconds: float, robot_name: str = "talos", rounds: int = 3) -> dict[str, float]:
-    """Median wall time of ``estimate_log`` (noise standard, no classical, no localization)
-    causal and smoothed on a standing log of ``seconds`` (simulated, standard noise)."""
+def _tiled(log: dict[str, Any], seconds: float) -> dict[str, Any]:
+    """A standing log repeated to ``seconds`` (time continued at the same rate; the state
+    jumps back at each join, which the filter sees as a contact of a few samples: the
+    timing covers the segmentation's extra passes too)."""
+    T0 = log["time"].shape[0]
+    reps = int(np.ceil(seconds / (T0 * 1e-3)))
+    out = dict(log)
+    for key, v in log.items():
+        if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == T0 and key != "time":
+            out[key] = np.concatenate([v] * reps)[: int(round(seconds * 1e3))]
+    T = out["q"].shape[0]
+    out["time"] = np.arange(T) * 1e-3
+    for key in [k for k in out if k.startswith("truth_")]:
+        del out[key]
+    return out
+
+
+def time_smoothing(
+    seconds: float, robot_name: str = "talos", rounds: int = 1, cache: str = ""
+) -> dict[str, float]:
+    """Wall time of ``estimate_log`` (noise standard, no classical, no localization) causal
+    and smoothed on a standing log of ``seconds`` (a simulated 20 s standard-noise log,
+    tiled), interleaved ``rounds`` times (medians)."""
     from dataclasses import replace
 
     from contact_residuals.dynamics.model import load_robot
@@ -186,13 +220,22 @@ def time_smoothing(seconds: float, robot_name: str = "talos", rounds: int = 3) -
     from contact_residuals.sim import load_scenario, simulate
 
     robot = load_robot(robot_name)
-    base = load_scenario("standing")
-    sc = base.with_(duration=seconds, robot=robot.name,
-                    controller=replace(base.controller, torque_limit=False))  # fmt: skip
-    log = with_standard_noise(simulate(sc, robot=robot), np.random.default_rng(0))
-    lg = log_from_dict(log, robot)
-    kw = dict(noise="standard", classical=False)
-    estimate_log(robot, lg, smooth=True, **kw)  # compile
+    path = Path(cache) / f"standing20_{robot_name}.pkl" if cache else None
+    if path is not None and path.exists():
+        with path.open("rb") as fh:
+            log = pickle.load(fh)
+    else:
+        base = load_scenario("standing")
+        sc = base.with_(duration=min(20.0, seconds), robot=robot.name,
+                        controller=replace(base.controller, torque_limit=False))  # fmt: skip
+        log = with_standard_noise(simulate(sc, robot=robot), np.random.default_rng(0))
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with path.open("wb") as fh:
+                pickle.dump(log, fh)
+    lg = log_from_dict(_tiled(log, seconds), robot)
+    kw: dict[str, Any] = dict(noise="standard", classical=False)
+    estimate_log(robot, log_from_dict(_tiled(log, 2.0), robot), smooth=True, **kw)  # compile
     tc, ts = [], []
     for _ in range(rounds):
         a = _time.perf_counter()
@@ -209,11 +252,13 @@ def time_smoothing(seconds: float, robot_name: str = "talos", rounds: int = 3) -
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--cases", choices=("all", "held-out", "none"), default="all")
+    p.add_argument("--cases", choices=("all", "held-out", "fresh", "none"), default="all")
     p.add_argument("--timing", type=float, default=0.0, help="timing log length, s (0: none)")
     p.add_argument("--cache", default="")
     args = p.parse_args(argv)
-    cases = [c for c in CASES if args.cases == "all" or (args.cases == "held-out" and c.held_out)]
+    fresh = CASES[CASES.index(next(c for c in CASES if c.seed == 21)) :]
+    cases = {"all": list(CASES), "held-out": [c for c in CASES if c.held_out],
+             "fresh": list(fresh), "none": []}[args.cases]  # fmt: skip
     print("relative RMS vs unfiltered truth over the contact (standard noise, given base "
           "state); FO = first-order at its best gain on the log; ratios smoothed / causal, "
           "smoothed / FO")  # fmt: skip
@@ -231,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * r['right_link']:.0f} %, intervals {r['intervals']}{edge}")  # fmt: skip
         sys.stdout.flush()
     if args.timing > 0:
-        tm = time_smoothing(args.timing)
+        tm = time_smoothing(args.timing, cache=args.cache)
         print(f"estimate_log on a {tm['seconds']:g} s Talos log ({tm['samples']} samples): "
               f"causal {tm['causal_s']:.2f} s, smoothed {tm['smoothed_s']:.2f} s "
               f"({tm['ratio']:.2f} ×)")  # fmt: skip

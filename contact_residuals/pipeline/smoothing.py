@@ -65,8 +65,9 @@ Array = NDArray[np.float64]
 CAUSAL_KEYS = ("r_int_causal", "r_ext_moment_causal", "r_ext_force_causal")
 #: averaging window of the localized force on the smoothed residuals, s (0: per sample)
 SMOOTHED_FORCE_WINDOW = 0.0
-#: localization window on the smoothed residuals, s (causal Kalman: 0.15)
-SMOOTHED_WINDOW = 0.03
+#: localization window on the smoothed residuals, s: the causal one (with 30 ms the weights
+#: met the model-error floor differently and a G1 shoulder push localized on the pelvis)
+SMOOTHED_WINDOW = 0.15
 #: a detected interval's edge moves to a smoother jump this close, s
 SNAP_S = 0.03
 #: samples on each side of a jump that tell a step's edge (in / out of contact)
