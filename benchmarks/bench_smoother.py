@@ -109,8 +109,9 @@ def _simulate(case: Case, cache: str) -> tuple[dict[str, Any], str]:
     if case.kind == "step":
         prof = ForceProfile("step", case.force * u, np.zeros(3), t0=case.t0, stop=stop)
     elif case.kind == "bump":
-        prof = ForceProfile("sine", -0.5 * case.force * u, 0.5 * case.force * u,
-                            frequency=case.frequency, phase=np.pi / 2, start=case.t0, stop=stop)  # fmt: skip
+        f = case.force * u
+        prof = ForceProfile("sine", -0.5 * f, 0.5 * f, frequency=case.frequency,
+                            phase=np.pi / 2, start=case.t0, stop=stop)  # fmt: skip
     else:
         prof = ForceProfile("sine", case.band * u, case.force * u, frequency=case.frequency,
                             start=case.t0, stop=stop)  # fmt: skip

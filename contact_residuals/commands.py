@@ -218,7 +218,7 @@ def _estimate_bag_stream(args: argparse.Namespace, robot: Any, out: Path, **kwar
     with bar:
         chunks = iter_bag(args.log, robot, mapping, progress=bar.update)
         first = next(chunks)
-        meta = first[1].extra.get("metadata")
+        meta: Any = first[1].extra.get("metadata")
         if kwargs.get("smooth_lag") is not None:  # the estimate says it is two-sided
             import json
 

@@ -112,7 +112,6 @@ def test_two_sided_flags_edges() -> None:
 
 
 def test_cli_smooth(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    robot = robot_named("talos")
     clean, _ = push(*CASES[0])
     path = tmp_path / "log.npz"
     write_log(path, noisy(clean, 4))

@@ -59,7 +59,6 @@ from contact_residuals.observers.kalman import (
 )
 from contact_residuals.observers.noise import momentum_noise, standard_noise
 from contact_residuals.observers.residual import ResidualObserver
-from contact_residuals.pipeline.smoothing import SmoothedResiduals, smooth_residuals
 from contact_residuals.pipeline.estimated_base import (
     BASE_STATE_SETTLE_S,
     detect,
@@ -68,6 +67,7 @@ from contact_residuals.pipeline.estimated_base import (
     tracker_bandwidth_for,
     with_base_state,
 )
+from contact_residuals.pipeline.smoothing import SmoothedResiduals, smooth_residuals
 
 __all__ = ["GAINS", "run_noise_benchmark", "format_table", "time_updates", "main"]
 
@@ -208,13 +208,14 @@ def _detect_localize(
     )
     n = robot.n
     kw: dict[str, Any] = {"window": LOC_WINDOW, "force_window": FORCE_WINDOW}
+    weights: Any = det
     if sm is not None:
-        flags, det, kw = sm.localization_inputs(lg, flags, det, settle, sigma)
+        flags, weights, kw = sm.localization_inputs(lg, flags, det, settle, sigma)
     out = localize_log(
-        robot, lg, Rk[:, :n], Rk[:, n:], contact_detected=flags, detector=det,
+        robot, lg, Rk[:, :n], Rk[:, n:], contact_detected=flags, detector=weights,
         samples=samples, localizer=loc, settle_time=settle, **kw,
     )  # fmt: skip
-    return out if sm is None else sm.hold_contacts(robot, lg, out, det)
+    return out if sm is None else sm.hold_contacts(robot, lg, out, weights)
 
 
 def _rises(flags: Array) -> Array:

@@ -85,13 +85,12 @@ def validate_estimate(
     if "r_classical" in out:
         shapes["r_classical"] = ((T, n + 6), "(T, n+6)")
     # the causal residuals of a smoothed (two-sided) estimate, shaped as the smoothed ones
-    for key, shape, sym in (
-        ("r_int_causal", (T, n), "(T, n)"),
-        ("r_ext_force_causal", (T, 3), "(T, 3)"),
-        ("r_ext_moment_causal", (T, 3), "(T, 3)"),
-    ):
-        if key in out:
-            shapes[key] = (shape, sym)
+    causal: dict[str, tuple[tuple[int, ...], str]] = {
+        "r_int_causal": ((T, n), "(T, n)"),
+        "r_ext_force_causal": ((T, 3), "(T, 3)"),
+        "r_ext_moment_causal": ((T, 3), "(T, 3)"),
+    }
+    shapes.update({key: v for key, v in causal.items() if key in out})
     for key, width in ESTIMATE_BASE_KEYS.items():
         if key in out:
             shapes[key] = ((T, width), f"(T, {width})")

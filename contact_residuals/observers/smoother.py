@@ -216,8 +216,8 @@ def _backstep(b, lam, Lam, dt, d_out, var_out, stat_out, k, with_var):  # type: 
         l0 = lam[0, c]
         l1 = dt * lam[0, c] + lam[1, c]
         l2 = h * lam[0, c] + dt * lam[1, c] + lam[2, c]
-        p00, p01, p02 = b[B_P, c], b[B_P + 1, c], b[B_P + 2, c]
-        p11, p12, p22 = b[B_P + 3, c], b[B_P + 4, c], b[B_P + 5, c]
+        # the d row of P_k|k (P01, P11, P12): all the d estimate and its variance need
+        p01, p11, p12 = b[B_P + 1, c], b[B_P + 3, c], b[B_P + 4, c]
         # x̂_k|N = x̂_k|k + P λ̂ (the d row)
         d_out[k, c] = b[B_X + 1, c] + p01 * l0 + p11 * l1 + p12 * l2
         e, iS = b[B_E, c], b[B_IS, c]

@@ -418,7 +418,7 @@ def _smoothed_stream(
     gain_classical: float | ArrayLike | None,
 ) -> Iterator[dict[str, NDArray[Any]]]:
     """:func:`estimate_chunks` with a fixed-lag smoother (the Kalman observer's states)."""
-    hold = dict(torque_hold=torque_hold, wrench_hold=wrench_hold or torque_hold)
+    hold: dict[str, Any] = dict(torque_hold=torque_hold, wrench_hold=wrench_hold or torque_hold)
     if gain_classical is None:
         g = np.asarray(gain_internal, dtype=float)
         gain_classical = float(g) if g.ndim == 0 else 50.0

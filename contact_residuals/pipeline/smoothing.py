@@ -291,8 +291,9 @@ def two_sided_flags(
     ends = np.flatnonzero(np.diff(f) == -1)
     out = np.zeros(T, dtype=bool)
     prev_end = k_start
-    jumps = np.asarray(onsets, dtype=np.int64).reshape(-1) - 1
-    for i, (a, b) in enumerate(zip(starts, ends, strict=True)):
+    jumps = [int(t) - 1 for t in np.asarray(onsets, dtype=np.int64).reshape(-1)]
+    for i, (a_, b_) in enumerate(zip(starts, ends, strict=True)):
+        a, b = int(a_), int(b_)
         core = np.flatnonzero(above[a:b])
         if core.size == 0:
             out[a:b] = True
@@ -312,7 +313,7 @@ def two_sided_flags(
             end = int(off[-1])
         else:
             end = a + int(core[-1]) + 1
-            limit = starts[i + 1] if i + 1 < starts.size else T
+            limit = int(starts[i + 1]) if i + 1 < starts.size else T
             while end < limit and above[end]:
                 end += 1
         out[start:end] = True
@@ -392,8 +393,12 @@ def smoothed_chunks(
         C = C[s:]
         onsets = rec["onsets"] - s + base
         declared = rec["declared"] - s + base
-        new = {"time": log.time.copy(), "r_int_causal": C[:, :n],
-               "r_ext_moment_causal": C[:, n : n + 3], "r_ext_force_causal": C[:, n + 3 :]}  # fmt: skip
+        new = {
+            "time": log.time.copy(),
+            "r_int_causal": C[:, :n],
+            "r_ext_moment_causal": C[:, n : n + 3],
+            "r_ext_force_causal": C[:, n + 3 :],
+        }
         if obs_c is not None and run is not None:
             new["r_classical"] = run(obs_c, run_log, resume)[s:]
         for key, v in new.items():
