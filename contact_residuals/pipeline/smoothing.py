@@ -267,7 +267,9 @@ def two_sided_flags(
     sample + 1 (the detector's moving average,
     ``min_on`` and ``min_off`` delay both edges causally; the smoothed residual is known on
     both sides and a step is a step in it, so its off-crossings are the edges). Intervals
-    never start before ``k_start`` nor merge with the previous one. A step's edges are its
+    never start before ``k_start`` nor merge with the previous one, and a walk does not reach
+    the first samples the detector could flag (a log starting in contact stays so flagged,
+    one that does not is not made to). A step's edges are its
     jumps: a jump of the smoother (onset θ: d takes its new value at θ − 1) up to ``snap``
     samples before the causal rise, after which the residuals leave their on-thresholds, is
     the start; the last jump in the interval after which they are back within them, the end
@@ -291,6 +293,8 @@ def two_sided_flags(
     ends = np.flatnonzero(np.diff(f) == -1)
     out = np.zeros(T, dtype=bool)
     prev_end = k_start
+    cfg = detector.config
+    earliest = k_start + cfg.ignore_first + cfg.min_on + cfg.smoothing + 1
     jumps = [int(t) - 1 for t in np.asarray(onsets, dtype=np.int64).reshape(-1)]
     for i, (a_, b_) in enumerate(zip(starts, ends, strict=True)):
         a, b = int(a_), int(b_)
@@ -305,7 +309,10 @@ def two_sided_flags(
             start = int(on[-1])
         else:
             start = a + int(core[0])
-            while start > prev_end and above[start - 1]:
+            # not back to the first sample the detector could flag: that is "starts in
+            # contact" (``starts_in_contact``), which the walk must not invent
+            stop = max(prev_end, min(a, earliest))
+            while start > stop and above[start - 1]:
                 start -= 1
         off = [j for j in jumps if start < j <= b
                and quiet_between(j, j + _QUIET) and not quiet_between(j - _QUIET, j)]  # fmt: skip
