@@ -1,6 +1,7 @@
-"""RTS smoother of the momentum filter: against a dense batch solution of the same
-linear-Gaussian model (conditional Gaussian of all states given all measurements), the
-fixed-lag windows against the fixed-interval pass, jumps not smoothed across, noise std."""
+"""RTS smoother of the momentum filter (observers.smoother, .smoother_fit): against a dense
+batch solution of the same linear-Gaussian model (conditional Gaussian of all states given
+all measurements), the fixed-lag windows against the fixed-interval pass, jumps not smoothed
+across, noise std, the two-sided segmentation and the fitted intensities."""
 
 from __future__ import annotations
 
@@ -12,11 +13,10 @@ from contact_residuals.observers.jump_filter import JumpFilterDesign, jump_filte
 from contact_residuals.observers.smoother import (
     FixedLagSmoother,
     SmootherModel,
-    fit_rate,
     rts_smooth,
-    segment,
     smoothed_noise_std,
 )
+from contact_residuals.observers.smoother_fit import fit_rate, segment
 
 DT = 1e-3
 

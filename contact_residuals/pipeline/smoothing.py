@@ -40,12 +40,10 @@ from contact_residuals.observers.kalman import (
 from contact_residuals.observers.smoother import (
     FixedLagSmoother,
     SmootherModel,
-    design_rate_scale,
-    fit_rate,
     rts_smooth,
-    segment,
     smoothed_noise_std,
 )
+from contact_residuals.observers.smoother_fit import design_rate_scale, fit_rate, segment
 
 __all__ = [
     "CAUSAL_KEYS",
@@ -92,7 +90,7 @@ def check_smoothing(kind: str, smooth: bool, smooth_lag: float | None) -> bool:
 
 def _model(obs: KalmanResidualObserver) -> SmootherModel:
     """The observer's per-channel model, its ḋ intensities designed for the smoother
-    (:func:`~contact_residuals.observers.smoother.design_rate_scale`, the online design's
+    (:func:`~contact_residuals.observers.smoother_fit.design_rate_scale`, the online design's
     reference push)."""
     if obs.jumps is None or obs.noise is None:
         raise ContactResidualsError("smoothing needs the three-state Kalman observer")
