@@ -165,6 +165,20 @@ def _add_estimate_options(p: argparse.ArgumentParser) -> None:
         help="base state: the log's (given), estimated from the IMU, encoders and feet (imu), "
         "or estimated when the log has none (auto, default)",
     )
+    p.add_argument(
+        "--smooth",
+        action="store_true",
+        default=None,
+        help="offline two-sided estimate: the Kalman observer's states smoothed over the whole"
+        " log (RTS; the causal residuals kept as r_*_causal)",
+    )
+    p.add_argument(
+        "--smooth-lag",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help="smooth with a fixed lag of S seconds instead (a bag then streams, memory bounded)",
+    )
 
 
 def _add_scheduler_options(p: argparse.ArgumentParser, default: str) -> None:
@@ -348,6 +362,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=_nonnegative_int,
         default=12000,
         help="triangle budget of the robot's meshes, 0 for no decimation (12000)",
+    )
+    p.add_argument(
+        "--residuals",
+        choices=("estimate", "causal"),
+        default="estimate",
+        help="residuals shown: the estimate's (smoothed with estimate --smooth) or its causal"
+        " ones (what a controller sees)",
     )
     p.set_defaults(func=cmd_view)
 

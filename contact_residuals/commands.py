@@ -290,7 +290,11 @@ def cmd_base_state(args: argparse.Namespace) -> int:
     out = check_output_path(args.out, [args.log])
     robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
     log = read_source(args.log, robot, getattr(args, "map", None), torques=False)
-    if log.imu_frame is None or log.imu_angular_velocity is None:
+    if (
+        log.imu_frame is None
+        or log.imu_angular_velocity is None
+        or log.imu_linear_acceleration is None
+    ):
         raise ContactResidualsError(f"{args.log} has no IMU keys: cannot estimate the base state")
     if not log.ft_frames:
         raise ContactResidualsError(f"{args.log} has no foot F/T sensors (ft_frames)")
@@ -375,6 +379,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         args.out,
         rate=args.rate,
         max_faces=args.max_faces or None,
+        residuals=getattr(args, "residuals", "estimate"),
     )
     print(summary.text())
     return 0

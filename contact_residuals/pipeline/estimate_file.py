@@ -147,7 +147,13 @@ def _estimate_bag_stream(
     with bar:
         chunks = iter_bag(source, robot, mapping, progress=bar.update)
         first = next(chunks)
-        meta = first[1].extra.get("metadata")
+        meta: Any = first[1].extra.get("metadata")
+        if options.smooth_lag is not None:  # the estimate says it is two-sided
+            info = json.loads(str(meta)) if meta is not None else {}
+            info = info if isinstance(info, dict) else {}
+            info.update(smoothed=True, two_sided=True, smoother="rts-fixed-lag",
+                        smooth_lag_s=options.smooth_lag, observer="kalman")  # fmt: skip
+            meta = json.dumps(info)
 
         def all_chunks() -> Iterator[tuple[int, RobotLog]]:
             yield first

@@ -15,7 +15,7 @@ from dataclasses import fields
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
 from contact_residuals.dynamics.model import RobotModel
@@ -45,6 +45,11 @@ from contact_residuals.pipeline.estimated_base import (
     with_base_state,
 )
 from contact_residuals.pipeline.options import EstimateOptions
+from contact_residuals.pipeline.smoothing import (
+    check_smoothing,
+    smooth_residuals,
+    smoothed_chunks,
+)
 
 __all__ = [
     "EstimateOptions",
@@ -165,6 +170,12 @@ def estimate_log(
     contacts (default :data:`BASE_STATE_SETTLE_S` with an estimated base state, else 0;
     metadata ``detection_settle_s``); after it, with an estimated base state, the thresholds
     follow the estimator's covariance (:func:`detect`).
+    With ``smooth`` (or ``smooth_lag``) the estimate is two-sided
+    (:mod:`~contact_residuals.pipeline.smoothing`): the Kalman observer's states smoothed over
+    the whole log (RTS, the GLR onsets as jumps; ``smooth_lag``: with that fixed lag, as a
+    stream does); ``r_int``, ``r_ext_*`` are then the smoothed residuals, the causal ones
+    ``r_int_causal``, ``r_ext_*_causal``; detection and localization use the smoothed ones.
+    Smoothing selects the kalman observer when ``observer`` is not given.
 
     Returns:
         The estimate dictionary (DESIGN.md keys); its metadata records the options
@@ -180,6 +191,8 @@ def estimate_log(
     wrench_hold, settle_s = opts.wrench_hold, opts.settle_s
     torque_hold, base_state = opts.torque_hold, opts.base_state
     kind = opts.observer_kind
+    smooth, smooth_lag = opts.smooth, opts.smooth_lag
+    two_sided = check_smoothing(kind, smooth, smooth_lag)
     tracker = tracker_bandwidth_for(kind)
     log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
@@ -206,7 +219,13 @@ def estimate_log(
     )
     work = T * (2 if classical else 1)
     with _progress_bar(work, progress, "residuals") as bar:
-        R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update)
+        sm = None
+        if two_sided:
+            assert isinstance(obs, KalmanResidualObserver)
+            sm = smooth_residuals(obs, log, smooth_lag, progress=bar.update)
+            R = sm.R
+        else:
+            R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update)
         out: dict[str, NDArray[Any]] = {
             "time": log.time.copy(),
             "joint_names": np.array(robot.joint_names),
@@ -226,8 +245,12 @@ def estimate_log(
             )
             out["r_classical"] = run_on_log(obs_c, log, chunk=CHUNK // 10, progress=bar.update)
     smoothing = DetectorConfig().smoothing
-    sigma = observer_noise_std(obs, m_noise, smoothing)
+    sigma = causal = observer_noise_std(obs, m_noise, smoothing)
     out["residual_noise_std"] = observer_noise_std(obs, m_noise)
+    if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
+        out.update(sm.causal_keys(n))
+        out["residual_noise_std_causal"] = out["residual_noise_std"]
+        out["residual_noise_std"] = sm.noise_std()
     out["metadata"] = np.array(
         json.dumps(
             {
@@ -240,6 +263,7 @@ def estimate_log(
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
                 "options": opts.to_dict(),
+                **(sm.metadata() if sm is not None else {"smoothed": False}),
             }
         )
     )
@@ -247,8 +271,13 @@ def estimate_log(
         from contact_residuals.contacts.log_localization import localize_log
 
         flags, detector = (None, None)
+        loc_kw: dict[str, Any] = {
+            "force_window": KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None
+        }
         if calibration == "noise":
             flags, detector = detect(robot, log, R, sigma, cov, settle, velocity_bandwidth=tracker)
+        if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
+            flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
         loc = localize_log(
             robot,
             log,
@@ -258,9 +287,11 @@ def estimate_log(
             progress=progress,
             residual_noise=sigma,
             calibration=calibration,
-            force_window=KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None,
             settle_time=settle,
+            **loc_kw,
         )
+        if sm is not None:
+            loc = sm.hold_contacts(robot, log, loc, detector)
         out.update(loc)
         meta = json.loads(str(out["metadata"][()]))
         meta["starts_in_contact"] = bool(loc["starts_in_contact"])
@@ -330,18 +361,31 @@ def estimate_chunks(
             them.
         options, friction, settings: as :func:`estimate_log`; only the first-order residuals
             run (:attr:`EstimateOptions.streamable`): the gains, ``classical`` and the holds
-            (``torque_hold`` default "trapezoid") are used.
+            (``torque_hold`` default "trapezoid") are used; with ``smooth_lag`` (s), the Kalman
+            observer (gains from ``noise`` at the first chunk: "standard", a TOML file, inline
+            levels, default the log's metadata or levels estimated from the first chunk)
+            smoothed with that fixed lag
+            (:func:`~contact_residuals.pipeline.smoothing.smoothed_chunks`, memory of the lag
+            and one chunk); the causal residuals as ``r_*_causal``.
 
     Yields:
         One estimate dictionary per chunk (``time``, ``r_int``, ``r_ext_force``,
         ``r_ext_moment``, ``r_classical`` when classical), equal to the rows of
-        :func:`estimate_log` on the joined segment.
+        :func:`estimate_log` on the joined segment (with ``smooth_lag``: the released rows,
+        those of ``estimate_log(..., smooth_lag=...)`` on a single segment).
     """
     opts = with_settings(options, settings)
     gain_internal, gain_external = opts.gain_internal, opts.gain_external
     classical, gain_classical = opts.classical, opts.classical_gain
     torque_hold = opts.torque_hold or "trapezoid"
     wrench_hold = opts.wrench_hold
+    if opts.smooth_lag is not None:
+        check_smoothing("kalman", False, opts.smooth_lag)
+        yield from _smoothed_stream(
+            robot, chunks, opts.smooth_lag, opts.noise, classical, friction, torque_hold,
+            wrench_hold, gain_internal, gain_classical,
+        )  # fmt: skip
+        return
     n = robot.n
     obs: ResidualObserver | None = None
     obs_c: ClassicalResidualObserver | None = None
@@ -373,3 +417,45 @@ def estimate_chunks(
             out["r_classical"] = run_on_log(obs_c, run, chunk=CHUNK // 10, resume=resume)[s:]
         prev, segment = log, seg
         yield out
+
+
+def _smoothed_stream(
+    robot: RobotModel,
+    chunks: Iterable[tuple[int, RobotLog]],
+    lag: float,
+    noise: str | Mapping[str, Any] | None,
+    classical: bool,
+    friction: JointFriction | None,
+    torque_hold: str,
+    wrench_hold: str | None,
+    gain_internal: float | ArrayLike,
+    gain_classical: float | ArrayLike | None,
+) -> Iterator[dict[str, NDArray[Any]]]:
+    """:func:`estimate_chunks` with a fixed-lag smoother (the Kalman observer's states)."""
+    hold: dict[str, Any] = dict(torque_hold=torque_hold, wrench_hold=wrench_hold or torque_hold)
+    if gain_classical is None:
+        g = np.asarray(gain_internal, dtype=float)
+        gain_classical = float(g) if g.ndim == 0 else 50.0
+
+    def make(log: RobotLog) -> KalmanResidualObserver:
+        dt = log.dt if len(log) > 1 else 1e-3
+        sn = _sensor_noise(noise, log, robot)
+        mn = momentum_noise(robot, log.state(0), sn, log.ft_frames, log.ft_force[0],
+                            log.ft_moment[0], dt=dt)  # fmt: skip
+        obs = make_observer("kalman", robot, dt, noise=mn, ft_frames=log.ft_frames,
+                            friction=friction, **hold)  # fmt: skip
+        assert isinstance(obs, KalmanResidualObserver)
+        return obs
+
+    def make_classical(log: RobotLog) -> ClassicalResidualObserver:
+        dt = log.dt if len(log) > 1 else 1e-3
+        return ClassicalResidualObserver(
+            robot, dt, gain_classical, ft_frames=log.ft_frames, friction=friction, **hold
+        )
+
+    def run(obs: Any, log: RobotLog, resume: bool) -> NDArray[np.float64]:
+        return run_on_log(obs, log, chunk=CHUNK // 10, resume=resume)
+
+    yield from smoothed_chunks(
+        robot, chunks, lag, make, _with_previous, make_classical if classical else None, run
+    )

@@ -81,13 +81,17 @@ class EstimateOptions:
     wrench_hold: str | None = None
     #: seconds at the log's start not evaluated for contacts; None: 0.2 s on an estimated base
     settle_s: float | None = None
+    #: two-sided estimate: the Kalman observer's states smoothed over the whole log (RTS)
+    smooth: bool = False
+    #: smooth with this fixed lag (s) instead (a bag then streams, memory bounded)
+    smooth_lag: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("gain_internal", "gain_external", "gain_classical"):
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, _gain(value, name))
-        for name in ("classical", "localize"):
+        for name in ("classical", "localize", "smooth"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise ContactResidualsError(f"option {name} must be true or false, got {value!r}")
@@ -118,12 +122,32 @@ class EstimateOptions:
             if s < 0:
                 raise ContactResidualsError(f"option settle_s must be >= 0, got {s}")
             object.__setattr__(self, "settle_s", float(s))
+        if self.smooth_lag is not None:
+            lag = self.smooth_lag
+            if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not math.isfinite(lag):
+                raise ContactResidualsError(f"option smooth_lag must be a number, got {lag!r}")
+            if lag <= 0:
+                raise ContactResidualsError(f"option smooth_lag must be > 0 s, got {lag}")
+            if self.smooth:
+                raise ContactResidualsError("options smooth and smooth_lag exclude each other")
+            object.__setattr__(self, "smooth_lag", float(lag))
+        if self.two_sided and self.observer not in (None, "kalman"):
+            raise ContactResidualsError(
+                f"smoothing needs the kalman observer (its state model), not {self.observer!r}"
+            )
 
     # ------------------------------------------------------------------ derived settings
     @property
+    def two_sided(self) -> bool:
+        """True when the estimate is smoothed (:attr:`smooth` or :attr:`smooth_lag`)."""
+        return self.smooth or self.smooth_lag is not None
+
+    @property
     def observer_kind(self) -> str:
-        """The observer that runs: :attr:`observer`, else "kalman" with a noise model."""
-        return self.observer or ("kalman" if self.noise is not None else "first-order")
+        """The observer that runs: :attr:`observer`, else "kalman" with a noise model or when
+        smoothing (the smoother runs on its states)."""
+        kalman = self.noise is not None or self.two_sided
+        return self.observer or ("kalman" if kalman else "first-order")
 
     @property
     def classical_gain(self) -> Gain:
@@ -137,11 +161,13 @@ class EstimateOptions:
         """True when a log can be estimated chunk by chunk (memory of one chunk): the
         first-order residuals on the given base state, without localization (the Kalman
         gains and the detection thresholds come from the whole log's noise)."""
+        fixed_lag = self.smooth_lag is not None  # the Kalman observer smoothed chunk by chunk
         return not (
             self.localize
-            or self.noise is not None
-            or self.observer_kind.startswith("kalman")
+            or (self.noise is not None and not fixed_lag)
+            or (self.observer_kind.startswith("kalman") and not fixed_lag)
             or self.base_state == "imu"
+            or self.smooth
         )
 
     # ------------------------------------------------------------------ serialisation
