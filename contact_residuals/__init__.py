@@ -9,6 +9,16 @@ robots* (2016): the floating-base dynamics terms (Alg. 1-2, eq. 9, 13), the clas
 internal and external residuals (eq. 7, 11, 16), contact forces and localization.
 """
 
+from pathlib import Path
+
+from contact_residuals.numba_cache import configure_numba_cache
+
+__version__ = "0.1.0"
+
+# before any module that imports numba or decorates a kernel: numba's cache directory is
+# named by the hash of the kernels' whole source set, so an edited kernel is never stale
+configure_numba_cache(Path(__file__).parent, "contact_residuals", __version__)
+
 from contact_residuals.base_state.estimator import BaseStateEstimator, estimate_base_state
 from contact_residuals.contacts.forces import (
     classical_contact_forces,
@@ -65,5 +75,3 @@ __all__ = [
     "standard_noise",
     "virtual_joint_model",
 ]
-
-__version__ = "0.1.0"

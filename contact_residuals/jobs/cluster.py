@@ -14,10 +14,14 @@ an exception inside a task is retried ``retries`` times and then reported for th
 only. Memory: each worker of a ``LocalCluster`` gets ``memory_limit`` (default: the
 machine's memory over the workers), over which Dask pauses and then restarts it.
 
-Numba: the kernels are compiled with ``cache=True`` (an on-disk cache beside the installed
-package, shared by every worker process of a machine and by the nodes of a cluster that
-share the install or ``NUMBA_CACHE_DIR``); :class:`WarmUp` loads them, and the robot, when
-a worker starts, so that no task pays for them.
+Numba: the kernels are compiled with ``cache=True`` into one on-disk directory per hash of
+the kernels' source set (:mod:`contact_residuals.numba_cache`: ``~/.cache/contact_residuals/
+numba/contact_residuals-<hash>``, or under a user-set ``NUMBA_CACHE_DIR``). A worker imports
+the same package, so it computes the same directory (a child process inherits it) and shares
+the cache with every worker of a machine, and with a cluster's nodes that share the install
+and the home or ``NUMBA_CACHE_DIR``; a node with other sources gets its own directory, never
+stale code. :class:`WarmUp` loads the kernels, and the robot, when a worker starts, so that
+no task pays for them.
 """
 
 from __future__ import annotations
