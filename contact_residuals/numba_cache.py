@@ -20,6 +20,11 @@ Where: ``$NUMBA_CACHE_DIR`` when the user set it, else ``${XDG_CACHE_HOME:-~/.ca
 contact_residuals/numba``, holds one ``<name>-<hash>`` directory per source set; a temporary
 directory when that is not writable. Directories beyond the :data:`KEEP` most recently used
 and unused for :data:`MIN_AGE_S` are pruned, so the disk does not grow without bound.
+
+Not in the key: a module-level constant that a kernel reads (numba freezes globals at
+compile time) from a module that does not import numba; keep such constants in a kernel
+module (none is elsewhere today: the constants the kernels read, e.g. ``FASTMATH`` and the
+``OFF_*`` offsets, live in ``dynamics/kernels.py``).
 """
 
 from __future__ import annotations
@@ -155,8 +160,9 @@ def numba_cache_dir(
     """The (created, writable) cache directory of the package's current kernel sources.
 
     ``<parent>/<name>-<hash>`` with the parent from :func:`_cache_parent`, or under the
-    temporary directory when that is not writable; marks it used (mtime) and prunes the
-    package's older directories. Reads ``environ`` (default ``os.environ``), never sets it.
+    temporary directory when that is not writable (a new one per process when that is not
+    either); marks it used (mtime) and prunes the package's older directories. Reads
+    ``environ`` (default ``os.environ``), never sets it.
     """
     environ = os.environ if environ is None else environ
     leaf = f"{name}-{source_hash(package_root, version)}"
@@ -164,9 +170,12 @@ def numba_cache_dir(
     if not _writable_dir(parent / leaf):
         uid = os.getuid() if hasattr(os, "getuid") else "user"
         parent = Path(tempfile.gettempdir()) / f"contact_residuals-numba-{uid}"
-        (parent / leaf).mkdir(parents=True, exist_ok=True)
+        if not _writable_dir(parent / leaf):  # e.g. another user's directory of that name
+            parent = Path(tempfile.mkdtemp(prefix="contact_residuals-numba-"))
+            (parent / leaf).mkdir()
     cache_dir = parent / leaf
-    os.utime(cache_dir)
+    with contextlib.suppress(OSError):  # writable but not ours: its mtime stays
+        os.utime(cache_dir)
     _prune(parent, name, cache_dir, keep, min_age_s)
     return cache_dir
 
