@@ -88,6 +88,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from contact_residuals.dynamics.rotations import rpy_to_matrix
 from contact_residuals.dynamics.validation import ModelProblem
 
 __all__ = [
@@ -226,15 +227,6 @@ def torque_bound(delta: Array) -> float:
     )
 
 
-def _rpy_matrix(rpy: Array) -> Array:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
-
-
 def _link_inertial(link: ET.Element) -> tuple[float, Array, Array]:
     """(mass, link_R_inertial, inertia in the inertial frame) of a validated ``<link>``."""
     ine = link.find("inertial")
@@ -242,7 +234,7 @@ def _link_inertial(link: ET.Element) -> tuple[float, Array, Array]:
     m_el, i_el, org = ine.find("mass"), ine.find("inertia"), ine.find("origin")
     mass = float(m_el.get("value", "0")) if m_el is not None else 0.0
     rpy = org.get("rpy") if org is not None else None
-    R = _rpy_matrix(np.array([float(t) for t in rpy.split()])) if rpy else np.eye(3)
+    R = rpy_to_matrix(np.array([float(t) for t in rpy.split()])) if rpy else np.eye(3)
     g = {k: float(i_el.get(k, "0")) if i_el is not None else 0.0 for k in _KEYS}
     inertia = np.array(
         [

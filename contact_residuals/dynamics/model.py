@@ -43,6 +43,7 @@ from contact_residuals.dynamics.robot_files import (
     resolve_package_uri,
     robot_info,
 )
+from contact_residuals.dynamics.rotations import rpy_to_matrix
 from contact_residuals.dynamics.spatial import spatial_inertia
 from contact_residuals.dynamics.validation import (
     ModelWarning,
@@ -152,15 +153,6 @@ class CollisionGeometry:
     mesh_path: str
     mesh_scale: Array
     mesh_error: str = ""
-
-
-def _rpy_to_matrix(rpy: Array) -> Array:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
 
 
 def _floats(text: str | None, default: list[float]) -> Array:
@@ -645,7 +637,7 @@ def _collision_geometry(
             org = col.find("origin")
             xyz = _floats(org.get("xyz") if org is not None else None, [0, 0, 0])
             rpy = _floats(org.get("rpy") if org is not None else None, [0, 0, 0])
-            R_lg = _rpy_to_matrix(rpy)
+            R_lg = rpy_to_matrix(rpy)
             geom = col.find("geometry")
             if geom is None or len(geom) == 0:
                 continue
