@@ -133,7 +133,10 @@ def cmd_list_robots(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.robot_files import list_robots, robot_info
 
     for name in list_robots():
-        print(f"{name:8s} {robot_info(name).description}")
+        entry = robot_info(name)
+        feet = ", ".join(f for f in entry.feet if f) or "none"
+        ft = "foot F/T" if entry.foot_ft else "no foot F/T"
+        print(f"{name:8s} {entry.description}; feet ({entry.foot_kind}): {feet}; {ft}")
     return 0
 
 

@@ -109,22 +109,41 @@ class CalibrationHeader:
     Attributes:
         name: robot name (None: the URDF's).
         srdf: SRDF with named postures, when the file exists.
-        feet: the two sole frames ('' when unknown).
+        feet: the foot frames (any number; empty when unknown).
+        foot_kind: ``"sole"`` or ``"point"`` (see :attr:`RobotModel.foot_kind`).
+        foot_ft: whether the feet carry F/T sensors.
+        base: ``"floating"`` or ``"fixed"`` (a fixed-base arm whose URDF root is a link).
     """
 
     name: str | None
     srdf: str | None
-    feet: tuple[str, str]
+    feet: tuple[str, ...]
+    foot_kind: str = "sole"
+    foot_ft: bool = True
+    base: str = "floating"
 
 
 def read_calibration_header(path: Path) -> CalibrationHeader:
     """The ``[robot]`` table of a ``calibration.toml`` (missing entries: defaults)."""
     head = _read_toml(path).get("robot", {})
     head = head if isinstance(head, dict) else {}
-    feet = head.get("feet", ["", ""])
+    feet = head.get("feet", [])
     srdf = head.get("srdf") or None
+    foot_kind = str(head.get("foot_kind", "sole"))
+    base = str(head.get("base", "floating"))
+    if foot_kind not in ("sole", "point"):
+        raise ContactResidualsError(
+            f"{path}: [robot] foot_kind must be 'sole' or 'point', got {foot_kind!r}"
+        )
+    if base not in ("floating", "fixed"):
+        raise ContactResidualsError(
+            f"{path}: [robot] base must be 'floating' or 'fixed', got {base!r}"
+        )
     return CalibrationHeader(
         str(head.get("name", "")) or None,
         str(srdf) if srdf and Path(str(srdf)).is_file() else None,
-        (str(feet[0]), str(feet[1])) if isinstance(feet, list) and len(feet) == 2 else ("", ""),
+        tuple(str(f) for f in feet if str(f)) if isinstance(feet, list) else (),
+        foot_kind,
+        bool(head.get("foot_ft", True)),
+        base,
     )

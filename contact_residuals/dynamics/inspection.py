@@ -57,6 +57,15 @@ def model_report(robot: RobotModel) -> str:
         + (", ".join(ft) if ft else "none by name")
         + (f"; sole frames (F/T default): {', '.join(soles)}" if soles else "")
     )
+    lines.append(
+        f"feet: {', '.join(soles) if soles else 'none named'} ({robot.foot_kind}"
+        f"{', 3 unknowns each' if robot.foot_kind == 'point' else ', 6 unknowns each'}); "
+        + (
+            "foot F/T sensors"
+            if robot.foot_ft
+            else "no foot F/T sensors (ground reactions estimated)"
+        )
+    )
     imu = [f.name for f in frames if IMU_NAME.search(f.name)]
     lines.append(
         "IMU candidates: "

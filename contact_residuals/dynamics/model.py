@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
@@ -93,6 +94,8 @@ def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
         name=name.lower(),
         srdf=root / entry.srdf if entry.srdf else None,
         feet=entry.feet,
+        foot_kind=entry.foot_kind,
+        foot_ft=entry.foot_ft,
         allow_inconsistent=allow_inconsistent,
     )
 
@@ -103,7 +106,14 @@ def _as_bundled(robot: RobotModel) -> RobotModel:
     for key, entry in ROBOTS.items():
         if entry.robot_name == robot.name and all(f in robot.frames for f in entry.feet):
             srdf = example_robot_data_dir() / entry.srdf if entry.srdf else None
-            return replace(robot, name=key, feet=entry.feet, srdf_path=str(srdf) if srdf else None)
+            return replace(
+                robot,
+                name=key,
+                feet=entry.feet,
+                foot_kind=entry.foot_kind,
+                foot_ft=entry.foot_ft,
+                srdf_path=str(srdf) if srdf else None,
+            )
     return robot
 
 
@@ -219,7 +229,9 @@ class RobotModel:
     collision: tuple[CollisionGeometry, ...]
     root_link: str
     srdf_path: str | None = None
-    feet: tuple[str, str] = ("", "")
+    feet: tuple[str, ...] = ()
+    foot_kind: str = "sole"
+    foot_ft: bool = True
     calibration: RobotCalibration | None = None
     _pin_model: Any = field(default=None, repr=False)
     validation_warnings: tuple[str, ...] = ()
@@ -234,7 +246,9 @@ class RobotModel:
         floating: bool = True,
         name: str | None = None,
         srdf: str | os.PathLike[str] | None = None,
-        feet: tuple[str, str] = ("", ""),
+        feet: Sequence[str] = (),
+        foot_kind: str = "sole",
+        foot_ft: bool = True,
         allow_inconsistent: bool = False,
     ) -> RobotModel:
         """Build the tree of a URDF, validated (see :mod:`~contact_residuals.dynamics.validation`).
@@ -249,7 +263,12 @@ class RobotModel:
                 fixed and ``S``/``X_T`` describe a fixed-base manipulator.
             name: model name (default: the URDF's robot name).
             srdf: optional SRDF with named postures (``group_state``).
-            feet: names of the two sole frames, for simulation and F/T defaults.
+            feet: the foot frames (any number: two soles, four point feet, ...), for
+                simulation, F/T defaults and the feet as known contacts.
+            foot_kind: ``"sole"`` (flat soles, a 6-D ground wrench each) or ``"point"`` (point
+                feet, a 3-D ground force each).
+            foot_ft: whether the robot has F/T sensors at its feet (a log without ``ft_*``
+                keys estimates the feet's wrenches whatever this says).
             allow_inconsistent: keep inertia inconsistencies (a triangle inequality or an
                 inertia without mass beyond round-off) and warn once (:class:`ModelWarning`);
                 they are listed in :attr:`validation_warnings`. Without it they are errors,
@@ -305,8 +324,14 @@ class RobotModel:
                 "fixed-base arm)"
             )
         model = cls._from_pinocchio(
-            pm, urdf, xml, root_link, floating, name or str(xml.get("name", urdf.stem)), srdf, feet
+            pm, urdf, xml, root_link, floating, name or str(xml.get("name", urdf.stem)), srdf
         )
+        model = replace(
+            model, feet=tuple(str(f) for f in feet), foot_kind=foot_kind, foot_ft=foot_ft
+        )
+        for f in model.feet:
+            if f:
+                model.frame(f)  # unknown foot frame → clear error
         body_link: dict[int, str] = {}
         for fr in model.frames.values():
             if fr.kind == "link":
@@ -349,10 +374,12 @@ class RobotModel:
         head = read_calibration_header(cal)
         model = cls.from_urdf(
             urdf,
-            floating=floating,
+            floating=floating and head.base != "fixed",
             name=head.name,
             srdf=head.srdf,
             feet=head.feet,
+            foot_kind=head.foot_kind,
+            foot_ft=head.foot_ft,
             allow_inconsistent=allow_inconsistent,
         )
         calib = read_calibration(cal, model.joint_names)
@@ -370,7 +397,6 @@ class RobotModel:
         floating: bool,
         name: str,
         srdf: str | os.PathLike[str] | None,
-        feet: tuple[str, str],
     ) -> RobotModel:
         pin = _pinocchio()
         first = 2 if floating else 1  # first Pinocchio joint that is an actuated joint
@@ -484,7 +510,6 @@ class RobotModel:
             collision=collision,
             root_link=root_link,
             srdf_path=str(srdf) if srdf else None,
-            feet=feet,
             _pin_model=pm,
         )
 

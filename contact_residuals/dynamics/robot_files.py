@@ -38,9 +38,11 @@ class RobotEntry:
     urdf: str
     srdf: str | None = None
     posture: str | None = None
-    feet: tuple[str, str] = ("", "")
+    feet: tuple[str, ...] = ()
     description: str = ""
     robot_name: str = ""  # the URDF's <robot name>: a copied URDF is recognised by it
+    foot_kind: str = "sole"  # "sole": flat soles, 6-D wrenches; "point": point feet, 3-D forces
+    foot_ft: bool = True  # F/T sensors at the feet (as the robot is sold)
 
 
 ROBOTS: dict[str, RobotEntry] = {
@@ -67,6 +69,7 @@ ROBOTS: dict[str, RobotEntry] = {
         ("left_ankle_roll_link", "right_ankle_roll_link"),
         "Unitree G1, 29 DoF (33 kg)",
         "g1_29dof_rev_1_0",
+        foot_ft=False,  # the real G1 has none; simulated logs may carry ft_* keys
     ),
     "romeo": RobotEntry(
         "romeo_description/urdf/romeo.urdf",
