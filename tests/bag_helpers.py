@@ -58,6 +58,7 @@ def write_bag(
     imu_rate: float | None = None,
     odom_rate: float | None = None,
     jitter: float = 0.0,
+    joint_jitter: float = 0.0,
     drop: tuple[int, ...] = (),
     origin_ns: int = 1_700_000_000_123_456_789,
     seed: int = 0,
@@ -71,7 +72,9 @@ def write_bag(
     Joint states keep the log's clock (stamps = origin + time); IMU, odometry and F/T are
     published at their own rates (the log's rate when None), their stamps jittered by
     ``jitter`` s (uniform), values interpolated from the log at the jittered stamps.
-    ``drop``: joint-state sample indices not written. ``overrides``: topic → callable(msg,
+    ``joint_jitter``: the joint-state stamps scatter uniformly by that much (s) about the
+    samples' true instants (a stamp taken off the real-time loop; the values stay the
+    log's). ``drop``: joint-state sample indices not written. ``overrides``: topic → callable(msg,
     k) → msg applied before serialization (bad-input tests).
     """
     rng = np.random.default_rng(seed)
@@ -97,6 +100,9 @@ def write_bag(
 
     msgs: list[tuple[int, str, str, Any]] = []
     JS = T_["sensor_msgs/msg/JointState"]
+    js_jitter = rng.uniform(-joint_jitter, joint_jitter, t.shape[0]) if joint_jitter > 0 else None
+    if js_jitter is not None:
+        js_jitter[0] = abs(js_jitter[0])  # the first joint state starts the log
     for k in range(t.shape[0]):
         if k in drop:
             continue
@@ -107,8 +113,9 @@ def write_bag(
         if extra_joint:
             nm = nm[:3] + [extra_joint] + nm[3:]
             pos, vel, eff = (np.insert(a, 3, 0.5) for a in (pos, vel, eff))
-        m = JS(header=_header(ns(t[k]), ""), name=nm, position=pos, velocity=vel, effort=eff)
-        msgs.append((ns(t[k]), "/joint_states", JS.__msgtype__, (m, k)))
+        tk = t[k] + (js_jitter[k] if joint_jitter > 0 else 0.0)
+        m = JS(header=_header(ns(tk), ""), name=nm, position=pos, velocity=vel, effort=eff)
+        msgs.append((ns(tk), "/joint_states", JS.__msgtype__, (m, k)))
     Odom = T_["nav_msgs/msg/Odometry"]
     P = T_["geometry_msgs/msg/Pose"]
     ts = stamps(odom_rate)

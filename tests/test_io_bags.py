@@ -100,6 +100,92 @@ def test_mixed_rates_and_jitter_match_npz(tmp_path: Path, storage: str) -> None:
     )
 
 
+@cache
+def moving_log() -> dict[str, np.ndarray]:
+    """The shoulder push of :func:`sim_log` while both arms swing (elbows 1 rad at 1.5 Hz,
+    shoulders 0.6 rad at 1 Hz): momenta change fast, so a wrong dt shows."""
+    from contact_residuals.sim.scenario import MotionSpec
+
+    motions = tuple(
+        MotionSpec(f"arm_{side}_{j}_joint", amp, f, start=0.1)
+        for side in ("left", "right")
+        for j, amp, f in ((4, -1.0, 1.5), (1, 0.6, 1.0))
+    )
+    sc = load_scenario("shoulder-sine").with_(duration=2.0, motions=motions)
+    return simulate(sc, robot=robot())
+
+
+def test_jittered_joint_stamps_clock_model(tmp_path: Path) -> None:
+    """1 kHz joint states stamped off the loop (0.2 ms scatter), 500 Hz IMU, every other topic
+    scattered by 0.2 ms too, 0.1 % of the joint states lost, arms swinging: the clock model
+    gives the residuals of the ``.npz`` path within 1 %; the raw stamps as sampling instants
+    do not (dt 20 % off: r_int 3.7 % off). (A 200 Hz odometry adds its own interpolation
+    error on this motion, ≈ 3 % on r_ext with or without a clock: see the next test for the
+    mixed rates of a standing robot.)"""
+    sim = moving_log()
+    ref = estimate_log(robot(), log_from_dict(sim, robot()), torque_hold="previous")
+    ref_t = sim["time"]
+    drop = tuple(int(k) for k in np.random.default_rng(5).choice(np.arange(100, ref_t.size), 2))
+    kept = np.setdiff1d(np.arange(ref_t.size), drop)
+    kw: dict[str, Any] = dict(imu_rate=500, jitter=2e-4, joint_jitter=2e-4)
+    p = tmp_path / "bag"
+    md = write_bag(p, sim, drop=drop, seed=7, **kw)
+    errs = {}
+    for clock in ("auto", "stamps"):
+        mp = parse_mapping({**md, "time": {"clock": clock}})
+        log = read_bag(p, robot(), mp)
+        assert len(log) == kept.size
+        meta = log.metadata["clock"]
+        est = estimate_log(robot(), log, torque_hold="previous")
+        c = ref_t[kept] >= 1.0
+        errs[clock] = {
+            k: float(
+                np.sqrt(np.mean((ref[k][kept][c] - est[k][c]) ** 2))
+                / np.sqrt(np.mean(ref[k][kept][c] ** 2))
+            )
+            for k in KEYS
+        }
+        if clock == "auto":
+            assert meta["mode"] == "regular" and meta["reason"].startswith("stamps scatter")
+            assert meta["rate_hz"] == pytest.approx(1000.0, rel=1e-4)
+            assert 0.8e-4 < meta["jitter_rms_s"] < 1.5e-4  # uniform ±0.2 ms: 0.115 ms RMS
+            assert meta["interval_autocorrelation"] < -0.4
+            # the instants recovered: the lost samples stay holes of two periods
+            dev = (log.time - log.time[0]) - (ref_t[kept] - ref_t[0])
+            dev -= dev.mean()
+            assert np.sqrt(np.mean(dev**2)) < 2e-5 and np.max(np.abs(dev)) < 6e-5  # vs ±0.2 ms
+            assert np.max(np.diff(log.time)) == pytest.approx(2e-3, rel=0.05)  # a lost sample
+        else:
+            assert meta["mode"] == "stamps"
+    assert max(errs["auto"].values()) <= 0.01, errs
+    assert errs["stamps"]["r_int"] > 0.02, errs  # what the clock model removes
+
+
+def test_jittered_joint_stamps_mixed_rates_standing(tmp_path: Path) -> None:
+    """The mixed rates of :func:`test_mixed_rates_and_jitter_match_npz` (500 Hz IMU, 200 Hz
+    odometry, 0.2 ms scatter) with the joint states scattered as well: ≤ 1 %."""
+    p, m = bag(tmp_path, imu_rate=500, odom_rate=200, jitter=2e-4, joint_jitter=2e-4, seed=4)
+    log = read_bag(p, robot(), m)
+    assert log.metadata["clock"]["mode"] == "regular"
+    est = estimate_log(robot(), log, torque_hold="previous")
+    errs = {k: rel_err(npz_estimate()[k], est[k]) for k in KEYS}
+    assert max(errs.values()) <= 0.01, errs
+
+
+def test_clock_model_keeps_uneven_sampling(tmp_path: Path) -> None:
+    """Stamps of a loop that truly samples unevenly (each period drawn anew) are kept."""
+    log = dict(sim_log())
+    rng = np.random.default_rng(2)
+    dt = 1e-3 * (1.0 + 0.2 * rng.uniform(-1.0, 1.0, log["time"].size - 1))
+    log["time"] = np.concatenate([[0.0], np.cumsum(dt)])
+    p = tmp_path / "uneven"
+    mp = parse_mapping(write_bag(p, log))
+    got = read_bag(p, robot(), mp)
+    assert got.metadata["clock"]["mode"] == "stamps"
+    assert abs(got.metadata["clock"]["interval_autocorrelation"]) < 0.15
+    np.testing.assert_allclose(got.time, log["time"] - log["time"][0], atol=1e-9)
+
+
 def test_streaming_equals_in_memory(tmp_path: Path) -> None:
     p, m = bag(tmp_path, imu_rate=500, odom_rate=200, jitter=2e-4)
     full = read_bag(p, robot(), m)

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from contact_residuals.errors import ContactResidualsError
+from contact_residuals.io.clock import CLOCK_MODES
 
 if TYPE_CHECKING:
     pass
@@ -67,6 +68,9 @@ class BagMapping:
         stamp: "header" (message stamps) or "receive" (the bag's log time).
         max_gap: longest hole (s) bridged by interpolation and longest joint-state interval.
         on_gap: "error" or "split".
+        clock: the joint states' sampling instants: "auto" (the stamps, unless they scatter
+            around a fixed rate: then a regular clock fitted to them, see
+            :mod:`~contact_residuals.io.clock`), "regular" or "stamps".
         extra_joints: "ignore" (with a warning) or "error" for joints the robot lacks.
     """
 
@@ -79,6 +83,7 @@ class BagMapping:
     max_gap: float = DEFAULT_MAX_GAP
     on_gap: str = "error"
     extra_joints: str = "ignore"
+    clock: str = "auto"
 
     def topics(self) -> dict[str, str]:
         """Topic → expected message type."""
@@ -142,7 +147,7 @@ def parse_mapping(data: Mapping[str, Any], source: str = "mapping") -> BagMappin
     time_t = data.get("time", {})
     if not isinstance(time_t, Mapping):
         raise ContactResidualsError(f"{source}: [time] must be a table")
-    _keys(time_t, {"stamp", "max_gap", "on_gap"}, f"{source} [time]")
+    _keys(time_t, {"stamp", "max_gap", "on_gap", "clock"}, f"{source} [time]")
     stamp = time_t.get("stamp", "header")
     if stamp not in ("header", "receive"):
         raise ContactResidualsError(
@@ -160,6 +165,11 @@ def parse_mapping(data: Mapping[str, Any], source: str = "mapping") -> BagMappin
     if on_gap not in ("error", "split"):
         raise ContactResidualsError(
             f"{source}: time.on_gap must be 'error' or 'split', got {on_gap!r}"
+        )
+    clock = time_t.get("clock", "auto")
+    if clock not in CLOCK_MODES:
+        raise ContactResidualsError(
+            f"{source}: time.clock must be one of {', '.join(CLOCK_MODES)}, got {clock!r}"
         )
     joints_t = data.get("joints", {})
     if not isinstance(joints_t, Mapping):
@@ -180,6 +190,7 @@ def parse_mapping(data: Mapping[str, Any], source: str = "mapping") -> BagMappin
         max_gap=float(max_gap),
         on_gap=str(on_gap),
         extra_joints=str(extra),
+        clock=str(clock),
     )
     all_topics = [m.joint_states, *(t for t, _ in m.ft)]
     all_topics += [t for t in (m.imu, m.odometry) if t]

@@ -60,6 +60,7 @@ from contact_residuals.io.bag_mapping import (
     WRENCH,
     BagMapping,
 )
+from contact_residuals.io.clock import StreamClock
 from contact_residuals.io.log import RobotLog, log_from_dict
 from contact_residuals.io.resample import resample_topic
 
@@ -143,6 +144,7 @@ class _State:
     pending_break: bool = False  # the last resolved sample was dropped (split mode)
     any_emitted: bool = False
     started: bool = False  # a sample was covered by every topic (no more leading trim)
+    clock: StreamClock | None = None  # the joint states' sampling clock
 
 
 def iter_bag(
@@ -256,7 +258,7 @@ def _iterate(
             progress(done)
             done = 0
         if target is js and len(js.stamps) >= chunk + 1:
-            yield from _emit(st, js, others, dec, mapping, robot, final=False)
+            yield from _emit(st, js, others, dec, mapping, robot, chunk, final=False)
     if progress is not None and done:
         progress(done)
     if js.count == 0:
@@ -264,7 +266,7 @@ def _iterate(
     for t, topic_obj in others.items():
         if topic_obj.count == 0:
             raise ContactResidualsError(f"topic {t}: no message in bag {path}")
-    yield from _emit(st, js, others, dec, mapping, robot, final=True)
+    yield from _emit(st, js, others, dec, mapping, robot, chunk, final=True)
 
 
 def _slow(
@@ -312,25 +314,32 @@ def _emit(
     dec: TopicDecoder,
     mapping: BagMapping,
     robot: RobotModel,
+    chunk: int,
     final: bool,
 ) -> Iterator[tuple[int, RobotLog]]:
-    """Resample the buffered joint samples that every topic already covers, yield them."""
+    """Resample the buffered joint samples that every topic already covers and whose
+    sampling instants the clock model has fixed, yield them (chunks of at most ``chunk``)."""
     assert st.t0 is not None
     t_js, v_js = js.arrays()
     if t_js.shape[0] == 0:
         return
+    if st.clock is None:
+        st.clock = StreamClock(js.topic, mapping.clock)
+    t_model = st.clock.times(t_js, final)
+    if t_model.shape[0] == 0:
+        return
     max_gap_ns = int(round(mapping.max_gap * 1e9))
-    limit = int(t_js[-1])
+    limit = int(t_model[-1])
     if not final:
         # a sample is resolved once every topic has a message at or after it, or once it is
         # more than max_gap older than the newest joint state (then it is held or a gap)
         limit = int(t_js[-2])
         for topic_obj in others.values():
             limit = min(limit, max(int(topic_obj.last), int(t_js[-1]) - max_gap_ns - 1))
-    N = int(np.searchsorted(t_js, limit, side="right"))
+    N = int(np.searchsorted(t_model, limit, side="right"))
     if N == 0:
         return
-    t, v = t_js[:N], v_js[:N]
+    t, v = t_model[:N], v_js[:N]
     ok = np.ones(N, dtype=bool)
     cols: dict[str, Array] = {}
     covs: dict[str, NDArray[np.bool_]] = {}
@@ -393,6 +402,7 @@ def _emit(
     st.started = st.started or lead < N
     # forget consumed joint samples and the messages no longer needed for interpolation
     js.drop_before(N)
+    st.clock.consume(N)
     for topic_obj in others.values():
         s, _vals = topic_obj.arrays()
         k_keep = int(np.searchsorted(s, int(t[-1]), side="right")) - 1
@@ -405,8 +415,9 @@ def _emit(
     for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
         if lo in cuts:
             st.segment += 1
-        sub = idx[lo:hi]
-        yield st.segment, _chunk(st, robot, dec, mapping, t[sub], v[sub], cols, sub)
+        for c0 in range(lo, hi, max(chunk, 1)):
+            sub = idx[c0 : min(hi, c0 + max(chunk, 1))]
+            yield st.segment, _chunk(st, robot, dec, mapping, t[sub], v[sub], cols, sub)
     st.any_emitted = True
 
 
@@ -451,6 +462,9 @@ def _chunk(
                     "source": "rosbag",
                     "time_origin_ns": int(st.t0),
                     "stamp": mapping.stamp,
+                    "clock": st.clock.report.as_dict()
+                    if st.clock is not None and st.clock.report is not None
+                    else None,
                 }
             )
         )

@@ -109,6 +109,8 @@ def estimate_file(
     if "time_origin_ns" in log.metadata:  # a bag's clock, for the exported stamps
         meta = json.loads(str(result["metadata"][()])) if "metadata" in result else {}
         meta["time_origin_ns"] = log.metadata["time_origin_ns"]
+        if log.metadata.get("clock"):  # the joint states' clock model (io/clock.py)
+            meta["clock"] = log.metadata["clock"]
         result["metadata"] = np.array(json.dumps(meta))
     if on_estimate is not None:
         on_estimate(result, log)
