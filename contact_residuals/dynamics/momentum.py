@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from contact_residuals.dynamics import kernels as K
 from contact_residuals.dynamics.floating_base import GRAVITY
 
-__all__ = ["momentum_terms_kernel", "WORK_COLUMNS"]
+__all__ = ["momentum_terms_kernel", "fixed_base_momentum_kernel", "WORK_COLUMNS"]
 
 Array = NDArray[np.float64]
 
@@ -92,37 +92,13 @@ def _solve_inertia(m, hx, hy, hz, Ib, a, out):  # type: ignore[no-untyped-def]
     out[5] = (a[5] + d2) / m
 
 
-@njit(cache=True, fastmath=K.FASTMATH)
-def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work, out):  # type: ignore[no-untyped-def]
-    """Momenta and residual integrands of eq. 11 and eq. 16 in O(n) (see module docstring).
-
-    Args:
-        ti, tf: packed tree (``RobotModel.tree_int``/``tree_float``).
-        q, dq: joint positions and velocities (n,).
-        w0, vl0: base angular and linear velocity in F0 (3,) each.
-        quat: world_R_base quaternion (x, y, z, w).
-        ftb: body of each known wrench (k,) int.
-        ftX: body_X*_sensor force transform of each known wrench, row-major (k, 36).
-        ftf, ftm: known forces and moments (about the sensor origin) in their sensor frames
-            (k, 3) each.
-        work: scratch (n+1, WORK_COLUMNS).
-        out: (3n + 18,) result, see module docstring.
-    """
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _bodies_forward(ti, tf, q, dq, v0, ftb, ftX, ftf, ftm, work):  # type: ignore[no-untyped-def]
+    """Pass A, forward: joint transforms, velocities v_i (base velocity v0), body momenta
+    I_i v_i, the body parameters of the composite inertia and the known wrenches on each body
+    (shared by the floating and the fixed-base kernels)."""
     nb = ti.shape[0]
-    n = nb - 1
-    if out.shape[0] < 3 * n + 18 or work.shape[0] < nb or work.shape[1] < WORK_COLUMNS:
-        raise ValueError("momentum_terms_kernel: out or work too small")
-    if q.shape[0] != n or dq.shape[0] != n or ftX.shape[0] != ftb.shape[0]:
-        raise ValueError("momentum_terms_kernel: q, dq or F/T arrays do not match the tree")
-    g = GRAVITY
-    # gravity in F0: a0_vp = −⁰a_g = [0; g world_R_baseᵀ e_z] (Alg. 1, line 1)
-    x, y, z, w = quat[0], quat[1], quat[2], quat[3]
-    az0 = g * 2 * (x * z - y * w)
-    az1 = g * 2 * (y * z + x * w)
-    az2 = g * (1 - 2 * (x * x + y * y))
-
     # ---- pass A, forward: transforms and velocities
-    v0 = (w0[0], w0[1], w0[2], vl0[0], vl0[1], vl0[2])
     K.store6(work, 0, C_V, v0)
     for i in range(1, nb):
         K.jcalc(ti, tf, i, q[i - 1], work[i, C_E : C_E + 9], work[i, C_R : C_R + 3])
@@ -157,20 +133,63 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
             for c in range(6):
                 acc += X[6 * a + c] * wr[c]
             work[b, C_FK + a] += acc
+
+
+@njit(inline="always", cache=True, fastmath=K.FASTMATH)
+def _body_backward(ti, tf, i, n, work, out):  # type: ignore[no-untyped-def]
+    """Pass A, backward, body i (children done): p_i = S_iᵀ h_i, the velocity part of ṗ_i
+    (−S_iᵀ (v_i ×* h_i)), S_iᵀ of the known wrenches; h_i and the wrenches moved to λ(i)."""
+    lam = ti[i, 0]
+    E = work[i, C_E : C_E + 9]
+    r = work[i, C_R : C_R + 3]
+    S = tf[i, 0:6]
+    h = K.load6(work, i, C_H)
+    fk = K.load6(work, i, C_FK)
+    vi = K.load6(work, i, C_V)
+    out[i - 1] = K.dot6(S, h)  # p_j
+    out[n + i - 1] = -K.dot6(S, K.crf(vi, h))  # ṗ_j without τ, contacts, gravity
+    out[2 * n + 12 + i - 1] = K.dot6(S, fk)  # J_0ᵀ f of the known wrenches
+    K.store6(work, lam, C_H, K.add6(K.load6(work, lam, C_H), K.xforce_t(E, r, h)))
+    K.store6(work, lam, C_FK, K.add6(K.load6(work, lam, C_FK), K.xforce_t(E, r, fk)))
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work, out):  # type: ignore[no-untyped-def]
+    """Momenta and residual integrands of eq. 11 and eq. 16 in O(n) (see module docstring).
+
+    Args:
+        ti, tf: packed tree (``RobotModel.tree_int``/``tree_float``).
+        q, dq: joint positions and velocities (n,).
+        w0, vl0: base angular and linear velocity in F0 (3,) each.
+        quat: world_R_base quaternion (x, y, z, w).
+        ftb: body of each known wrench (k,) int.
+        ftX: body_X*_sensor force transform of each known wrench, row-major (k, 36).
+        ftf, ftm: known forces and moments (about the sensor origin) in their sensor frames
+            (k, 3) each.
+        work: scratch (n+1, WORK_COLUMNS).
+        out: (3n + 18,) result, see module docstring.
+    """
+    nb = ti.shape[0]
+    n = nb - 1
+    if out.shape[0] < 3 * n + 18 or work.shape[0] < nb or work.shape[1] < WORK_COLUMNS:
+        raise ValueError("momentum_terms_kernel: out or work too small")
+    if q.shape[0] != n or dq.shape[0] != n or ftX.shape[0] != ftb.shape[0]:
+        raise ValueError("momentum_terms_kernel: q, dq or F/T arrays do not match the tree")
+    g = GRAVITY
+    # gravity in F0: a0_vp = −⁰a_g = [0; g world_R_baseᵀ e_z] (Alg. 1, line 1)
+    x, y, z, w = quat[0], quat[1], quat[2], quat[3]
+    az0 = g * 2 * (x * z - y * w)
+    az1 = g * 2 * (y * z + x * w)
+    az2 = g * (1 - 2 * (x * x + y * y))
+
+    v0 = (w0[0], w0[1], w0[2], vl0[0], vl0[1], vl0[2])
+    _bodies_forward(ti, tf, q, dq, v0, ftb, ftX, ftf, ftm, work)
     # ---- pass A, backward: subtree momenta, known wrenches, composite inertia parameters
     for i in range(nb - 1, 0, -1):
+        _body_backward(ti, tf, i, n, work, out)
         lam = ti[i, 0]
         E = work[i, C_E : C_E + 9]
         r = work[i, C_R : C_R + 3]
-        S = tf[i, 0:6]
-        h = K.load6(work, i, C_H)
-        fk = K.load6(work, i, C_FK)
-        vi = K.load6(work, i, C_V)
-        out[i - 1] = K.dot6(S, h)  # p_j
-        out[n + i - 1] = -K.dot6(S, K.crf(vi, h))  # ṗ_j without τ, contacts, gravity
-        out[2 * n + 12 + i - 1] = K.dot6(S, fk)  # J_0ᵀ f of the known wrenches
-        K.store6(work, lam, C_H, K.add6(K.load6(work, lam, C_H), K.xforce_t(E, r, h)))
-        K.store6(work, lam, C_FK, K.add6(K.load6(work, lam, C_FK), K.xforce_t(E, r, fk)))
         # inertia parameters of the subtree, moved to λ: R = Eᵀ, p = r
         m = work[i, C_M]
         Rh0, Rh1, Rh2 = K.rot_t(E, work[i, C_HC], work[i, C_HC + 1], work[i, C_HC + 2])
@@ -295,3 +314,59 @@ def momentum_terms_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work
         out[2 * n + 12 + i - 1] -= K.dot6(S, kc)  # τ̄_c = J_0ᵀ f − Fᵀ I0c⁻¹ f̄_sum (eq. 10)
         K.store6(work, lam, C_K, K.add6(K.load6(work, lam, C_K), K.xforce_t(E, r, k)))
         K.store6(work, lam, C_KD, K.add6(K.load6(work, lam, C_KD), K.xforce_t(E, r, kc)))
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def fixed_base_momentum_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm, work, out):  # type: ignore[no-untyped-def]
+    """Momentum and integrand of the classical residual (eq. 7) on a fixed base, in O(n).
+
+    The base (body 0, frame F0) is held still by its mount, so v0 = 0 and the joint rows of
+    the floating recursion are the fixed-base ones: ``p = M q̇ = [S_iᵀ h_i]`` (h_i the subtree
+    momentum) and ``β = Cᵀ q̇ − g = [−S_iᵀ (v_i ×* h_i) − S_iᵀ I_i^c a_g,i]`` (De Luca's
+    observer, ``ṗ = τ + Cᵀ q̇ − g + τ_ext`` as ``Ṁ = C + Cᵀ``), computed by the same pass A as
+    :func:`momentum_terms_kernel` plus one locked-joint pass that carries the gravity
+    acceleration ``a0_vp = [0; g world_R_baseᵀ e_z]`` out along the tree (``k_i = I_i u_i``
+    summed back, so ``S_iᵀ I_i^c u_i`` without forming I^c). No matrix, no acceleration.
+
+    Args:
+        ti, tf, q, dq, ftb, ftX, ftf, ftm, work: as :func:`momentum_terms_kernel`.
+        w0, vl0: ignored (the base does not move); kept so both kernels share a signature.
+        quat: world_R_base of the mount, (x, y, z, w) (identity: F0 = world).
+        out: (3n + 18,) in the layout of :func:`momentum_terms_kernel`:
+            ``[M q̇ (n) | Cᵀ q̇ − g (n) | 0 (6) | 0 (6) | τ̄_c = Σ Jᵀ f_known (n) | 0 (6)]``;
+            the base channels are zero (the mount absorbs every wrench on the base).
+    """
+    nb = ti.shape[0]
+    n = nb - 1
+    if out.shape[0] < 3 * n + 18 or work.shape[0] < nb or work.shape[1] < WORK_COLUMNS:
+        raise ValueError("fixed_base_momentum_kernel: out or work too small")
+    if q.shape[0] != n or dq.shape[0] != n or ftX.shape[0] != ftb.shape[0]:
+        raise ValueError("fixed_base_momentum_kernel: q, dq or F/T arrays do not match the tree")
+    g = GRAVITY
+    x, y, z, w = quat[0], quat[1], quat[2], quat[3]
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    _bodies_forward(ti, tf, q, dq, zero, ftb, ftX, ftf, ftm, work)
+    for i in range(nb - 1, 0, -1):
+        _body_backward(ti, tf, i, n, work, out)
+    for c in range(6):
+        out[2 * n + c] = 0.0
+        out[2 * n + 6 + c] = 0.0
+        out[3 * n + 12 + c] = 0.0
+    # gravity: u_i = iX_λ u_λ from u_0 = a0_vp, k_i = I_i u_i summed over the subtree
+    u0 = (0.0, 0.0, 0.0, g * 2 * (x * z - y * w), g * 2 * (y * z + x * w), g * (1 - 2 * (x * x + y * y)))
+    K.store6(work, 0, C_U, u0)
+    for i in range(1, nb):
+        lam = ti[i, 0]
+        E = work[i, C_E : C_E + 9]
+        r = work[i, C_R : C_R + 3]
+        u = K.xmotion(E, r, K.load6(work, lam, C_U))
+        K.store6(work, i, C_U, u)
+        K.store6(work, i, C_K, K.inertia_mul(tf[i, K.OFF_I : K.OFF_I + 36], u))
+    for i in range(nb - 1, 0, -1):
+        lam = ti[i, 0]
+        E = work[i, C_E : C_E + 9]
+        r = work[i, C_R : C_R + 3]
+        k = K.load6(work, i, C_K)
+        out[n + i - 1] -= K.dot6(tf[i, 0:6], k)  # − g_i
+        if lam > 0:
+            K.store6(work, lam, C_K, K.add6(K.load6(work, lam, C_K), K.xforce_t(E, r, k)))

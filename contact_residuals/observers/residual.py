@@ -16,6 +16,13 @@ Internal residual (eq. 11): ``p = H_fb q̇``, ``β = τ_m + Ḣ_fb q̇ − C_fb`
 ``τ_m = τ − τ_μ + τ̄_c`` (τ̄_c of the F/T wrenches, eq. 10); r_int → Σ J_fbᵀ f (eq. 12).
 External residual (eq. 16): ``p = I0c v0 + F q̇``, ``β = İ0c v0 + Ḟ q̇ − p̂0c + f̄_sum``;
 r_ext → the total unknown wrench in F0, [moment; force] about F0's origin (eq. 17).
+
+Fixed base (``robot.floating`` False: an arm on its mount, the known contact at F0 whose
+wrench is unknown): the same observer runs eq. 7 on the fixed base, De Luca's momentum
+observer, ``p = M q̇``, ``β = τ_m + Cᵀ q̇ − g``
+(:func:`~contact_residuals.dynamics.momentum.fixed_base_momentum_kernel`, O(n), no matrix),
+so ``r_int → Σ Jᵀ f`` with the fixed-base Jacobians. The mount absorbs every wrench on the
+base: r_ext is not observable and its channels stay zero (the estimate writes NaN).
 """
 
 from __future__ import annotations
@@ -30,7 +37,11 @@ from numba.core.errors import NumbaError
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.dynamics.model import RobotModel
-from contact_residuals.dynamics.momentum import WORK_COLUMNS, momentum_terms_kernel
+from contact_residuals.dynamics.momentum import (
+    WORK_COLUMNS,
+    fixed_base_momentum_kernel,
+    momentum_terms_kernel,
+)
 from contact_residuals.dynamics.state import RobotState
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.friction import JointFriction, default_friction, friction_array
@@ -68,11 +79,14 @@ __all__ = ["ResidualObserver", "ResidualOutput"]
 def pack_observer_constants(
     robot: RobotModel, sensors: FTSensors, fric: Array
 ) -> tuple[NDArray[np.int64], Array]:
-    """Packed constants of :func:`observer_step_kernel`: ``ci = [nb, k, ti (nb×2), ftb (k)]`` and
+    """Packed constants of :func:`observer_step_kernel`:
+    ``ci = [nb, k, ti (nb×2), ftb (k), fixed]`` (``fixed`` 1 for a fixed-base robot) and
     ``cf = [tf (nb×54), ftX (k×36), friction (3×n)]`` (few arguments: numba's dispatch costs
     ~0.1 µs per array)."""
     nb, k = robot.n + 1, sensors.k
-    ci = np.concatenate([[nb, k], robot.tree_int.reshape(-1), sensors.bodies]).astype(np.int64)
+    fixed = [0 if robot.floating else 1]
+    ci = np.concatenate([[nb, k], robot.tree_int.reshape(-1), sensors.bodies, fixed])
+    ci = ci.astype(np.int64)
     cf = np.concatenate(
         [robot.tree_float.reshape(-1), sensors.body_X_sensor.reshape(-1), fric.reshape(-1)]
     )
@@ -138,9 +152,14 @@ def observer_step_kernel(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work):  # ty
     fric = cf[o + 36 * k : o + 36 * k + 3 * n].reshape((3, n))
     scratch = work[nb]
     pb = scratch[: 3 * n + 18]
-    momentum_terms_kernel(
-        ti, tf, q, dq, base[4:7], base[7:10], base[0:4], ftb, ftX, ftf, ftm, work, pb
-    )
+    if ci[2 + 2 * nb + k] == 1:  # fixed base: eq. 7, the base channels stay zero
+        fixed_base_momentum_kernel(
+            ti, tf, q, dq, base[4:7], base[7:10], base[0:4], ftb, ftX, ftf, ftm, work, pb
+        )
+    else:
+        momentum_terms_kernel(
+            ti, tf, q, dq, base[4:7], base[7:10], base[0:4], ftb, ftX, ftf, ftm, work, pb
+        )
     # pb = [p_int | β_int,state | h0 | β_ext,state | τ̄_c | f̄_sum] → p, β, wrench (n+6 each)
     o = 3 * n + 18
     p = scratch[o : o + n + 6]
@@ -210,7 +229,7 @@ class ResidualObserver:
         """Create the observer.
 
         Args:
-            robot: floating-base robot.
+            robot: the robot; on a fixed base r_int is the eq. 7 residual, r_ext stays 0.
             dt: nominal sample period (s), used when ``update`` gets no timestamp.
             gain_internal: K_int, scalar or per joint (n,), 1/s.
             gain_external: K_ext, scalar or per channel (6,) [moment; force], 1/s.
@@ -225,10 +244,6 @@ class ResidualObserver:
                 A simulator that computes contact forces at the start of each step (MuJoCo)
                 is "previous".
         """
-        if not robot.floating:
-            raise ContactResidualsError(
-                f"robot {robot.name!r} is fixed-base; use ClassicalResidualObserver"
-            )
         if not (np.isfinite(dt) and dt > 0):
             raise ContactResidualsError(f"dt must be positive, got {dt}")
         self.robot = robot
