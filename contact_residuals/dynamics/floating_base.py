@@ -25,7 +25,6 @@ from contact_residuals.dynamics import kernels as K
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.dynamics.spatial import motion_transform, skew
 from contact_residuals.dynamics.state import RobotState
-from contact_residuals.errors import ContactResidualsError
 
 __all__ = [
     "GRAVITY",
@@ -341,15 +340,18 @@ def floating_jacobian_transpose(terms: FloatingBaseTerms, body: int) -> Array:
 def floating_base_terms(robot: RobotModel, state: RobotState) -> FloatingBaseTerms:
     """Alg. 1 + Alg. 2 + eq. 9 + eq. 13 at one state.
 
+    A fixed-base robot is the limit of an infinitely heavy base (the mount absorbs every
+    wrench on F0): v0 = 0 (the state's base velocity is ignored), ``Fᵀ I0c⁻¹ = 0``, so
+    ``H_fb = H`` = M, ``C_fb = Ĉ`` = C q̇ + g and ``J_fb = J_0``, the fixed-base Jacobian
+    (eq. 7, 15); the base orientation is the mount's (world_R_base).
+
     Args:
-        robot: floating-base robot model.
+        robot: robot model (floating or fixed base).
         state: joint positions/velocities, base orientation and base velocity (in F0).
 
     Returns:
         All the terms of model (9) as matrices in F0, [angular; linear].
     """
-    if not robot.floating:
-        raise ContactResidualsError(f"robot {robot.name!r} is fixed-base; floating base required")
     state.check_robot(robot.n)
     ti, tf = robot.tree_int, robot.tree_float
     nb = robot.n + 1
@@ -357,9 +359,13 @@ def floating_base_terms(robot: RobotModel, state: RobotState) -> FloatingBaseTer
     r = np.zeros((nb, 3))
     joint_transforms_kernel(ti, tf, state.q, E, r)
     a0_vp = -gravity_in_base(state.base_quaternion)
-    C_hat, p0c = algorithm1_kernel(ti, tf, E, r, state.dq, state.v0, a0_vp)
+    v0 = state.v0 if robot.floating else np.zeros(6)
+    C_hat, p0c = algorithm1_kernel(ti, tf, E, r, state.dq, v0, a0_vp)
     H, Hd, F, Fd, I0c, I0cd = algorithm2_kernel(ti, tf, E, r, state.dq)
-    H_fb, H_fb_dot, C_fb, G = _floating_projection(H, Hd, F, Fd, I0c, I0cd, C_hat, p0c)
+    if robot.floating:
+        H_fb, H_fb_dot, C_fb, G = _floating_projection(H, Hd, F, Fd, I0c, I0cd, C_hat, p0c)
+    else:  # the mount: an infinite base inertia
+        H_fb, H_fb_dot, C_fb, G = H.copy(), Hd.copy(), C_hat.copy(), np.zeros((robot.n, 6))
     R0, p0, S0 = _base_kinematics(ti, tf, E, r)
     return FloatingBaseTerms(
         I0c=I0c,

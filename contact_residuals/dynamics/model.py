@@ -74,23 +74,33 @@ JOINT_REVOLUTE = 1
 JOINT_PRISMATIC = 2
 
 
-def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
+def load_robot(
+    name: str, *, allow_inconsistent: bool = False, fixed_base: bool = False
+) -> RobotModel:
     """Load a bundled robot by name (see :func:`list_robots`), a URDF given by path, or a
     calibrated robot directory holding ``robot.urdf``.
+
+    The base is fixed for a bundled arm (``panda``, ``ur5``, ``ur10``), a URDF fixed to the
+    world (root link ``world``), a calibrated robot with ``[robot] base = "fixed"``, or with
+    ``fixed_base``; floating otherwise.
 
     Args:
         name: robot name, URDF path or directory.
         allow_inconsistent: keep inertia inconsistencies with a warning (see
             :meth:`RobotModel.from_urdf`).
+        fixed_base: the root link is mounted (fixed to the world), whatever the URDF says
+            (``--fixed-base``).
     """
+    floating = False if fixed_base else None
     is_path = name.endswith(".urdf") or os.sep in name or Path(name).is_dir()
     if name.lower() not in ROBOTS and is_path:
-        robot = RobotModel.from_urdf(name, allow_inconsistent=allow_inconsistent)
+        robot = RobotModel.from_urdf(name, floating=floating, allow_inconsistent=allow_inconsistent)
         return robot if robot.calibration is not None else _as_bundled(robot)
     entry = robot_info(name)
     root = example_robot_data_dir()
     return RobotModel.from_urdf(
         root / entry.urdf,
+        floating=False if entry.base == "fixed" else floating,
         name=name.lower(),
         srdf=root / entry.srdf if entry.srdf else None,
         feet=entry.feet,
@@ -243,7 +253,7 @@ class RobotModel:
         cls,
         path: str | os.PathLike[str],
         *,
-        floating: bool = True,
+        floating: bool | None = None,
         name: str | None = None,
         srdf: str | os.PathLike[str] | None = None,
         feet: Sequence[str] = (),
@@ -258,9 +268,11 @@ class RobotModel:
                 ``calibration.toml`` (friction, F/T offsets) becomes :attr:`calibration`; the
                 robot name, SRDF and feet are taken from the file's ``[robot]`` table.
                 ``package://`` mesh paths are resolved (see :func:`resolve_package_uri`).
-            floating: if True (default) the root link is the floating base F0. A URDF that is
-                fixed to the world (root link ``world``) is refused. If False, the root link is
-                fixed and ``S``/``X_T`` describe a fixed-base manipulator.
+            floating: True: the root link is the floating base F0 (a URDF fixed to the world,
+                root link ``world``, is refused). False: the root link is fixed (its frame F0
+                is the world frame) and ``S``/``X_T`` describe a fixed-base manipulator. None
+                (default): fixed when the URDF is fixed to the world, else floating; a
+                calibrated robot directory's ``[robot] base = "fixed"`` makes it fixed.
             name: model name (default: the URDF's robot name).
             srdf: optional SRDF with named postures (``group_state``).
             feet: the foot frames (any number: two soles, four point feet, ...), for
@@ -290,6 +302,8 @@ class RobotModel:
         if not urdf.is_file():
             raise ContactResidualsError(f"URDF file not found: {urdf}")
         xml = _parse_urdf_xml(urdf)
+        if floating is None:
+            floating = _urdf_root_link(xml, urdf) != "world"
         problems = validate_urdf_xml(xml)
         pin = _pinocchio()
 
@@ -360,7 +374,9 @@ class RobotModel:
         return replace(model, validation_warnings=tuple(kept), projected_inertias=projected)
 
     @classmethod
-    def _from_directory(cls, folder: Path, floating: bool, allow_inconsistent: bool) -> RobotModel:
+    def _from_directory(
+        cls, folder: Path, floating: bool | None, allow_inconsistent: bool
+    ) -> RobotModel:
         """A robot directory (DESIGN.md): ``robot.urdf`` and, for a calibrated robot,
         ``calibration.toml`` (friction and F/T offsets, name, SRDF and feet in ``[robot]``)."""
         urdf, cal = folder / CALIBRATED_URDF, folder / CALIBRATION_FILE
@@ -374,7 +390,7 @@ class RobotModel:
         head = read_calibration_header(cal)
         model = cls.from_urdf(
             urdf,
-            floating=floating and head.base != "fixed",
+            floating=False if head.base == "fixed" else floating,
             name=head.name,
             srdf=head.srdf,
             feet=head.feet,

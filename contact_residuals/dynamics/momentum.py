@@ -353,7 +353,14 @@ def fixed_base_momentum_kernel(ti, tf, q, dq, w0, vl0, quat, ftb, ftX, ftf, ftm,
         out[2 * n + 6 + c] = 0.0
         out[3 * n + 12 + c] = 0.0
     # gravity: u_i = iX_λ u_λ from u_0 = a0_vp, k_i = I_i u_i summed over the subtree
-    u0 = (0.0, 0.0, 0.0, g * 2 * (x * z - y * w), g * 2 * (y * z + x * w), g * (1 - 2 * (x * x + y * y)))
+    u0 = (
+        0.0,
+        0.0,
+        0.0,
+        g * 2 * (x * z - y * w),
+        g * 2 * (y * z + x * w),
+        g * (1 - 2 * (x * x + y * y)),
+    )
     K.store6(work, 0, C_U, u0)
     for i in range(1, nb):
         lam = ti[i, 0]

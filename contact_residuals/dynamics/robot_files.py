@@ -43,6 +43,7 @@ class RobotEntry:
     robot_name: str = ""  # the URDF's <robot name>: a copied URDF is recognised by it
     foot_kind: str = "sole"  # "sole": flat soles, 6-D wrenches; "point": point feet, 3-D forces
     foot_ft: bool = True  # F/T sensors at the feet (as the robot is sold)
+    base: str = "floating"  # "fixed": an arm on its mount (its URDF's root is a link)
 
 
 ROBOTS: dict[str, RobotEntry] = {
@@ -78,6 +79,34 @@ ROBOTS: dict[str, RobotEntry] = {
         ("l_sole", "r_sole"),
         "Aldebaran Romeo (55 joints, massless fingers)",
         "romeo",
+    ),
+    # fixed-base arms: their URDF's root is the base link, mounted upright at the world origin
+    "panda": RobotEntry(
+        "panda_description/urdf/panda.urdf",
+        "panda_description/srdf/panda.srdf",
+        "default",
+        (),
+        "Franka Emika Panda, fixed base (7 joints + 2 fingers, 18 kg)",
+        foot_ft=False,
+        base="fixed",
+    ),
+    "ur5": RobotEntry(
+        "ur_description/urdf/ur5_robot.urdf",
+        None,
+        None,
+        (),
+        "Universal Robots UR5, fixed base (6 joints, 21 kg)",
+        foot_ft=False,
+        base="fixed",
+    ),
+    "ur10": RobotEntry(
+        "ur_description/urdf/ur10_robot.urdf",
+        None,
+        None,
+        (),
+        "Universal Robots UR10, fixed base (6 joints, 33 kg)",
+        foot_ft=False,
+        base="fixed",
     ),
 }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -58,7 +59,9 @@ def validate_estimate(
     Args:
         data: key → array: ``time``, ``joint_names``, ``r_int`` (T, n), ``r_ext_force``,
             ``r_ext_moment`` (T, 3), optional ``r_classical`` (T, n+6), and optionally all four
-            localization keys ``contact_detected`` (T,) bool, ``contact_link`` (T,) str,
+            localization keys; an estimate of a fixed-base robot (metadata ``"base": "fixed"``)
+            has NaN ``r_ext_*`` (not observable) and ``r_classical`` (T, n). The
+            keys ``contact_detected`` (T,) bool, ``contact_link`` (T,) str,
             ``contact_point_world``, ``contact_force_world`` (T, 3, NaN when none). Other keys
             are kept as-is.
         robot: if given, joint columns are reordered into ``robot.joint_names`` order.
@@ -82,8 +85,9 @@ def validate_estimate(
         "r_ext_force": ((T, 3), "(T, 3)"),
         "r_ext_moment": ((T, 3), "(T, 3)"),
     }
+    fixed = _fixed_base(out.get("metadata"))
     if "r_classical" in out:
-        shapes["r_classical"] = ((T, n + 6), "(T, n+6)")
+        shapes["r_classical"] = ((T, n), "(T, n)") if fixed else ((T, n + 6), "(T, n+6)")
     # the causal residuals of a smoothed (two-sided) estimate, shaped as the smoothed ones
     causal: dict[str, tuple[tuple[int, ...], str]] = {
         "r_int_causal": ((T, n), "(T, n)"),
@@ -97,7 +101,8 @@ def validate_estimate(
     for key, (shape, sym) in shapes.items():
         a = as_float(key, out[key])
         check_shape(key, a, shape, sym)
-        check_finite(key, a, names if key == "r_int" else None, allow_nan=key in ESTIMATE_BASE_KEYS)
+        nan_ok = key in ESTIMATE_BASE_KEYS or (fixed and key.startswith("r_ext_"))
+        check_finite(key, a, names if key == "r_int" else None, allow_nan=nan_ok)
         out[key] = a
     present = [key for key in LOCALIZATION_KEYS if key in out]
     if present:
@@ -138,10 +143,21 @@ def validate_estimate(
         if "r_classical" in out:
             rc = out["r_classical"]
             out["r_classical"] = np.ascontiguousarray(
-                np.concatenate([rc[:, :6], rc[:, 6:][:, perm]], axis=1)
+                rc[:, perm] if fixed else np.concatenate([rc[:, :6], rc[:, 6:][:, perm]], axis=1)
             )
         out["joint_names"] = np.array(robot.joint_names, dtype=str).reshape(-1)
     return out
+
+
+def _fixed_base(metadata: Any) -> bool:
+    """Whether an estimate's metadata says its robot is fixed-base (``"base": "fixed"``)."""
+    if metadata is None:
+        return False
+    try:
+        meta = json.loads(str(np.asarray(metadata)[()]))
+    except (ValueError, TypeError):
+        return False  # check_metadata reports it
+    return isinstance(meta, dict) and meta.get("base") == "fixed"
 
 
 def read_estimate(path: PathLike, robot: RobotModel | None = None) -> dict[str, NDArray[Any]]:

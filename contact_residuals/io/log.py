@@ -94,6 +94,8 @@ class RobotLog:
             imu_linear_acceleration (specific force): (T, 3) in the IMU frame, or None.
         base_given: False when the log has no base state (the base arrays are then NaN
             until an estimate replaces them, see ``pipeline.estimated_base.with_base_state``).
+        base_fixed: True for a fixed-base log: no base keys and no IMU keys (an arm on its
+            mount); the base arrays are then the mount at rest, world_R_base = 1, v0 = 0.
         truth: ``truth_*`` ground-truth arrays by full key name (DESIGN.md "Ground truth").
         extra: other keys kept as-is, e.g. ``metadata`` (0-d JSON string).
     """
@@ -116,6 +118,7 @@ class RobotLog:
     imu_angular_velocity: Array | None = None
     imu_linear_acceleration: Array | None = None
     base_given: bool = True
+    base_fixed: bool = False
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
@@ -177,7 +180,7 @@ class RobotLog:
             d["ft_frames"] = np.zeros(0, dtype="<U1")
         if self.base_position is not None:
             d["base_position"] = self.base_position
-        if not self.base_given:
+        if not self.base_given or self.base_fixed:
             for key in (*BASE_KEYS, "base_position"):
                 d.pop(key, None)
         if self.imu_angular_velocity is not None and self.imu_linear_acceleration is not None:
@@ -209,6 +212,21 @@ def log_from_dict(
         missing = next(key for key in IMU_KEYS if key not in data)
         raise ContactResidualsError(f"missing key {missing!r} (the IMU keys come together)")
     base_given = any(key in data for key in BASE_KEYS) or not imu_present
+    # no base state and no IMU: the log of a fixed-base robot (its mount at rest)
+    base_fixed = not imu_present and not any(key in data for key in BASE_KEYS)
+    if base_fixed and robot is not None and robot.floating:
+        raise ContactResidualsError(
+            "missing key 'base_quaternion': the log has no base state and no IMU (a fixed-base "
+            f"log?) but robot {robot.name!r} is floating-base (--fixed-base mounts its root link)"
+        )
+    if base_fixed:
+        T0 = int(np.shape(data["time"])[0]) if "time" in data else 0
+        data = {
+            **data,
+            "base_quaternion": np.tile([0.0, 0.0, 0.0, 1.0], (T0, 1)),
+            "base_angular_velocity": np.zeros((T0, 3)),
+            "base_linear_velocity": np.zeros((T0, 3)),
+        }
     no_torques = not torques and "tau_motor" not in data
     if no_torques and "q" in data:
         data = {**data, "tau_motor": np.full(np.shape(data["q"]), np.nan)}
@@ -312,6 +330,7 @@ def log_from_dict(
         imu_angular_velocity=num.get("imu_angular_velocity"),
         imu_linear_acceleration=num.get("imu_linear_acceleration"),
         base_given=base_given,
+        base_fixed=base_fixed,
     )
 
 
