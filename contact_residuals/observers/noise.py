@@ -29,7 +29,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.dynamics.floating_base import floating_base_terms
 from contact_residuals.dynamics.model import RobotModel
-from contact_residuals.dynamics.momentum import WORK_COLUMNS, momentum_terms_kernel
+from contact_residuals.dynamics.momentum import (
+    WORK_COLUMNS,
+    fixed_base_momentum_kernel,
+    momentum_terms_kernel,
+)
 from contact_residuals.dynamics.state import RobotState
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.ft_sensors import FTSensors
@@ -299,7 +303,9 @@ def momentum_noise(
 
     Monte Carlo: ``samples`` noisy copies of the sample go through the momentum kernel of
     the observers (:func:`~contact_residuals.momentum.momentum_terms_kernel`); the std of
-    its momenta is σ_p, that of its integrands (plus the τ noise) σ_u.
+    its momenta is σ_p, that of its integrands (plus the τ noise) σ_u. On a fixed base the
+    kernel is :func:`~contact_residuals.momentum.fixed_base_momentum_kernel` (eq. 7) and the
+    six mount channels, identically zero, get unit placeholders.
 
     Args:
         robot: the robot.
@@ -334,6 +340,7 @@ def momentum_noise(
     ftm0 = np.zeros((sensors.k, 3)) if ft_moment is None else np.asarray(ft_moment, dtype=float)
     P = np.empty((samples, n + 6))
     U = np.empty((samples, n + 6))
+    kernel = momentum_terms_kernel if robot.floating else fixed_base_momentum_kernel
     for i in range(samples):
         q = state.q + rng.normal(0.0, 1.0, n) * noise.q
         dq = state.dq + rng.normal(0.0, 1.0, n) * noise.dq
@@ -341,7 +348,7 @@ def momentum_noise(
         v0 = state.base_linear_velocity + rng.normal(0.0, 1.0, 3) * noise.base_linear_velocity
         ftf = ftf0 + rng.normal(0.0, 1.0, ftf0.shape) * noise.ft_force
         ftm = ftm0 + rng.normal(0.0, 1.0, ftm0.shape) * noise.ft_moment
-        momentum_terms_kernel(
+        kernel(
             robot.tree_int, robot.tree_float, q, dq, w0, v0, state.base_quaternion,
             sensors.bodies, sensors.body_X_sensor, ftf, ftm, work, out,
         )  # fmt: skip
@@ -352,9 +359,11 @@ def momentum_noise(
     var_p = P.var(axis=0)
     var_u = U.var(axis=0)
     walk_w, walk_v = noise.base_angular_velocity_walk, noise.base_linear_velocity_walk
-    if np.any(walk_w) or np.any(walk_v):
+    if robot.floating and (np.any(walk_w) or np.any(walk_v)):
         var_u += _walk_rate_variance(robot, state, sensors, walk_w, walk_v, dt, samples, rng)
     var_u[:n] += noise.tau_motor**2
+    if not robot.floating:  # the mount's channels carry nothing (r_ext ≡ 0): unit placeholders
+        var_p[n:] = var_u[n:] = 1.0
     # RMS generalized force of a unit force of random direction (E[f_i²] = 1/3) at a body
     # origin, over the moving bodies: J_fbᵀ rows for the joints, (p × f)_i for the moments
     lever = np.full(n + 6, np.sqrt(1.0 / 3.0))

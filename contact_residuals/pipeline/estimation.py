@@ -3,7 +3,11 @@
 Produces the DESIGN.md estimate keys: ``time``, ``joint_names``, ``r_int`` (T, n),
 ``r_ext_force``, ``r_ext_moment`` (T, 3, in F0), ``r_classical`` (T, n + 6) and, with
 localization, ``contact_detected``, ``contact_link``, ``contact_point_world``,
-``contact_force_world``.
+``contact_force_world``. On a fixed base (:func:`~contact_residuals.contacts.known_contacts`
+says ``base == "fixed"``) ``r_int`` is the residual of eq. 7 on the fixed base (De Luca's
+momentum observer: the joint torques of the unknown contacts, r = Jᵀ f), ``r_classical``
+(T, n) the O(n²) route to it, ``r_ext_*`` NaN (the mount takes every wrench on the base) and
+the metadata says ``"base": "fixed"``.
 """
 
 from __future__ import annotations
@@ -18,7 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
+from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.classical import ClassicalResidualObserver
@@ -194,6 +200,12 @@ def estimate_log(
     smooth, smooth_lag = opts.smooth, opts.smooth_lag
     two_sided = check_smoothing(kind, smooth, smooth_lag)
     tracker = tracker_bandwidth_for(kind)
+    fixed = known_contacts(robot, log.ft_frames).base == "fixed"
+    if fixed and base_state == "imu":
+        raise ContactResidualsError(
+            f"robot {robot.name!r} is fixed-base: it has no base state to estimate "
+            "(--base-state imu is for floating-base robots)"
+        )
     log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
     hold = torque_hold or torque_hold_of(log)
@@ -259,6 +271,7 @@ def estimate_log(
                 "gains_L1": obs.L1.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L3": obs.L3.tolist() if isinstance(obs, KalmanResidualObserver) else None,
+                "base": "fixed" if fixed else "floating",
                 "base_state": "estimated" if base_est else "given",
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
@@ -297,6 +310,9 @@ def estimate_log(
         meta["starts_in_contact"] = bool(loc["starts_in_contact"])
         out["metadata"] = np.array(json.dumps(meta))
     out.update(base_est)
+    if fixed:  # the mount absorbs every wrench on the base: r_ext is not observable
+        for key in [k for k in out if k.startswith("r_ext_")]:
+            out[key] = np.full_like(out[key], np.nan)
     return out
 
 

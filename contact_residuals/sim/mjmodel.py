@@ -408,8 +408,10 @@ def build_mujoco_model(
     integrator: str = "euler",
     inertials: dict[str, tuple[float, Array, Array]] | None = None,
     imu_frame: str | None = None,
+    fixed_base: bool | None = None,
 ) -> MujocoRobot:
-    """Compile a MuJoCo model of ``robot`` standing on a spring-damper floor.
+    """Compile a MuJoCo model of ``robot`` standing on a spring-damper floor, or of a
+    fixed-base robot on its mount (no free joint, no floor, no feet).
 
     Args:
         robot: the robot (its URDF is re-imported; names and placements are the URDF's).
@@ -424,6 +426,8 @@ def build_mujoco_model(
             (a perturbed "true" robot, see :mod:`.model_error`).
         imu_frame: URDF frame of an IMU: a site there with MuJoCo ``gyro`` and
             ``accelerometer`` sensors (sensordata [0:3] and [3:6], noise free).
+        fixed_base: the root link welded to the world at the origin, upright (default: the
+            robot's own, ``not robot.floating``).
 
     Returns:
         The compiled model with its index maps.
@@ -460,10 +464,12 @@ def build_mujoco_model(
             info["inertia_regularized"].append(lname)
         body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
 
+    fixed = (not robot.floating) if fixed_base is None else bool(fixed_base)
     root = spec.body(robot.root_link)
-    if root is None:
+    if root is None and not (fixed and robot.root_link == "world"):
         raise ContactResidualsError(f"root link {robot.root_link!r} not found by MuJoCo")
-    root.add_freejoint(name="root_free")
+    if not fixed:
+        root.add_freejoint(name="root_free")
 
     names = set(robot.joint_names)
 
@@ -500,21 +506,23 @@ def build_mujoco_model(
         )
 
     solref = [-float(ground.stiffness), -float(ground.damping)]
-    spec.worldbody.add_geom(
-        name=FLOOR_NAME,
-        type=mujoco.mjtGeom.mjGEOM_PLANE,
-        size=[5.0, 5.0, 0.1],
-        contype=1,
-        conaffinity=2,
-        condim=3,
-        friction=[ground.friction, 0.005, 0.0001],
-        solref=solref,
-        solimp=list(ground.solimp),
-        rgba=(0.85, 0.85, 0.8, 1.0),
-    )
-    shapes = foot_contact_shapes(robot)
+    feet_of_model = () if fixed else tuple(robot.feet)
+    if not fixed:
+        spec.worldbody.add_geom(
+            name=FLOOR_NAME,
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[5.0, 5.0, 0.1],
+            contype=1,
+            conaffinity=2,
+            condim=3,
+            friction=[ground.friction, 0.005, 0.0001],
+            solref=solref,
+            solimp=list(ground.solimp),
+            rgba=(0.85, 0.85, 0.8, 1.0),
+        )
+    shapes = foot_contact_shapes(robot) if not fixed else []
     foot_geom_names: list[list[str]] = []
-    for foot, shape in zip(robot.feet, shapes, strict=False):
+    for foot, shape in zip(feet_of_model, shapes, strict=False):
         body = spec.body(foot)
         if body is None:
             raise ContactResidualsError(f"foot frame {foot!r} is not a MuJoCo body")
@@ -603,10 +611,14 @@ def build_mujoco_model(
         ],
         dtype=np.int64,
     )
-    root_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, robot.root_link)
-    if model.body_dofadr[root_id] != 0 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
+    root_id = max(0, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, robot.root_link))
+    if not fixed and (
+        model.body_dofadr[root_id] != 0 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE
+    ):
         raise ContactResidualsError("internal: the free joint must come first")
-    feet = tuple(int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f)) for f in robot.feet)
+    feet = tuple(
+        int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f)) for f in feet_of_model
+    )
     fgeoms = tuple(
         tuple(int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g)) for g in names_)
         for names_ in foot_geom_names

@@ -204,6 +204,9 @@ class SimOptions:
         ground_stiffness, ground_damping: spring-damper floor (MuJoCo negative ``solref``).
         friction: floor friction coefficient.
         integrator: ``"euler"`` (semi-implicit) or ``"implicitfast"``.
+        base: ``"auto"`` (the robot's: fixed for an arm or a URDF fixed to the world),
+            ``"fixed"`` (the root link welded upright at the world origin, no floor: an arm on
+            its mount, :mod:`~contact_residuals.sim.fixed_base`) or ``"floating"``.
     """
 
     substeps: int = 1
@@ -214,6 +217,7 @@ class SimOptions:
     ground_damping: float = 300.0
     friction: float = 1.0
     integrator: str = "euler"
+    base: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -286,6 +290,7 @@ CONTROLLER_KEYS = {
     "torque_limit",
 }
 SIM_KEYS = {
+    "base",
     "substeps",
     "armature",
     "damping",
@@ -444,7 +449,9 @@ def parse_scenario(
     if check_robot:
         from contact_residuals.dynamics.model import load_robot
 
-        robot = load_robot(data["robot"])
+        sim_table = data.get("sim", {})
+        fixed = isinstance(sim_table, dict) and sim_table.get("base") == "fixed"
+        robot = load_robot(data["robot"], fixed_base=fixed)
         joints = robot.joint_names
 
     posture = data.get("posture")
@@ -512,6 +519,9 @@ def parse_scenario(
             return _joint_table(v, f"sim.{key}", joints, nonneg=True)
         return _number(v, f"sim.{key}", nonneg=True)
 
+    base_kind = s.get("base", "auto")
+    if base_kind not in ("auto", "fixed", "floating"):
+        raise _err("sim.base", f"must be 'auto', 'fixed' or 'floating', got {base_kind!r}")
     integ = s.get("integrator", "euler")
     if integ not in ("euler", "implicitfast"):
         raise _err("sim.integrator", f"must be 'euler' or 'implicitfast', got {integ!r}")
@@ -526,6 +536,7 @@ def parse_scenario(
         ground_damping=_number(s.get("ground_damping", 300.0), "sim.ground_damping", nonneg=True),
         friction=_number(s.get("friction", 1.0), "sim.friction", positive=True),
         integrator=integ,
+        base=base_kind,
     )
     model_error = _parse_model_error(data.get("model_error", {}), joints, seed)
     imu_t = dict(_check_keys(data.get("imu", {}), IMU_KEYS, "imu"))

@@ -681,4 +681,16 @@ def simulate(
     """
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
+    base = scenario.sim.base
+    robot = robot or load_robot(scenario.robot, fixed_base=base == "fixed")
+    if base == "floating" and not robot.floating:
+        raise ContactResidualsError(
+            f"[sim] base = 'floating' but robot {robot.name!r} is fixed-base"
+        )
+    if not robot.floating:
+        if hook is not None:
+            raise ContactResidualsError("step hooks are for floating-base robots")
+        from contact_residuals.sim.fixed_base import FixedBaseSimulator
+
+        return FixedBaseSimulator(scenario, robot).run(progress=progress)
     return Simulator(scenario, robot=robot, hook=hook).run(progress=progress)
