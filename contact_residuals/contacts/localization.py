@@ -62,6 +62,11 @@ from contact_residuals.contacts.fused_search import (
     fused_search_kernel,
     select_score_kernel,
 )
+from contact_residuals.contacts.fixed_localization import (
+    SurfaceSamples,
+    localize_fixed,
+    surface_samples,
+)
 from contact_residuals.contacts.geometry import RobotGeometry, robot_geometry
 from contact_residuals.contacts.raycast import (
     LineHits,
@@ -90,7 +95,8 @@ class SingleContactLocalizer:
     search on top of it.
 
     Args:
-        robot: floating-base robot model.
+        robot: robot model; on a fixed base the candidates are points sampled on the
+            surfaces, fitted to the residual of eq. 7 alone (:mod:`.fixed_localization`).
         min_force: forces below this (N) are not localized.
         friction_cone_deg: half-angle of the cone about the inward normal in which a pushing
             contact force must lie (entries outside it are discarded); 90 keeps every entry.
@@ -126,8 +132,6 @@ class SingleContactLocalizer:
         model_error: float = 2e-3,
         max_hits: int = 4096,
     ) -> None:
-        if not robot.floating:
-            raise ContactResidualsError(f"robot {robot.name!r} is fixed-base; floating required")
         if not 0 < friction_cone_deg <= 90:
             raise ContactResidualsError("friction_cone_deg must be in (0, 90]")
         self.robot = robot
@@ -174,6 +178,7 @@ class SingleContactLocalizer:
         self._cand_a = np.zeros(nb)
         self._parent = np.ascontiguousarray(robot.tree_int[:, 0], dtype=np.int64)
         self.ok_bodies = np.flatnonzero(self.body_ok).astype(np.int64)
+        self._samples: SurfaceSamples | None = None  # a fixed base's candidates, on first use
         self._N = np.zeros((nb, 6, 6))
         self._rhs = np.zeros((nb, 6))
         self._cost = np.zeros(nb)
@@ -329,6 +334,8 @@ class SingleContactLocalizer:
         """Localize one contact at a posed state (see :meth:`localize`)."""
         r_int = np.asarray(r_int, dtype=float)
         r_ext = np.asarray(r_ext, dtype=float)
+        if not self.robot.floating:
+            return self._localize_fixed_base(posed, r_int, noise_std)
         p_line, d_line, fnorm = line_of_action_kernel(r_ext)
         force_base = r_ext[3:].copy()
         force_world = posed.world_R_base @ force_base
@@ -484,6 +491,60 @@ class SingleContactLocalizer:
             line_direction_base=self._line[3:].copy(),
             candidate_bodies=self._cand[:scored][srt].copy(),
             candidate_mismatches=np.sqrt(2.0 * self._cand_e[:scored][srt]),
+        )
+
+    def _localize_fixed_base(
+        self, posed: PosedRobot, r: Array, noise_std: Array | None
+    ) -> Localization:
+        """A fixed base: no r_ext, the candidates sampled on the surfaces are scored by the fit
+        of ``J_pᵀ f`` to the residual of eq. 7 (:mod:`.fixed_localization`)."""
+        n = self.robot.n
+        if self._samples is None:
+            self._samples = surface_samples(self.geometry, bodies=self.body_ok)
+        sig = np.ones(n) if noise_std is None else np.asarray(noise_std, dtype=float)[:n]
+        nan3 = NAN3.copy()
+
+        def cast(p: Array, d: Array, body: int, near: Array) -> tuple[Array, int] | None:
+            only = np.zeros_like(self.body_ok)
+            only[body] = True
+            cnt = self.cast_into_buffers(posed, p, d, only)
+            if cnt == 0:
+                return None
+            pts = p[None, :] + self.hit_t[:cnt, None] * d[None, :]
+            entering = self.hit_cos[:cnt] < 0  # the force points into the surface
+            if not entering.any():
+                return None
+            # the pusher comes from upstream: the first entry along the line
+            h = int(np.argmin(np.where(entering, self.hit_t[:cnt], np.inf)))
+            return pts[h].copy(), int(self.hit_geom[h])
+
+        b, geom, point, force, cost, second, lp, ld = localize_fixed(
+            self._samples, posed, self.ancestors, r, 1.0 / sig, self.cos_cone, cast
+        )
+        fnorm = float(np.linalg.norm(force)) if b >= 0 else 0.0
+        if b < 0 or not fnorm >= self.min_force:
+            why = "no candidate point where a pushing force fits the residual"
+            if b >= 0:
+                why = f"force {fnorm:.3g} N below min_force {self.min_force:g} N"
+            return self._fail(why, nan3, nan3, force, posed.world_R_base @ force)
+        e_best, e_second = float(np.sqrt(cost)), float(np.sqrt(second))
+        return Localization(
+            localized=True,
+            reason="",
+            link=str(self.link_of_geom[geom]),
+            body=b,
+            point_world=posed.to_world(point),
+            point_base=point,
+            force_world=posed.world_R_base @ force,
+            force_base=force,
+            mismatch=e_best,
+            second_mismatch=e_second,
+            ambiguity=e_best / e_second if np.isfinite(e_second) and e_second > 0 else 0.0,
+            scale=1.0,
+            n_candidates=int(self._samples.body.size),
+            n_bodies=int(np.unique(self._samples.body).size),
+            line_point_base=lp,
+            line_direction_base=ld,
         )
 
     def _fail(
