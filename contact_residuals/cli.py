@@ -271,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="EST.npz|EST.mcap", help="output estimate")
     _add_estimate_options(p)
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.set_defaults(func=cmd_estimate)
 
     p = sub.add_parser(
@@ -329,6 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", parents=[common], help="report and validate a robot model")
     p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="robot to inspect")
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("import", parents=[common], help="convert a ROS bag into a robot log")
@@ -436,6 +438,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ---------------------------------------------------------------------------- main
+_FIXED_HELP = (
+    "the URDF's root link is mounted (fixed to the world): a fixed-base arm; automatic for a "
+    'URDF fixed to world, the bundled arms and [robot] base = "fixed"'
+)
+
+
 def _error(message: str) -> None:
     print(f"error: {one_line(message)}", file=sys.stderr)
 

@@ -236,7 +236,9 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from contact_residuals.pipeline.estimate_file import estimate_file
 
     out = check_output_path(args.out, [args.log])
-    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+    robot = load_robot(
+        args.robot, allow_inconsistent=args.allow_inconsistent_inertia, fixed_base=args.fixed_base
+    )
     options = estimate_options(args, robot)
     # a clear one-line error where the estimator is missing from an installation
     _require("contact_residuals.pipeline.estimation", "estimate_log", "estimation")
@@ -291,7 +293,9 @@ def cmd_base_state(args: argparse.Namespace) -> int:
     from contact_residuals.pipeline.estimate_file import read_source
 
     out = check_output_path(args.out, [args.log])
-    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+    robot = load_robot(
+        args.robot, allow_inconsistent=args.allow_inconsistent_inertia, fixed_base=args.fixed_base
+    )
     log = read_source(args.log, robot, getattr(args, "map", None), torques=False)
     if (
         log.imu_frame is None
@@ -337,7 +341,10 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.inspection import model_report
     from contact_residuals.dynamics.model import load_robot
 
-    print(model_report(load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)))
+    robot = load_robot(
+        args.robot, allow_inconsistent=args.allow_inconsistent_inertia, fixed_base=args.fixed_base
+    )
+    print(model_report(robot))
     return 0
 
 

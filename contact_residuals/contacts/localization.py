@@ -57,15 +57,15 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from contact_residuals.contacts.fused_search import (
-    effective_noise_kernel,
-    fused_search_kernel,
-    select_score_kernel,
-)
 from contact_residuals.contacts.fixed_localization import (
     SurfaceSamples,
     localize_fixed,
     surface_samples,
+)
+from contact_residuals.contacts.fused_search import (
+    effective_noise_kernel,
+    fused_search_kernel,
+    select_score_kernel,
 )
 from contact_residuals.contacts.geometry import RobotGeometry, robot_geometry
 from contact_residuals.contacts.raycast import (

@@ -616,9 +616,7 @@ def build_mujoco_model(
         model.body_dofadr[root_id] != 0 or model.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE
     ):
         raise ContactResidualsError("internal: the free joint must come first")
-    feet = tuple(
-        int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f)) for f in feet_of_model
-    )
+    feet = tuple(int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f)) for f in feet_of_model)
     fgeoms = tuple(
         tuple(int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g)) for g in names_)
         for names_ in foot_geom_names
