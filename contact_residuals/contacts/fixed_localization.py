@@ -17,7 +17,8 @@ entry on the body exists replaces the sample (point and force; its first entry a
 line, where a pusher comes from; of two lines, the entry nearer the sample), as on a
 floating base. With fewer joints the sampled point is the estimate (its
 spacing bounds the error; a body moved by fewer than 3 joints cannot be localized on it).
-All candidates of all bodies are scored at once (vectorized, O(points × n)).
+All candidates of all bodies are scored in one compiled pass (O(points × n), ≈ 0.1 µs per
+point and joint).
 """
 
 from __future__ import annotations
@@ -25,14 +26,16 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from contact_residuals.contacts.geometry import RobotGeometry
 from contact_residuals.contacts.raycast import PosedRobot, line_of_action_kernel
+from contact_residuals.dynamics import kernels as K
 
 Array = NDArray[np.float64]
 
-__all__ = ["SurfaceSamples", "surface_samples", "localize_fixed"]
+__all__ = ["SurfaceSamples", "surface_samples", "localize_fixed", "fit_points_kernel"]
 
 
 class SurfaceSamples:
@@ -47,7 +50,7 @@ class SurfaceSamples:
 
 
 def surface_samples(
-    geo: RobotGeometry, per_body: int = 400, seed: int = 0, bodies: Any = None
+    geo: RobotGeometry, per_body: int = 1000, seed: int = 0, bodies: Any = None
 ) -> SurfaceSamples:
     """``per_body`` points uniform by area on each body's collision triangles (fixed seed)."""
     rng = np.random.default_rng(seed)
@@ -73,7 +76,10 @@ def surface_samples(
         z = np.zeros((0, 3))
         return SurfaceSamples(np.zeros(0), np.zeros(0), z, z)
     return SurfaceSamples(
-        np.concatenate(out_b), np.concatenate(out_g), np.vstack(out_p), np.vstack(out_n)
+        np.concatenate(out_b),
+        np.concatenate(out_g),
+        np.ascontiguousarray(np.vstack(out_p)),
+        np.ascontiguousarray(np.vstack(out_n)),
     )
 
 
@@ -103,23 +109,15 @@ def localize_fixed(
         body −1 when no candidate pushes.
     """
     S0 = posed.joint_axes  # (6, n): [ω; v] of each joint in F0
-    R = posed.body_R[samples.body]
-    P = np.einsum("kij,kj->ki", R, samples.point) + posed.body_p[samples.body]
-    Nrm = np.einsum("kij,kj->ki", R, samples.normal)
-    # J_pᵀ rows: v_j + ω_j × p (N, n, 3), masked by the joints moving each body
-    U = S0[3:].T[None, :, :] + np.cross(S0[:3].T[None, :, :], P[:, None, :])
-    U *= ancestors[samples.body][:, :, None]
-    Uw = U * weights[None, :, None]
+    N = samples.body.shape[0]
+    P = np.empty((N, 3))
+    f = np.empty((N, 3))
+    cost = np.empty(N)
     rw = r * weights
-    A = np.einsum("kja,kjb->kab", Uw, Uw)  # (N, 3, 3)
-    bvec = np.einsum("kja,j->ka", Uw, rw)
-    A += 1e-9 * np.trace(A, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 1e-12 * np.eye(3)
-    f = np.linalg.solve(A, bvec[:, :, None])[:, :, 0]
-    pred = np.einsum("kja,ka->kj", Uw, f)
-    cost = ((rw[None, :] - pred) ** 2).sum(axis=1)
-    fn = np.linalg.norm(f, axis=1)
-    pushing = -(Nrm * f).sum(axis=1) >= cos_cone * fn
-    cost = np.where(pushing & (fn > 0), cost, np.inf)
+    fit_points_kernel(
+        posed.body_R, posed.body_p, np.ascontiguousarray(S0), ancestors, samples.body,
+        samples.point, samples.normal, weights, r, cos_cone, P, f, cost,
+    )  # fmt: skip
     order = np.argsort(cost)
     k = int(order[0])
     if not np.isfinite(cost[k]):
@@ -144,6 +142,64 @@ def localize_fixed(
             line_p, line_d = lp, ld
             force = w[3:].copy()
     return b, geom, point, force, float(cost[k]), second, line_p, line_d
+
+
+@njit(cache=True, fastmath=K.FASTMATH)
+def fit_points_kernel(R0, p0, S0, anc, sb, sp, sn, w, r, cos_cone, P, f, cost):  # type: ignore[no-untyped-def]
+    """For every sample: its point in F0 ``P``, the force ``f`` fitted to the weighted residual
+    (3×3 normal equations of ``W J_pᵀ``, rows ``v_j + ω_j × p`` for the joints moving its
+    body) and the cost ``‖W r‖² − bᵀ f`` (inf where f does not push into the surface)."""
+    n = r.shape[0]
+    rr = 0.0
+    for j in range(n):
+        rr += (w[j] * r[j]) ** 2
+    for k in range(sb.shape[0]):
+        b = sb[k]
+        R = R0[b]
+        px = R[0, 0] * sp[k, 0] + R[0, 1] * sp[k, 1] + R[0, 2] * sp[k, 2] + p0[b, 0]
+        py = R[1, 0] * sp[k, 0] + R[1, 1] * sp[k, 1] + R[1, 2] * sp[k, 2] + p0[b, 1]
+        pz = R[2, 0] * sp[k, 0] + R[2, 1] * sp[k, 1] + R[2, 2] * sp[k, 2] + p0[b, 2]
+        nx = R[0, 0] * sn[k, 0] + R[0, 1] * sn[k, 1] + R[0, 2] * sn[k, 2]
+        ny = R[1, 0] * sn[k, 0] + R[1, 1] * sn[k, 1] + R[1, 2] * sn[k, 2]
+        nz = R[2, 0] * sn[k, 0] + R[2, 1] * sn[k, 1] + R[2, 2] * sn[k, 2]
+        P[k, 0], P[k, 1], P[k, 2] = px, py, pz
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        b0 = b1 = b2 = 0.0
+        for j in range(n):
+            if not anc[b, j]:
+                continue
+            c0, c1, c2 = K.cross(S0[0, j], S0[1, j], S0[2, j], px, py, pz)
+            ww = w[j] * w[j]
+            u0, u1, u2 = S0[3, j] + c0, S0[4, j] + c1, S0[5, j] + c2
+            a00 += ww * u0 * u0
+            a01 += ww * u0 * u1
+            a02 += ww * u0 * u2
+            a11 += ww * u1 * u1
+            a12 += ww * u1 * u2
+            a22 += ww * u2 * u2
+            b0 += ww * u0 * r[j]
+            b1 += ww * u1 * r[j]
+            b2 += ww * u2 * r[j]
+        ridge = 1e-9 * (a00 + a11 + a22) + 1e-12
+        a00 += ridge
+        a11 += ridge
+        a22 += ridge
+        k00 = a11 * a22 - a12 * a12
+        k01 = a02 * a12 - a01 * a22
+        k02 = a01 * a12 - a02 * a11
+        k11 = a00 * a22 - a02 * a02
+        k12 = a01 * a02 - a00 * a12
+        k22 = a00 * a11 - a01 * a01
+        det = a00 * k00 + a01 * k01 + a02 * k02
+        f0 = (k00 * b0 + k01 * b1 + k02 * b2) / det
+        f1 = (k01 * b0 + k11 * b1 + k12 * b2) / det
+        f2 = (k02 * b0 + k12 * b1 + k22 * b2) / det
+        f[k, 0], f[k, 1], f[k, 2] = f0, f1, f2
+        fn = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        if fn > 0.0 and -(nx * f0 + ny * f1 + nz * f2) >= cos_cone * fn:
+            cost[k] = max(rr - (b0 * f0 + b1 * f1 + b2 * f2), 0.0)
+        else:
+            cost[k] = np.inf
 
 
 def _wrench_lines(S0: Array, mask: Array, weights: Array, rw: Array) -> list[tuple[Any, ...]]:
