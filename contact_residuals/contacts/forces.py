@@ -445,6 +445,9 @@ def weighted_point_force(
         raise ContactResidualsError("noise_std must be positive")
     Aw, bw = A / sigma[:, None], b / sigma
     N = Aw.T @ Aw
-    cov = np.linalg.inv(N)
+    try:
+        cov = np.linalg.inv(N)
+    except np.linalg.LinAlgError:  # a point on a body moved by < 3 joints of a fixed base
+        cov = np.linalg.pinv(N)
     f = cov @ (Aw.T @ bw)
     return f, cov

@@ -229,6 +229,8 @@ class SingleContactLocalizer:
             S0,
             G,
         )
+        if not self.robot.floating:  # the mount: an infinite base inertia, J_fb = J_0
+            G[:] = 0.0
         return PosedRobot(
             body_R=R0,
             body_p=p0,

@@ -196,6 +196,8 @@ def localize_log(
                 k0f = min(k, max(onset, int(np.searchsorted(time, t_f, side="right"))))
                 xf = (c[k + 1] - c[k0f]) / (k + 1 - k0f) - bias
             sig = loc.effective_noise(noise, xf[:n], xf[n:])
+            if not robot.floating:  # the mount takes r_ext: the force from r alone (eq. 15)
+                sig[n:] = 1e300
             f_F0, cov_F0 = weighted_point_force(
                 posed.joint_axes, posed.G, loc.ancestors[res.body], res.point_base,
                 xf[:n], xf[n:], sig,
