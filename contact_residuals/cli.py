@@ -297,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_estimate_options(p)
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     _add_scheduler_options(p, default="local")
     p.add_argument("--force", action="store_true", help="redo the logs already estimated")
     p.set_defaults(func=cmd_batch)
@@ -345,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", required=True, metavar="NAME|URDF", help="robot name or URDF")
     p.add_argument("--out", required=True, metavar="EST.mcap", help="output bag")
     p.add_argument("--world-frame", default="world", help="frame of the contact topics")
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
@@ -356,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--robot", required=True, metavar="NAME|URDF", help="bundled robot name or URDF path"
     )
     p.add_argument("--out", required=True, metavar="VIEW.html", help="output page")
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.add_argument(
         "--rate", type=_positive_float, default=50.0, help="frames per second of log time (50)"
     )

@@ -259,7 +259,11 @@ def cmd_batch(args: argparse.Namespace) -> int:
     def check_robot() -> None:
         # the robot and the gain counts, once, before any worker starts (a re-run with
         # nothing to do loads no robot)
-        robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+        robot = load_robot(
+            args.robot,
+            allow_inconsistent=args.allow_inconsistent_inertia,
+            fixed_base=args.fixed_base,
+        )
         estimate_options(args, robot)
 
     scheduler = None if args.scheduler == "serial" else args.scheduler
@@ -267,7 +271,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         args.logs, args.robot, args.out, options, mapping=args.map, scheduler=scheduler,
         workers=args.workers, force=args.force, fmt=args.format,
         allow_inconsistent=args.allow_inconsistent_inertia, progress=_progress(args),
-        before_run=check_robot,
+        before_run=check_robot, fixed_base=args.fixed_base,
     )  # fmt: skip
     n, failed, skipped = len(res.rows), res.failed, res.skipped
     print(
@@ -373,7 +377,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from contact_residuals.io.files import check_output_path
 
     out = check_output_path(args.out, [args.estimate])
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, fixed_base=args.fixed_base)
     est = read_estimate(args.estimate, robot)
     export_estimate(est, out, robot.root_link, world_frame=args.world_frame)
     print(f"wrote {out} ({est['time'].shape[0]} samples)")
@@ -381,11 +385,14 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    from contact_residuals.dynamics.model import load_robot
+
     view_files = _require("contact_residuals.experiments.view", "view_files", "the 3-D view")
+    robot = load_robot(args.robot, fixed_base=True) if args.fixed_base else args.robot
     summary = view_files(
         args.log,
         args.estimate,
-        args.robot,
+        robot,
         args.out,
         rate=args.rate,
         max_faces=args.max_faces or None,

@@ -64,7 +64,8 @@ class BatchTask:
         source: the input; name: its output stem; out: the estimate path; record: the
         record path; robot: the ``--robot`` value; allow_inconsistent: keep inconsistent
         inertias; options: the estimate options; mapping: the bag mapping (TOML) or None;
-        fingerprint: see :func:`fingerprint`.
+        fingerprint: see :func:`fingerprint`; fixed_base: ``--fixed-base`` (the robot's root
+        link mounted).
     """
 
     source: str
@@ -76,6 +77,7 @@ class BatchTask:
     options: EstimateOptions
     mapping: str | None
     fingerprint: str
+    fixed_base: bool = False
 
 
 @dataclass(frozen=True)
@@ -205,6 +207,7 @@ def plan_batch(
     mapping: str | None = None,
     fmt: str = "npz",
     allow_inconsistent: bool = False,
+    fixed_base: bool = False,
 ) -> list[BatchTask]:
     """One task per input (no two inputs may share an output name).
 
@@ -214,6 +217,8 @@ def plan_batch(
     if fmt not in ("npz", "mcap"):
         raise ContactResidualsError(f"--format must be npz or mcap, got {fmt!r}")
     fp = fingerprint(robot, options, mapping, fmt)
+    if fixed_base:  # the same URDF mounted is another model
+        fp = hashlib.sha256((fp + "|fixed-base").encode()).hexdigest()
     seen: dict[str, Path] = {}
     tasks = []
     for src in inputs:
@@ -228,7 +233,7 @@ def plan_batch(
                 source=str(src), name=name, out=str(out_dir / f"{name}.est.{fmt}"),
                 record=str(out_dir / f"{name}.est.json"), robot=robot,
                 allow_inconsistent=allow_inconsistent, options=options, mapping=mapping,
-                fingerprint=fp,
+                fingerprint=fp, fixed_base=fixed_base,
             )
         )  # fmt: skip
     return tasks
@@ -253,7 +258,7 @@ def estimate_task(task: BatchTask) -> dict[str, Any]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            robot = cached_robot(task.robot, task.allow_inconsistent)
+            robot = cached_robot(task.robot, task.allow_inconsistent, task.fixed_base)
             acc = SummaryAccumulator()
             estimate_file(robot, task.source, task.out, task.options, mapping=task.mapping,
                           on_estimate=acc.add)  # fmt: skip
@@ -317,6 +322,7 @@ def run_batch(
     allow_inconsistent: bool = False,
     progress: bool = False,
     before_run: Callable[[], None] | None = None,
+    fixed_base: bool = False,
 ) -> BatchResult:
     """Estimate every log of ``inputs`` on a Dask cluster and write the summary table.
 
@@ -335,6 +341,7 @@ def run_batch(
         progress: a progress bar over the logs on stderr.
         before_run: called once when some log is to be estimated, before the cluster starts
             (e.g. checks against the robot model, skipped by a run with nothing to do).
+        fixed_base: mount the robot's root link (``--fixed-base``).
 
     Returns:
         Every input's row, in input order, and the summary files.
@@ -354,7 +361,7 @@ def run_batch(
     logs = find_inputs(inputs, out)
     if mapping is not None and not Path(mapping).is_file():
         raise ContactResidualsError(f"mapping file not found: {mapping}")
-    tasks = plan_batch(logs, out, robot, opts, mapping, fmt, allow_inconsistent)
+    tasks = plan_batch(logs, out, robot, opts, mapping, fmt, allow_inconsistent, fixed_base)
     out.mkdir(parents=True, exist_ok=True)
     option_files = _option_files(robot, opts, mapping)
     rows: list[dict[str, Any] | None] = [None] * len(tasks)

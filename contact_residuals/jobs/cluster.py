@@ -52,16 +52,18 @@ __all__ = [
 #: ``--scheduler`` value of an in-process LocalCluster
 LOCAL = "local"
 
-_ROBOTS: dict[tuple[str, bool], Any] = {}
+_ROBOTS: dict[tuple[str, bool, bool], Any] = {}
 
 
-def cached_robot(spec: str, allow_inconsistent: bool = False) -> Any:
-    """The robot of a ``--robot`` value, loaded once per process (worker)."""
-    key = (spec, allow_inconsistent)
+def cached_robot(spec: str, allow_inconsistent: bool = False, fixed_base: bool = False) -> Any:
+    """The robot of a ``--robot`` value (``--fixed-base``), loaded once per process (worker)."""
+    key = (spec, allow_inconsistent, fixed_base)
     if key not in _ROBOTS:
         from contact_residuals.dynamics.model import load_robot
 
-        _ROBOTS[key] = load_robot(spec, allow_inconsistent=allow_inconsistent)
+        _ROBOTS[key] = load_robot(
+            spec, allow_inconsistent=allow_inconsistent, fixed_base=fixed_base
+        )
     return _ROBOTS[key]
 
 

@@ -3,7 +3,8 @@
 Columns (:data:`COLUMNS`): the log's name, input and output paths, ``status`` ("ok",
 "skipped": an up-to-date estimate of an earlier run, or "error") and ``error`` (one line);
 ``duration_s``, ``samples``, ``joints``; the observer and the base state ("given" /
-"estimated"); with localization, ``detections`` (contact intervals), ``contact_time_s``,
+"estimated", "fixed" for a fixed-base robot: then no r_ext peak, NaN, and no base figures);
+with localization, ``detections`` (contact intervals), ``contact_time_s``,
 ``contact_intervals`` ("start-end s link peak N; …"), ``peak_force_N`` and its link; the
 peak of the external residual's force ``peak_r_ext_force_N`` (F0, any run); the base-state
 figures over the log (estimated base state when there is one, else the given one):
@@ -90,17 +91,27 @@ class SummaryAccumulator:
         self.t_last = float(t[-1])
         self.samples += int(t.size)
         self.joints = int(np.shape(est["r_int"])[1])
-        f = np.linalg.norm(np.asarray(est["r_ext_force"]), axis=1)
-        self.peak_r_ext = max(self.peak_r_ext, float(np.max(f)))
         if "metadata" in est and not self.meta:
             self.meta = json.loads(str(np.asarray(est["metadata"])[()]))
+        if self.fixed:  # a fixed base: r_ext is not observable (NaN), the base does not move
+            self.peak_r_ext = math.nan
+        else:
+            f = np.linalg.norm(np.asarray(est["r_ext_force"]), axis=1)
+            self.peak_r_ext = max(self.peak_r_ext, float(np.max(f)))
         if "contact_detected" in est:
             self._localization(est)
-        if "base_quaternion" in est:
+        if self.fixed:
+            pass
+        elif "base_quaternion" in est:
             self._base(est["base_quaternion"], est.get("base_position"),
                        est.get("base_linear_velocity"))  # fmt: skip
         elif log is not None:
             self._base(log.base_quaternion, log.base_position, log.base_linear_velocity)
+
+    @property
+    def fixed(self) -> bool:
+        """Whether the estimate is of a fixed-base robot (metadata ``"base": "fixed"``)."""
+        return self.meta.get("base") == "fixed"
 
     def _localization(self, est: dict[str, NDArray[Any]]) -> None:
         t = np.asarray(est["time"])
@@ -149,7 +160,7 @@ class SummaryAccumulator:
             "samples": self.samples,
             "joints": self.joints,
             "observer": str(self.meta.get("observer", "first-order")),
-            "base_state": str(self.meta.get("base_state", "given")),
+            "base_state": "fixed" if self.fixed else str(self.meta.get("base_state", "given")),
             "peak_r_ext_force_N": self.peak_r_ext,
             **self.loc,
             **self.base,
