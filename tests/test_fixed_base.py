@@ -3,6 +3,7 @@ observer, detection and localization on simulated Panda / UR10 pushes, the CLI."
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +145,11 @@ def test_simulated_push_residual_force_detection_localization(name, body, postur
     f = np.linalg.lstsq(JT, est["r_int"][k], rcond=None)[0]
     f_true = log.truth["truth_contact_forces_world"][k, 0]
     assert np.linalg.norm(f - f_true) < 0.01 * np.linalg.norm(f_true)
+    # the estimate's own force at its localized point (from r alone, the mount takes r_ext),
+    # from residuals averaged over the localizer's 0.15 s window: against the truth's average
+    f_est = est["contact_force_world"][k]
+    f_avg = log.truth["truth_contact_forces_world"][k - 150 : k + 1, 0].mean(axis=0)
+    assert np.linalg.norm(f_est - f_avg) < 0.02 * np.linalg.norm(f_avg), (f_est, f_avg)
     # detection: nothing before the push, the push detected
     det = est["contact_detected"]
     assert not det[:550].any()
@@ -163,6 +169,35 @@ def _true_point(robot, log, k, c):  # type: ignore[no-untyped-def]
     return posed.body_p[fr.body] + posed.body_R[fr.body] @ (
         fr.body_p_frame + fr.body_R_frame @ c.point_link
     )
+
+
+def test_kalman_observer_standard_noise() -> None:
+    """The Kalman observer and the noise model on a fixed base: no false detection before
+    the push, the push detected and localized, the smoother runs."""
+    robot = load_robot("panda")
+    c = _surface_push(robot, 6, seed=2)
+    sc = _push_scenario("panda", c.link, c.point_link, c.force_base * 1.5)
+    sc = sc.with_(noise=sc.noise.standard())
+    log = log_from_dict(simulate(sc), robot)
+    tr = log.truth["truth_tau_int"]
+    big = np.linalg.norm(tr, axis=1) > 0.5 * np.linalg.norm(tr, axis=1).max()
+    for observer in ("kalman", "kalman-steady"):
+        est = estimate_log(robot, log, observer=observer, noise="standard", localize=True)
+        meta = json.loads(str(est["metadata"][()]))
+        assert meta["base"] == "fixed" and meta["observer"] == observer
+        det = est["contact_detected"]
+        assert not det[:550].any()
+        assert det[big].mean() > 0.95
+        err = np.linalg.norm(est["r_int"][big] - tr[big]) / np.linalg.norm(tr[big])
+        assert err < 0.05, (observer, err)
+        errs = [
+            np.linalg.norm(est["contact_point_world"][i] - _true_point(robot, log, i, c))
+            for i in np.flatnonzero(big)[::20]
+        ]
+        assert np.median(errs) < 0.03, (observer, errs)
+        assert est["residual_noise_std"].shape == (robot.n + 6,)
+    sm = estimate_log(robot, log, smooth=True, noise="standard")
+    assert np.all(np.isnan(sm["r_ext_force"])) and np.all(np.isfinite(sm["r_int"]))
 
 
 def test_cli_simulate_estimate_and_bad_input(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]

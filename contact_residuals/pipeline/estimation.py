@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
@@ -61,6 +61,7 @@ __all__ = [
     "EstimateOptions",
     "estimate_chunks",
     "estimate_log",
+    "mounted",
     "run_on_log",
     "torque_hold_of",
     "with_settings",
@@ -206,6 +207,7 @@ def estimate_log(
             f"robot {robot.name!r} is fixed-base: it has no base state to estimate "
             "(--base-state imu is for floating-base robots)"
         )
+    log = mounted(robot, log)
     log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
     hold = torque_hold or torque_hold_of(log)
@@ -316,6 +318,24 @@ def estimate_log(
     return out
 
 
+def mounted(robot: RobotModel, log: RobotLog) -> RobotLog:
+    """The log of a fixed-base robot with its mount's base state when it has none (a bag or
+    CSV file without odometry: the base arrays are then the mount at rest, world_R_base = 1,
+    v0 = 0); other logs unchanged."""
+    if robot.floating or log.base_given:
+        return log
+    T = len(log)
+    return replace(
+        log,
+        base_quaternion=np.tile([0.0, 0.0, 0.0, 1.0], (T, 1)),
+        base_angular_velocity=np.zeros((T, 3)),
+        base_linear_velocity=np.zeros((T, 3)),
+        base_position=None,
+        base_given=True,
+        base_fixed=True,
+    )
+
+
 def with_settings(options: EstimateOptions | None, settings: Mapping[str, Any]) -> EstimateOptions:
     """``options`` (default ``EstimateOptions()``) with the option fields of ``settings``.
 
@@ -408,6 +428,7 @@ def estimate_chunks(
     prev: RobotLog | None = None
     segment = None
     for seg, log in chunks:
+        log = mounted(robot, log)
         if obs is None:
             dt = log.dt if len(log) > 1 else 1e-3
             hold = dict(torque_hold=torque_hold, wrench_hold=wrench_hold or torque_hold)
@@ -431,6 +452,9 @@ def estimate_chunks(
         }
         if obs_c is not None:
             out["r_classical"] = run_on_log(obs_c, run, chunk=CHUNK // 10, resume=resume)[s:]
+        if not robot.floating:  # the mount takes r_ext: not observable
+            out["r_ext_moment"] = np.full_like(out["r_ext_moment"], np.nan)
+            out["r_ext_force"] = np.full_like(out["r_ext_force"], np.nan)
         prev, segment = log, seg
         yield out
 
