@@ -233,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(
         prog=PROG,
-        description="Residual-based contact estimation for floating-base robots.",
+        description="Residual-based contact estimation for floating- and fixed-base robots.",
         parents=[common],
     )
     # No set_defaults for --debug/--progress: the actions are shared with the subcommands

@@ -134,6 +134,9 @@ def cmd_list_robots(args: argparse.Namespace) -> int:
 
     for name in list_robots():
         entry = robot_info(name)
+        if entry.base == "fixed":
+            print(f"{name:8s} {entry.description}")
+            continue
         feet = ", ".join(f for f in entry.feet if f) or "none"
         ft = "foot F/T" if entry.foot_ft else "no foot F/T"
         print(f"{name:8s} {entry.description}; feet ({entry.foot_kind}): {feet}; {ft}")
