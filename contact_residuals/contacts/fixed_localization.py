@@ -10,12 +10,13 @@ surface, each with the force that fits it best,
 (``W`` = 1/σ of the residual channels; row j of ``J_pᵀ`` is ``(v_j + ω_j × p)ᵀ`` for the
 joints j that move the body, the joint axes in F0), and the point of least cost wins among
 those where ``f_p`` pushes (``−n·f_p ≥ |f_p| cos(friction cone)``, n the outward normal).
-Then the line of action is solved for on the winning body's chain: with 6 joints the 6-D
-wrench ``w = argmin ‖W (r − A_b w)‖`` (``A_b = mask_b ⊙ J_0ᵀ``) is unique; with 5 it is
-``w0 + λ z`` and a pure force (Plücker ``m·f = 0``) leaves at most two λ. A line whose pushing
-entry on the body exists replaces the sample (point and force; its first entry along the
-line, where a pusher comes from; of two lines, the entry nearer the sample), as on a
-floating base. With fewer joints the sampled point is the estimate (its
+On every body moved by at least 5 joints the line of action is also solved for: with 6
+joints the 6-D wrench ``w = argmin ‖W (r − A_b w)‖`` (``A_b = mask_b ⊙ J_0ᵀ``) is unique; with
+5 it is ``w0 + λ z`` and a pure force (Plücker ``m·f = 0``) leaves at most two λ. The line's
+first entry on the body (where a pusher comes from), with the cost of the pure force there
+(a 6-joint chain fits any wrench exactly; only a force at a point of the body explains r), is that
+body's candidate when it fits better than its best sample, as on a floating base; the body
+of least cost wins. With fewer joints the sampled point is the estimate (its
 spacing bounds the error; a body moved by fewer than 3 joints cannot be localized on it).
 All candidates of all bodies are scored in one compiled pass (O(points × n), ≈ 0.1 µs per
 point and joint).
@@ -118,30 +119,38 @@ def localize_fixed(
         posed.body_R, posed.body_p, np.ascontiguousarray(S0), ancestors, samples.body,
         samples.point, samples.normal, weights, r, cos_cone, P, f, cost,
     )  # fmt: skip
-    order = np.argsort(cost)
-    k = int(order[0])
-    if not np.isfinite(cost[k]):
+    # per body: its best sample, then (chains of ≥ 5 joints) the exact line's entry
+    cands: list[tuple[float, int, int, Array, Array, Array, Array]] = []
+    for b in np.unique(samples.body):
+        idx = np.flatnonzero(samples.body == b)
+        k = int(idx[np.argmin(cost[idx])])
+        best = (float(cost[k]), int(b), int(samples.geom[k]), P[k].copy(), f[k].copy())
+        line = (P[k].copy(), f[k] / max(float(np.linalg.norm(f[k])), 1e-300))
+        mask = ancestors[b]
+        if mask.sum() >= 5:
+            Ab = (S0.T * mask[:, None]) * weights[:, None]
+            for lp, ld, w in _wrench_lines(S0, mask, weights, rw):
+                hit = cast(lp, ld, int(b), P[k])
+                if hit is None:
+                    continue
+                # the pure force at the entry: a 6-joint fit is exact for any wrench, only
+                # a force at a point on the body may explain r
+                f_line = w[3:]
+                c = float(
+                    ((rw - Ab @ np.concatenate([np.cross(hit[0], f_line), f_line])) ** 2).sum()
+                )
+                if c < best[0]:
+                    best = (c, int(b), hit[1], hit[0], f_line.copy())
+                    line = (lp, ld)
+        if np.isfinite(best[0]):
+            cands.append((*best, *line))
+    if not cands:
         nan3 = np.full(3, np.nan)
         return -1, -1, nan3, nan3, np.inf, np.inf, nan3, nan3
-    b = int(samples.body[k])
-    other = order[samples.body[order] != b]
-    second = float(cost[other[0]]) if other.size else np.inf
-    point, geom, force = P[k].copy(), int(samples.geom[k]), f[k].copy()
-    line_p, line_d = point.copy(), force / max(float(np.linalg.norm(force)), 1e-300)
-    mask = ancestors[b]
-    best_d = np.inf
-    sample = P[k]
-    for lp, ld, w in _wrench_lines(S0, mask, weights, rw):
-        hit = cast(lp, ld, b, sample)
-        if hit is None:
-            continue
-        dist = float(np.linalg.norm(hit[0] - sample))
-        if dist < best_d:
-            best_d = dist
-            point, geom = hit
-            line_p, line_d = lp, ld
-            force = w[3:].copy()
-    return b, geom, point, force, float(cost[k]), second, line_p, line_d
+    cands.sort(key=lambda c: c[0])
+    c0, b, geom, point, force, line_p, line_d = cands[0]
+    second = cands[1][0] if len(cands) > 1 else np.inf
+    return b, geom, point, force, c0, second, line_p, line_d
 
 
 @njit(cache=True, fastmath=K.FASTMATH)
@@ -224,9 +233,10 @@ def _wrench_lines(S0: Array, mask: Array, weights: Array, rw: Array) -> list[tup
         if abs(a) > 1e-12:
             disc = b * b - 4 * a * c
             if disc >= 0:
-                cands = [
-                    w0 + lam * z for lam in ((-b + sg * np.sqrt(disc)) / (2 * a) for sg in (1, -1))
-                ]
+                roots = [(-b + sg * np.sqrt(disc)) / (2 * a) for sg in (1, -1)]
+            else:  # noise: no exact pure force, the λ nearest to one
+                roots = [-b / (2 * a)]
+            cands = [w0 + lam * z for lam in roots]
         elif abs(b) > 1e-12:
             cands = [w0 - (c / b) * z]
     out = []
