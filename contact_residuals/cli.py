@@ -233,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(
         prog=PROG,
-        description="Residual-based contact estimation for floating-base robots.",
+        description="Residual-based contact estimation for floating- and fixed-base robots.",
         parents=[common],
     )
     # No set_defaults for --debug/--progress: the actions are shared with the subcommands
@@ -271,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="EST.npz|EST.mcap", help="output estimate")
     _add_estimate_options(p)
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.set_defaults(func=cmd_estimate)
 
     p = sub.add_parser(
@@ -296,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_estimate_options(p)
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     _add_scheduler_options(p, default="local")
     p.add_argument("--force", action="store_true", help="redo the logs already estimated")
     p.set_defaults(func=cmd_batch)
@@ -329,6 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", parents=[common], help="report and validate a robot model")
     p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="robot to inspect")
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("import", parents=[common], help="convert a ROS bag into a robot log")
@@ -343,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", required=True, metavar="NAME|URDF", help="robot name or URDF")
     p.add_argument("--out", required=True, metavar="EST.mcap", help="output bag")
     p.add_argument("--world-frame", default="world", help="frame of the contact topics")
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser(
@@ -354,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--robot", required=True, metavar="NAME|URDF", help="bundled robot name or URDF path"
     )
     p.add_argument("--out", required=True, metavar="VIEW.html", help="output page")
+    p.add_argument("--fixed-base", action="store_true", help=_FIXED_HELP)
     p.add_argument(
         "--rate", type=_positive_float, default=50.0, help="frames per second of log time (50)"
     )
@@ -436,6 +441,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ---------------------------------------------------------------------------- main
+_FIXED_HELP = (
+    "the URDF's root link is mounted (fixed to the world): a fixed-base arm; automatic for a "
+    'URDF fixed to world, the bundled arms and [robot] base = "fixed"'
+)
+
+
 def _error(message: str) -> None:
     print(f"error: {one_line(message)}", file=sys.stderr)
 

@@ -134,6 +134,9 @@ def cmd_list_robots(args: argparse.Namespace) -> int:
 
     for name in list_robots():
         entry = robot_info(name)
+        if entry.base == "fixed":
+            print(f"{name:8s} {entry.description}")
+            continue
         feet = ", ".join(f for f in entry.feet if f) or "none"
         ft = "foot F/T" if entry.foot_ft else "no foot F/T"
         print(f"{name:8s} {entry.description}; feet ({entry.foot_kind}): {feet}; {ft}")
@@ -236,7 +239,9 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from contact_residuals.pipeline.estimate_file import estimate_file
 
     out = check_output_path(args.out, [args.log])
-    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+    robot = load_robot(
+        args.robot, allow_inconsistent=args.allow_inconsistent_inertia, fixed_base=args.fixed_base
+    )
     options = estimate_options(args, robot)
     # a clear one-line error where the estimator is missing from an installation
     _require("contact_residuals.pipeline.estimation", "estimate_log", "estimation")
@@ -257,7 +262,11 @@ def cmd_batch(args: argparse.Namespace) -> int:
     def check_robot() -> None:
         # the robot and the gain counts, once, before any worker starts (a re-run with
         # nothing to do loads no robot)
-        robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+        robot = load_robot(
+            args.robot,
+            allow_inconsistent=args.allow_inconsistent_inertia,
+            fixed_base=args.fixed_base,
+        )
         estimate_options(args, robot)
 
     scheduler = None if args.scheduler == "serial" else args.scheduler
@@ -265,7 +274,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         args.logs, args.robot, args.out, options, mapping=args.map, scheduler=scheduler,
         workers=args.workers, force=args.force, fmt=args.format,
         allow_inconsistent=args.allow_inconsistent_inertia, progress=_progress(args),
-        before_run=check_robot,
+        before_run=check_robot, fixed_base=args.fixed_base,
     )  # fmt: skip
     n, failed, skipped = len(res.rows), res.failed, res.skipped
     print(
@@ -291,7 +300,9 @@ def cmd_base_state(args: argparse.Namespace) -> int:
     from contact_residuals.pipeline.estimate_file import read_source
 
     out = check_output_path(args.out, [args.log])
-    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+    robot = load_robot(
+        args.robot, allow_inconsistent=args.allow_inconsistent_inertia, fixed_base=args.fixed_base
+    )
     log = read_source(args.log, robot, getattr(args, "map", None), torques=False)
     if (
         log.imu_frame is None
@@ -337,7 +348,10 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.inspection import model_report
     from contact_residuals.dynamics.model import load_robot
 
-    print(model_report(load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)))
+    robot = load_robot(
+        args.robot, allow_inconsistent=args.allow_inconsistent_inertia, fixed_base=args.fixed_base
+    )
+    print(model_report(robot))
     return 0
 
 
@@ -366,7 +380,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from contact_residuals.io.files import check_output_path
 
     out = check_output_path(args.out, [args.estimate])
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, fixed_base=args.fixed_base)
     est = read_estimate(args.estimate, robot)
     export_estimate(est, out, robot.root_link, world_frame=args.world_frame)
     print(f"wrote {out} ({est['time'].shape[0]} samples)")
@@ -374,11 +388,14 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    from contact_residuals.dynamics.model import load_robot
+
     view_files = _require("contact_residuals.experiments.view", "view_files", "the 3-D view")
+    robot = load_robot(args.robot, fixed_base=True) if args.fixed_base else args.robot
     summary = view_files(
         args.log,
         args.estimate,
-        args.robot,
+        robot,
         args.out,
         rate=args.rate,
         max_faces=args.max_faces or None,

@@ -3,7 +3,11 @@
 Produces the DESIGN.md estimate keys: ``time``, ``joint_names``, ``r_int`` (T, n),
 ``r_ext_force``, ``r_ext_moment`` (T, 3, in F0), ``r_classical`` (T, n + 6) and, with
 localization, ``contact_detected``, ``contact_link``, ``contact_point_world``,
-``contact_force_world``.
+``contact_force_world``. On a fixed base (:func:`~contact_residuals.contacts.known_contacts`
+says ``base == "fixed"``) ``r_int`` is the residual of eq. 7 on the fixed base (De Luca's
+momentum observer: the joint torques of the unknown contacts, r = Jᵀ f), ``r_classical``
+(T, n) the O(n²) route to it, ``r_ext_*`` NaN (the mount takes every wrench on the base) and
+the metadata says ``"base": "fixed"``.
 """
 
 from __future__ import annotations
@@ -11,14 +15,16 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
+from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.classical import ClassicalResidualObserver
@@ -55,6 +61,7 @@ __all__ = [
     "EstimateOptions",
     "estimate_chunks",
     "estimate_log",
+    "mounted",
     "run_on_log",
     "torque_hold_of",
     "with_settings",
@@ -194,6 +201,13 @@ def estimate_log(
     smooth, smooth_lag = opts.smooth, opts.smooth_lag
     two_sided = check_smoothing(kind, smooth, smooth_lag)
     tracker = tracker_bandwidth_for(kind)
+    fixed = known_contacts(robot, log.ft_frames).base == "fixed"
+    if fixed and base_state == "imu":
+        raise ContactResidualsError(
+            f"robot {robot.name!r} is fixed-base: it has no base state to estimate "
+            "(--base-state imu is for floating-base robots)"
+        )
+    log = mounted(robot, log)
     log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
     hold = torque_hold or torque_hold_of(log)
@@ -259,6 +273,7 @@ def estimate_log(
                 "gains_L1": obs.L1.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L3": obs.L3.tolist() if isinstance(obs, KalmanResidualObserver) else None,
+                "base": "fixed" if fixed else "floating",
                 "base_state": "estimated" if base_est else "given",
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
@@ -297,7 +312,28 @@ def estimate_log(
         meta["starts_in_contact"] = bool(loc["starts_in_contact"])
         out["metadata"] = np.array(json.dumps(meta))
     out.update(base_est)
+    if fixed:  # the mount absorbs every wrench on the base: r_ext is not observable
+        for key in [k for k in out if k.startswith("r_ext_")]:
+            out[key] = np.full_like(out[key], np.nan)
     return out
+
+
+def mounted(robot: RobotModel, log: RobotLog) -> RobotLog:
+    """The log of a fixed-base robot with its mount's base state when it has none (a bag or
+    CSV file without odometry: the base arrays are then the mount at rest, world_R_base = 1,
+    v0 = 0); other logs unchanged."""
+    if robot.floating or log.base_given:
+        return log
+    T = len(log)
+    return replace(
+        log,
+        base_quaternion=np.tile([0.0, 0.0, 0.0, 1.0], (T, 1)),
+        base_angular_velocity=np.zeros((T, 3)),
+        base_linear_velocity=np.zeros((T, 3)),
+        base_position=None,
+        base_given=True,
+        base_fixed=True,
+    )
 
 
 def with_settings(options: EstimateOptions | None, settings: Mapping[str, Any]) -> EstimateOptions:
@@ -392,6 +428,7 @@ def estimate_chunks(
     prev: RobotLog | None = None
     segment = None
     for seg, log in chunks:
+        log = mounted(robot, log)
         if obs is None:
             dt = log.dt if len(log) > 1 else 1e-3
             hold = dict(torque_hold=torque_hold, wrench_hold=wrench_hold or torque_hold)
@@ -415,6 +452,9 @@ def estimate_chunks(
         }
         if obs_c is not None:
             out["r_classical"] = run_on_log(obs_c, run, chunk=CHUNK // 10, resume=resume)[s:]
+        if not robot.floating:  # the mount takes r_ext: not observable
+            out["r_ext_moment"] = np.full_like(out["r_ext_moment"], np.nan)
+            out["r_ext_force"] = np.full_like(out["r_ext_force"], np.nan)
         prev, segment = log, seg
         yield out
 
