@@ -245,7 +245,12 @@ def test_help_and_list_robots(capsys: pytest.CaptureFixture[str]) -> None:
     assert rc == 0 and "--gain-int" in out and "--localize" in out
     rc, out, err = run_main(["list-robots"], capsys)
     assert rc == 0 and err == ""
-    assert [line.split()[0] for line in out.splitlines()] == ["g1", "icub", "romeo", "talos"]
+    rows = {line.split()[0]: line for line in out.splitlines()}
+    assert list(rows) == [
+        "anymal-c", "b1-z1", "g1", "go2", "icub", "romeo", "solo12", "talos"
+    ]  # fmt: skip
+    for quadruped in ("anymal-c", "b1-z1", "go2", "solo12"):
+        assert "feet (point)" in rows[quadruped] and "no foot F/T" in rows[quadruped]
 
 
 def test_parse_gains() -> None:

@@ -79,6 +79,48 @@ ROBOTS: dict[str, RobotEntry] = {
         "Aldebaran Romeo (55 joints, massless fingers)",
         "romeo",
     ),
+    # Quadrupeds: four point feet (the foot frames are the centres of the foot spheres the
+    # simulator puts there), no foot F/T sensors (the robots as sold have none).
+    "go2": RobotEntry(
+        "go2_description/urdf/go2.urdf",
+        "go2_description/srdf/go2.srdf",
+        "standing",
+        ("FL_foot", "FR_foot", "RL_foot", "RR_foot"),
+        "Unitree Go2 quadruped (12 joints, 16 kg)",
+        "go2_description",
+        foot_kind="point",
+        foot_ft=False,
+    ),
+    "anymal-c": RobotEntry(
+        "anymal_c_simple_description/urdf/anymal.urdf",
+        "anymal_c_simple_description/srdf/anymal.srdf",
+        "standing",
+        ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"),
+        "ANYbotics ANYmal C quadruped, simple model (12 joints, 52 kg)",
+        "",  # ANYmal B's URDF has the same <robot name>: no copy is taken for this one
+        foot_kind="point",
+        foot_ft=False,
+    ),
+    "solo12": RobotEntry(
+        "solo_description/robots/solo12.urdf",
+        "solo_description/srdf/solo.srdf",
+        "standing",
+        ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"),
+        "ODRI Solo12 quadruped (12 joints, 2.5 kg)",
+        "",  # Solo8's URDF has the same <robot name>
+        foot_kind="point",
+        foot_ft=False,
+    ),
+    "b1-z1": RobotEntry(
+        "b1_description/urdf/b1-z1.urdf",
+        "b1_description/srdf/b1-z1.srdf",
+        "standing_with_arm_up",
+        ("FL_foot", "FR_foot", "RL_foot", "RR_foot"),
+        "Unitree B1 quadruped with a Z1 arm (18 joints and a gripper, 61 kg)",
+        "",  # B1's URDF without the arm has the same <robot name>
+        foot_kind="point",
+        foot_ft=False,
+    ),
 }
 
 

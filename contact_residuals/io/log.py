@@ -60,6 +60,8 @@ LOG_KEYS: tuple[str, ...] = (
 )
 #: The base state keys: optional when the IMU keys are present (the base is then estimated).
 BASE_KEYS: tuple[str, ...] = ("base_quaternion", "base_angular_velocity", "base_linear_velocity")
+#: The F/T keys: all or none (a robot without foot F/T sensors logs none; ``k = 0``).
+FT_KEYS: tuple[str, ...] = ("ft_frames", "ft_force", "ft_moment")
 #: Optional IMU keys (all or none).
 IMU_KEYS: tuple[str, ...] = ("imu_frame", "imu_angular_velocity", "imu_linear_acceleration")
 # Ground-truth keys with a known shape (other ``truth_*`` keys are kept unchecked).
@@ -173,8 +175,9 @@ class RobotLog:
             "ft_force": self.ft_force,
             "ft_moment": self.ft_moment,
         }
-        if not self.ft_frames:
-            d["ft_frames"] = np.zeros(0, dtype="<U1")
+        if not self.ft_frames:  # no F/T sensors: no ft_* keys (DESIGN.md, issue 22)
+            for key in FT_KEYS:
+                del d[key]
         if self.base_position is not None:
             d["base_position"] = self.base_position
         if not self.base_given:
@@ -208,6 +211,18 @@ def log_from_dict(
     if imu_present and len(imu_present) != len(IMU_KEYS):
         missing = next(key for key in IMU_KEYS if key not in data)
         raise ContactResidualsError(f"missing key {missing!r} (the IMU keys come together)")
+    ft_present = [key for key in FT_KEYS if key in data]
+    if ft_present and len(ft_present) != len(FT_KEYS):
+        missing = next(key for key in FT_KEYS if key not in data)
+        raise ContactResidualsError(f"missing key {missing!r} (the F/T keys come together)")
+    if not ft_present and "q" in data:  # no F/T sensors: k = 0
+        T0 = int(np.shape(data["q"])[0])
+        data = {
+            **data,
+            "ft_frames": np.zeros(0, dtype="<U1"),
+            "ft_force": np.zeros((T0, 0, 3)),
+            "ft_moment": np.zeros((T0, 0, 3)),
+        }
     base_given = any(key in data for key in BASE_KEYS) or not imu_present
     no_torques = not torques and "tau_motor" not in data
     if no_torques and "q" in data:

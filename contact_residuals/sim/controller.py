@@ -217,6 +217,10 @@ class GravityCompensation:
     ``"contact"`` mode: the base rows of the dynamics at rest, ``g_b = Σ J_c,bᵀ w_c``, are solved
     for the foot wrenches ``w_c`` (at the sole origins, world frame) by weighted least norm
     (moments weighted by a 0.1 m lever), and the joint torques are ``τ = g_j − Σ J_c,jᵀ w_c``.
+    Point feet (``point=True``) carry forces only (3 unknowns each). Per-foot weights
+    ``ω_i ≥ 0`` share the load: ``w = Ω Aᵀ (A Ω Aᵀ)⁺ g_b`` minimises ``Σ |w_i|² / ω_i``, so a
+    foot of weight 0 carries nothing (a lifted foot) and weights ramped to 0 unload a foot
+    smoothly before it lifts.
     """
 
     LEVER = 0.1  # m: moments are weighted as forces at this lever arm
@@ -228,6 +232,7 @@ class GravityCompensation:
         foot_bodies: tuple[int, ...],
         dof_adr: NDArray[np.int64],
         mode: str = "contact",
+        point: bool = False,
     ) -> None:
         if mode not in ("contact", "fixed", "none"):
             raise ContactResidualsError(
@@ -238,12 +243,14 @@ class GravityCompensation:
         self.foot_bodies = foot_bodies
         self.dof_adr = np.asarray(dof_adr)
         self.mode = mode
+        self.point = point
+        self._k = 3 if point else 6  # unknowns per foot
         self.total_mass = float(model.body_subtreemass[root_body])
         nv = model.nv
         self._jcom = np.zeros((3, nv))
         self._jp = np.zeros((3, nv))
         self._jr = np.zeros((3, nv))
-        self._Jc = np.zeros((6 * len(foot_bodies), nv))
+        self._Jc = np.zeros((self._k * len(foot_bodies), nv))
         self.last_foot_wrenches = np.zeros((len(foot_bodies), 6))
 
     def generalized_gravity(self, data: Any) -> Array:
@@ -251,26 +258,36 @@ class GravityCompensation:
         mujoco.mj_jacSubtreeCom(self.model, data, self._jcom, self.root_body)
         return -self.total_mass * (self._jcom.T @ self.model.opt.gravity)
 
-    def __call__(self, data: Any, foot_points: Array) -> Array:
+    def __call__(self, data: Any, foot_points: Array, weights: Array | None = None) -> Array:
         """Joint torques (n,) at the current kinematics (``mj_fwdPosition`` done).
 
         Args:
             data: MuJoCo data with positions computed.
-            foot_points: (k, 3) world points where the foot wrenches act (sole origins).
+            foot_points: (k, 3) world points where the foot wrenches act (sole origins,
+                the contact points of point feet).
+            weights: (k,) load share ω_i ≥ 0 of each foot (default: all 1).
         """
         if self.mode == "none":
             return np.zeros(len(self.dof_adr))
         g = self.generalized_gravity(data)
         if self.mode == "fixed":
             return g[self.dof_adr]
+        k = self._k
         for i, (body, p) in enumerate(zip(self.foot_bodies, foot_points, strict=False)):
             mujoco.mj_jac(self.model, data, self._jp, self._jr, p, body)
-            self._Jc[6 * i : 6 * i + 3] = self._jp
-            self._Jc[6 * i + 3 : 6 * i + 6] = self._jr * self.LEVER
-        A = self._Jc[:, :6].T  # (6, 6k): base rows
-        w = A.T @ np.linalg.solve(A @ A.T, g[:6])
+            self._Jc[k * i : k * i + 3] = self._jp
+            if not self.point:
+                self._Jc[k * i + 3 : k * i + 6] = self._jr * self.LEVER
+        A = self._Jc[:, :6].T  # (6, k * feet): base rows
+        om = np.ones(len(self.foot_bodies)) if weights is None else np.asarray(weights, float)
+        Om = np.repeat(om, k)
+        AO = A * Om
+        w = Om * (A.T @ np.linalg.lstsq(AO @ A.T, g[:6], rcond=1e-12)[0])
         tau = g[self.dof_adr] - self._Jc[:, self.dof_adr].T @ w
-        w = w.reshape(-1, 6).copy()
-        w[:, 3:] *= self.LEVER
-        self.last_foot_wrenches = w
+        w = w.reshape(-1, k)
+        out = np.zeros((len(self.foot_bodies), 6))
+        out[:, :3] = w[:, :3]
+        if not self.point:
+            out[:, 3:] = w[:, 3:] * self.LEVER
+        self.last_foot_wrenches = out
         return tau

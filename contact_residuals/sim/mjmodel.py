@@ -35,6 +35,7 @@ __all__ = [
     "GroundParams",
     "build_mujoco_model",
     "foot_contact_shapes",
+    "point_foot_radius",
     "urdf_inertials",
     "mesh_vertices",
     "INERTIA_EPS",
@@ -252,12 +253,17 @@ def foot_contact_shapes(robot: RobotModel) -> list[FootShape]:
     """Foot contact geometry per sole frame, from the URDF collision geometry of the foot body.
 
     URDF spheres become contact spheres (G1); meshes, boxes and cylinders become one box
-    whose bottom face is the lowest extent of the geometry along the sole normal.
+    whose bottom face is the lowest extent of the geometry along the sole normal. Point feet
+    (``robot.foot_kind == "point"``) get one sphere each, see :func:`point_foot_radius`.
     """
     shapes = []
     for foot in robot.feet:
         if not foot:
             raise ContactResidualsError(f"robot {robot.name!r} has no foot frames defined")
+        if robot.foot_kind == "point":
+            r = point_foot_radius(robot, foot)
+            shapes.append(FootShape("spheres", np.zeros((1, 3)), np.array([r]), 1.0))
+            continue
         sole = robot.frame(foot)
         geoms = [c for c in robot.collision if c.body == sole.body]
         if not geoms:
@@ -308,6 +314,47 @@ def foot_contact_shapes(robot: RobotModel) -> list[FootShape]:
         half = np.array([(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, BOX_THICKNESS / 2])
         shapes.append(FootShape("box", center, half, down))
     return shapes
+
+
+def point_foot_radius(robot: RobotModel, foot: str) -> float:
+    """Radius (m) of a point foot's contact sphere, which is centred on the foot frame.
+
+    The radius of the URDF collision sphere of the foot link when it has one (B1, ANYmal C),
+    else half the extent along the foot frame's z axis of the link's collision geometry (the
+    foot meshes of Go2 and Solo12, centred on their frames). The sphere is centred on the
+    frame whatever the URDF's sphere offset (ANYmal C's sphere is 2.25 cm above its FOOT
+    frame): the point foot of the estimator is then the contact sphere's centre, the one
+    point of the foot every normal force passes through.
+
+    Raises:
+        ContactResidualsError: the foot link has no usable collision geometry.
+    """
+    fr = robot.frame(foot)
+    geoms = [c for c in robot.collision if c.link == foot] or [
+        c for c in robot.collision if c.body == fr.body
+    ]
+    spheres = [g for g in geoms if g.kind == "sphere"]
+    if spheres:
+        return float(spheres[0].size[0])
+    zs = []
+    for g in geoms:
+        if g.kind == "mesh" and not g.mesh_error:
+            V = mesh_vertices(g.mesh_path, g.mesh_scale)
+        elif g.kind == "box":
+            V = _BOX_UNIT * (g.size / 2)
+        else:
+            continue
+        P = (g.body_R_geom @ V.T).T + g.body_p_geom  # body frame
+        zs.append((fr.body_R_frame.T @ (P - fr.body_p_frame).T)[2])
+    if not zs:
+        raise ContactResidualsError(
+            f"no collision sphere, mesh or box on point foot {foot!r} of robot {robot.name!r}"
+        )
+    z = np.concatenate(zs)
+    return float((z.max() - z.min()) / 2)
+
+
+_BOX_UNIT = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
 def _add_visuals(spec: Any, xml: ET.Element, urdf: Path, info: dict[str, Any]) -> None:
@@ -441,8 +488,16 @@ def build_mujoco_model(
         raise ContactResidualsError(f"MuJoCo cannot import {urdf.name}: {msg}") from None
     info: dict[str, Any] = {"inertia_regularized": []}
 
-    # Inertials from the URDF, expressed in each link (body) frame.
+    # Inertials from the URDF, expressed in each link (body) frame. A link whose inertia the
+    # model loader projected (a negligible inconsistency MuJoCo would refuse, e.g. ANYmal C's
+    # cameras) gets the projected principal moments about its own principal axes: the
+    # simulated robot is the robot the estimator loads.
+    projected = {c.link: np.asarray(c.projected, float) for c in robot.projected_inertias}
+    info["inertia_projected"] = sorted(projected)
     for lname, (mass, com, I) in (inertials or _urdf_inertials(xml)).items():
+        if lname in projected:
+            _, V = np.linalg.eigh(I)
+            I = V @ np.diag(projected[lname]) @ V.T
         body = spec.body(lname)
         if body is None:
             continue

@@ -49,6 +49,12 @@ A scenario file::
     gyro_noise = 2e-3          # overrides: gyro_noise, gyro_bias, gyro_bias_walk,
                                # accel_noise, accel_bias, accel_bias_walk
 
+    [base_motion]              # optional: the base moved over feet that stay put (IK)
+    kind = "sway"              # sway | squat | crawl (see sim.base_motion)
+    amplitude = [0.03, 0.02, 0.0]   # sway: x, y (m); squat: depth (m); defaults scale
+    frequency = 0.3            # Hz (sway, squat)  with the robot's footprint
+    start = 1.0                # s
+
     [[motions]]                # any number: smooth joint set-point motions
     joint = "leg_left_4_joint"
     amplitude = 0.3            # rad: offset = amplitude (1 − cos 2π f (t − start)) / 2
@@ -72,6 +78,7 @@ from typing import Any
 import numpy as np
 
 from contact_residuals.errors import ContactResidualsError
+from contact_residuals.sim.base_motion import BaseMotionSpec, parse_base_motion
 from contact_residuals.sim.controller import ControllerSpec
 from contact_residuals.sim.model_error import ModelError
 from contact_residuals.sim.profiles import PROFILE_KINDS, ForceProfile
@@ -120,7 +127,13 @@ STANDARD_IMU_NOISE: dict[str, float] = {
 }
 
 #: IMU frame of the bundled robots (others: the root link).
-DEFAULT_IMU_FRAMES: dict[str, str] = {"talos": "imu_link", "g1": "imu_in_pelvis"}
+DEFAULT_IMU_FRAMES: dict[str, str] = {
+    "talos": "imu_link",
+    "g1": "imu_in_pelvis",
+    "go2": "imu",
+    "anymal-c": "imu_link",
+    "b1-z1": "imu_link",
+}
 
 
 @dataclass(frozen=True)
@@ -204,6 +217,9 @@ class SimOptions:
         ground_stiffness, ground_damping: spring-damper floor (MuJoCo negative ``solref``).
         friction: floor friction coefficient.
         integrator: ``"euler"`` (semi-implicit) or ``"implicitfast"``.
+        foot_ft: write the feet's F/T sensors (``ft_*`` keys); ``None``: the robot's
+            ``foot_ft``, except that simulated soles keep theirs (set ``false`` for a G1 or
+            Talos log without F/T).
     """
 
     substeps: int = 1
@@ -214,6 +230,7 @@ class SimOptions:
     ground_damping: float = 300.0
     friction: float = 1.0
     integrator: str = "euler"
+    foot_ft: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -235,6 +252,7 @@ class Scenario:
     model_error: ModelError = field(default_factory=ModelError)
     imu: ImuSpec = field(default_factory=ImuSpec)
     motions: tuple[MotionSpec, ...] = ()
+    base_motion: BaseMotionSpec | None = None
 
     @property
     def n_samples(self) -> int:
@@ -261,6 +279,7 @@ TOP_KEYS = {
     "imu",
     "motions",
     "model_error",
+    "base_motion",
 }
 MODEL_ERROR_KEYS = {
     "seed",
@@ -294,6 +313,7 @@ SIM_KEYS = {
     "ground_damping",
     "friction",
     "integrator",
+    "foot_ft",
 }
 PROFILE_KEYS = {
     "sine": {
@@ -526,6 +546,7 @@ def parse_scenario(
         ground_damping=_number(s.get("ground_damping", 300.0), "sim.ground_damping", nonneg=True),
         friction=_number(s.get("friction", 1.0), "sim.friction", positive=True),
         integrator=integ,
+        foot_ft=_bool_or_none(s.get("foot_ft"), "sim.foot_ft"),
     )
     model_error = _parse_model_error(data.get("model_error", {}), joints, seed)
     imu_t = dict(_check_keys(data.get("imu", {}), IMU_KEYS, "imu"))
@@ -571,6 +592,10 @@ def parse_scenario(
             )
         )
 
+    base_motion = (
+        parse_base_motion(data["base_motion"], duration) if "base_motion" in data else None
+    )
+
     nm = data.get("name", name)
     if not isinstance(nm, str):
         raise _err("name", "must be a string")
@@ -590,7 +615,14 @@ def parse_scenario(
         imu=imu,
         motions=tuple(motions),
         model_error=model_error,
+        base_motion=base_motion,
     )
+
+
+def _bool_or_none(value: Any, where: str) -> bool | None:
+    if value is None or isinstance(value, bool):
+        return value
+    raise _err(where, f"must be true or false, got {value!r}")
 
 
 def _parse_model_error(value: Any, joints: tuple[str, ...] | None, seed: int) -> ModelError:

@@ -28,10 +28,12 @@ from numpy.typing import NDArray
 
 from contact_residuals.dynamics.model import RobotModel, load_robot
 from contact_residuals.errors import ContactResidualsError
+from contact_residuals.sim.base_motion import base_motion_hook
 from contact_residuals.sim.controller import (
     GravityCompensation,
     compute_gains,
     joint_inertias,
+    leg_joint_mask,
     standing_posture,
 )
 from contact_residuals.sim.mjmodel import (
@@ -144,6 +146,11 @@ class Simulator:
             for s in ("imu_gyro", "imu_accel")
         ]
         self._motions = [(self.robot.joint_index(mo.joint), mo) for mo in sc.motions]
+        self._base_motion = (
+            base_motion_hook(sc.base_motion, leg_joint_mask(self.robot))
+            if sc.base_motion is not None
+            else None
+        )
         self.model = self.mj.model
         self.data = mujoco.MjData(self.model)
         self.hook = hook
@@ -162,12 +169,31 @@ class Simulator:
         self._foot_geom_owner = np.full(self.model.ngeom, -1, dtype=np.int64)
         for i, gids in enumerate(self.mj.foot_geoms):
             self._foot_geom_owner[list(gids)] = i
+        self.point_feet = self.robot.foot_kind == "point"
+        #: whether the log has ``ft_*`` keys: the scenario's ``[sim] foot_ft``, by default the
+        #: robot's, except that simulated soles keep their F/T sensors (humanoid logs are
+        #: F/T logs unless the scenario says ``foot_ft = false``)
+        self.foot_ft = (
+            sc.sim.foot_ft
+            if sc.sim.foot_ft is not None
+            else (self.robot.foot_ft or self.robot.foot_kind == "sole")
+        )
+        #: (n_feet,) load share of each foot in the gravity compensation (a motion hook
+        #: ramps a foot's share to 0 before lifting it, see :mod:`.base_motion`)
+        self.foot_weights = np.ones(len(self.robot.feet))
+        self._foot_radius = np.array(
+            [
+                float(self.model.geom_size[g[0]][0]) if self.point_feet else 0.0
+                for g in self.mj.foot_geoms
+            ]
+        )
         self._gravity = GravityCompensation(
             self.model,
             self.mj.root_body,
             self.mj.foot_bodies,
             self._jv,
             sc.controller.gravity_compensation,
+            point=self.point_feet,
         )
         self._tau_limit = (
             np.where(np.isfinite(self.robot.effort_limit), self.robot.effort_limit, np.inf)
@@ -215,6 +241,41 @@ class Simulator:
         d.qpos[3:7] = [1.0, 0.0, 0.0, 0.0]
         d.qpos[self._ja] = self.q_standing
         mujoco.mj_kinematics(m, d)
+        if self.point_feet:
+            self._level_point_feet()
+        else:
+            self._level_soles()
+        feet_mid = np.mean([d.xpos[b] for b in self.mj.foot_bodies], axis=0)
+        zmin = min(
+            p[2] for p in (self._foot_lowest_point(i) for i in range(len(self.mj.foot_geoms)))
+        )
+        d.qpos[0:3] = d.qpos[0:3] - np.array([feet_mid[0], feet_mid[1], zmin])
+        self._settle_on_floor()
+        self.q_desired = self.q_standing.copy()
+        self.foot_weights = np.ones(len(self.robot.feet))
+        self.k = 0
+        self._prev_tau = np.zeros(self.n)
+        self._prev_ft = np.zeros((len(self.robot.feet), 2, 3))
+        self._reset_noise()
+
+    def _level_point_feet(self) -> None:
+        """Rotate the base so that the plane fitted through the point feet's lowest points is
+        horizontal (the SRDF standing postures put the feet in a plane to a few mm)."""
+        m, d = self.model, self.data
+        P = np.array([self._foot_lowest_point(i) for i in range(len(self.mj.foot_geoms))])
+        if len(P) < 3:
+            return
+        _, _, Vt = np.linalg.svd(P - P.mean(axis=0))
+        n = Vt[2] if Vt[2][2] > 0 else -Vt[2]
+        tilt = _rotation_between(n, np.array([0.0, 0.0, 1.0]))
+        world_R_base = d.xmat[self.mj.root_body].reshape(3, 3)
+        mujoco.mju_mat2Quat(d.qpos[3:7], (tilt @ world_R_base).reshape(9))
+        mujoco.mj_kinematics(m, d)
+
+    def _level_soles(self) -> None:
+        """Rotate the base so the soles lie flat (the mean outward sole normal down), both feet
+        on the floor."""
+        m, d = self.model, self.data
         # Level the soles: rotate the base so the mean outward sole normal points down.
         n = np.mean(
             [
@@ -236,14 +297,8 @@ class Simulator:
                 tilt = _rotation_between(dv / np.linalg.norm(dv), flat / np.linalg.norm(flat))
                 mujoco.mju_mat2Quat(d.qpos[3:7], (tilt @ world_R_base).reshape(9))
                 mujoco.mj_kinematics(m, d)
-        feet_mid = np.mean([d.xpos[b] for b in self.mj.foot_bodies], axis=0)
-        zmin = min(p[2] for p in (self._foot_lowest_point(i) for i in range(len(lows))))
-        d.qpos[0:3] = d.qpos[0:3] - np.array([feet_mid[0], feet_mid[1], zmin])
-        self._settle_on_floor()
-        self.q_desired = self.q_standing.copy()
-        self.k = 0
-        self._prev_tau = np.zeros(self.n)
-        self._prev_ft = np.zeros((len(self.robot.feet), 2, 3))
+
+    def _reset_noise(self) -> None:
         self.rng = np.random.default_rng(self.scenario.seed)
         # the IMU draws from its own stream: the other channels' noise is unchanged by it
         self.imu_rng = np.random.default_rng([self.scenario.seed, 12])
@@ -288,8 +343,7 @@ class Simulator:
             d.qvel[:] = 0.0
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            soles = np.array([d.xpos[b] for b in self.mj.foot_bodies])
-            d.ctrl[self._act] = self._gravity(d, soles)
+            d.ctrl[self._act] = self._gravity(d, self.foot_points())
             mujoco.mj_forward(m, d)
             ft = self._foot_wrenches()
             fz = sum(
@@ -381,6 +435,18 @@ class Simulator:
                 out[foot, 1] += sensor_R_world @ mom
         return out
 
+    def _foot_wrenches_world(self, ft: Array) -> tuple[Array, Array]:
+        """(n_feet, 3) ground force on each foot and (n_feet, 3) moment about the foot frame's
+        origin, world frame, from the sensor-frame wrenches of :meth:`_foot_wrenches` (noise
+        and offset free). Point feet: zero moments (their force is the contact sphere's,
+        whose centre is the foot frame; the moment ``r × f_t`` of the friction force about
+        the centre, radius r, is not a point-foot quantity)."""
+        d = self.data
+        R = np.array([d.xmat[b].reshape(3, 3) for b in self.mj.foot_bodies])
+        f = np.einsum("fij,fj->fi", R, ft[:, 0])
+        n = np.zeros_like(f) if self.point_feet else np.einsum("fij,fj->fi", R, ft[:, 1])
+        return f, n
+
     def _truth(self, applied: list[tuple[Array, Array]]) -> tuple[Array, Array, Array]:
         """(tau_int (n,), force in F0 (3,), moment about F0's origin in F0 (3,))."""
         d = self.data
@@ -405,11 +471,19 @@ class Simulator:
         base_R_world = d.xmat[base].reshape(3, 3).T
         return tau_int, base_R_world @ f_sum, base_R_world @ n_sum
 
+    def foot_points(self) -> Array:
+        """(n_feet, 3) world points where the gravity compensation puts the foot wrenches:
+        the sole origins, the lowest points of point feet's spheres."""
+        d = self.data
+        P = np.array([d.xpos[b] for b in self.mj.foot_bodies])
+        if self.point_feet:
+            P[:, 2] -= self._foot_radius
+        return P
+
     def control(self) -> Array:
         """Motor torques (n,) from the current (true) state and :attr:`q_desired`."""
         d = self.data
-        soles = np.array([d.xpos[b] for b in self.mj.foot_bodies])
-        tau = self._gravity(d, soles)
+        tau = self._gravity(d, self.foot_points(), self.foot_weights)
         q = d.qpos[self._ja]
         dq = d.qvel[self._jv]
         tau = tau + self.gains.kp * (self.q_desired - q) - self.gains.kd * dq
@@ -437,8 +511,10 @@ class Simulator:
             ),
         }
         row.update({f"truth_{k}": v for k, v in true.items() if k.startswith("base_")})
+        if self._base_motion is not None:
+            self.q_desired = self._base_motion(self, row)
         if self._motions:
-            qd = self.q_standing.copy()
+            qd = (self.q_standing if self._base_motion is None else self.q_desired).copy()
             for j, mo in self._motions:
                 qd[j] += mo(t)
             self.q_desired = qd
@@ -462,6 +538,7 @@ class Simulator:
         d.ctrl[self._act] = tau - friction_torque(visc, coul, vscale, true["dq"])
         mujoco.mj_step2(m, d)
         ft = self._foot_wrenches()  # contacts and kinematics of t_k, forces of the step
+        foot_f, foot_n = self._foot_wrenches_world(ft)
         ft = ft + self._ft_offset  # sensor offsets of the true robot (zero without model error)
         imu = self._imu_sample()
         qacc = d.qacc[self._jv].copy()
@@ -473,8 +550,11 @@ class Simulator:
         self._prev_ft = ft
         self.k += 1
         row["tau_motor"] = self._noisy(tau, nz.tau_motor)
-        row["ft_force"] = self._noisy(ft[:, 0], nz.ft_force)
-        row["ft_moment"] = self._noisy(ft[:, 1], nz.ft_moment)
+        if self.foot_ft:
+            row["ft_force"] = self._noisy(ft[:, 0], nz.ft_force)
+            row["ft_moment"] = self._noisy(ft[:, 1], nz.ft_moment)
+        row["truth_foot_forces_world"] = foot_f
+        row["truth_foot_moments_world"] = foot_n
         row["imu_angular_velocity"] = imu[0:3]
         row["imu_linear_acceleration"] = imu[3:6]
         row["truth_tau_int"] = tau_int
@@ -532,7 +612,9 @@ class Simulator:
         qacc = log.pop("_qacc")
         log.pop("_tau_true")
         log["joint_names"] = np.array(self.robot.joint_names, dtype=np.str_)
-        log["ft_frames"] = np.array(self.robot.feet, dtype=np.str_)
+        if self.foot_ft:
+            log["ft_frames"] = np.array(self.robot.feet, dtype=np.str_)
+        log["truth_foot_frames"] = np.array(self.robot.feet, dtype=np.str_)
         log["imu_frame"] = np.array(self.imu_frame, dtype=np.str_)
         if not self.scenario.imu.base_state:
             for key in [k for k in log if k.startswith("base_")]:
@@ -571,6 +653,14 @@ class Simulator:
                 "noise": dict(sc.imu.noise),
                 "bias_initial": self.imu_bias_initial.tolist(),
                 "base_state_written": sc.imu.base_state,
+            },
+            "foot_ft": bool(self.foot_ft),
+            "foot_kind": self.robot.foot_kind,
+            "base_motion": None
+            if sc.base_motion is None
+            else {
+                k: (list(v) if isinstance(v, tuple) else v)
+                for k, v in sc.base_motion.__dict__.items()
             },
             "motions": [
                 {
@@ -624,6 +714,8 @@ class Simulator:
                 "external_forces": "f(t_k) held over [t_k, t_k+dt), point fixed in the link",
                 "ft": "floor wrench on the foot at t_k, sensor frame, moment about its origin",
                 "truth": "external forces acting at t_k; noise-free",
+                "truth_foot": "ground wrench on each foot at t_k (the ft one, offset and noise "
+                "free), world frame, moment about the foot frame origin (0 for point feet)",
                 "base_quaternion": "x, y, z, w (world_R_base)",
             },
             "model": {k: v for k, v in self.mj.info.items()},
