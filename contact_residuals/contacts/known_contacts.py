@@ -91,6 +91,14 @@ class KnownContacts:
     def foot_frames(self) -> tuple[str, ...]:
         return tuple(f.frame for f in self.estimated)
 
+    def describe(self) -> dict[str, object]:
+        """The estimate metadata's ``known_contacts`` entry (JSON-ready)."""
+        return {
+            "base": self.base,
+            "measured": list(self.measured),
+            "estimated": [{"frame": f.frame, "kind": f.kind} for f in self.estimated],
+        }
+
 
 def sole_support_polygon(robot: RobotModel, frame: str) -> Array | None:
     """The convex support polygon of a flat sole, from its body's collision geometry.

@@ -60,6 +60,8 @@ LOG_KEYS: tuple[str, ...] = (
 )
 #: The base state keys: optional when the IMU keys are present (the base is then estimated).
 BASE_KEYS: tuple[str, ...] = ("base_quaternion", "base_angular_velocity", "base_linear_velocity")
+#: The F/T keys: all or none (none: a robot without foot F/T, its feet's wrenches estimated).
+FT_KEYS: tuple[str, ...] = ("ft_frames", "ft_force", "ft_moment")
 #: Optional IMU keys (all or none).
 IMU_KEYS: tuple[str, ...] = ("imu_frame", "imu_angular_velocity", "imu_linear_acceleration")
 # Ground-truth keys with a known shape (other ``truth_*`` keys are kept unchecked).
@@ -212,6 +214,14 @@ def log_from_dict(
     no_torques = not torques and "tau_motor" not in data
     if no_torques and "q" in data:
         data = {**data, "tau_motor": np.full(np.shape(data["q"]), np.nan)}
+    ft_present = [key for key in FT_KEYS if key in data]
+    if ft_present and len(ft_present) != len(FT_KEYS):
+        missing = next(key for key in FT_KEYS if key not in data)
+        raise ContactResidualsError(f"missing key {missing!r} (the ft_* keys come together)")
+    if not ft_present and "q" in data:  # no foot F/T: the feet's wrenches are estimated
+        T0 = np.shape(data["q"])[0]
+        data = {**data, "ft_frames": np.zeros(0, dtype="<U1"), "ft_force": np.zeros((T0, 0, 3)),
+                "ft_moment": np.zeros((T0, 0, 3))}  # fmt: skip
     for key in LOG_KEYS:
         if key not in data and (base_given or key not in BASE_KEYS):
             raise ContactResidualsError(f"missing key {key!r}")

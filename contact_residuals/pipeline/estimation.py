@@ -18,6 +18,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
+from contact_residuals.contacts.foot_reactions import estimate_feet
+from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
@@ -247,6 +249,11 @@ def estimate_log(
     smoothing = DetectorConfig().smoothing
     sigma = causal = observer_noise_std(obs, m_noise, smoothing)
     out["residual_noise_std"] = observer_noise_std(obs, m_noise)
+    known = known_contacts(robot, log.ft_frames)
+    feet = None
+    if known.estimated:  # no foot F/T: the feet are known contacts with unknown wrenches
+        feet = estimate_feet(robot, known, log, R, out["residual_noise_std"])
+        out.update(feet.estimate_keys())
     if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
         out.update(sm.causal_keys(n))
         out["residual_noise_std_causal"] = out["residual_noise_std"]
@@ -260,6 +267,7 @@ def estimate_log(
                 "gains_L2": obs.L2.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "gains_L3": obs.L3.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "base_state": "estimated" if base_est else "given",
+                "known_contacts": known.describe(),
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
                 "options": opts.to_dict(),
@@ -274,14 +282,17 @@ def estimate_log(
         loc_kw: dict[str, Any] = {
             "force_window": KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None
         }
+        R_det = R if feet is None else feet.unexplained  # what the stance feet leave
         if calibration == "noise":
-            flags, detector = detect(robot, log, R, sigma, cov, settle, velocity_bandwidth=tracker)
+            flags, detector = detect(
+                robot, log, R_det, sigma, cov, settle, velocity_bandwidth=tracker
+            )
         if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
             flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
         loc = localize_log(
             robot,
             log,
-            out,
+            out if feet is None else _unexplained_estimate(out, feet.unexplained, n),
             contact_detected=flags,
             detector=detector,
             progress=progress,
@@ -298,6 +309,13 @@ def estimate_log(
         out["metadata"] = np.array(json.dumps(meta))
     out.update(base_est)
     return out
+
+
+def _unexplained_estimate(
+    out: Mapping[str, NDArray[Any]], e: NDArray[np.float64], n: int
+) -> dict[str, NDArray[Any]]:
+    """The estimate's residual keys replaced by the part the stance feet leave (T, n + 6)."""
+    return {**out, "r_int": e[:, :n], "r_ext_moment": e[:, n : n + 3], "r_ext_force": e[:, n + 3 :]}
 
 
 def with_settings(options: EstimateOptions | None, settings: Mapping[str, Any]) -> EstimateOptions:

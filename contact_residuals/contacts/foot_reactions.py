@@ -1,0 +1,595 @@
+"""Ground reactions and stance of feet without F/T sensors, from the residuals (eq. 20).
+
+On a robot without foot F/T sensors the observers run with k = 0 sensors, so ``[r_int; r_ext]``
+carries every ground reaction as well as the unknown contact (eq. 12, 17). The feet are
+*known contacts with unknown wrenches* (:mod:`~contact_residuals.contacts.known_contacts`):
+with ``y = [r_int; r_ext]`` (n + 6) and, for foot i at p_i (F0),
+
+    y = Σ_{i∈E} A_i w_i + (unknown contact) + noise,     A_i = [J_fb,iᵀ X_i ; X_i]     (eq. 20)
+
+where ``X_i`` maps the foot's unknowns to a wrench about F0's origin: ``[p_i×; 1]`` (6×3) for a
+point foot (a force at the foot frame's origin), ``[[1, p_i×], [0, 1]]`` (6×6) for a sole (the
+moment about the foot frame's origin, then the force), and ``J_fb,iᵀ = mask_i ⊙ J_0ᵀ − Fᵀ I0c⁻¹``
+(eq. 9). Each sample is solved by weighted least squares, W = diag(1/σ²) with σ the residual
+noise std of the noise model (``residual_noise_std``):
+
+1. **all feet** — every foot's wrench, ``x = (Aᵀ W A)⁻¹ Aᵀ W y``; its covariance
+   ``(Aᵀ W A)⁻¹`` gives the noise σ_fz of each foot's normal force (world z);
+2. **stance** (hysteresis, causal): a foot turns on when its normal force exceeds
+   ``force_on`` σ_fz (and the floor ``min_force`` × weight) while its height above the stance
+   plane is below ``height_on``; it turns off when the force falls below ``force_off`` σ_fz or the
+   foot rises above ``height_off``. The stance plane is the mean height of the previous sample's
+   stance feet in a world-aligned frame at F0 (no base position needed). A ``foot_contact``
+   hint lowers the on-threshold to the off-threshold; it never sets stance alone;
+3. **explaining set** E = stance feet and feet within ``height_off`` of the plane (a foot
+   touching down or lifting off keeps explaining its own reaction, so neither starts an
+   "unknown contact"); E's wrenches are re-solved alone (the others are zero), a sole's centre
+   of pressure is kept in its support polygon (projected on it, the moment adjusted), and the
+   part of ``y`` they leave, ``e = y − A_E x_E``, is where the unknown contact is sought.
+
+Everything per sample runs in one compiled kernel on preallocated buffers
+(:func:`foot_reactions_kernel`); :class:`FootReactionSolver` holds the constants.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from contact_residuals.contacts.geometry import geometry_mesh
+from contact_residuals.contacts.known_contacts import Foot, KnownContacts
+from contact_residuals.contacts.raycast import pose_kernel
+from contact_residuals.dynamics import kernels as K
+from contact_residuals.dynamics.floating_base import GRAVITY
+from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.errors import ContactResidualsError
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "StanceSettings",
+    "FootReactions",
+    "FootReactionSolver",
+    "foot_reactions_kernel",
+    "sole_plane_height",
+    "estimate_feet",
+]
+
+#: Polygon vertices stored per sole (padded).
+MAX_POLYGON = 64
+
+
+@dataclass(frozen=True)
+class StanceSettings:
+    """Stance hysteresis (:mod:`foot_reactions` step 2).
+
+    Attributes:
+        force_on, force_off: normal-force thresholds in units of its noise σ_fz (all-feet fit).
+        min_force: floor of both thresholds, as a fraction of the robot's weight.
+        height_on: a foot higher than this above the stance plane does not touch down, m.
+        height_off: a foot higher than this lifts off and leaves the explaining set, m.
+    """
+
+    force_on: float = 6.0
+    force_off: float = 3.0
+    min_force: float = 0.01
+    height_on: float = 0.015
+    height_off: float = 0.03
+
+    def check(self) -> None:
+        if not (0 < self.force_off <= self.force_on) or not self.min_force >= 0:
+            raise ContactResidualsError("stance: need 0 < force_off <= force_on, min_force >= 0")
+        if not (0 < self.height_on <= self.height_off):
+            raise ContactResidualsError("stance: need 0 < height_on <= height_off")
+
+
+@dataclass(frozen=True)
+class FootReactions:
+    """Per-sample foot estimates of a log (T samples, n_feet feet).
+
+    Attributes:
+        frames: foot frames (n_feet,).
+        stance: (T, n_feet) bool, stance (step 2).
+        explaining: (T, n_feet) bool, the feet whose wrenches explain the residuals (step 3).
+        forces_world: (T, n_feet, 3) ground force on each foot, world axes, N (0 outside E).
+        moments_world: (T, n_feet, 3) its moment about the foot frame's origin, world axes
+            (0 for point feet and outside E), N·m.
+        normal_force_all: (T, n_feet) normal force (world z) of the all-feet fit, N.
+        normal_force_sigma: (T, n_feet) its noise std, N.
+        height: (T, n_feet) height above the stance plane, m.
+        unexplained: (T, n + 6) ``e = y − A_E x_E``, [r_int, r_ext moment, r_ext force].
+        cop_clamped: (T, n_feet) bool, a sole's centre of pressure was projected on its polygon.
+    """
+
+    frames: tuple[str, ...]
+    stance: NDArray[np.bool_]
+    explaining: NDArray[np.bool_]
+    forces_world: Array
+    moments_world: Array
+    normal_force_all: Array
+    normal_force_sigma: Array
+    height: Array
+    unexplained: Array
+    cop_clamped: NDArray[np.bool_]
+
+    def estimate_keys(self) -> dict[str, NDArray[Any]]:
+        """The DESIGN.md estimate keys of a robot without foot F/T: ``foot_frames``,
+        ``foot_stance``, ``foot_forces_world``, ``foot_moments_world``."""
+        return {
+            "foot_frames": np.array(self.frames, dtype=str),
+            "foot_stance": self.stance,
+            "foot_forces_world": self.forces_world,
+            "foot_moments_world": self.moments_world,
+        }
+
+
+def estimate_feet(
+    robot: RobotModel,
+    known: KnownContacts,
+    log: Any,
+    residuals: ArrayLike,
+    noise_std: ArrayLike | None,
+    settings: StanceSettings | None = None,
+) -> FootReactions:
+    """The feet of ``known`` on a log (the pipeline's call): ``log.q``, ``log.base_quaternion``
+    and the optional ``foot_contact`` hints of ``log.extra``."""
+    solver = FootReactionSolver(robot, known.estimated, settings)
+    hint = getattr(log, "extra", {}).get("foot_contact")
+    return solver.run(log.q, log.base_quaternion, residuals, noise_std, hint)
+
+
+# ---------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def _chol(N, m, L):  # type: ignore[no-untyped-def]
+    """Cholesky factor of N[:m, :m] into L[:m, :m] (a tiny floor keeps it defined)."""
+    for a in range(m):
+        for c in range(a + 1):
+            acc = N[a, c]
+            for k in range(c):
+                acc -= L[a, k] * L[c, k]
+            if a == c:
+                L[a, a] = np.sqrt(max(acc, 1e-300))
+            else:
+                L[a, c] = acc / L[c, c]
+
+
+@njit(cache=True)
+def _chol_solve(L, m, b, x, z):  # type: ignore[no-untyped-def]
+    for a in range(m):
+        acc = b[a]
+        for k in range(a):
+            acc -= L[a, k] * z[k]
+        z[a] = acc / L[a, a]
+    for a in range(m - 1, -1, -1):
+        acc = z[a]
+        for k in range(a + 1, m):
+            acc -= L[k, a] * x[k]
+        x[a] = acc / L[a, a]
+
+
+@njit(cache=True)
+def _foot_columns(S0, G, R0, p0, body, anc, fR, fp, m_f, col0, A, Rf, pf):  # type: ignore[no-untyped-def]
+    """Columns of one foot in A (n + 6, ·) from column ``col0``; its frame in F0 → Rf, pf."""
+    n = S0.shape[1]
+    for a in range(3):
+        acc = p0[body, a]
+        for b in range(3):
+            acc += R0[body, a, b] * fp[b]
+            s = 0.0
+            for c in range(3):
+                s += R0[body, a, c] * fR[c, b]
+            Rf[a, b] = s
+        pf[a] = acc
+    W = np.empty(6)
+    for j in range(m_f):
+        # unit unknown j → wrench W about F0's origin, [moment; force] in F0
+        for a in range(6):
+            W[a] = 0.0
+        if m_f == 6 and j < 3:
+            W[j] = 1.0
+        else:
+            e = j - 3 if m_f == 6 else j
+            W[3 + e] = 1.0
+            c0, c1, c2 = K.cross(pf[0], pf[1], pf[2], W[3], W[4], W[5])
+            W[0], W[1], W[2] = c0, c1, c2
+        col = col0 + j
+        for i in range(n):
+            acc = 0.0
+            for a in range(6):
+                acc -= G[i, a] * W[a]
+            if anc[i]:
+                for a in range(6):
+                    acc += S0[a, i] * W[a]
+            A[i, col] = acc
+        for a in range(6):
+            A[n + a, col] = W[a]
+
+
+@njit(cache=True)
+def _weighted_solve(A, y, w, cols, mcols, N, L, rhs, x, z):  # type: ignore[no-untyped-def]
+    """x = (Aᵀ W A)⁻¹ Aᵀ W y over the columns ``cols[:mcols]``; factor left in L."""
+    rows = A.shape[0]
+    for a in range(mcols):
+        ca = cols[a]
+        acc = 0.0
+        for r in range(rows):
+            acc += A[r, ca] * w[r] * y[r]
+        rhs[a] = acc
+        for b in range(a + 1):
+            cb = cols[b]
+            s = 0.0
+            for r in range(rows):
+                s += A[r, ca] * w[r] * A[r, cb]
+            N[a, b] = s
+            N[b, a] = s
+        N[a, a] += 1e-12 * (1.0 + N[a, a])  # keeps a near-singular set-up defined
+    _chol(N, mcols, L)
+    _chol_solve(L, mcols, rhs, x, z)
+
+
+@njit(cache=True)
+def _clamp_polygon(cx, cy, poly, k):  # type: ignore[no-untyped-def]
+    """(cx, cy) projected on a counter-clockwise convex polygon (unchanged inside)."""
+    inside = True
+    for e in range(k):
+        x0, y0 = poly[e, 0], poly[e, 1]
+        x1, y1 = poly[(e + 1) % k, 0], poly[(e + 1) % k, 1]
+        if (x1 - x0) * (cy - y0) - (y1 - y0) * (cx - x0) < 0.0:
+            inside = False
+            break
+    if inside:
+        return cx, cy, False
+    best = 1e300
+    bx, by = cx, cy
+    for e in range(k):
+        x0, y0 = poly[e, 0], poly[e, 1]
+        dx, dy = poly[(e + 1) % k, 0] - x0, poly[(e + 1) % k, 1] - y0
+        ll = dx * dx + dy * dy
+        t = 0.0 if ll == 0.0 else ((cx - x0) * dx + (cy - y0) * dy) / ll
+        t = min(1.0, max(0.0, t))
+        px, py = x0 + t * dx, y0 + t * dy
+        d = (px - cx) ** 2 + (py - cy) ** 2
+        if d < best:
+            best, bx, by = d, px, py
+    return bx, by, True
+
+
+@njit(cache=True)
+def foot_reactions_kernel(  # type: ignore[no-untyped-def]
+    ti,
+    tf,
+    mass,
+    com,
+    icom,
+    Q,
+    quat,
+    Y,
+    w,
+    hint,
+    fbody,
+    fanc,
+    fR,
+    fp,
+    fm,
+    poly,
+    npoly,
+    sole_h,
+    params,
+    stance,
+    expl,
+    forces,
+    moments,
+    fz_all,
+    fz_sig,
+    height,
+    unexpl,
+    clamped,
+):
+    """Steps 1-3 of :mod:`foot_reactions` on every sample of a log (T samples, f feet).
+
+    Args:
+        ti, tf, mass, com, icom: the robot's tree and inertial constants.
+        Q: (T, n) joint positions; quat: (T, 4) world_R_base (x, y, z, w).
+        Y: (T, n + 6) residuals [r_int, r_ext]; w: (n + 6,) weights 1/σ².
+        hint: (T, f) foot_contact hints (> 0.5: contact hinted; NaN: none).
+        fbody: (f,) foot bodies; fanc: (f, n) ancestor masks; fR, fp: (f, 3, 3), (f, 3) foot
+            frames in their bodies; fm: (f,) unknowns 3 | 6; poly, npoly: (f, P, 2) support
+            polygons and their vertex counts (0: none); sole_h: (f,) sole plane height in the
+            foot frame.
+        params: [force_on, force_off, min_force (N), height_on, height_off].
+        stance, expl, forces, moments, fz_all, fz_sig, height, unexpl, clamped: outputs.
+
+    The buffers are allocated once per call, not per sample.
+    """
+    T = Q.shape[0]
+    n = Q.shape[1]
+    nf = fbody.shape[0]
+    nb = n + 1
+    rows = n + 6
+    M = 0
+    for f in range(nf):
+        M += fm[f]
+    R0 = np.empty((nb, 3, 3))
+    p0 = np.empty((nb, 3))
+    S0 = np.empty((6, n))
+    G = np.empty((n, 6))
+    A = np.empty((rows, M))
+    N = np.empty((M, M))
+    L = np.zeros((M, M))
+    rhs = np.empty(M)
+    x = np.empty(M)
+    z = np.empty(M)
+    u = np.empty(M)
+    s = np.empty(M)
+    cols = np.empty(M, np.int64)
+    col0 = np.empty(nf, np.int64)
+    Rf = np.empty((nf, 3, 3))
+    pf = np.empty((nf, 3))
+    Rw9 = np.empty(9)
+    Rw = Rw9.reshape((3, 3))  # world_R_base, a view of the flat buffer quat_to_rot fills
+    zf = np.empty(nf)
+    prev = np.zeros(nf, np.bool_)
+    mF = np.empty(3)
+    fF = np.empty(3)
+    c = 0
+    for f in range(nf):
+        col0[f] = c
+        c += fm[f]
+    f_on, f_off, f_min, h_on, h_off = params[0], params[1], params[2], params[3], params[4]
+    for k in range(T):
+        pose_kernel(ti, tf, Q[k], mass, com, icom, R0, p0, S0, G)
+        K.quat_to_rot(quat[k], Rw9)
+        for f in range(nf):
+            _foot_columns(S0, G, R0, p0, fbody[f], fanc[f], fR[f], fp[f], fm[f], col0[f], A,
+                          Rf[f], pf[f])  # fmt: skip
+            zf[f] = Rw[2, 0] * pf[f, 0] + Rw[2, 1] * pf[f, 1] + Rw[2, 2] * pf[f, 2]
+        y = Y[k]
+        # 1. all feet
+        for a in range(M):
+            cols[a] = a
+        _weighted_solve(A, y, w, cols, M, N, L, rhs, x, z)
+        for f in range(nf):
+            o = col0[f] + (3 if fm[f] == 6 else 0)  # force columns of the foot
+            for a in range(M):
+                u[a] = 0.0
+            for a in range(3):
+                u[o + a] = Rw[2, a]  # world z of the force
+            fz = Rw[2, 0] * x[o] + Rw[2, 1] * x[o + 1] + Rw[2, 2] * x[o + 2]
+            _chol_solve(L, M, u, s, z)
+            var = 0.0
+            for a in range(M):
+                var += u[a] * s[a]
+            fz_all[k, f] = fz
+            fz_sig[k, f] = np.sqrt(max(var, 0.0))
+        # 2. stance against the plane of the previous stance feet
+        cnt = 0
+        zp = 0.0
+        zmin = 1e300
+        for f in range(nf):
+            zmin = min(zmin, zf[f])
+            if prev[f]:
+                zp += zf[f]
+                cnt += 1
+        zp = zp / cnt if cnt else zmin
+        for f in range(nf):
+            h = zf[f] - zp
+            height[k, f] = h
+            sig = fz_sig[k, f]
+            on = max(f_on * sig, f_min)
+            off = max(f_off * sig, f_min)
+            if not np.isnan(hint[k, f]) and hint[k, f] > 0.5:
+                on = off
+            fz = fz_all[k, f]
+            if prev[f]:
+                st = not (fz < off or h > h_off)
+            else:
+                st = fz > on and h < h_on
+            stance[k, f] = st
+            expl[k, f] = st or h < h_off
+        # 3. the explaining set alone
+        mc = 0
+        for f in range(nf):
+            if expl[k, f]:
+                for a in range(fm[f]):
+                    cols[mc] = col0[f] + a
+                    mc += 1
+        for a in range(M):
+            x[a] = 0.0
+        if mc:
+            _weighted_solve(A, y, w, cols, mc, N, L, rhs, z, s)
+            for a in range(mc):
+                x[cols[a]] = z[a]
+        for f in range(nf):
+            o = col0[f]
+            clamped[k, f] = False
+            if fm[f] == 6 and expl[k, f] and npoly[f] >= 3:
+                # the wrench in the foot frame: centre of pressure on the sole plane z = h
+                for a in range(3):
+                    mF[a] = Rf[f, 0, a] * x[o] + Rf[f, 1, a] * x[o + 1] + Rf[f, 2, a] * x[o + 2]
+                    fF[a] = Rf[f, 0, a] * x[o + 3] + Rf[f, 1, a] * x[o + 4] + Rf[f, 2, a] * x[o + 5]
+                if fF[2] > f_min:
+                    hh = sole_h[f]
+                    cx = (hh * fF[0] - mF[1]) / fF[2]
+                    cy = (mF[0] + hh * fF[1]) / fF[2]
+                    bx, by, moved = _clamp_polygon(cx, cy, poly[f], npoly[f])
+                    if moved:
+                        mF[0] = by * fF[2] - hh * fF[1]
+                        mF[1] = hh * fF[0] - bx * fF[2]
+                        for a in range(3):
+                            x[o + a] = (
+                                Rf[f, a, 0] * mF[0] + Rf[f, a, 1] * mF[1] + Rf[f, a, 2] * mF[2]
+                            )
+                        clamped[k, f] = True
+            for a in range(3):
+                fo = o + (3 if fm[f] == 6 else 0)
+                fw = Rw[a, 0] * x[fo] + Rw[a, 1] * x[fo + 1] + Rw[a, 2] * x[fo + 2]
+                forces[k, f, a] = fw
+                if fm[f] == 6:
+                    moments[k, f, a] = Rw[a, 0] * x[o] + Rw[a, 1] * x[o + 1] + Rw[a, 2] * x[o + 2]
+                else:
+                    moments[k, f, a] = 0.0
+        for r in range(rows):
+            acc = y[r]
+            for a in range(M):
+                acc -= A[r, a] * x[a]
+            unexpl[k, r] = acc
+        for f in range(nf):
+            prev[f] = stance[k, f]
+
+
+# ---------------------------------------------------------------------------- solver
+def sole_plane_height(robot: RobotModel, frame: str) -> float:
+    """Height of a sole's lowest collision vertex along its frame's z (0 without geometry)."""
+    fr = robot.frame(frame)
+    low = np.inf
+    for geom in robot.collision:
+        if geom.body != fr.body:
+            continue
+        try:
+            V, _ = geometry_mesh(geom)
+        except ContactResidualsError:
+            continue
+        body_V = V @ geom.body_R_geom.T + geom.body_p_geom
+        low = min(low, float(((body_V - fr.body_p_frame) @ fr.body_R_frame)[:, 2].min()))
+    return low if np.isfinite(low) else 0.0
+
+
+class FootReactionSolver:
+    """The constants of :func:`foot_reactions_kernel` for one robot and its feet."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        feet: Sequence[Foot],
+        settings: StanceSettings | None = None,
+    ) -> None:
+        if not feet:
+            raise ContactResidualsError("foot reactions need at least one foot")
+        self.robot = robot
+        self.feet = tuple(feet)
+        self.settings = settings or StanceSettings()
+        self.settings.check()
+        nf, n = len(self.feet), robot.n
+        self.frames = tuple(f.frame for f in self.feet)
+        self.body = np.empty(nf, np.int64)
+        self.anc = np.zeros((nf, n), np.bool_)
+        self.fR = np.empty((nf, 3, 3))
+        self.fp = np.empty((nf, 3))
+        self.fm = np.array([f.unknowns for f in self.feet], np.int64)
+        self.poly = np.zeros((nf, MAX_POLYGON, 2))
+        self.npoly = np.zeros(nf, np.int64)
+        self.sole_h = np.zeros(nf)
+        for i, foot in enumerate(self.feet):
+            fr = robot.frame(foot.frame)
+            self.body[i] = fr.body
+            self.anc[i] = robot.ancestors[fr.body]
+            self.fR[i] = fr.body_R_frame
+            self.fp[i] = fr.body_p_frame
+            if foot.kind == "sole":
+                P = foot.support_polygon
+                if P is not None and 3 <= len(P) <= MAX_POLYGON:
+                    self.poly[i, : len(P)] = P
+                    self.npoly[i] = len(P)
+                self.sole_h[i] = sole_plane_height(robot, foot.frame)
+        self.weight = float(np.sum(robot.mass)) * abs(GRAVITY)
+        self._consts = (
+            np.ascontiguousarray(robot.tree_int),
+            np.ascontiguousarray(robot.tree_float),
+            np.ascontiguousarray(robot.mass),
+            np.ascontiguousarray(robot.com),
+            np.ascontiguousarray(robot.inertia_com),
+        )
+
+    def weights(self, noise_std: ArrayLike | None) -> Array:
+        """W = 1/σ² of the n + 6 residual channels (a floor keeps a noise-free model finite)."""
+        m = self.robot.n + 6
+        if noise_std is None:
+            return np.ones(m)
+        s = np.asarray(noise_std, dtype=float).reshape(-1)
+        if s.shape != (m,) or not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise ContactResidualsError(f"residual noise std must be {m} finite numbers >= 0")
+        if not np.any(s > 0):
+            return np.ones(m)
+        s = np.maximum(s, 1e-3 * float(np.median(s[s > 0])))
+        return 1.0 / s**2
+
+    def run(
+        self,
+        q: ArrayLike,
+        base_quaternion: ArrayLike,
+        residuals: ArrayLike,
+        noise_std: ArrayLike | None = None,
+        foot_contact: ArrayLike | None = None,
+    ) -> FootReactions:
+        """Steps 1-3 on a log.
+
+        Args:
+            q: (T, n) joint positions (robot order).
+            base_quaternion: (T, 4) world_R_base (x, y, z, w).
+            residuals: (T, n + 6) ``[r_int, r_ext moment, r_ext force]`` (F0).
+            noise_std: (n + 6,) residual noise std (None: unweighted).
+            foot_contact: optional (T, n_feet) hints, any scale (each foot's column is scaled
+                by its 95th percentile; > 0.5 hints contact).
+
+        Returns:
+            The per-sample :class:`FootReactions`.
+        """
+        n, nf = self.robot.n, len(self.feet)
+        Q = np.ascontiguousarray(q, dtype=float)
+        T = Q.shape[0]
+        quat = np.ascontiguousarray(base_quaternion, dtype=float)
+        Y = np.ascontiguousarray(residuals, dtype=float)
+        if Q.shape != (T, n) or quat.shape != (T, 4) or Y.shape != (T, n + 6):
+            raise ContactResidualsError(
+                f"foot reactions: q, base_quaternion, residuals must be ({T}, {n}), ({T}, 4), "
+                f"({T}, {n + 6}); got {Q.shape}, {quat.shape}, {Y.shape}"
+            )
+        hint = self.hints(foot_contact, T)
+        w = self.weights(noise_std)
+        st = self.settings
+        params = np.array(
+            [st.force_on, st.force_off, st.min_force * self.weight, st.height_on, st.height_off]
+        )
+        out_b = [np.zeros((T, nf), np.bool_) for _ in range(2)]
+        forces, moments = np.zeros((T, nf, 3)), np.zeros((T, nf, 3))
+        fz_all, fz_sig, height = np.zeros((T, nf)), np.zeros((T, nf)), np.zeros((T, nf))
+        unexpl = np.zeros((T, n + 6))
+        clamped = np.zeros((T, nf), np.bool_)
+        foot_reactions_kernel(
+            *self._consts, Q, quat, Y, w, hint, self.body, self.anc, self.fR, self.fp,
+            self.fm, self.poly, self.npoly, self.sole_h, params, out_b[0], out_b[1], forces,
+            moments, fz_all, fz_sig, height, unexpl, clamped,
+        )  # fmt: skip
+        return FootReactions(
+            frames=self.frames,
+            stance=out_b[0],
+            explaining=out_b[1],
+            forces_world=forces,
+            moments_world=moments,
+            normal_force_all=fz_all,
+            normal_force_sigma=fz_sig,
+            height=height,
+            unexplained=unexpl,
+            cop_clamped=clamped,
+        )
+
+    def hints(self, foot_contact: ArrayLike | None, T: int) -> Array:
+        """The ``foot_contact`` hints scaled to [0, ~1] (T, n_feet); NaN where none."""
+        nf = len(self.feet)
+        if foot_contact is None:
+            return np.full((T, nf), np.nan)
+        h = np.asarray(foot_contact, dtype=float)
+        if h.shape != (T, nf):
+            raise ContactResidualsError(
+                f"foot_contact must have shape ({T}, {nf}) (samples, feet {list(self.frames)}), "
+                f"got {h.shape}"
+            )
+        if not np.all(np.isfinite(h)):
+            raise ContactResidualsError("foot_contact has NaN or Inf values")
+        scale = np.percentile(np.abs(h), 95, axis=0)
+        return np.ascontiguousarray(h / np.where(scale > 0, scale, 1.0))
