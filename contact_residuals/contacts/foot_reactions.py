@@ -60,6 +60,8 @@ __all__ = [
     "estimate_feet",
 ]
 
+#: Residual noise std below which the model is noise-free (the fits are then unweighted).
+NOISE_FREE_STD = 1e-9
 #: Polygon vertices stored per sole (padded).
 MAX_POLYGON = 64
 
@@ -513,7 +515,7 @@ class FootReactionSolver:
         s = np.asarray(noise_std, dtype=float).reshape(-1)
         if s.shape != (m,) or not np.all(np.isfinite(s)) or np.any(s < 0):
             raise ContactResidualsError(f"residual noise std must be {m} finite numbers >= 0")
-        if not np.any(s > 0):
+        if not np.max(s) > NOISE_FREE_STD:  # a noise-free model: unweighted
             return np.ones(m)
         s = np.maximum(s, 1e-3 * float(np.median(s[s > 0])))
         return 1.0 / s**2

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
-from contact_residuals.contacts.foot_reactions import estimate_feet
+from contact_residuals.contacts.foot_reactions import FootReactions, estimate_feet
 from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.io.log import RobotLog
@@ -289,10 +289,15 @@ def estimate_log(
             )
         if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
             flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
+        if feet is not None:  # the contact solved jointly with the explaining feet
+            loc = _localize_with_feet(robot, log, out, feet, flags, R_det, sigma, settle)
+            out.update(loc)
+            out.update(base_est)
+            return out
         loc = localize_log(
             robot,
             log,
-            out if feet is None else _unexplained_estimate(out, feet.unexplained, n),
+            out,
             contact_detected=flags,
             detector=detector,
             progress=progress,
@@ -311,11 +316,33 @@ def estimate_log(
     return out
 
 
-def _unexplained_estimate(
-    out: Mapping[str, NDArray[Any]], e: NDArray[np.float64], n: int
+def _localize_with_feet(
+    robot: RobotModel,
+    log: RobotLog,
+    out: dict[str, NDArray[Any]],
+    feet: FootReactions,
+    flags: NDArray[np.bool_] | None,
+    R_det: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    settle: float,
 ) -> dict[str, NDArray[Any]]:
-    """The estimate's residual keys replaced by the part the stance feet leave (T, n + 6)."""
-    return {**out, "r_int": e[:, :n], "r_ext_moment": e[:, n : n + 3], "r_ext_force": e[:, n + 3 :]}
+    """Detection (when not done) and localization for a robot without foot F/T."""
+    from contact_residuals.contacts.detection import ContactDetector, starts_in_contact
+    from contact_residuals.contacts.foot_localization import localize_log_with_feet
+    from contact_residuals.contacts.foot_reactions import FootReactionSolver
+
+    if flags is None:
+        flags = ContactDetector.from_noise(sigma).run(R_det)
+    flags = np.asarray(flags, bool).copy()
+    k0 = int(np.searchsorted(log.time, log.time[0] + settle, side="left")) if settle > 0 else 0
+    flags[:k0] = False
+    solver = FootReactionSolver(robot, known_contacts(robot, ()).estimated)
+    loc = localize_log_with_feet(robot, log, out, feet, solver, flags, out["residual_noise_std"])
+    loc["starts_in_contact"] = np.array(bool(starts_in_contact(flags[k0:], None)))
+    meta = json.loads(str(out["metadata"][()]))
+    meta["starts_in_contact"] = bool(loc["starts_in_contact"])
+    out["metadata"] = np.array(json.dumps(meta))
+    return loc
 
 
 def with_settings(options: EstimateOptions | None, settings: Mapping[str, Any]) -> EstimateOptions:
