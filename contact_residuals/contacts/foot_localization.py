@@ -48,8 +48,9 @@ Array = NDArray[np.float64]
 
 __all__ = ["FootAwareLocalization", "localize_with_feet", "localize_log_with_feet"]
 
-#: Candidate columns keeping less than this share of their 2nd singular value: not separable.
-SEPARABLE_RATIO = 0.1
+#: A body wrench direction keeping less than this share of its weighted norm once the feet are
+#: projected out is lost in them (structurally zero; the kept ones are >= 0.03 on G1).
+SEPARABLE_RATIO = 1e-3
 #: Bodies searched densely after the coarse pass.
 DENSE_BODIES = 3
 
@@ -71,6 +72,25 @@ class FootAwareLocalization:
     force_F0: Array
     cost: float
     separable: bool
+
+
+def _entry_point(loc: Any, posed: PosedRobot, body: int, wrench: Array) -> tuple[Array, str] | None:
+    """Where the line of action of ``wrench`` ([moment; force] about F0's origin, F0) enters
+    ``body``'s collision geometry along the force (eq. 21-22); None when it misses."""
+    f, m = wrench[3:], wrench[:3]
+    ff = float(f @ f)
+    if ff <= 0.0:
+        return None
+    d = f / np.sqrt(ff)
+    p_line = np.cross(f, m) / ff  # the line's point closest to F0's origin
+    mask = np.zeros(loc.robot.n + 1, dtype=bool)
+    mask[body] = True
+    hits = loc.cast_line(posed, p_line, d, mask)
+    enter = np.flatnonzero(hits.cos < 0.0)
+    if enter.size == 0:
+        return None
+    i = int(enter[0])
+    return hits.points_F0[i], str(loc.link_of_geom[int(hits.geometry[i])])
 
 
 def _kept_dims(Q: Array, B: Array) -> int:
@@ -136,7 +156,7 @@ def localize_with_feet(
             Qs[b] = (M.T @ M, M.T @ yp, B.T @ B)
         return Qs[b]
 
-    def evaluate(b: int, idx: Array) -> tuple[Array, Array, Array]:
+    def evaluate(b: int, idx: NDArray[np.int64]) -> tuple[Array, Array, Array]:
         Q, g, _ = body_terms(b)
         P = cloud.points[idx] @ posed.body_R[b].T + posed.body_p[b]
         X = np.zeros((len(idx), 6, 3))
@@ -176,7 +196,14 @@ def localize_with_feet(
     if out.body >= 0:
         Q, _, BB = body_terms(out.body)
         sep = _kept_dims(Q, BB) == 6
-        out = FootAwareLocalization(out.body, out.link, out.point_F0, out.force_F0, out.cost, sep)
+        force, point, link = out.force_F0, out.point_F0, out.link
+        if sep:  # the body's wrench is observable: its line of action meets the body (§VI)
+            w = np.asarray(np.linalg.solve(Q, body_terms(out.body)[1]), dtype=np.float64)
+            force = w[3:]
+            hit = _entry_point(loc, posed, out.body, w)
+            if hit is not None:
+                point, link = hit
+        out = FootAwareLocalization(out.body, link, point, force, out.cost, sep)
     return out
 
 
@@ -196,15 +223,19 @@ def localize_log_with_feet(
     ``contact_separable`` (T,) bool (False: the contact cannot be told from a ground
     reaction; its link and point are then not reported).
 
-    The residuals are averaged over the flagged samples of the last ``window`` s (back to the
-    onset at most); a contact is localized at its onset and every ``stride`` s after, and held
+    What each sample's explaining feet leave of the residuals (``feet.unexplained``) is
+    averaged over the flagged samples of the last ``window`` s (back to the onset at most) and
+    projected again on the complement of the feet's span at the sample; a contact is
+    localized at its onset and every ``stride`` s after, and held
     in between.
     """
     n = robot.n
     time = np.asarray(log.time, dtype=float)
     T = time.shape[0]
     flags = np.asarray(flags, bool)
-    Y = np.hstack([est["r_int"], est["r_ext_moment"], est["r_ext_force"]])
+    # the part each sample's feet leave, averaged: the feet's reactions change fast (a robot
+    # rocking under a push), their span slowly, so the average stays in the span's complement
+    Y = feet.unexplained
     c = np.cumsum(np.vstack([np.zeros((1, n + 6)), Y]), axis=0)
     w = solver.weights(noise_std)
     loc = contact_localizer(robot)

@@ -58,6 +58,7 @@ __all__ = [
     "foot_reactions_kernel",
     "sole_plane_height",
     "estimate_feet",
+    "NOISE_FREE_STD",
 ]
 
 #: Residual noise std below which the model is noise-free (the fits are then unweighted).

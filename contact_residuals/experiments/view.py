@@ -79,6 +79,7 @@ COLORS = {
     "r_ext_force": 0xF08C00,
     "r_ext_moment": 0x8E44AD,
     "ft": 0x00A3B4,
+    "foot": 0x2E8B57,
 }
 PLOT_COLORS = ["#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22"]
 _PAGE_DIR = Path(__file__).with_name("view_page")
@@ -372,6 +373,16 @@ def _view_data(
             {"name": f"ft_{j}", "at": blob.add(f"ft_origin_{j}", p),
              "vec": blob.add(f"ft_{j}", f), "tip": False, "unit": "ft"}
         )  # fmt: skip
+    if "foot_forces_world" in est and "foot_frames" in est:  # estimated feet (no F/T)
+        for j, frame in enumerate(np.asarray(est["foot_frames"]).astype(str)):
+            p, _ = _frame_point(robot, R, P, str(frame))
+            f = np.asarray(est["foot_forces_world"], dtype=float)[k, j]
+            ft_vectors.append(f)
+            markers.append(Marker(f"foot_{j}", "arrow", COLORS["foot"], 0.008))
+            arrows.append(
+                {"name": f"foot_{j}", "at": blob.add(f"foot_origin_{j}", p),
+                 "vec": blob.add(f"foot_{j}", f), "tip": False, "unit": "ft"}
+            )  # fmt: skip
     scales = {
         "contact": _arrow_scale(contact_vectors, length),
         "moment": _arrow_scale([m_ext], length),
@@ -398,6 +409,7 @@ def _view_data(
         "has_truth": truth_ok,
         "truth_links": truth_links,
         "ft_frames": list(log.ft_frames),
+        "foot_frames": [str(f) for f in np.asarray(est.get("foot_frames", []))],
         "r_int_max": r_max,
         "robot_rgb": ROBOT_RGB,
         "hot_rgb": HOT_RGB,

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
-from contact_residuals.contacts.foot_reactions import FootReactions, estimate_feet
+from contact_residuals.contacts.foot_reactions import NOISE_FREE_STD, FootReactions, estimate_feet
 from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.io.log import RobotLog
@@ -252,7 +252,11 @@ def estimate_log(
     known = known_contacts(robot, log.ft_frames)
     feet = None
     if known.estimated:  # no foot F/T: the feet are known contacts with unknown wrenches
+        # the reactions weighted by the log's noise (none: unweighted, so that a noise-free
+        # log leaves no channel of its unexplained part above the detector's floors), the
+        # localization by its shape (:func:`_feet_weights_std`)
         feet = estimate_feet(robot, known, log, R, out["residual_noise_std"])
+        feet_sigma = _feet_weights_std(robot, log, obs, out["residual_noise_std"])
         out.update(feet.estimate_keys())
     if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
         out.update(sm.causal_keys(n))
@@ -290,7 +294,9 @@ def estimate_log(
         if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
             flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
         if feet is not None:  # the contact solved jointly with the explaining feet
-            loc = _localize_with_feet(robot, log, out, feet, flags, R_det, sigma, settle)
+            loc = _localize_with_feet(
+                robot, log, out, feet, flags, R_det, sigma, settle, feet_sigma
+            )
             out.update(loc)
             out.update(base_est)
             return out
@@ -325,6 +331,7 @@ def _localize_with_feet(
     R_det: NDArray[np.float64],
     sigma: NDArray[np.float64],
     settle: float,
+    feet_sigma: NDArray[np.float64],
 ) -> dict[str, NDArray[Any]]:
     """Detection (when not done) and localization for a robot without foot F/T."""
     from contact_residuals.contacts.detection import ContactDetector, starts_in_contact
@@ -343,6 +350,24 @@ def _localize_with_feet(
     meta["starts_in_contact"] = bool(loc["starts_in_contact"])
     out["metadata"] = np.array(json.dumps(meta))
     return loc
+
+
+def _feet_weights_std(
+    robot: RobotModel,
+    log: RobotLog,
+    obs: ResidualObserver | ClassicalResidualObserver | KalmanResidualObserver,
+    sigma: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The residual noise std that weights the feet's fits: the log's own, or for a noise-free
+    log the standard profile's (its shape across channels: N·m of the joints against N and
+    N·m of r_ext; unweighted, a trunk's vertical push hides in the feet's reactions)."""
+    if np.max(sigma) > NOISE_FREE_STD or isinstance(obs, ClassicalResidualObserver):
+        return sigma
+    std = resolve_noise("standard", log, robot.joint_names, log.ft_frames)
+    m = momentum_noise(
+        robot, log.state(0), std, log.ft_frames, log.ft_force[0], log.ft_moment[0], dt=log.dt
+    )
+    return np.asarray(observer_noise_std(obs, m), dtype=np.float64)
 
 
 def with_settings(options: EstimateOptions | None, settings: Mapping[str, Any]) -> EstimateOptions:

@@ -504,6 +504,8 @@
     rows.push(sw(col.r_ext_force, "r_ext force at the base" + per(meta.scales.contact, "N", 100)));
     rows.push(sw(col.r_ext_moment, "r_ext moment at the base" + per(meta.scales.moment, "N·m", 10)));
     if (meta.ft_frames.length) rows.push(sw(col.ft, "F/T forces" + per(meta.scales.ft, "N", 1000)));
+    if ((meta.foot_frames || []).length)
+      rows.push(sw(col.foot, "estimated foot forces" + per(meta.scales.ft, "N", 1000)));
     document.getElementById("legend").innerHTML = rows.join("<br>");
   })();
 

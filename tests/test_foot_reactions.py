@@ -1,0 +1,246 @@
+"""Feet without F/T: ground reactions, stance, the unknown contact beside them (issue 22).
+
+A G1 log from the simulator with its ``ft_*`` keys removed is a robot without foot F/T; its
+``ft_force`` / ``ft_moment`` (the sole wrenches, in the sole frames, from MuJoCo) are the
+independent truth of the foot estimates.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import contact_residuals as cr
+from contact_residuals.contacts.foot_localization import localize_with_feet
+from contact_residuals.contacts.foot_reactions import FootReactionSolver, StanceSettings
+from contact_residuals.contacts.known_contacts import known_contacts
+from contact_residuals.contacts.localizer import contact_localizer
+from contact_residuals.errors import ContactResidualsError
+from contact_residuals.io.log import log_from_dict
+from contact_residuals.pipeline.estimation import estimate_log
+from contact_residuals.sim.scenario import parse_scenario
+from contact_residuals.sim.simulator import simulate
+
+FT_KEYS = ("ft_frames", "ft_force", "ft_moment")
+PUSH = (1.2, 1.7)  # torso push, s
+ARM = (2.1, 2.6)  # forearm push, s
+
+
+def _squat(joint: str, amplitude: float) -> dict[str, Any]:
+    return {"joint": joint, "amplitude": amplitude, "frequency": 0.5, "start": 0.3}
+
+
+@pytest.fixture(scope="module")
+def g1() -> cr.RobotModel:
+    return cr.load_robot("g1")
+
+
+def _surface_point(g1: cr.RobotModel, link: str, normal: Any, near: Any) -> list[float]:
+    """A point of the link's collision surface facing ``normal``, nearest to ``near`` (link
+    frame): a contact the geometry can place (a point inside the mesh could not be)."""
+    cloud = contact_localizer(g1).surface_cloud
+    fr = g1.frame(link)
+    sl = slice(int(cloud.start[fr.body]), int(cloud.start[fr.body + 1]))
+    P = (cloud.points[sl] - fr.body_p_frame) @ fr.body_R_frame
+    N = cloud.normals[sl] @ fr.body_R_frame
+    ok = N @ np.asarray(normal, dtype=float) > 0.9
+    i = int(np.argmin(np.linalg.norm(P[ok] - np.asarray(near), axis=1)))
+    return [float(v) for v in P[ok][i]]
+
+
+@pytest.fixture(scope="module")
+def raw(g1: cr.RobotModel) -> dict[str, Any]:
+    """G1 squatting, a torso push and a forearm push, noise-free, 3 s."""
+    motions = []
+    for side in ("left", "right"):
+        motions += [
+            _squat(f"{side}_hip_pitch_joint", -0.12),
+            _squat(f"{side}_knee_joint", 0.24),
+            _squat(f"{side}_ankle_pitch_joint", -0.12),
+        ]
+    chest = _surface_point(g1, "torso_link", (1, 0, 0), (0.1, 0.0, 0.2))
+    forearm = _surface_point(g1, "right_elbow_link", (0, 0, 1), (0.07, 0.0, 0.03))
+    sc = parse_scenario(
+        {
+            "robot": "g1",
+            "duration": 3.0,
+            "dt": 0.001,
+            "motions": motions,
+            "forces": [
+                {
+                    "link": "torso_link",
+                    "point": chest,
+                    "profile": "step",
+                    "value": [-15.0, 4.0, 0.0],
+                    "t0": PUSH[0],
+                    "stop": PUSH[1],
+                },
+                {
+                    "link": "right_elbow_link",
+                    "point": forearm,
+                    "profile": "step",
+                    "value": [0.0, 5.0, -8.0],
+                    "t0": ARM[0],
+                    "stop": ARM[1],
+                },
+            ],  # fmt: skip
+        },
+        name="g1-feet",
+    )
+    return simulate(sc, robot=g1)
+
+
+def _without_ft(raw: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in raw.items() if k not in FT_KEYS}
+
+
+@pytest.fixture(scope="module")
+def est(g1: cr.RobotModel, raw: dict[str, Any]) -> dict[str, Any]:
+    log = log_from_dict(_without_ft(raw), g1)
+    return estimate_log(g1, log, base_state="given", localize=True, gain_internal=200.0,
+                        gain_external=200.0)  # fmt: skip
+
+
+def _truth_world(g1: cr.RobotModel, raw: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The MuJoCo sole wrenches (sole frames) rotated into the world."""
+    loc = contact_localizer(g1)
+    T = raw["q"].shape[0]
+    f = np.zeros((T, 2, 3))
+    m = np.zeros((T, 2, 3))
+    log = log_from_dict(raw, g1)
+    for k in range(T):
+        posed = loc.pose_arrays(log.q[k], log.base_quaternion[k])
+        for i, frame in enumerate(log.ft_frames):
+            fr = g1.frame(frame)
+            R = posed.world_R_base @ posed.body_R[fr.body] @ fr.body_R_frame
+            f[k, i] = R @ log.ft_force[k, i]
+            m[k, i] = R @ log.ft_moment[k, i]
+    return f, m
+
+
+def _free(time: np.ndarray) -> np.ndarray:
+    free = time > 0.3
+    for a, b in (PUSH, ARM):
+        free &= ~((time > a - 0.01) & (time < b + 0.1))
+    return free
+
+
+def test_log_without_ft_keys_estimates_the_feet(est: dict[str, Any], g1: cr.RobotModel) -> None:
+    T = est["time"].shape[0]
+    assert list(est["foot_frames"]) == list(g1.feet)
+    assert est["foot_stance"].shape == (T, 2) and est["foot_stance"].dtype == bool
+    assert est["foot_forces_world"].shape == (T, 2, 3)
+    assert est["foot_moments_world"].shape == (T, 2, 3)
+    assert est["foot_stance"][100:].all()  # standing on both feet throughout
+
+
+def test_foot_reactions_match_mujoco_noise_free(
+    est: dict[str, Any], raw: dict[str, Any], g1: cr.RobotModel
+) -> None:
+    f_true, m_true = _truth_world(g1, raw)
+    free = _free(est["time"])
+    weight = float(np.sum(g1.mass)) * 9.81
+    err = est["foot_forces_world"][free] - f_true[free]
+    rms = np.sqrt(np.mean(err**2, axis=0)) / weight
+    assert rms.max() < 0.01, rms  # ≤ 1 % of the weight, each foot and axis
+    # the moment about the foot origin: CoP error = moment error / normal force (≈ half weight)
+    errm = est["foot_moments_world"][free] - m_true[free]
+    cop = np.sqrt(np.mean(errm[..., :2] ** 2, axis=0)) / (0.5 * weight)
+    assert cop.max() < 0.005, cop  # < 5 mm
+
+
+def test_pushes_beyond_the_feet_detected_and_localized(
+    est: dict[str, Any], raw: dict[str, Any], g1: cr.RobotModel
+) -> None:
+    t = est["time"]
+    det = est["contact_detected"]
+    free = _free(t)
+    assert not det[free].any()  # the squat alone is explained by the feet
+    for (a, b), link, i in ((PUSH, "torso_link", 0), (ARM, "right_elbow_link", 1)):
+        on = np.flatnonzero(det & (t >= a) & (t < b + 0.05))
+        assert on.size and t[on[0]] - a < 0.03  # within 30 ms
+        mid = (t > a + 0.1) & (t < b)
+        assert det[mid].all() and est["contact_separable"][mid].all()
+        body = est["contact_body"][mid]
+        assert np.mean(body == g1.body_of(link)) > 0.9, set(est["contact_link"][mid])
+        loc = contact_localizer(g1)
+        fr = g1.frame(link)
+        for k in np.flatnonzero(mid)[::50]:  # the point within 3 cm
+            posed = loc.pose_arrays(raw["q"][k], raw["base_quaternion"][k], raw["base_position"][k])
+            b = fr.body
+            local = fr.body_R_frame @ raw["truth_contact_points_local"][i] + fr.body_p_frame
+            p_true = posed.to_world(posed.body_R[b] @ local + posed.body_p[b])
+            assert np.linalg.norm(est["contact_point_world"][k] - p_true) < 0.03
+        f_true = raw["truth_contact_forces_world"][mid, i]
+        f_err = np.linalg.norm(est["contact_force_world"][mid] - f_true, axis=1)
+        assert np.sqrt(np.mean(f_err**2)) < 0.12 * np.linalg.norm(f_true[0])
+
+
+def test_push_at_a_stance_sole_is_not_separable(g1: cr.RobotModel, raw: dict[str, Any]) -> None:
+    """Residuals made of the feet's reactions plus a point force: at the sole of a stance foot
+    the fit says "not separable"; on the trunk and the arm it finds the body."""
+    solver = FootReactionSolver(g1, known_contacts(g1, ()).estimated)
+    loc = contact_localizer(g1)
+    k = 500
+    posed = loc.pose_arrays(raw["q"][k], raw["base_quaternion"][k])
+    from contact_residuals.contacts.foot_localization import _feet_columns
+
+    A_E = _feet_columns(solver, posed, np.array([True, True]))
+    rng = np.random.default_rng(0)
+    feet = A_E @ rng.normal(size=A_E.shape[1]) * 20.0
+    for body_name, point, sep in (
+        ("left_ankle_roll_link", (0.05, 0.0, -0.035), False),  # the sole
+        ("left_knee_link", (0.04, 0.0, -0.12), False),  # a stance humanoid shank
+        ("torso_link", (0.1, 0.0, 0.25), True),
+        ("right_elbow_link", (0.05, 0.0, 0.0), True),
+    ):
+        b = g1.body_of(body_name)
+        p = posed.body_R[b] @ np.asarray(point) + posed.body_p[b]
+        X = np.vstack([cr.dynamics.spatial.skew(p), np.eye(3)])
+        JT = posed.joint_axes.T * g1.ancestors[b][:, None] - posed.G
+        y = feet + np.vstack([JT @ X, X]) @ np.array([-8.0, 3.0, -2.0])
+        res = localize_with_feet(solver, posed, y, np.ones(g1.n + 6), np.array([True, True]))
+        assert res.separable is sep, body_name
+        if sep:
+            assert res.body == b
+            assert np.linalg.norm(res.point_F0 - p) < 0.05
+
+
+def test_robot_with_ft_keeps_its_path(g1: cr.RobotModel, raw: dict[str, Any]) -> None:
+    log = log_from_dict(raw, g1)
+    out = estimate_log(g1, log, base_state="given")
+    assert "foot_stance" not in out and "foot_forces_world" not in out
+
+
+def test_half_the_ft_keys_is_an_error(g1: cr.RobotModel, raw: dict[str, Any]) -> None:
+    d = _without_ft(raw)
+    d["ft_force"] = raw["ft_force"]
+    with pytest.raises(ContactResidualsError, match="ft_frames"):
+        log_from_dict(d, g1)
+
+
+def test_bad_foot_contact_shape_is_a_one_line_error(raw: dict[str, Any], tmp_path: Path) -> None:
+    d = _without_ft(raw)
+    d["foot_contact"] = np.ones((d["q"].shape[0], 3))
+    path = tmp_path / "log.npz"
+    np.savez(path, **d)
+    out = tmp_path / "est.npz"
+    r = subprocess.run(
+        [sys.executable, "-m", "contact_residuals", "estimate", str(path), "--robot", "g1",
+         "--out", str(out)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "foot_contact" in lines[0] and "(3000, 2)" in lines[0]
+    assert not out.exists()
+
+
+def test_stance_settings_checked(g1: cr.RobotModel) -> None:
+    with pytest.raises(ContactResidualsError):
+        FootReactionSolver(g1, known_contacts(g1, ()).estimated, StanceSettings(force_off=9.0))
