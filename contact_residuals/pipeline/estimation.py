@@ -22,6 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
+
+
+from contact_residuals.contacts.foot_reactions import NOISE_FREE_STD, FootReactions, estimate_feet
 from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
@@ -261,6 +264,15 @@ def estimate_log(
     smoothing = DetectorConfig().smoothing
     sigma = causal = observer_noise_std(obs, m_noise, smoothing)
     out["residual_noise_std"] = observer_noise_std(obs, m_noise)
+    known = known_contacts(robot, log.ft_frames)
+    feet = None
+    if known.estimated:  # no foot F/T: the feet are known contacts with unknown wrenches
+        # the reactions weighted by the log's noise (none: unweighted, so that a noise-free
+        # log leaves no channel of its unexplained part above the detector's floors), the
+        # localization by its shape (:func:`_feet_weights_std`)
+        feet = estimate_feet(robot, known, log, R, out["residual_noise_std"])
+        feet_sigma = _feet_weights_std(robot, log, obs, out["residual_noise_std"])
+        out.update(feet.estimate_keys())
     if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
         out.update(sm.causal_keys(n))
         out["residual_noise_std_causal"] = out["residual_noise_std"]
@@ -275,6 +287,7 @@ def estimate_log(
                 "gains_L3": obs.L3.tolist() if isinstance(obs, KalmanResidualObserver) else None,
                 "base": "fixed" if fixed else "floating",
                 "base_state": "estimated" if base_est else "given",
+                "known_contacts": known.describe(),
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
                 "options": opts.to_dict(),
@@ -289,10 +302,20 @@ def estimate_log(
         loc_kw: dict[str, Any] = {
             "force_window": KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None
         }
+        R_det = R if feet is None else feet.unexplained  # what the stance feet leave
         if calibration == "noise":
-            flags, detector = detect(robot, log, R, sigma, cov, settle, velocity_bandwidth=tracker)
+            flags, detector = detect(
+                robot, log, R_det, sigma, cov, settle, velocity_bandwidth=tracker
+            )
         if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
             flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
+        if feet is not None:  # the contact solved jointly with the explaining feet
+            loc = _localize_with_feet(
+                robot, log, out, feet, flags, R_det, sigma, settle, feet_sigma
+            )
+            out.update(loc)
+            out.update(base_est)
+            return out
         loc = localize_log(
             robot,
             log,
@@ -334,6 +357,54 @@ def mounted(robot: RobotModel, log: RobotLog) -> RobotLog:
         base_given=True,
         base_fixed=True,
     )
+
+
+def _localize_with_feet(
+    robot: RobotModel,
+    log: RobotLog,
+    out: dict[str, NDArray[Any]],
+    feet: FootReactions,
+    flags: NDArray[np.bool_] | None,
+    R_det: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    settle: float,
+    feet_sigma: NDArray[np.float64],
+) -> dict[str, NDArray[Any]]:
+    """Detection (when not done) and localization for a robot without foot F/T."""
+    from contact_residuals.contacts.detection import ContactDetector, starts_in_contact
+    from contact_residuals.contacts.foot_localization import localize_log_with_feet
+    from contact_residuals.contacts.foot_reactions import FootReactionSolver
+
+    if flags is None:
+        flags = ContactDetector.from_noise(sigma).run(R_det)
+    flags = np.asarray(flags, bool).copy()
+    k0 = int(np.searchsorted(log.time, log.time[0] + settle, side="left")) if settle > 0 else 0
+    flags[:k0] = False
+    solver = FootReactionSolver(robot, known_contacts(robot, ()).estimated)
+    loc = localize_log_with_feet(robot, log, out, feet, solver, flags, out["residual_noise_std"])
+    loc["starts_in_contact"] = np.array(bool(starts_in_contact(flags[k0:], None)))
+    meta = json.loads(str(out["metadata"][()]))
+    meta["starts_in_contact"] = bool(loc["starts_in_contact"])
+    out["metadata"] = np.array(json.dumps(meta))
+    return loc
+
+
+def _feet_weights_std(
+    robot: RobotModel,
+    log: RobotLog,
+    obs: ResidualObserver | ClassicalResidualObserver | KalmanResidualObserver,
+    sigma: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The residual noise std that weights the feet's fits: the log's own, or for a noise-free
+    log the standard profile's (its shape across channels: N·m of the joints against N and
+    N·m of r_ext; unweighted, a trunk's vertical push hides in the feet's reactions)."""
+    if np.max(sigma) > NOISE_FREE_STD or isinstance(obs, ClassicalResidualObserver):
+        return sigma
+    std = resolve_noise("standard", log, robot.joint_names, log.ft_frames)
+    m = momentum_noise(
+        robot, log.state(0), std, log.ft_frames, log.ft_force[0], log.ft_moment[0], dt=log.dt
+    )
+    return np.asarray(observer_noise_std(obs, m), dtype=np.float64)
 
 
 def with_settings(options: EstimateOptions | None, settings: Mapping[str, Any]) -> EstimateOptions:
