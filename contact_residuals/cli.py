@@ -331,10 +331,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
     p.set_defaults(func=cmd_inspect)
 
-    p = sub.add_parser("import", parents=[common], help="convert a ROS bag into a robot log")
-    p.add_argument("bag", metavar="BAG", help=".mcap/.db3 file or rosbag2 directory")
+    p = sub.add_parser(
+        "import", parents=[common], help="convert a ROS bag or a header-less CSV into a robot log"
+    )
+    p.add_argument(
+        "bag", metavar="BAG|CSV", help=".mcap/.db3 file, rosbag2 directory or header-less CSV"
+    )
     p.add_argument("--robot", required=True, metavar="NAME|URDF", help="robot name or URDF")
-    p.add_argument("--map", required=True, metavar="MAP.toml", help="topic mapping")
+    p.add_argument(
+        "--map", required=True, metavar="MAP.toml", help="topic mapping, or CSV column mapping"
+    )
     p.add_argument("--out", required=True, metavar="LOG.npz|LOG.csv", help="output log")
     p.set_defaults(func=cmd_import)
 

@@ -348,7 +348,12 @@ def cmd_import(args: argparse.Namespace) -> int:
 
     out = check_output_path(args.out, [args.bag])
     robot = load_robot(args.robot)
-    segments = read_bag_segments(args.bag, robot, read_mapping(args.map))
+    if is_csv(args.bag):  # a header-less CSV through its column mapping
+        from contact_residuals.io.csv_columns import read_column_mapping, read_columns_csv
+
+        segments = [read_columns_csv(args.bag, read_column_mapping(args.map), robot)]
+    else:
+        segments = read_bag_segments(args.bag, robot, read_mapping(args.map))
     for i, log in enumerate(segments):
         dest = out if len(segments) == 1 else out.with_name(f"{out.stem}-{i + 1}{out.suffix}")
         (write_csv if is_csv(dest) else write_log)(dest, log)

@@ -2,7 +2,11 @@
 
 The window equations of :mod:`.regressor` (the integrated momentum form, no joint
 accelerations) are stacked over all logs, θ = [π (10 per body) | viscous (n) | Coulomb (n) |
-F/T offsets (6 per sensor)], and solved in four steps:
+F/T offsets (6 per sensor) | rotor inertia I_a (n) | torque bias τ_0 (n)], and solved in four
+steps. A fixed-base robot (an arm) has the n joint rows of eq. 7 only (the mount takes the
+base rows; the mount body is not identified) and, by default, its drive train identified
+too: the rotor inertia (armature) that no URDF lists, M + diag(I_a), and a constant bias of
+the measured torque (a current sensor's offset), τ = gain × current − τ_0.
 
 1. **Scaling and base parameters.** Columns are scaled by the prior uncertainty σ_θ (URDF
    values ± 20 %, CoMs ± 2 cm, friction 1 N·m(·s/rad), offsets 10 N / 1 N·m) and rows by the
@@ -106,6 +110,8 @@ class CalibrationResult:
         params_prior, params: (nb, 10) inertial parameters per body (Pinocchio order, about
             the body origin, body axes) before and after.
         viscous, coulomb: (n,) joint friction (N·m·s/rad, N·m); velocity_scale: rad/s.
+        armature: (n,) rotor inertia I_a, kg·m² (M + diag(I_a)); torque_bias: (n,) N·m, the
+            constant part of the measured torque the model does not explain (subtracted).
         ft_frames: F/T frames; ft_force_offset, ft_moment_offset: (k, 3) in the sensor
             frames, to be subtracted from the measured wrenches.
         parameter_names: name of every entry of θ.
@@ -146,6 +152,8 @@ class CalibrationResult:
     consistency_step: bool
     samples: int
     extra: dict[str, Any] = field(default_factory=dict)
+    armature: Array | None = None
+    torque_bias: Array | None = None
 
     @property
     def calibration(self) -> RobotCalibration:
@@ -159,6 +167,8 @@ class CalibrationResult:
                 for s, f in enumerate(self.ft_frames)
             },
             path="",
+            armature=None if self.armature is None else self.armature.copy(),
+            torque_bias=None if self.torque_bias is None else self.torque_bias.copy(),
         )
 
     def calibrated_robot(self) -> RobotModel:
@@ -186,7 +196,8 @@ def body_links(robot: RobotModel) -> list[str]:
             if np.allclose(f.body_p_frame, 0) and np.allclose(f.body_R_frame, np.eye(3)):
                 by_body[f.body] = f.name
     for b in range(1, robot.nbodies):
-        out.append(by_body.get(b, pm.names[b + 1] if pm is not None else f"body_{b}"))
+        pin_joint = b + 1 if robot.floating else b  # Pinocchio: universe (, root_joint), …
+        out.append(by_body.get(b, pm.names[pin_joint] if pm is not None else f"body_{b}"))
     return out
 
 
@@ -197,6 +208,8 @@ def parameter_names(robot: RobotModel, ft_frames: Sequence[str]) -> tuple[str, .
     names += [f"{j}.viscous" for j in robot.joint_names]
     names += [f"{j}.coulomb" for j in robot.joint_names]
     names += [f"{f}.{o}_offset" for f in ft_frames for o in OFFSET_NAMES]
+    names += [f"{j}.armature" for j in robot.joint_names]
+    names += [f"{j}.torque_bias" for j in robot.joint_names]
     return tuple(names)
 
 
@@ -209,7 +222,10 @@ def _prior_scale(robot: RobotModel, pi0: Array, k: int) -> Array:
     tr = pi0[:, 4] + pi0[:, 6] + pi0[:, 9]
     s[:, 4:] = (0.2 * tr / 3 + m * 0.02**2 + 1e-7)[:, None]
     n = robot.n
-    return np.concatenate([s.reshape(-1), np.ones(2 * n), np.tile([1.0, 1, 1, 10, 10, 10], k)])
+    drive = np.ones(2 * n)  # rotor inertia 1 kg·m² (reflected, N² I_m), torque bias 1 N·m
+    return np.concatenate(
+        [s.reshape(-1), np.ones(2 * n), np.tile([1.0, 1, 1, 10, 10, 10], k), drive]
+    )
 
 
 def _stack(
@@ -225,7 +241,7 @@ def _stack(
         for s, f in enumerate(sys_.ft_frames):
             u = frames.index(f)
             Wo[:, :, 6 * u : 6 * u + 6] = sys_.W_offset[:, :, 6 * s : 6 * s + 6]
-        Ws.append(np.concatenate([sys_.W_inertia, sys_.W_friction, Wo], axis=2))
+        Ws.append(np.concatenate([sys_.W_inertia, sys_.W_friction, Wo, sys_.drive], axis=2))
         ys.append(sys_.y)
     return np.concatenate(Ws), np.concatenate(ys)
 
@@ -257,6 +273,7 @@ def calibrate(
     max_outlier_passes: int = 6,
     estimate_friction: bool = True,
     estimate_offsets: bool = True,
+    estimate_drive: bool | None = None,
 ) -> CalibrationResult:
     """Identify inertial parameters, joint friction and F/T offsets (module docstring).
 
@@ -274,12 +291,13 @@ def calibrate(
             is dropped.
         max_outlier_passes: fits repeated at most this often while the dropped set changes.
         estimate_friction, estimate_offsets: set False to keep friction / offsets at zero.
+        estimate_drive: identify rotor inertia and torque bias (default: on a fixed base).
 
     Returns:
         The :class:`CalibrationResult`.
 
     Raises:
-        ContactResidualsError: no logs, a fixed-base robot, bad arrays, too few windows.
+        ContactResidualsError: no logs, bad arrays, too few windows.
     """
     if not logs:
         raise ContactResidualsError("calibration needs at least one log")
@@ -337,15 +355,24 @@ def calibrate(
     nw, m, p = W.shape
 
     pi0 = robot_parameters(robot.mass, robot.com, robot.inertia_com)
-    theta0 = np.concatenate([pi0.reshape(-1), np.zeros(2 * n + 6 * k)])
+    if estimate_drive is None:
+        estimate_drive = not robot.floating
+    cal0 = robot.calibration
+    arm0 = np.zeros(n) if cal0 is None or cal0.armature is None else cal0.armature
+    theta0 = np.concatenate([pi0.reshape(-1), np.zeros(2 * n + 6 * k), arm0, np.zeros(n)])
     sigma = _prior_scale(robot, pi0, k)
     free = np.ones(p, dtype=bool)
     massless = pi0[:, 0] <= MIN_MASS
+    if not robot.floating:
+        massless[0] = True  # the mount does not move: nothing of it is seen
     free[: 10 * nb] = np.repeat(~massless, 10)
+    off_lo, off_hi = 10 * nb + 2 * n, 10 * nb + 2 * n + 6 * k
     if not estimate_friction:
         free[10 * nb : 10 * nb + 2 * n] = False
     if not estimate_offsets:
-        free[10 * nb + 2 * n :] = False
+        free[off_lo:off_hi] = False
+    if not estimate_drive:
+        free[off_hi:] = False
     cols = np.flatnonzero(free)
     if nw * m < cols.size // 4 or nw < 10:
         raise ContactResidualsError(
@@ -380,11 +407,14 @@ def calibrate(
             raise ContactResidualsError(
                 "calibration: almost every window is an outlier; are the logs contact-free?"
             )
-    # Non-negative friction: coefficients the fit makes negative are fixed at 0 (active set).
+    # Non-negative friction and rotor inertia: coefficients the fit makes negative are fixed
+    # at 0 (active set).
     fric_lo, fric_hi = 10 * nb, 10 * nb + 2 * n
-    for _ in range(2 * n + 1):
+    arm_lo, arm_hi = off_hi, off_hi + n
+    for _ in range(3 * n + 1):
         th = theta0[cols] + sigma[cols] * z
-        neg = (cols >= fric_lo) & (cols < fric_hi) & (th < 0)
+        positive = ((cols >= fric_lo) & (cols < fric_hi)) | ((cols >= arm_lo) & (cols < arm_hi))
+        neg = positive & (th < 0)
         if not neg.any():
             break
         free[cols[neg]] = False
@@ -416,12 +446,10 @@ def calibrate(
     identifiable = np.zeros(p, dtype=bool)
     identifiable[cols] = proj >= 0.5
     dropped = _intervals(~keep, log_of, t0, t1, score)
-    channel = tuple(
-        ["base_moment_x", "base_moment_y", "base_moment_z"]
-        + ["base_force_x", "base_force_y", "base_force_z"]
-        + list(robot.joint_names)
-    )
-    off = theta[10 * nb + 2 * n :].reshape(k, 6) if k else np.zeros((0, 6))
+    base_rows = ["base_moment_x", "base_moment_y", "base_moment_z"]
+    base_rows += ["base_force_x", "base_force_y", "base_force_z"]
+    channel = tuple((base_rows if robot.floating else []) + list(robot.joint_names))
+    off = theta[off_lo:off_hi].reshape(k, 6) if k else np.zeros((0, 6))
     return CalibrationResult(
         robot=robot,
         params_prior=pi0,
@@ -445,6 +473,8 @@ def calibrate(
         window=float(window),
         consistency_step=consistency_step,
         samples=int(sum(len(log.time) for log in logs)),
+        armature=np.maximum(theta[arm_lo:arm_hi], 0.0) if estimate_drive else None,
+        torque_bias=theta[arm_hi:].copy() if estimate_drive else None,
         extra={
             "eigenvalues": lam,
             "eigenvectors": V,

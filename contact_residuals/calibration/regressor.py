@@ -57,6 +57,7 @@ __all__ = [
     "PARAMS_PER_BODY",
     "PARAM_NAMES",
     "momentum_regressor",
+    "fixed_base_regressor",
     "generalized_ft_force",
     "WindowSystem",
     "window_system",
@@ -329,6 +330,28 @@ def momentum_regressor(robot: RobotModel, state: RobotState) -> tuple[Array, Arr
     return Yp, Yb
 
 
+def fixed_base_regressor(robot: RobotModel, q: Array, dq: Array) -> tuple[Array, Array]:
+    """Y_p and Y_β of a fixed-base robot (eq. 7): p = M q̇ = Y_p π, Cᵀq̇ − g = Y_β π.
+
+    Args:
+        robot: fixed-base robot (``floating`` False; body 0 is the mount).
+        q, dq: (n,) joint positions and velocities.
+
+    Returns:
+        ``(Y_p, Y_β)``, each (n, 10 (n + 1)): the joint rows of :func:`momentum_regressor`
+        with the base at rest (the mount's columns are zero). The inverse-dynamics regressor
+        is Y(q, q̇, q̈) = d/dt Y_p − Y_β.
+    """
+    if robot.floating:
+        raise ContactResidualsError("fixed_base_regressor needs a fixed-base robot")
+    state = RobotState(
+        np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+        np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3),
+    )  # fmt: skip
+    Yp, Yb = momentum_regressor(robot, state)
+    return Yp[6:], Yb[6:]
+
+
 def generalized_ft_force(
     robot: RobotModel, state: RobotState, sensors: FTSensors, forces: Array, moments: Array
 ) -> tuple[Array, Array]:
@@ -364,11 +387,15 @@ def generalized_ft_force(
 class WindowSystem:
     """Stacked window equations of one log: ``[W_π | W_μ | W_off] θ = y`` per window.
 
+    Rows are the n + 6 channels of a floating base (base [moment; force] in F0, then the
+    joints) or the n joints of a fixed base (eq. 7 on the fixed base: the mount takes the
+    base rows).
+
     Attributes:
-        W_inertia: (nw, n + 6, 10 nb).
-        W_friction: (nw, n + 6, 2 n), viscous then Coulomb columns.
-        W_offset: (nw, n + 6, 6 k), per sensor [moment xyz, force xyz] offsets, sensor frame.
-        y: (nw, n + 6) measured impulses ∫ Sᵀτ + J_ftᵀ w_meas.
+        W_inertia: (nw, m, 10 nb).
+        W_friction: (nw, m, 2 n), viscous then Coulomb columns.
+        W_offset: (nw, m, 6 k), per sensor [moment xyz, force xyz] offsets, sensor frame.
+        y: (nw, m) measured impulses ∫ Sᵀτ + J_ftᵀ w_meas.
         t0, t1: (nw,) window start and end times, s.
         ft_frames: the sensors of the offset columns.
         starts, stops: (nw,) first and last sample of each window.
@@ -383,6 +410,18 @@ class WindowSystem:
     ft_frames: tuple[str, ...]
     starts: NDArray[np.int64]
     stops: NDArray[np.int64]
+    W_drive: Array | None = None
+
+    @property
+    def drive(self) -> Array:
+        """(nw, m, 2 n): rotor inertia (armature) then torque-bias columns of the joint rows:
+        the rotor momentum I_a,j q̇_j adds q̇_j(t_b) − q̇_j(t_a) times I_a,j to the window's
+        momentum change (M + diag(I_a)); a constant bias τ_0,j of the measured torque adds
+        (t_b − t_a) τ_0,j to its impulse."""
+        if self.W_drive is None:
+            nw, m, _ = self.W_inertia.shape
+            return np.zeros((nw, m, 2 * (self.W_friction.shape[2] // 2)))
+        return self.W_drive
 
 
 def window_bounds(time: Array, window: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -429,9 +468,14 @@ def window_system(
 ) -> WindowSystem:
     """The window equations of one log (module docstring), in compiled code.
 
+    On a fixed base (``robot.floating`` False) the base is at rest with world_R_base = I
+    whatever the base arguments say (they may be None), and only the n joint rows are
+    returned: the fixed-base regressor of eq. 7 (the joint rows of the floating equations
+    with v0 = 0, a0 = 0).
+
     Args:
-        robot: floating-base robot (nominal parameters are not used: the equations are the
-            regressor, linear in any parameters).
+        robot: floating- or fixed-base robot (nominal parameters are not used: the equations
+            are the regressor, linear in any parameters).
         time: (T,) s, strictly increasing.
         q, dq, tau_motor: (T, n), robot joint order.
         base_quaternion: (T, 4) (x, y, z, w) world_R_base.
@@ -445,8 +489,6 @@ def window_system(
     Returns:
         The :class:`WindowSystem`.
     """
-    if not robot.floating:
-        raise ContactResidualsError("calibration needs a floating-base robot")
     if not (np.isfinite(window) and window > 0):
         raise ContactResidualsError(f"window must be positive, got {window}")
     if not velocity_scale > 0:
@@ -457,6 +499,9 @@ def window_system(
 
     time_ = c(time)
     T, n = time_.shape[0], robot.n
+    if not robot.floating:  # the mount: at rest, world_R_base = I
+        base_quaternion = np.tile([0.0, 0.0, 0.0, 1.0], (T, 1))
+        base_angular_velocity = base_linear_velocity = np.zeros((T, 3))
     quat = c(base_quaternion)
     norms = np.linalg.norm(quat, axis=1)
     if np.any(np.abs(norms - 1.0) > 1e-3):
@@ -504,9 +549,15 @@ def window_system(
     visc, coul = friction_columns(time_, c(dq), starts, stops, torque_hold, velocity_scale)
     Wf[:, 6 + idx, idx] = visc
     Wf[:, 6 + idx, n + idx] = coul
+    dqc = c(dq)
+    Wd = np.zeros((nw, m, 2 * n))
+    Wd[:, 6 + idx, idx] = dqc[stops] - dqc[starts]
+    Wd[:, 6 + idx, n + idx] = (time_[stops] - time_[starts])[:, None]
+    rows = slice(0, m) if robot.floating else slice(6, m)
     return WindowSystem(
-        Wp, Wf, Wo, y, time_[starts], time_[stops], tuple(sensors.frames), starts, stops
-    )
+        Wp[:, rows], Wf[:, rows], Wo[:, rows], y[:, rows], time_[starts], time_[stops],
+        tuple(sensors.frames), starts, stops, Wd[:, rows],
+    )  # fmt: skip
 
 
 def friction_columns(

@@ -126,6 +126,7 @@ def calibration_toml(result: CalibrationResult, logs: Sequence[str] = ()) -> str
         f"source_urdf = {_toml_str(robot.urdf_path)}",
         f"srdf = {_toml_str(robot.srdf_path or '')}",
         f"feet = [{_toml_str(robot.feet[0])}, {_toml_str(robot.feet[1])}]",
+        f"base = {_toml_str('floating' if robot.floating else 'fixed')}",
         "",
         "[friction]",
         'model = "viscous * dq + coulomb * tanh(dq / velocity_scale)"',
@@ -146,9 +147,21 @@ def calibration_toml(result: CalibrationResult, logs: Sequence[str] = ()) -> str
             f"force_offset = {_toml_list(result.ft_force_offset[s])}",
             f"moment_offset = {_toml_list(result.ft_moment_offset[s])}",
         ]
+    if result.armature is not None and result.torque_bias is not None:
+        out += [
+            "",
+            "[drive]  # the drive train: momentum (M + diag(armature)) dq, tau - torque_bias",
+            f"joints = [{', '.join(_toml_str(j) for j in robot.joint_names)}]",
+            f"armature = {_toml_list(result.armature)}  # rotor inertia, kg m^2 (reflected)",
+            f"torque_bias = {_toml_list(result.torque_bias)}  # N m",
+        ]
+        gains = result.extra.get("drive_gains")
+        if gains is not None:
+            out.append(f"drive_gains = {_toml_list(gains)}  # N m / A, as the logs were read")
     fl_b, fl_a = result.floor_before, result.floor_after
     n = robot.n
-    jb, ja = fl_b[6:], fl_a[6:]
+    nb0 = 6 if robot.floating else 0
+    jb, ja = fl_b[nb0:], fl_a[nb0:]
     out += [
         "",
         "[fit]",
@@ -164,8 +177,8 @@ def calibration_toml(result: CalibrationResult, logs: Sequence[str] = ()) -> str
         f"consistency_step = {'true' if result.consistency_step else 'false'}",
         f"joint_floor_rms_before = {_fmt(np.sqrt(np.mean(jb**2)) if n else 0.0)}",
         f"joint_floor_rms_after = {_fmt(np.sqrt(np.mean(ja**2)) if n else 0.0)}",
-        f"base_force_floor_before = {_fmt(np.linalg.norm(fl_b[3:6]))}",
-        f"base_force_floor_after = {_fmt(np.linalg.norm(fl_a[3:6]))}",
+        f"base_force_floor_before = {_fmt(np.linalg.norm(fl_b[3:6]) if nb0 else 0.0)}",
+        f"base_force_floor_after = {_fmt(np.linalg.norm(fl_a[3:6]) if nb0 else 0.0)}",
         "",
         "[fit.residual_floor]  # RMS window-mean residual per channel (N m or N), kept windows",
         f"channels = [{', '.join(_toml_str(c) for c in result.channel_names)}]",

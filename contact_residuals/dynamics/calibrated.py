@@ -57,6 +57,11 @@ class RobotCalibration:
         ft_offsets: F/T frame → (force (3,), moment (3,)) offsets in the sensor frame, to be
             subtracted from the measured wrenches.
         path: the file read ('' when built in memory).
+        armature: (n,) rotor inertia I_a (kg·m², reflected through the gear), or None: the
+            mass matrix is M + diag(I_a), the momentum (M + diag(I_a)) q̇ (fixed base).
+        torque_bias: (n,) constant bias of the measured torque (N·m, subtracted), or None.
+        drive_gains: (n,) current → torque gains (N·m/A) the calibration logs were read
+            with (a record: the log's mapping applies them), or None.
     """
 
     viscous: Array
@@ -64,6 +69,9 @@ class RobotCalibration:
     velocity_scale: float
     ft_offsets: dict[str, tuple[Array, Array]]
     path: str = ""
+    armature: Array | None = None
+    torque_bias: Array | None = None
+    drive_gains: Array | None = None
 
 
 def read_calibration(path: Path, joint_names: tuple[str, ...]) -> RobotCalibration:
@@ -99,7 +107,18 @@ def read_calibration(path: Path, joint_names: tuple[str, ...]) -> RobotCalibrati
             vec(ft.get("force_offset"), 3, f"ft_sensor[{i}].force_offset"),
             vec(ft.get("moment_offset"), 3, f"ft_sensor[{i}].moment_offset"),
         )
-    return RobotCalibration(visc, coul, scale, offsets, str(path))
+    drive = doc.get("drive", {})
+    drive = drive if isinstance(drive, dict) else {}
+    order = drive.get("joints", list(joint_names))
+    if list(order) != list(joint_names):
+        raise ContactResidualsError(f"{path}: drive.joints must be the robot's joints in order")
+    extra: dict[str, Array | None] = {}
+    for key in ("armature", "torque_bias", "drive_gains"):
+        extra[key] = vec(drive[key], n, f"drive.{key}") if key in drive else None
+    arm = extra["armature"]
+    if arm is not None and np.any(arm < 0):
+        raise ContactResidualsError(f"{path}: drive.armature must be non-negative")
+    return RobotCalibration(visc, coul, scale, offsets, str(path), **extra)
 
 
 @dataclass(frozen=True)
@@ -110,11 +129,13 @@ class CalibrationHeader:
         name: robot name (None: the URDF's).
         srdf: SRDF with named postures, when the file exists.
         feet: the two sole frames ('' when unknown).
+        base: "floating" or "fixed" (an arm on its mount).
     """
 
     name: str | None
     srdf: str | None
     feet: tuple[str, str]
+    base: str = "floating"
 
 
 def read_calibration_header(path: Path) -> CalibrationHeader:
@@ -123,8 +144,12 @@ def read_calibration_header(path: Path) -> CalibrationHeader:
     head = head if isinstance(head, dict) else {}
     feet = head.get("feet", ["", ""])
     srdf = head.get("srdf") or None
+    base = head.get("base", "floating")
+    if base not in ("floating", "fixed"):
+        raise ContactResidualsError(f"{path}: robot.base must be 'floating' or 'fixed', got {base!r}")
     return CalibrationHeader(
         str(head.get("name", "")) or None,
         str(srdf) if srdf and Path(str(srdf)).is_file() else None,
         (str(feet[0]), str(feet[1])) if isinstance(feet, list) and len(feet) == 2 else ("", ""),
+        str(base),
     )

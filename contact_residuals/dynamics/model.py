@@ -73,7 +73,9 @@ JOINT_REVOLUTE = 1
 JOINT_PRISMATIC = 2
 
 
-def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
+def load_robot(
+    name: str, *, allow_inconsistent: bool = False, fixed_base: bool = False
+) -> RobotModel:
     """Load a bundled robot by name (see :func:`list_robots`), a URDF given by path, or a
     calibrated robot directory holding ``robot.urdf``.
 
@@ -81,10 +83,13 @@ def load_robot(name: str, *, allow_inconsistent: bool = False) -> RobotModel:
         name: robot name, URDF path or directory.
         allow_inconsistent: keep inertia inconsistencies with a warning (see
             :meth:`RobotModel.from_urdf`).
+        fixed_base: the URDF's root link is fixed to the world (an arm on its mount).
     """
     is_path = name.endswith(".urdf") or os.sep in name or Path(name).is_dir()
     if name.lower() not in ROBOTS and is_path:
-        robot = RobotModel.from_urdf(name, allow_inconsistent=allow_inconsistent)
+        robot = RobotModel.from_urdf(
+            name, allow_inconsistent=allow_inconsistent, floating=not fixed_base
+        )
         return robot if robot.calibration is not None else _as_bundled(robot)
     entry = robot_info(name)
     root = example_robot_data_dir()
@@ -349,7 +354,7 @@ class RobotModel:
         head = read_calibration_header(cal)
         model = cls.from_urdf(
             urdf,
-            floating=floating,
+            floating=floating and head.base != "fixed",
             name=head.name,
             srdf=head.srdf,
             feet=head.feet,

@@ -86,9 +86,10 @@ def classical_step_kernel(
         add_path_wrench(ti, tf, work, ftb[s] + offset, wr, wrench)
     tau_m = np.zeros(nv)
     for j in range(n):
-        tau_m[offset + j] = tau[j] - (
+        tau_m[offset + j] = tau[j] - fric[4, j] - (
             fric[0, j] * dqv[offset + j] + fric[1, j] * np.tanh(dqv[offset + j] / fric[2, j])
         )
+        p[offset + j] += fric[3, j] * dqv[offset + j]  # rotor momentum: (M + diag(I_a)) q̇
     residual_update_kernel(st, p, beta, tau_m, wrench, dt)
     return 0
 
@@ -133,7 +134,13 @@ class ClassicalResidualObserver:
             hold_code("torque_hold", torque_hold),
             hold_code("wrench_hold", wrench_hold or torque_hold),
         )
-        self._fric = friction_array(robot.n, friction)
+        cal = robot.calibration
+        self._fric = friction_array(
+            robot.n,
+            friction,
+            None if cal is None else cal.armature,
+            None if cal is None else cal.torque_bias,
+        )
         self._st = np.zeros((STATE_ROWS, self.nv))
         self._st[S_K] = self.gain
         self._st[S_MISC, 2:4] = self._hold

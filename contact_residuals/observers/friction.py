@@ -70,9 +70,22 @@ def default_friction(robot: RobotModel, friction: JointFriction | None) -> Joint
     return friction
 
 
-def friction_array(n: int, friction: JointFriction | None) -> Array:
-    fric = np.zeros((3, n))
+def friction_array(
+    n: int,
+    friction: JointFriction | None,
+    armature: Array | None = None,
+    torque_bias: Array | None = None,
+) -> Array:
+    """The (5, n) array of the observer kernels: viscous, Coulomb, velocity scale, rotor
+    inertia I_a (the momentum is (M + diag(I_a)) q̇) and torque bias τ_0 (τ − τ_0 is applied)
+    per joint."""
+    fric = np.zeros((5, n))
     fric[2] = 1.0
+    for row, a in ((3, armature), (4, torque_bias)):
+        if a is not None:
+            if np.shape(a) != (n,):
+                raise ContactResidualsError(f"drive parameters must have {n} entries per joint")
+            fric[row] = a
     if friction is not None:
         for name in ("viscous", "coulomb"):
             if np.shape(getattr(friction, name)) != (n,):

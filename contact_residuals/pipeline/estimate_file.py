@@ -49,8 +49,9 @@ class EstimatedFile:
 def read_source(
     path: PathLike, robot: RobotModel, mapping: PathLike | None = None, torques: bool = True
 ) -> RobotLog:
-    """The log of an npz log, a CSV file or (with its topic mapping) a bag, in memory
-    (``torques=False``: an npz or CSV log may lack ``tau_motor``).
+    """The log of an npz log, a CSV file (with a column mapping when it has no header) or
+    (with its topic mapping) a bag, in memory (``torques=False``: an npz or CSV log may lack
+    ``tau_motor``).
 
     Raises:
         ContactResidualsError: a bag without mapping, or any reader's error.
@@ -65,6 +66,10 @@ def read_source(
             raise ContactResidualsError(f"{path} is a bag: give its topics with --map MAP.toml")
         return read_bag(path, robot, read_mapping(mapping))
     if is_csv(path):
+        if mapping:  # a header-less CSV: columns by index ([csv] mapping)
+            from contact_residuals.io.csv_columns import read_column_mapping, read_columns_csv
+
+            return read_columns_csv(path, read_column_mapping(mapping), robot, torques)
         return read_csv(path, robot, torques)
     return read_log(path, robot, torques)
 
