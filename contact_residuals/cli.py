@@ -173,6 +173,13 @@ def _add_estimate_options(p: argparse.ArgumentParser) -> None:
         " log (RTS; the causal residuals kept as r_*_causal)",
     )
     p.add_argument(
+        "--payload-frame",
+        default=None,
+        metavar="FRAME",
+        help="fit the constant payload held at this URDF frame (e.g. tool0): mass, centre of"
+        " mass, wrench, printed and in the metadata (fixed-base robot)",
+    )
+    p.add_argument(
         "--smooth-lag",
         type=_positive_float,
         default=None,
@@ -261,7 +268,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("estimate", parents=[common], help="estimate contacts from a robot log")
     p.add_argument("log", metavar="LOG.npz|BAG|CSV", help="robot log, ROS bag or CSV file")
-    p.add_argument("--map", metavar="MAP.toml", default=None, help="topic mapping of a bag")
+    p.add_argument(
+        "--map",
+        metavar="MAP.toml",
+        default=None,
+        help="topic mapping of a bag, or column mapping of a header-less CSV",
+    )
     p.add_argument(
         "--robot",
         required=True,
@@ -269,6 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="bundled robot name, URDF path or calibrated robot directory",
     )
     p.add_argument("--out", required=True, metavar="EST.npz|EST.mcap", help="output estimate")
+    p.add_argument(
+        "--fixed-base",
+        action="store_true",
+        help="the URDF's root link is fixed to the world (an arm on its mount)",
+    )
     _add_estimate_options(p)
     p.add_argument("--allow-inconsistent-inertia", action="store_true", help=_ALLOW_HELP)
     p.set_defaults(func=cmd_estimate)
@@ -383,8 +400,22 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[common],
         help="identify inertial parameters, friction and F/T offsets from contact-free logs",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG.npz", help="contact-free robot logs")
+    p.add_argument(
+        "logs", nargs="+", metavar="LOG.npz|BAG|CSV", help="contact-free robot logs (any format)"
+    )
+    p.add_argument(
+        "--map",
+        metavar="MAP.toml",
+        default=None,
+        help="topic mapping of the bags, or column mapping of header-less CSV files",
+    )
     p.add_argument("--robot", required=True, metavar="NAME|URDF", help="nominal robot (the prior)")
+    p.add_argument(
+        "--fixed-base",
+        action="store_true",
+        help="the URDF's root link is fixed to the world (an arm on its mount)",
+    )
+
     p.add_argument("--out", required=True, metavar="CAL_DIR", help="calibrated robot directory")
     p.add_argument(
         "--window", type=_positive_float, default=0.1, help="integration window, s (0.1)"

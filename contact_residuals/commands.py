@@ -233,7 +233,11 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     from contact_residuals.pipeline.estimate_file import estimate_file
 
     out = check_output_path(args.out, [args.log])
-    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
+    robot = load_robot(
+        args.robot,
+        allow_inconsistent=args.allow_inconsistent_inertia,
+        fixed_base=getattr(args, "fixed_base", False),
+    )
     options = estimate_options(args, robot)
     # a clear one-line error where the estimator is missing from an installation
     _require("contact_residuals.pipeline.estimation", "estimate_log", "estimation")
@@ -242,6 +246,17 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         progress=_progress(args),
     )  # fmt: skip
     print(f"wrote {out} ({done.samples} samples, {robot.n} joints)")
+    if options.payload_frame is not None:
+        with np.load(out, allow_pickle=False) as est:
+            pl = json.loads(str(est["metadata"][()]))["payload"]
+        c, cs = pl["com"], pl["com_std"]
+        print(
+            f"payload at {pl['frame']}: mass {pl['mass']:.3f} ± {pl['mass_std']:.3f} kg, "
+            f"com ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) ± ({cs[0]:.3f}, {cs[1]:.3f}, "
+            f"{cs[2]:.3f}) m in {pl['frame']}; force_world "
+            f"({', '.join(f'{x:.2f}' for x in pl['force_world'])}) N, moment_world "
+            f"({', '.join(f'{x:.2f}' for x in pl['moment_world'])}) N m"
+        )
     return 0
 
 
@@ -392,7 +407,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.model import load_robot
-    from contact_residuals.io.log import read_log
+    from contact_residuals.pipeline.estimate_file import read_source
     from contact_residuals.pipeline.estimated_base import with_base_state
     from contact_residuals.pipeline.estimation import torque_hold_of
 
@@ -404,26 +419,43 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise ContactResidualsError(f"--out {out} would overwrite the input {lg}")
     calibrate = _require("contact_residuals.calibration", "calibrate", "calibration")
     write = _require("contact_residuals.calibration", "write_calibration", "calibration")
-    robot = load_robot(args.robot)
-    # a log without base state (IMU only) gets the estimated one, as estimate does
-    logs = [with_base_state(robot, read_log(lg, robot), "auto")[0] for lg in args.logs]
+    robot = load_robot(args.robot, fixed_base=getattr(args, "fixed_base", False))
+    # every format estimate reads (npz, CSV, header-less CSV or bag with --map); a log
+    # without base state (IMU only) gets the estimated one, as estimate does
+    mapping = getattr(args, "map", None)
+    logs = [
+        with_base_state(robot, read_source(lg, robot, mapping), "auto")[0] for lg in args.logs
+    ]
     holds = [torque_hold_of(lg) for lg in logs]
     res = calibrate(
         robot, logs, torque_hold=holds, window=args.window, velocity_scale=args.velocity_scale
     )
+    gains = [lg.metadata.get("csv_columns", {}).get("tau", {}).get("scale") for lg in logs]
+    if gains[0] is not None and all(g == gains[0] for g in gains):  # the mapping's drive gains
+        res.extra["drive_gains"] = np.asarray(gains[0], dtype=float)
     write(res, out, [str(lg) for lg in args.logs])
-    n = robot.n
-    jb = float(np.sqrt(np.mean(res.floor_before[6:] ** 2))) if n else 0.0
-    ja = float(np.sqrt(np.mean(res.floor_after[6:] ** 2))) if n else 0.0
+    n, nb0 = robot.n, 6 if robot.floating else 0
+    jb = float(np.sqrt(np.mean(res.floor_before[nb0:] ** 2))) if n else 0.0
+    ja = float(np.sqrt(np.mean(res.floor_after[nb0:] ** 2))) if n else 0.0
     print(
         f"calibrated {robot.name} on {len(logs)} log(s), {res.samples} samples: "
         f"{res.rank} of {len(res.parameter_names)} parameter combinations identifiable"
     )
-    print(
-        f"residual floor (window mean, RMS over joints) {jb:.4g} -> {ja:.4g} N m; "
-        f"base force {np.linalg.norm(res.floor_before[3:6]):.4g} -> "
+    base = (
+        f"; base force {np.linalg.norm(res.floor_before[3:6]):.4g} -> "
         f"{np.linalg.norm(res.floor_after[3:6]):.4g} N"
+        if nb0
+        else ""
     )
+    print(f"residual floor (window mean, RMS over joints) {jb:.4g} -> {ja:.4g} N m{base}")
+    for i, j in enumerate(robot.joint_names):
+        drive = ""
+        if res.armature is not None and res.torque_bias is not None:
+            drive = f", rotor inertia {res.armature[i]:.4g} kg m2, bias {res.torque_bias[i]:.3g} N m"
+        print(
+            f"  {j}: viscous {res.viscous[i]:.4g} N m s/rad, coulomb {res.coulomb[i]:.4g} N m"
+            f"{drive}; floor {res.floor_before[nb0 + i]:.3g} -> {res.floor_after[nb0 + i]:.3g} N m"
+        )
     for d in res.dropped:
         print(
             f"dropped log {d.log + 1} {d.start:.2f}-{d.stop:.2f} s (outlier, score {d.score:.1f}; "

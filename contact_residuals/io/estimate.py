@@ -82,8 +82,10 @@ def validate_estimate(
         "r_ext_force": ((T, 3), "(T, 3)"),
         "r_ext_moment": ((T, 3), "(T, 3)"),
     }
+    meta_text = str(np.asarray(out["metadata"])[()]) if "metadata" in out else ""
+    fixed = '"base": "fixed"' in meta_text  # DESIGN.md: r_ext not observable (NaN)
     if "r_classical" in out:
-        shapes["r_classical"] = ((T, n + 6), "(T, n+6)")
+        shapes["r_classical"] = ((T, n), "(T, n)") if fixed else ((T, n + 6), "(T, n+6)")
     # the causal residuals of a smoothed (two-sided) estimate, shaped as the smoothed ones
     causal: dict[str, tuple[tuple[int, ...], str]] = {
         "r_int_causal": ((T, n), "(T, n)"),
@@ -97,7 +99,8 @@ def validate_estimate(
     for key, (shape, sym) in shapes.items():
         a = as_float(key, out[key])
         check_shape(key, a, shape, sym)
-        check_finite(key, a, names if key == "r_int" else None, allow_nan=key in ESTIMATE_BASE_KEYS)
+        nan_ok = key in ESTIMATE_BASE_KEYS or (fixed and key.startswith("r_ext_"))
+        check_finite(key, a, names if key == "r_int" else None, allow_nan=nan_ok)
         out[key] = a
     present = [key for key in LOCALIZATION_KEYS if key in out]
     if present:

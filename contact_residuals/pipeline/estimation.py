@@ -21,6 +21,7 @@ from contact_residuals.contacts.detection import DetectorConfig
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
+from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.classical import ClassicalResidualObserver
 from contact_residuals.observers.friction import JointFriction
 from contact_residuals.observers.kalman import (
@@ -185,6 +186,14 @@ def estimate_log(
         TypeError: a setting that is not an option field.
     """
     opts = with_settings(options, settings)
+    if not robot.floating:  # an arm on its mount: eq. 7 on the fixed base
+        from contact_residuals.pipeline.fixed_base import estimate_fixed_base
+
+        return estimate_fixed_base(
+            robot, log, opts, friction, opts.torque_hold or torque_hold_of(log)
+        )
+    if opts.payload_frame is not None:
+        raise ContactResidualsError("--payload-frame needs a fixed-base robot (--fixed-base)")
     noise = opts.noise
     gain_internal, gain_external = opts.gain_internal, opts.gain_external
     classical, localize, calibration = opts.classical, opts.localize, opts.calibration

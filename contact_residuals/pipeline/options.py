@@ -85,6 +85,8 @@ class EstimateOptions:
     smooth: bool = False
     #: smooth with this fixed lag (s) instead (a bag then streams, memory bounded)
     smooth_lag: float | None = None
+    #: fit the constant payload held at this URDF frame (metadata "payload"; fixed base)
+    payload_frame: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("gain_internal", "gain_external", "gain_classical"):
@@ -131,6 +133,10 @@ class EstimateOptions:
             if self.smooth:
                 raise ContactResidualsError("options smooth and smooth_lag exclude each other")
             object.__setattr__(self, "smooth_lag", float(lag))
+        if self.payload_frame is not None and (
+            not isinstance(self.payload_frame, str) or not self.payload_frame
+        ):
+            raise ContactResidualsError("option payload_frame must be a frame name")
         if self.two_sided and self.observer not in (None, "kalman"):
             raise ContactResidualsError(
                 f"smoothing needs the kalman observer (its state model), not {self.observer!r}"
@@ -168,6 +174,7 @@ class EstimateOptions:
             or (self.observer_kind.startswith("kalman") and not fixed_lag)
             or self.base_state == "imu"
             or self.smooth
+            or self.payload_frame is not None  # a fit over the whole log
         )
 
     # ------------------------------------------------------------------ serialisation
