@@ -4,8 +4,11 @@ and centre of mass fitted from the contact-free residual of a log (``estimate
 
 A rigid payload of mass m with centre of mass c (in the payload frame P) acts on the robot
 as the external joint torque τ_ext = −Y_L(q, q̇, q̈) π_L, the inverse dynamics of one more
-body welded to P's body, linear in π_L = [m, m c_x, m c_y, m c_z] (its rotational inertia is
-left out: a compact tool's is small against m |c|², and it is poorly excited). The momentum
+body welded to P's body, linear in π_L = [m, m c_x, m c_y, m c_z] and in its inertia about
+the body's origin. The payload is taken as a point mass (a compact tool's own rotational
+inertia is small and poorly excited), whose inertia about the body origin, m (|c_b|² 1 −
+c_b c_bᵀ), follows from m and c (parallel axis): it is updated from the previous estimate and
+the linear fit repeated until it settles (a few passes). The momentum
 residual r of eq. 7 filters τ_ext, ṙ = K (τ_ext − r) (first-order observer); inverted over
 a window [t_a, t_b]:
 
@@ -51,7 +54,8 @@ class PayloadEstimate:
         com: (3,) centre of mass in P, m; com_std: (3,) its standard deviation, m.
         force_world: (3,) the payload's weight m g in the world, N.
         moment_world: (3,) its moment about P's origin, world axes, averaged over the log, N·m.
-        joint_bias: (n,) the constant joint torques fitted alongside (nuisance), N·m.
+        joint_bias: (n,) the constant bias of the measured joint torques fitted alongside
+            (nuisance; as the calibration's torque_bias, the residual sees −joint_bias), N·m.
         residual_rms: (n,) RMS window-mean residual per joint after the fit, N·m.
         windows: windows used.
     """
@@ -83,6 +87,15 @@ class PayloadEstimate:
         }
 
 
+def _point_inertia(mass: float, h_body: Array) -> Array:
+    """Inertia about the body origin of a point mass with first moment h = m c_b (body
+    axes), as [I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]: m (|c|² 1 − c cᵀ) = (|h|² 1 − h hᵀ) / m."""
+    if abs(mass) < 1e-9:
+        return np.zeros(6)
+    I = (float(h_body @ h_body) * np.eye(3) - np.outer(h_body, h_body)) / mass
+    return np.array([I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]])
+
+
 def _body_of_frame(robot: RobotModel, frame: str) -> tuple[int, Array, Array]:
     f = robot.frame(frame)  # unknown frame → clear error
     if f.body == 0 and not robot.floating:
@@ -98,7 +111,7 @@ def payload_regressor(
     dq: Array,
     window: float = 0.1,
     base: tuple[Array, Array, Array] | None = None,
-) -> tuple[Array, NDArray[np.int64], NDArray[np.int64]]:
+) -> tuple[Array, NDArray[np.int64], NDArray[np.int64], Array]:
     """The window regressor of a payload at ``frame`` (module docstring), (nw, m, 4).
 
     Column c of window w is −∫ (joint torque of the payload's parameter c) dt over the
@@ -107,7 +120,9 @@ def payload_regressor(
     quaternion, angular and linear velocity, (T, ·) each).
 
     Returns:
-        ``(W, starts, stops)``: the regressor and the windows' first and last samples.
+        ``(W, starts, stops, W_inertia)``: the regressor, the windows' first and last samples,
+        and the (nw, m, 6) columns of the body's inertia about its origin
+        ([I_xx, I_xy, I_yy, I_xz, I_yz, I_zz], body axes, sign as W).
     """
     b, R, p = _body_of_frame(robot, frame)
     T, n = np.shape(q)
@@ -121,6 +136,7 @@ def payload_regressor(
         np.zeros((T, 0, 3)), window=window,
     )  # fmt: skip
     Wb = sys_.W_inertia[:, :, 10 * b : 10 * b + 4]  # [m, m c] about the body origin
+    Wi = sys_.W_inertia[:, :, 10 * b + 4 : 10 * b + 10]
     # body parameters of a point-like payload at P: m, m c_b = R (m c_P) + m p
     A = np.zeros((4, 4))
     A[0, 0] = 1.0
@@ -128,7 +144,7 @@ def payload_regressor(
     A[1:4, 1:4] = R
     # the window equations read W_inertia π = ∫ τ (the robot's own inverse dynamics); the
     # payload's τ_ext is minus its inverse dynamics
-    return -(Wb @ A), sys_.starts, sys_.stops
+    return -(Wb @ A), sys_.starts, sys_.stops, -Wi
 
 
 def integrated_residual(
@@ -182,7 +198,8 @@ def fit_payload(
         raise ContactResidualsError(f"payload fit: r must be (T, {m}), q and dq (T, {n})")
     if not np.all(np.isfinite(ra)):
         raise ContactResidualsError("payload fit: the residual has NaN or Inf")
-    W, starts, stops = payload_regressor(robot, frame, t, qa, dqa, window, base)
+    W, starts, stops, W_rot = payload_regressor(robot, frame, t, qa, dqa, window, base)
+    _, R_bP, p_bP = _body_of_frame(robot, frame)
     nw = W.shape[0]
     if nw < 10:
         raise ContactResidualsError(f"payload fit: {nw} windows of {window} s, need >= 10")
@@ -196,18 +213,20 @@ def fit_payload(
     A = np.concatenate(cols, axis=2)  # (nw, m, p)
     p = A.shape[2]
     sigma = np.ones(m)
-    for _ in range(3):  # per-row noise of the window mean, re-estimated from the fit
+    y_rot = np.zeros_like(y)  # the point mass's inertia about the body origin, known part
+    for _ in range(6):  # noise weights and the point-mass inertia, re-estimated from the fit
         w = 1.0 / (sigma[None, :] * length[:, None])
         Aw = (A * w[:, :, None]).reshape(-1, p)
-        yw = (y * w).reshape(-1)
+        yw = ((y - y_rot) * w).reshape(-1)
         N = Aw.T @ Aw
         if np.linalg.cond(N) > 1e12:
             raise ContactResidualsError(
                 f"payload fit: the motion does not excite a payload at {frame!r}"
             )
         theta = np.linalg.solve(N, Aw.T @ yw)
-        e = (y - A @ theta) / length[:, None]
+        e = (y - y_rot - A @ theta) / length[:, None]
         sigma = np.sqrt(np.mean(e**2, axis=0)) + 1e-12
+        y_rot = W_rot @ _point_inertia(theta[0], R_bP @ theta[1:4] + theta[0] * p_bP)
     cov = np.linalg.inv(N) * float(np.mean(((yw - Aw @ theta)) ** 2)) * nw * m / max(nw * m - p, 1)
     mass = float(theta[0])
     std = np.sqrt(np.maximum(np.diag(cov)[:4], 0.0))
@@ -235,7 +254,7 @@ def fit_payload(
         com_std=com_std,
         force_world=mass * g,
         moment_world=moment,
-        joint_bias=theta[4 : 4 + n] if bias else np.zeros(n),
+        joint_bias=-theta[4 : 4 + n] if bias else np.zeros(n),  # r ≈ −τ_0 of the torques
         residual_rms=sigma[m - n :],
         windows=nw,
     )
