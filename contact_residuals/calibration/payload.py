@@ -42,6 +42,8 @@ from contact_residuals.errors import ContactResidualsError
 __all__ = ["PayloadEstimate", "payload_regressor", "fit_payload", "integrated_residual"]
 
 Array = NDArray[np.float64]
+#: m: a payload's centre of mass farther than this from its frame is not a payload held there
+MAX_REACH = 1.0
 
 
 @dataclass(frozen=True)
@@ -226,7 +228,11 @@ def fit_payload(
         theta = np.linalg.solve(N, Aw.T @ yw)
         e = (y - y_rot - A @ theta) / length[:, None]
         sigma = np.sqrt(np.mean(e**2, axis=0)) + 1e-12
-        y_rot = W_rot @ _point_inertia(theta[0], R_bP @ theta[1:4] + theta[0] * p_bP)
+        # only for a payload that is one: a positive mass within MAX_REACH of P (for m ≈ 0,
+        # m c / m is noise and |h|² / m would run away)
+        plausible = theta[0] > 0 and np.linalg.norm(theta[1:4]) <= MAX_REACH * theta[0]
+        h_body = R_bP @ theta[1:4] + theta[0] * p_bP
+        y_rot = W_rot @ _point_inertia(theta[0], h_body) if plausible else np.zeros_like(y)
     cov = np.linalg.inv(N) * float(np.mean(((yw - Aw @ theta)) ** 2)) * nw * m / max(nw * m - p, 1)
     mass = float(theta[0])
     std = np.sqrt(np.maximum(np.diag(cov)[:4], 0.0))
