@@ -104,3 +104,53 @@ def test_estimate_metadata_payload() -> None:
     pl = meta["payload"]
     assert set(pl) >= {"frame", "mass", "mass_std", "com", "force_world", "moment_world"}
     assert pl["frame"] == "tool0" and abs(pl["mass"] - 1.5) < 0.01
+
+
+def test_cli_calibrate_then_payload(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The worked example's commands on synthetic UR10 logs (npz): calibrate on unloaded
+    logs with a drive train, then estimate --payload-frame on a loaded one prints and
+    stores the payload."""
+    from fixed_helpers import ur10_urdf
+
+    from contact_residuals.cli import main
+    from contact_residuals.io.log import write_log
+
+    robot = ur10()
+    drive = dict(
+        armature=np.array([0.9, 0.6, 0.3, 0.05, 0.04, 0.03]),
+        viscous=np.array([8.0, 6.0, 4.0, 1.5, 1.2, 1.0]),
+        coulomb=np.array([6.0, 8.0, 4.0, 1.0, 1.0, 0.8]),
+    )
+    paths = []
+    for s, payload in ((0, None), (1, None), (2, ("tool0", 2.0, np.array([0.0, 0.01, 0.04])))):
+        lg = synthetic_log(robot, duration=8.0, dt=5e-3, seed=s, payload=payload, **drive)
+        d = {k: getattr(lg, k) for k in ("time", "q", "dq", "tau_motor", "base_quaternion",
+                                          "base_angular_velocity", "base_linear_velocity")}  # fmt: skip
+        d.update(joint_names=np.array(robot.joint_names), ft_frames=np.zeros(0, dtype="<U1"),
+                 ft_force=lg.ft_force, ft_moment=lg.ft_moment)  # fmt: skip
+        paths.append(tmp_path / f"log{s}.npz")
+        write_log(paths[-1], d)
+    cal = tmp_path / "cal"
+    urdf = str(ur10_urdf())
+    assert main(["calibrate", str(paths[0]), str(paths[1]), "--robot", urdf, "--out", str(cal)]) == 0
+    out = capsys.readouterr().out
+    assert "rotor inertia" in out and "base force" not in out
+    est = tmp_path / "est.npz"
+    args = ["estimate", str(paths[2]), "--robot", str(cal), "--out", str(est)]
+    assert main([*args, "--payload-frame", "tool0", "--gain-int", "20"]) == 0
+    out = capsys.readouterr().out
+    assert "payload at tool0: mass 2.0" in out or "payload at tool0: mass 1.9" in out, out
+    with np.load(est) as f:
+        pl = json.loads(str(f["metadata"][()]))["payload"]
+    assert abs(pl["mass"] - 2.0) < 0.05
+
+
+def test_payload_frame_needs_a_fixed_base() -> None:
+    from helpers import make_log
+
+    from contact_residuals.io.log import log_from_dict
+
+    robot = cr.load_robot("talos")
+    log = log_from_dict(make_log(robot, T=20, truth=False), robot)
+    with pytest.raises(ContactResidualsError, match="fixed-base"):
+        estimate_log(robot, log, payload_frame="left_sole_link")

@@ -87,6 +87,9 @@ def load_robot(
     """
     is_path = name.endswith(".urdf") or os.sep in name or Path(name).is_dir()
     if name.lower() not in ROBOTS and is_path:
+        path = Path(name)
+        if path.is_file() and not fixed_base:  # a URDF fixed to `world` is a fixed-base arm
+            fixed_base = _urdf_root_link(_parse_urdf_xml(path), path) == "world"
         robot = RobotModel.from_urdf(
             name, allow_inconsistent=allow_inconsistent, floating=not fixed_base
         )
