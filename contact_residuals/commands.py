@@ -423,9 +423,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     # every format estimate reads (npz, CSV, header-less CSV or bag with --map); a log
     # without base state (IMU only) gets the estimated one, as estimate does
     mapping = getattr(args, "map", None)
-    logs = [
-        with_base_state(robot, read_source(lg, robot, mapping), "auto")[0] for lg in args.logs
-    ]
+    logs = [with_base_state(robot, read_source(lg, robot, mapping), "auto")[0] for lg in args.logs]
     holds = [torque_hold_of(lg) for lg in logs]
     res = calibrate(
         robot, logs, torque_hold=holds, window=args.window, velocity_scale=args.velocity_scale
@@ -451,7 +449,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for i, j in enumerate(robot.joint_names):
         drive = ""
         if res.armature is not None and res.torque_bias is not None:
-            drive = f", rotor inertia {res.armature[i]:.4g} kg m2, bias {res.torque_bias[i]:.3g} N m"
+            drive = (
+                f", rotor inertia {res.armature[i]:.4g} kg m2, bias {res.torque_bias[i]:.3g} N m"
+            )
         print(
             f"  {j}: viscous {res.viscous[i]:.4g} N m s/rad, coulomb {res.coulomb[i]:.4g} N m"
             f"{drive}; floor {res.floor_before[nb0 + i]:.3g} -> {res.floor_after[nb0 + i]:.3g} N m"

@@ -48,7 +48,9 @@ def pinocchio_model(robot: cr.RobotModel, payload: tuple[str, float, np.ndarray]
         frame, m, c = payload
         fid = pm.getFrameId(frame)
         f = pm.frames[fid]
-        pm.appendBodyToJoint(f.parentJoint, pin.Inertia(m, np.asarray(c, float), np.zeros((3, 3))), f.placement)
+        pm.appendBodyToJoint(
+            f.parentJoint, pin.Inertia(m, np.asarray(c, float), np.zeros((3, 3))), f.placement
+        )
     return pm
 
 

@@ -58,7 +58,9 @@ def test_real_excerpt_tail_truncated_last_row() -> None:
     m = read_column_mapping(MAP)
     path = DATA / "ur-20_02_19_15harm50secLoad-tail.csv"
     n_lines = len(path.read_text().splitlines())
-    with pytest.warns(UserWarning, match=rf"1 with fewer than 31 values \(truncated\) \(line {n_lines}\)"):
+    with pytest.warns(
+        UserWarning, match=rf"1 with fewer than 31 values \(truncated\) \(line {n_lines}\)"
+    ):
         log = read_columns_csv(path, m)
     assert len(log) == n_lines - 1
 
@@ -101,13 +103,40 @@ def test_nan_row_and_non_number_dropped(tmp_path: Path) -> None:
     ("data", "match"),
     [
         ({"csv": {}, "time": {"column": 0}, "q": {"columns": 1}, "dq": {"columns": 7}}, "names"),
-        ({"csv": {}, "joints": {"names": ["a"]}, "q": {"columns": 1}, "dq": {"columns": 2}}, "time"),
-        ({"csv": {}, "joints": {"names": ["a"]}, "time": {"column": 0}, "q": {"columns": 1},
-          "dq": {"columns": 1}}, "mapped twice"),  # fmt: skip
-        ({"csv": {}, "joints": {"names": ["a", "b"]}, "time": {"column": 0}, "q": {"columns": 1},
-          "dq": {"columns": 3, "scale": [1.0]}}, "2 joints"),  # fmt: skip
-        ({"csv": {}, "joints": {"names": ["a"]}, "time": {"column": -1}, "q": {"columns": 1},
-          "dq": {"columns": 2}}, "column index"),  # fmt: skip
+        (
+            {"csv": {}, "joints": {"names": ["a"]}, "q": {"columns": 1}, "dq": {"columns": 2}},
+            "time",
+        ),
+        (
+            {
+                "csv": {},
+                "joints": {"names": ["a"]},
+                "time": {"column": 0},
+                "q": {"columns": 1},
+                "dq": {"columns": 1},
+            },
+            "mapped twice",
+        ),  # fmt: skip
+        (
+            {
+                "csv": {},
+                "joints": {"names": ["a", "b"]},
+                "time": {"column": 0},
+                "q": {"columns": 1},
+                "dq": {"columns": 3, "scale": [1.0]},
+            },
+            "2 joints",
+        ),  # fmt: skip
+        (
+            {
+                "csv": {},
+                "joints": {"names": ["a"]},
+                "time": {"column": -1},
+                "q": {"columns": 1},
+                "dq": {"columns": 2},
+            },
+            "column index",
+        ),  # fmt: skip
         ({"csv": {}, "bogus": {}}, "unknown table"),
     ],
 )
@@ -116,7 +145,9 @@ def test_bad_mappings(data: dict, match: str) -> None:  # type: ignore[type-arg]
         parse_column_mapping(data)
 
 
-def test_cli_import_and_estimate_header_less_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_import_and_estimate_header_less_csv(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """import converts the excerpt to an npz log as it is; a bag mapping is not a column
     mapping; a file too narrow for the mapping is a one-line error."""
     assert is_column_mapping(MAP)
@@ -129,11 +160,25 @@ def test_cli_import_and_estimate_header_less_csv(tmp_path: Path, capsys: pytest.
     src = DATA / "ur-20_02_19_15harm50secLoad-tail.csv"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        assert main(["import", str(src), "--robot", str(urdf), "--map", str(MAP), "--out", str(out)]) == 0
+        assert (
+            main(["import", str(src), "--robot", str(urdf), "--map", str(MAP), "--out", str(out)])
+            == 0
+        )
     log = read_log(out)
     assert len(log) == 149 and log.joint_names == tuple(_ur10e_names())
     narrow = tmp_path / "narrow.csv"
     narrow.write_text("0,1,2\n0.01,1,2\n")
-    code = main(["import", str(narrow), "--robot", str(urdf), "--map", str(MAP), "--out", str(tmp_path / "x.npz")])
+    code = main(
+        [
+            "import",
+            str(narrow),
+            "--robot",
+            str(urdf),
+            "--map",
+            str(MAP),
+            "--out",
+            str(tmp_path / "x.npz"),
+        ]
+    )
     assert code == 2 and "mapping uses 19 columns" in capsys.readouterr().err
     assert not (tmp_path / "x.npz").exists()

@@ -30,7 +30,9 @@ def test_fixed_base_regressor_against_pinocchio(tmp_path: Path, seed: int) -> No
     """d/dt(Y_p) − Y_β = Pinocchio's computeJointTorqueRegressor on random fixed-base trees
     (finite differences along q̇, q̈), Y_p π = M q̇ (crba) with random parameters, and the
     mount's columns are zero."""
-    robot = random_tree(tmp_path, seed, n_bodies=int(np.random.default_rng(seed).integers(2, 8)), floating=False)
+    robot = random_tree(
+        tmp_path, seed, n_bodies=int(np.random.default_rng(seed).integers(2, 8)), floating=False
+    )
     pm = robot.pinocchio_model
     data = pm.createData()
     rng = np.random.default_rng(seed + 10)
@@ -52,7 +54,9 @@ def test_fixed_base_regressor_against_pinocchio(tmp_path: Path, seed: int) -> No
     # random parameters: the momentum and the RNEA of a model carrying them
     for b in range(1, pm.njoints):
         pm.inertias[b] = pin.Inertia.Random()
-    pi = np.concatenate([np.zeros(10)] + [pm.inertias[b].toDynamicParameters() for b in range(1, pm.njoints)])
+    pi = np.concatenate(
+        [np.zeros(10)] + [pm.inertias[b].toDynamicParameters() for b in range(1, pm.njoints)]
+    )
     data = pm.createData()
     M = pin.crba(pm, data, pin_q(q))
     M = np.triu(M) + np.triu(M, 1).T
@@ -98,7 +102,10 @@ def test_calibration_recovers_the_drive_train(seed: int) -> None:
     nominal = replace(
         nominal,
         inertia=np.array(
-            [spatial_inertia(float(m), c, I) for m, c, I in zip(nominal.mass, nominal.com, nominal.inertia_com)]
+            [
+                spatial_inertia(float(m), c, I)
+                for m, c, I in zip(nominal.mass, nominal.com, nominal.inertia_com, strict=True)
+            ]
         ),
     )
     kw = dict(armature=ARM, viscous=VISC, coulomb=COUL, bias=BIAS)
@@ -122,7 +129,9 @@ def test_classical_residual_with_rotor_inertia_and_bias() -> None:
     """The momentum (M + diag(I_a)) q̇ and τ − τ_0 in the fixed-base residual: on RNEA data
     with a drive train, r ≈ 0 with the drive parameters in the model, not without."""
     robot = ur10()
-    lg = as_log(synthetic_log(robot, duration=3.0, armature=ARM, viscous=VISC, coulomb=COUL, bias=BIAS))
+    lg = as_log(
+        synthetic_log(robot, duration=3.0, armature=ARM, viscous=VISC, coulomb=COUL, bias=BIAS)
+    )
     cal = RobotCalibration(VISC, COUL, VSCALE, {}, armature=ARM, torque_bias=BIAS)
     with_drive = replace(robot, calibration=cal)
     without = replace(robot, calibration=RobotCalibration(VISC, COUL, VSCALE, {}))

@@ -75,7 +75,9 @@ def test_integrated_residual_inverts_the_first_order_filter() -> None:
         r[k] = r[k - 1] + dt * K * (0.5 * (tau[k] + tau[k - 1]) - r[k - 1])
     starts, stops = np.array([0, 30_000]), np.array([30_000, 99_999])
     got = integrated_residual(t, r, K, starts, stops)
-    want = [np.trapezoid(tau[a : b + 1, 0], t[a : b + 1]) for a, b in zip(starts, stops)]
+    want = [
+        np.trapezoid(tau[a : b + 1, 0], t[a : b + 1]) for a, b in zip(starts, stops, strict=True)
+    ]
     np.testing.assert_allclose(got[:, 0], want, atol=2e-4)
 
 
@@ -95,7 +97,11 @@ def test_estimate_metadata_payload() -> None:
     """estimate_log on a fixed base with payload_frame: r_ext NaN (not observable), base
     fixed, and metadata["payload"] with the DESIGN.md keys and the right mass."""
     robot = ur10()
-    log = as_log(synthetic_log(robot, duration=6.0, dt=2e-3, seed=4, payload=("tool0", 1.5, np.array([0.0, 0.0, 0.05]))))
+    log = as_log(
+        synthetic_log(
+            robot, duration=6.0, dt=2e-3, seed=4, payload=("tool0", 1.5, np.array([0.0, 0.0, 0.05]))
+        )
+    )
     est = estimate_log(robot, log, gain_internal=20.0, payload_frame="tool0")
     assert est["r_classical"].shape == (len(log), robot.n)
     assert np.isnan(est["r_ext_force"]).all()
@@ -124,15 +130,16 @@ def test_cli_calibrate_then_payload(tmp_path: Path, capsys: pytest.CaptureFixtur
     paths = []
     for s, payload in ((0, None), (1, None), (2, ("tool0", 2.0, np.array([0.0, 0.01, 0.04])))):
         lg = synthetic_log(robot, duration=8.0, dt=5e-3, seed=s, payload=payload, **drive)
-        d = {k: getattr(lg, k) for k in ("time", "q", "dq", "tau_motor", "base_quaternion",
-                                          "base_angular_velocity", "base_linear_velocity")}  # fmt: skip
-        d.update(joint_names=np.array(robot.joint_names), ft_frames=np.zeros(0, dtype="<U1"),
-                 ft_force=lg.ft_force, ft_moment=lg.ft_moment)  # fmt: skip
+        keys = ("time", "q", "dq", "tau_motor", "base_quaternion", "base_angular_velocity")
+        d = {k: getattr(lg, k) for k in (*keys, "base_linear_velocity", "ft_force", "ft_moment")}
+        d.update(joint_names=np.array(robot.joint_names), ft_frames=np.zeros(0, dtype="<U1"))
         paths.append(tmp_path / f"log{s}.npz")
         write_log(paths[-1], d)
     cal = tmp_path / "cal"
     urdf = str(ur10_urdf())
-    assert main(["calibrate", str(paths[0]), str(paths[1]), "--robot", urdf, "--out", str(cal)]) == 0
+    assert (
+        main(["calibrate", str(paths[0]), str(paths[1]), "--robot", urdf, "--out", str(cal)]) == 0
+    )
     out = capsys.readouterr().out
     assert "rotor inertia" in out and "base force" not in out
     est = tmp_path / "est.npz"

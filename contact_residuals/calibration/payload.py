@@ -101,7 +101,9 @@ def _point_inertia(mass: float, h_body: Array) -> Array:
 def _body_of_frame(robot: RobotModel, frame: str) -> tuple[int, Array, Array]:
     f = robot.frame(frame)  # unknown frame → clear error
     if f.body == 0 and not robot.floating:
-        raise ContactResidualsError(f"payload frame {frame!r} is on the fixed mount: it never moves")
+        raise ContactResidualsError(
+            f"payload frame {frame!r} is on the fixed mount: it never moves"
+        )
     return f.body, np.asarray(f.body_R_frame, dtype=float), np.asarray(f.body_p_frame, dtype=float)
 
 
@@ -150,7 +152,11 @@ def payload_regressor(
 
 
 def integrated_residual(
-    time: Array, r: Array, gain: float | ArrayLike, starts: NDArray[np.int64], stops: NDArray[np.int64]
+    time: Array,
+    r: Array,
+    gain: float | ArrayLike,
+    starts: NDArray[np.int64],
+    stops: NDArray[np.int64],
 ) -> Array:
     """∫ τ_ext dt over each window from a first-order residual r (T, m): ∫ r dt (trapezoid)
     + (r(t_b) − r(t_a)) / K (the observer's filter inverted, module docstring)."""
@@ -233,7 +239,7 @@ def fit_payload(
         plausible = theta[0] > 0 and np.linalg.norm(theta[1:4]) <= MAX_REACH * theta[0]
         h_body = R_bP @ theta[1:4] + theta[0] * p_bP
         y_rot = W_rot @ _point_inertia(theta[0], h_body) if plausible else np.zeros_like(y)
-    cov = np.linalg.inv(N) * float(np.mean(((yw - Aw @ theta)) ** 2)) * nw * m / max(nw * m - p, 1)
+    cov = np.linalg.inv(N) * float(np.mean((yw - Aw @ theta) ** 2)) * nw * m / max(nw * m - p, 1)
     mass = float(theta[0])
     std = np.sqrt(np.maximum(np.diag(cov)[:4], 0.0))
     if abs(mass) > 1e-9:

@@ -146,7 +146,9 @@ def read_calibration_header(path: Path) -> CalibrationHeader:
     srdf = head.get("srdf") or None
     base = head.get("base", "floating")
     if base not in ("floating", "fixed"):
-        raise ContactResidualsError(f"{path}: robot.base must be 'floating' or 'fixed', got {base!r}")
+        raise ContactResidualsError(
+            f"{path}: robot.base must be 'floating' or 'fixed', got {base!r}"
+        )
     return CalibrationHeader(
         str(head.get("name", "")) or None,
         str(srdf) if srdf and Path(str(srdf)).is_file() else None,

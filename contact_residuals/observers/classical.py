@@ -86,8 +86,10 @@ def classical_step_kernel(
         add_path_wrench(ti, tf, work, ftb[s] + offset, wr, wrench)
     tau_m = np.zeros(nv)
     for j in range(n):
-        tau_m[offset + j] = tau[j] - fric[4, j] - (
-            fric[0, j] * dqv[offset + j] + fric[1, j] * np.tanh(dqv[offset + j] / fric[2, j])
+        tau_m[offset + j] = (
+            tau[j]
+            - fric[4, j]
+            - (fric[0, j] * dqv[offset + j] + fric[1, j] * np.tanh(dqv[offset + j] / fric[2, j]))
         )
         p[offset + j] += fric[3, j] * dqv[offset + j]  # rotor momentum: (M + diag(I_a)) q̇
     residual_update_kernel(st, p, beta, tau_m, wrench, dt)

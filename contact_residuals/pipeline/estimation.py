@@ -19,9 +19,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
 from contact_residuals.dynamics.model import RobotModel
+from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
-from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.classical import ClassicalResidualObserver
 from contact_residuals.observers.friction import JointFriction
 from contact_residuals.observers.kalman import (

@@ -20,6 +20,7 @@ from contact_residuals.calibration.payload import fit_payload
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
+from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.classical import ClassicalResidualObserver
 from contact_residuals.observers.friction import JointFriction
 from contact_residuals.pipeline.options import EstimateOptions
@@ -61,9 +62,10 @@ def estimate_fixed_base(
         robot, log.dt, gain, friction=friction, torque_hold=hold,
         wrench_hold=opts.wrench_hold or hold,
     )  # fmt: skip
-    from contact_residuals.pipeline.estimation import run_on_log
-
-    r = run_on_log(obs, log)
+    r = run_observers(
+        obs, log.time, log.q, log.dq, log.base_quaternion, log.base_angular_velocity,
+        log.base_linear_velocity, log.tau_motor, log.ft_force, log.ft_moment,
+    )  # fmt: skip
     T = len(log)
     # residual noise: the sample-to-sample scatter (a white part), per joint
     noise = np.std(np.diff(r, axis=0), axis=0) / np.sqrt(2.0) if T > 2 else np.zeros(robot.n)
