@@ -182,3 +182,25 @@ def test_cli_import_and_estimate_header_less_csv(
     )
     assert code == 2 and "mapping uses 19 columns" in capsys.readouterr().err
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_header_less_csv_needs_a_fixed_base(tmp_path: Path) -> None:
+    """A header-less CSV logs no base state: a floating robot is refused in one line."""
+    import re
+
+    from fixed_helpers import ur10_urdf
+
+    from contact_residuals.dynamics.model import load_robot
+    from contact_residuals.pipeline.estimate_file import read_source
+
+    text = re.sub(r'<link name="world"/>\s*<joint name="world_joint".*?</joint>', "",
+                  ur10_urdf().read_text(), flags=re.S)  # fmt: skip
+    urdf = tmp_path / "floating_arm.urdf"
+    urdf.write_text(text)
+    src = DATA / "ur-20_02_19_15harm50secLoad-tail.csv"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ContactResidualsError, match="fixed-base"):
+            read_source(src, load_robot(str(urdf)), MAP)
+        log = read_source(src, load_robot(str(urdf), fixed_base=True), MAP)
+    assert log.metadata["base"] == "fixed"

@@ -276,7 +276,7 @@ def read_columns_csv(
 
     Returns:
         The log (base at rest, identity orientation; metadata ``csv_columns`` = the mapping,
-        ``dropped_rows`` = the line numbers dropped).
+        ``dropped_rows`` = the line numbers dropped, ``base`` = "fixed").
 
     Raises:
         ContactResidualsError: missing file, no valid row, a mapping without torques, a joint
@@ -376,6 +376,7 @@ def read_columns_csv(
             {
                 "csv_columns": mapping.to_dict(),
                 "dropped_rows": sorted(r for v in dropped.values() for r in v),
+                "base": "fixed",  # no base state logged: the base keys are the mount at rest
             }
         ),
     }

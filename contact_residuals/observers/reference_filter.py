@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import lfilter
 
 __all__ = ["HOLDS", "first_order_filter", "reference_hold_of"]
 
@@ -99,6 +98,8 @@ def first_order_filter(
     h = float(np.median(steps))
     if np.allclose(steps, h, rtol=1e-9, atol=0.0):
         # Uniform sampling: an IIR filter per distinct gain (vectorized over channels).
+        from scipy.signal import lfilter  # lazily: scipy.signal takes ~1 s to import
+
         for K in np.unique(gains):
             cols = np.flatnonzero(gains == K)
             num, den = _coefficients(float(K), h, hold)

@@ -69,7 +69,13 @@ def read_source(
         if mapping:  # a header-less CSV: columns by index ([csv] mapping)
             from contact_residuals.io.csv_columns import read_column_mapping, read_columns_csv
 
-            return read_columns_csv(path, read_column_mapping(mapping), robot, torques)
+            log = read_columns_csv(path, read_column_mapping(mapping), robot, torques)
+            if robot.floating:  # the log has no base state: only a fixed base explains it
+                raise ContactResidualsError(
+                    f"{path}: a header-less CSV has no base state; robot {robot.name!r} has a "
+                    "floating base (an arm on its mount: --fixed-base)"
+                )
+            return log
         return read_csv(path, robot, torques)
     return read_log(path, robot, torques)
 

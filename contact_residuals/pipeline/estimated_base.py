@@ -13,7 +13,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import lfilter
 
 from contact_residuals.base_state.estimator import (
     BaseStateEstimator,
@@ -352,6 +351,8 @@ def base_tracker_lag(
     # the estimate's own noise, differentiated, is no lag (the noise model covers it): a
     # critically damped low-pass at LAG_LOWPASS × w (a 4 Hz sway: 0.94 passed)
     g = LAG_LOWPASS * w * dt / (1.0 + LAG_LOWPASS * w * dt)
+    from scipy.signal import lfilter  # lazily: scipy.signal takes ~1 s to import
+
     for _ in range(2):
         d_lag = lfilter([g], [1.0, g - 1.0], d_lag, axis=0)
     err = np.abs(moving_average(d_lag @ I0c.T, smoothing))
