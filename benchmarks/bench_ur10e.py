@@ -74,8 +74,14 @@ def _read(data: Path, name: str, robot: cr.RobotModel) -> Any:
         return read_columns_csv(_find(data, name), read_column_mapping(MAP), robot)
 
 
-def _model_free(data: Path, robot: cr.RobotModel, unloaded: str, loaded: str) -> float:
-    """Payload mass from τ_loaded − τ_unloaded on the same trajectory (no robot model)."""
+def _model_free(
+    data: Path, robot: cr.RobotModel, unloaded: str, loaded: str
+) -> tuple[float, float]:
+    """Payload mass from τ_loaded − τ_unloaded on the same trajectory (no robot model): by
+    the window regressor, and by Pinocchio's joint torque regressor of the last joint on
+    zero-phase filtered accelerations (independent of the project's code)."""
+    from scipy.signal import butter, filtfilt
+
     a, b = _read(data, unloaded, robot), _read(data, loaded, robot)
 
     def grid(lg: Any) -> tuple[np.ndarray, ...]:
@@ -109,7 +115,21 @@ def _model_free(data: Path, robot: cr.RobotModel, unloaded: str, loaded: str) ->
     Wb = np.zeros((len(st), robot.n, robot.n))
     Wb[:, np.arange(robot.n), np.arange(robot.n)] = length[:, None]
     A = np.concatenate([-W, Wb], axis=2).reshape(-1, 4 + robot.n)
-    return float(np.linalg.lstsq(A, y.reshape(-1), rcond=None)[0][0])
+    m_window = float(np.linalg.lstsq(A, y.reshape(-1), rcond=None)[0][0])
+    pm = pin.buildModelFromUrdf(robot.urdf_path)
+    pdata = pm.createData()
+    bb, ab = butter(5, 0.15)
+    q = qb[sl]
+    dq = filtfilt(bb, ab, dqb[sl], axis=0)
+    ddq = filtfilt(bb, ab, np.gradient(dq, 0.01, axis=0), axis=0)
+    Y = np.concatenate(
+        [pin.computeJointTorqueRegressor(pm, pdata, q[k], dq[k], ddq[k])[:, -10:]
+         for k in range(L)]
+    )  # fmt: skip
+    A2 = np.hstack([Y, np.tile(np.eye(robot.n), (L, 1))])
+    d2 = filtfilt(bb, ab, d, axis=0)
+    m_pin = float(np.linalg.lstsq(A2, d2.reshape(-1), rcond=None)[0][0])
+    return m_window, m_pin
 
 
 def _rnea_reference(data: Path, urdf: Path, robot: cr.RobotModel) -> dict[str, float]:
@@ -220,9 +240,12 @@ def main() -> None:
         show(name, out[name])
     print("model-free reference (loaded − unloaded, same trajectory, published gains)")
     for a, b in PAIRS:
-        m = _model_free(args.data, nominal, a, b)
-        out[f"model_free_{b}"] = m
-        print(f"  {b:30s} m = {m:.3f} kg ({100 * (m / MASS - 1):+.1f} %)")
+        m, m_pin = _model_free(args.data, nominal, a, b)
+        out[f"model_free_{b}"] = [m, m_pin]
+        print(
+            f"  {b:30s} m = {m:.3f} kg ({100 * (m / MASS - 1):+.1f} %); with Pinocchio's "
+            f"regressor {m_pin:.3f} kg"
+        )
 
     print("reference: Pinocchio RNEA of the nominal URDF + viscous/Coulomb, filtered accelerations")
     ref = _rnea_reference(args.data, urdf, nominal)
