@@ -558,3 +558,37 @@ def test_log_without_base_state(tmp_path: Path) -> None:
         main(["calibrate", str(tmp_path / "imu.npz"), "--robot", "talos", "--out", str(out)]) == 0
     )
     assert "nan" not in (out / "calibration.toml").read_text().lower()
+
+
+def test_cli_calibrate_reads_every_log_format(
+    talos_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """calibrate takes what estimate takes, several at once: a CSV log and a bag (its topic
+    mapping with --map) give the calibration of the npz log twice."""
+    from bag_helpers import write_bag
+    from test_io_bags import mapping_file
+
+    from contact_residuals.io.csv_log import write_csv
+    from contact_residuals.io.log import read_log
+
+    robot = cr.load_robot("talos")
+    csv = tmp_path / "log.csv"
+    write_csv(csv, read_log(talos_log, robot))
+    with np.load(talos_log) as f:
+        data = {k: f[k] for k in f.files}
+    bag = tmp_path / "log_bag"
+    mp = mapping_file(tmp_path, write_bag(bag, data, extra_joint=None))
+    out = tmp_path / "cal"
+    argv = [
+        "calibrate",
+        str(csv),
+        str(bag),
+        "--map",
+        str(mp),
+        "--robot",
+        "talos",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 0
+    assert "on 2 log(s)" in capsys.readouterr().out

@@ -66,9 +66,13 @@ def read_source(
             raise ContactResidualsError(f"{path} is a bag: give its topics with --map MAP.toml")
         return read_bag(path, robot, read_mapping(mapping))
     if is_csv(path):
-        if mapping:  # a header-less CSV: columns by index ([csv] mapping)
-            from contact_residuals.io.csv_columns import read_column_mapping, read_columns_csv
+        from contact_residuals.io.csv_columns import (
+            is_column_mapping,
+            read_column_mapping,
+            read_columns_csv,
+        )
 
+        if mapping and is_column_mapping(mapping):  # header-less: columns by index ([csv])
             log = read_columns_csv(path, read_column_mapping(mapping), robot, torques)
             if robot.floating:  # the log has no base state: only a fixed base explains it
                 raise ContactResidualsError(
