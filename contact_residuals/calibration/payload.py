@@ -16,7 +16,10 @@ a window [t_a, t_b]:
 
 and the left side is, exactly, −(Y_p,L(t_b) − Y_p,L(t_a) − ∫ Y_β,L dt) π_L: the window
 regressor of :mod:`.regressor` restricted to P's body (no acceleration is differentiated,
-the same integrated form as the calibration). The windows are stacked and solved by weighted
+the same integrated form as the calibration). Windows in which the whole arm stays still
+(every |q̇_j| below ``still_velocity``) are left out: there stiction holds a friction torque
+anywhere in ±F_s that no model of the motion predicts (on the UR10e data this is what moved
+unloaded runs to −0.2 kg). The windows are stacked and solved by weighted
 least squares with, per joint, an unknown constant torque (what the calibration's bias left:
 a current offset of the day) as nuisance; the weights are the per-joint noise of the window
 residual, which also gives the covariance of π_L and so ``mass_std``.
@@ -178,6 +181,7 @@ def fit_payload(
     window: float = 0.1,
     bias: bool = True,
     base: tuple[Array, Array, Array] | None = None,
+    still_velocity: float | None = 0.02,
 ) -> PayloadEstimate:
     """Fit the payload at ``frame`` to a log's contact-free residual (module docstring).
 
@@ -191,6 +195,8 @@ def fit_payload(
         window: integration window, s.
         bias: fit a constant torque per joint alongside (recommended on real data).
         base: floating base only: (quaternion, ω0, v0) arrays of the log.
+        still_velocity: rad/s; windows where every joint stays below it are not used
+            (stiction); None: use every window.
 
     Raises:
         ContactResidualsError: unknown frame, shapes, too short a log, a payload the data
@@ -208,9 +214,18 @@ def fit_payload(
         raise ContactResidualsError("payload fit: the residual has NaN or Inf")
     W, starts, stops, W_rot = payload_regressor(robot, frame, t, qa, dqa, window, base)
     _, R_bP, p_bP = _body_of_frame(robot, frame)
+    if still_velocity is not None:
+        speed = np.abs(dqa).max(axis=1)
+        moving = np.array(
+            [speed[a : b + 1].max() >= still_velocity for a, b in zip(starts, stops, strict=True)]
+        )
+        W, starts, stops, W_rot = W[moving], starts[moving], stops[moving], W_rot[moving]
     nw = W.shape[0]
     if nw < 10:
-        raise ContactResidualsError(f"payload fit: {nw} windows of {window} s, need >= 10")
+        raise ContactResidualsError(
+            f"payload fit: {nw} windows of {window} s in motion, need >= 10 (a still arm: "
+            "stiction hides the payload's torque)"
+        )
     y = integrated_residual(t, ra, gain, starts, stops)
     length = t[stops] - t[starts]
     cols = [W]
