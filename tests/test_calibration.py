@@ -293,8 +293,14 @@ def _calibrate(nominal: cr.RobotModel, logs: list, **kw):  # type: ignore[no-unt
 def _theta_true(res, true: cr.RobotModel) -> np.ndarray:  # type: ignore[no-untyped-def]
     n, k = true.n, len(res.ft_frames)
     pi_true = robot_parameters(true.mass, true.com, true.inertia_com).reshape(-1)
-    return np.concatenate(
-        [pi_true, np.full(n, VISC), np.full(n, COUL), np.tile(np.r_[M_OFF, F_OFF], k)]
+    return np.concatenate(  # the drive train (rotor inertia, torque bias) of θ: none here
+        [
+            pi_true,
+            np.full(n, VISC),
+            np.full(n, COUL),
+            np.tile(np.r_[M_OFF, F_OFF], k),
+            np.zeros(2 * n),
+        ]
     )
 
 
@@ -349,7 +355,7 @@ def test_identified_model_predicts_held_out_trajectory(tmp_path: Path) -> None:
         wrench_hold="trapezoid",
         velocity_scale=VSCALE,
     )
-    W = np.concatenate([ws.W_inertia, ws.W_friction, ws.W_offset], axis=2)
+    W = np.concatenate([ws.W_inertia, ws.W_friction, ws.W_offset, ws.drive], axis=2)
     truth = W @ _theta_true(res, true)
     np.testing.assert_allclose(truth, ws.y, atol=1e-4 * np.abs(ws.y).max())  # the data are exact
     err_hat = np.sqrt(np.mean((W @ res.extra["theta"] - ws.y) ** 2))
