@@ -293,8 +293,14 @@ def _calibrate(nominal: cr.RobotModel, logs: list, **kw):  # type: ignore[no-unt
 def _theta_true(res, true: cr.RobotModel) -> np.ndarray:  # type: ignore[no-untyped-def]
     n, k = true.n, len(res.ft_frames)
     pi_true = robot_parameters(true.mass, true.com, true.inertia_com).reshape(-1)
-    return np.concatenate(
-        [pi_true, np.full(n, VISC), np.full(n, COUL), np.tile(np.r_[M_OFF, F_OFF], k)]
+    return np.concatenate(  # the drive train (rotor inertia, torque bias) of θ: none here
+        [
+            pi_true,
+            np.full(n, VISC),
+            np.full(n, COUL),
+            np.tile(np.r_[M_OFF, F_OFF], k),
+            np.zeros(2 * n),
+        ]
     )
 
 
@@ -349,7 +355,7 @@ def test_identified_model_predicts_held_out_trajectory(tmp_path: Path) -> None:
         wrench_hold="trapezoid",
         velocity_scale=VSCALE,
     )
-    W = np.concatenate([ws.W_inertia, ws.W_friction, ws.W_offset], axis=2)
+    W = np.concatenate([ws.W_inertia, ws.W_friction, ws.W_offset, ws.drive], axis=2)
     truth = W @ _theta_true(res, true)
     np.testing.assert_allclose(truth, ws.y, atol=1e-4 * np.abs(ws.y).max())  # the data are exact
     err_hat = np.sqrt(np.mean((W @ res.extra["theta"] - ws.y) ** 2))
@@ -558,3 +564,37 @@ def test_log_without_base_state(tmp_path: Path) -> None:
         main(["calibrate", str(tmp_path / "imu.npz"), "--robot", "talos", "--out", str(out)]) == 0
     )
     assert "nan" not in (out / "calibration.toml").read_text().lower()
+
+
+def test_cli_calibrate_reads_every_log_format(
+    talos_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """calibrate takes what estimate takes, several at once: a CSV log and a bag (its topic
+    mapping with --map) give the calibration of the npz log twice."""
+    from bag_helpers import write_bag
+    from test_io_bags import mapping_file
+
+    from contact_residuals.io.csv_log import write_csv
+    from contact_residuals.io.log import read_log
+
+    robot = cr.load_robot("talos")
+    csv = tmp_path / "log.csv"
+    write_csv(csv, read_log(talos_log, robot))
+    with np.load(talos_log) as f:
+        data = {k: f[k] for k in f.files}
+    bag = tmp_path / "log_bag"
+    mp = mapping_file(tmp_path, write_bag(bag, data, extra_joint=None))
+    out = tmp_path / "cal"
+    argv = [
+        "calibrate",
+        str(csv),
+        str(bag),
+        "--map",
+        str(mp),
+        "--robot",
+        "talos",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 0
+    assert "on 2 log(s)" in capsys.readouterr().out

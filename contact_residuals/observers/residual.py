@@ -81,7 +81,8 @@ def pack_observer_constants(
 ) -> tuple[NDArray[np.int64], Array]:
     """Packed constants of :func:`observer_step_kernel`:
     ``ci = [nb, k, ti (nb×2), ftb (k), fixed]`` (``fixed`` 1 for a fixed-base robot) and
-    ``cf = [tf (nb×54), ftX (k×36), friction (3×n)]`` (few arguments: numba's dispatch costs
+    ``cf = [tf (nb×54), ftX (k×36), friction (5×n)]`` (viscous, Coulomb, velocity scale,
+    rotor inertia, torque bias: :func:`~contact_residuals.observers.friction.friction_array`) (few arguments: numba's dispatch costs
     ~0.1 µs per array)."""
     nb, k = robot.n + 1, sensors.k
     fixed = [0 if robot.floating else 1]
@@ -149,7 +150,7 @@ def observer_step_kernel(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work):  # ty
     o = nb * 54
     tf = cf[:o].reshape((nb, 54))
     ftX = cf[o : o + 36 * k].reshape((k, 36))
-    fric = cf[o + 36 * k : o + 36 * k + 3 * n].reshape((3, n))
+    fric = cf[o + 36 * k : o + 36 * k + 5 * n].reshape((5, n))
     scratch = work[nb]
     pb = scratch[: 3 * n + 18]
     if ci[2 + 2 * nb + k] == 1:  # fixed base: eq. 7, the base channels stay zero
@@ -168,9 +169,12 @@ def observer_step_kernel(ci, cf, q, dq, base, tau, ftf, ftm, t, st, work):  # ty
     tau_m = scratch[o + 3 * n + 18 : o + 4 * n + 18]
     # τ_m of eq. 11 = (τ − τ_μ) + τ̄_c, kept as two inputs with their own hold modes
     for j in range(n):
-        tau_m[j] = tau[j] - (fric[0, j] * dq[j] + fric[1, j] * np.tanh(dq[j] / fric[2, j]))
+        # the drive train of a calibrated arm: torque bias τ_0, rotor momentum I_a q̇
+        tau_m[j] = (
+            tau[j] - fric[4, j] - (fric[0, j] * dq[j] + fric[1, j] * np.tanh(dq[j] / fric[2, j]))
+        )
         wrench[j] = pb[2 * n + 12 + j]  # τ̄_c (eq. 10)
-        p[j] = pb[j]
+        p[j] = pb[j] + fric[3, j] * dq[j]
         beta[j] = pb[n + j]
     for c in range(6):
         p[n + c] = pb[2 * n + c]
@@ -261,7 +265,13 @@ class ResidualObserver:
             hold_code("torque_hold", torque_hold),
             hold_code("wrench_hold", self.wrench_hold),
         )
-        self._fric = friction_array(n, friction)
+        cal = robot.calibration
+        self._fric = friction_array(
+            n,
+            friction,
+            None if cal is None else cal.armature,
+            None if cal is None else cal.torque_bias,
+        )
         self._ci, self._cf = pack_observer_constants(robot, self.sensors, self._fric)
         self._work = np.zeros(observer_work_shape(n))
         self._st = np.zeros((STATE_ROWS, n + 6))

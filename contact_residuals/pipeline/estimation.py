@@ -22,8 +22,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.detection import DetectorConfig
-
-
 from contact_residuals.contacts.foot_reactions import NOISE_FREE_STD, FootReactions, estimate_feet
 from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.dynamics.model import RobotModel
@@ -195,6 +193,8 @@ def estimate_log(
         TypeError: a setting that is not an option field.
     """
     opts = with_settings(options, settings)
+    if opts.payload_frame is not None and robot.floating:
+        raise ContactResidualsError("--payload-frame needs a fixed-base robot (--fixed-base)")
     noise = opts.noise
     gain_internal, gain_external = opts.gain_internal, opts.gain_external
     classical, localize, calibration = opts.classical, opts.localize, opts.calibration
@@ -338,7 +338,35 @@ def estimate_log(
     if fixed:  # the mount absorbs every wrench on the base: r_ext is not observable
         for key in [k for k in out if k.startswith("r_ext_")]:
             out[key] = np.full_like(out[key], np.nan)
+        if opts.payload_frame is not None:
+            meta = _with_payload(robot, log, opts, out, hold, friction)
+            out["metadata"] = np.array(json.dumps(meta))
     return out
+
+
+def _with_payload(
+    robot: RobotModel,
+    log: RobotLog,
+    opts: EstimateOptions,
+    out: dict[str, NDArray[Any]],
+    hold: str,
+    friction: JointFriction | None,
+) -> dict[str, Any]:
+    """The estimate's metadata with ``payload`` (DESIGN.md): the constant wrench at
+    ``opts.payload_frame`` fitted to the first-order eq. 7 residual at the classical gain (the
+    estimate's own ``r_classical`` when it has one)."""
+    from contact_residuals.pipeline.fixed_base import payload_metadata
+
+    r = out.get("r_classical")
+    if r is None:
+        obs_c = ClassicalResidualObserver(
+            robot, log.dt, opts.classical_gain, friction=friction, torque_hold=hold,
+            wrench_hold=opts.wrench_hold or hold,
+        )  # fmt: skip
+        r = run_on_log(obs_c, log, chunk=CHUNK // 10)
+    meta = json.loads(str(out["metadata"][()]))
+    meta["payload"] = payload_metadata(robot, log, r, opts.classical_gain, str(opts.payload_frame))
+    return meta
 
 
 def mounted(robot: RobotModel, log: RobotLog) -> RobotLog:
