@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from contact_residuals.contacts.geometry import geometry_mesh
 from contact_residuals.contacts.known_contacts import Foot, KnownContacts
-from contact_residuals.contacts.raycast import pose_kernel
+from contact_residuals.contacts.raycast import pose_into
 from contact_residuals.dynamics import kernels as K
 from contact_residuals.dynamics.floating_base import GRAVITY
 from contact_residuals.dynamics.model import RobotModel
@@ -317,6 +317,10 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
     M = 0
     for f in range(nf):
         M += fm[f]
+    E9, r3, c3 = np.empty(9), np.empty(3), np.empty(3)
+    mb, mcb, Ib = np.empty(nb), np.empty((nb, 3)), np.empty((nb, 3, 3))
+    Fm, I0c, L6 = np.empty((6, n)), np.empty((6, 6)), np.zeros((6, 6))
+    z6, g6 = np.empty(6), np.empty(6)
     R0 = np.empty((nb, 3, 3))
     p0 = np.empty((nb, 3))
     S0 = np.empty((6, n))
@@ -345,7 +349,12 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
         c += fm[f]
     f_on, f_off, f_min, h_on, h_off = params[0], params[1], params[2], params[3], params[4]
     for k in range(T):
-        pose_kernel(ti, tf, Q[k], mass, com, icom, R0, p0, S0, G)
+        pose_into(ti, tf, Q[k], mass, com, icom, R0, p0, S0, E9, r3, mb, mcb, Ib, c3, Fm, I0c)
+        _chol(I0c, 6, L6)  # G = Fᵀ I0c⁻¹ (I0c symmetric positive definite)
+        for j in range(n):
+            _chol_solve(L6, 6, Fm[:, j], g6, z6)
+            for a in range(6):
+                G[j, a] = g6[a]
         K.quat_to_rot(quat[k], Rw9)
         for f in range(nf):
             _foot_columns(S0, G, R0, p0, fbody[f], fanc[f], fR[f], fp[f], fm[f], col0[f], A,
@@ -401,12 +410,13 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
                 for a in range(fm[f]):
                     cols[mc] = col0[f] + a
                     mc += 1
-        for a in range(M):
-            x[a] = 0.0
-        if mc:
-            _weighted_solve(A, y, w, cols, mc, N, L, rhs, z, s)
-            for a in range(mc):
-                x[cols[a]] = z[a]
+        if mc < M:  # else step 1's fit is E's (every foot explains, the common case)
+            for a in range(M):
+                x[a] = 0.0
+            if mc:
+                _weighted_solve(A, y, w, cols, mc, N, L, rhs, z, s)
+                for a in range(mc):
+                    x[cols[a]] = z[a]
         for f in range(nf):
             o = col0[f]
             clamped[k, f] = False

@@ -24,16 +24,16 @@ __all__ = ["PosedRobot", "LineHits", "line_of_action"]
 
 # ---------------------------------------------------------------------------- kernels
 @njit(cache=True)
-def pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-untyped-def]
-    """Body poses in F0, joint axes in F0 (6, n) and G = Fᵀ I0c⁻¹ (n, 6) (Alg. 2, in F0).
+def pose_into(ti, tf, q, mass, com, icom, R0, p0, S0, E, r, m, mc, Ib, cb, F, I0c):  # type: ignore[no-untyped-def]
+    """Body poses R0, p0 in F0, joint axes S0 in F0 (6, n), F (6, n) and I0c (6, 6) (Alg. 2,
+    in F0) into the given buffers (E (9,), r (3,), m (nb,), mc (nb, 3), Ib (nb, 3, 3), cb (3,)
+    scratch): allocation-free.
 
     Composite inertias are accumulated directly in F0 as (m, m·c, Ī about F0's origin), so
-    that ``F_i = Ic_i S0_i`` needs no transforms. Allocation-light scalar loops.
+    that ``F_i = Ic_i S0_i`` needs no transforms.
     """
     nb = ti.shape[0]
     n = nb - 1
-    E = np.empty(9)
-    r = np.empty(3)
     for a in range(3):
         for b in range(3):
             R0[0, a, b] = 1.0 if a == b else 0.0
@@ -64,22 +64,18 @@ def pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-u
         S0[3, i - 1] = l0 + c0
         S0[4, i - 1] = l1 + c1
         S0[5, i - 1] = l2 + c2
-    m = np.empty(nb)
-    mc = np.empty((nb, 3))
-    Ib = np.zeros((nb, 3, 3))
     for i in range(nb):
-        c = np.empty(3)
         for a in range(3):
-            c[a] = (
+            cb[a] = (
                 R0[i, a, 0] * com[i, 0]
                 + R0[i, a, 1] * com[i, 1]
                 + R0[i, a, 2] * com[i, 2]
                 + p0[i, a]
             )
         m[i] = mass[i]
-        cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+        cc = cb[0] * cb[0] + cb[1] * cb[1] + cb[2] * cb[2]
         for a in range(3):
-            mc[i, a] = mass[i] * c[a]
+            mc[i, a] = mass[i] * cb[a]
             for b in range(3):
                 sacc = 0.0
                 for u in range(3):
@@ -87,8 +83,7 @@ def pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-u
                     if t != 0.0:
                         for v in range(3):
                             sacc += t * icom[i, u, v] * R0[i, b, v]
-                Ib[i, a, b] = sacc + mass[i] * ((cc if a == b else 0.0) - c[a] * c[b])
-    F = np.empty((6, n))
+                Ib[i, a, b] = sacc + mass[i] * ((cc if a == b else 0.0) - cb[a] * cb[b])
     for i in range(nb - 1, 0, -1):
         w0, w1, w2 = S0[0, i - 1], S0[1, i - 1], S0[2, i - 1]
         v0, v1, v2 = S0[3, i - 1], S0[4, i - 1], S0[5, i - 1]
@@ -108,7 +103,9 @@ def pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-u
             mc[lam, a] += mc[i, a]
             for b in range(3):
                 Ib[lam, a, b] += Ib[i, a, b]
-    I0c = np.zeros((6, 6))
+    for a in range(6):
+        for b in range(6):
+            I0c[a, b] = 0.0
     for a in range(3):
         for b in range(3):
             I0c[a, b] = Ib[0, a, b]
@@ -118,6 +115,18 @@ def pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-u
     for a in range(3):
         for b in range(3):
             I0c[3 + b, a] = I0c[a, 3 + b]
+
+
+@njit(cache=True)
+def pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-untyped-def]
+    """Body poses in F0, joint axes in F0 (6, n) and G = Fᵀ I0c⁻¹ (n, 6) (Alg. 2, in F0):
+    :func:`pose_into` on fresh buffers, then ``G`` by a linear solve."""
+    nb = ti.shape[0]
+    n = nb - 1
+    F = np.empty((6, n))
+    I0c = np.empty((6, 6))
+    pose_into(ti, tf, q, mass, com, icom, R0, p0, S0, np.empty(9), np.empty(3), np.empty(nb),
+              np.empty((nb, 3)), np.zeros((nb, 3, 3)), np.empty(3), F, I0c)  # fmt: skip
     X = np.linalg.solve(I0c, F)  # I0c⁻¹ F, so Fᵀ I0c⁻¹ = Xᵀ (I0c symmetric)
     for j in range(n):
         for a in range(6):
