@@ -4,7 +4,8 @@ Pinocchio parses the URDF; the project keeps its own copy of the tree (paper §I
 
 * bodies are numbered ``0..n``: body 0 is the floating base (frame F0 = the URDF's root
   link; on a fixed base, ``floating`` False, the mounted root link, F0 = the world frame
-  unless a log gives the mount's orientation), body ``i ≥ 1`` is moved by joint ``i`` whose coordinate is ``q[i-1]``;
+  unless a log gives the mount's orientation), body ``i ≥ 1`` is moved by joint ``i`` whose
+  coordinate is ``q[i-1]``;
 * ``parent[i] = λ(i) < i`` (``parent[0] = -1``);
 * ``X_T(i) = i0_X_λ(i)`` is stored as ``(X_T_E[i], X_T_r[i])`` (see :mod:`spatial`): the
   placement of joint i's frame in the parent body's frame before the joint moves;

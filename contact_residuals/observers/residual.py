@@ -82,8 +82,8 @@ def pack_observer_constants(
     """Packed constants of :func:`observer_step_kernel`:
     ``ci = [nb, k, ti (nb×2), ftb (k), fixed]`` (``fixed`` 1 for a fixed-base robot) and
     ``cf = [tf (nb×54), ftX (k×36), friction (5×n)]`` (viscous, Coulomb, velocity scale,
-    rotor inertia, torque bias: :func:`~contact_residuals.observers.friction.friction_array`) (few arguments: numba's dispatch costs
-    ~0.1 µs per array)."""
+    rotor inertia, torque bias: :func:`~contact_residuals.observers.friction.friction_array`;
+    few arguments: numba's dispatch costs ~0.1 µs per array)."""
     nb, k = robot.n + 1, sensors.k
     fixed = [0 if robot.floating else 1]
     ci = np.concatenate([[nb, k], robot.tree_int.reshape(-1), sensors.bodies, fixed])
