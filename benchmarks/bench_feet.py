@@ -189,10 +189,12 @@ def main() -> None:
                 posed = loc.pose_arrays(raw["q"][k], raw["base_quaternion"][k],
                                         raw["base_position"][k])  # fmt: skip
                 p_true = posed.to_world(posed.body_R[fr.body] @ local + posed.body_p[fr.body])
-                stats["within3"].append(np.linalg.norm(est["contact_point_world"][k] - p_true) < 0.03)
+                miss = np.linalg.norm(est["contact_point_world"][k] - p_true)
+                stats["within3"].append(miss < 0.03)
                 stats["body_ok"].append(est["contact_body"][k] == fr.body)
                 stats["force_rel"].append(
-                    np.linalg.norm(est["contact_force_world"][k] - F[k, j]) / np.linalg.norm(F[k, j])
+                    np.linalg.norm(est["contact_force_world"][k] - F[k, j])
+                    / np.linalg.norm(F[k, j])
                 )
         print(f"log {log_i + 1}/{LOGS} done ({time.time() - t_start:.0f} s)", file=sys.stderr)
 
@@ -201,8 +203,9 @@ def main() -> None:
         return np.sqrt(np.mean(e**2, axis=0)) / weight * 100
 
     sep_all = np.concatenate(stats["separable"]) if stats["separable"] else np.zeros(0)
+    n_push = sum(stats["n_push"])
     print(f"robot {robot.name} ({robot.foot_kind} feet), {LOGS} logs, "
-          f"{sum(stats['n_push'])} pushes (5-12 % of the weight), standard noise, base given")  # fmt: skip
+          f"{n_push} pushes (5-12 % of the weight), standard noise, base given")  # fmt: skip
     print("ground reaction RMS per stance foot, % of weight (x, y, z):",
           np.round(rms_pct(stats["f_err"]), 2), "| haptiquad:",
           np.round(rms_pct(stats["f_err_hq"]), 2))  # fmt: skip

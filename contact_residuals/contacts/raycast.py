@@ -33,7 +33,6 @@ def pose_into(ti, tf, q, mass, com, icom, R0, p0, S0, E, r, m, mc, Ib, cb, F, I0
     that ``F_i = Ic_i S0_i`` needs no transforms.
     """
     nb = ti.shape[0]
-    n = nb - 1
     for a in range(3):
         for b in range(3):
             R0[0, a, b] = 1.0 if a == b else 0.0
