@@ -313,9 +313,7 @@ def cmd_base_state(args: argparse.Namespace) -> int:
     from contact_residuals.pipeline.estimate_file import read_source
 
     out = check_output_path(args.out, [args.log])
-    robot = load_robot(
-        args.robot, allow_inconsistent=args.allow_inconsistent_inertia, fixed_base=args.fixed_base
-    )
+    robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
     log = read_source(args.log, robot, getattr(args, "map", None), torques=False)
     if (
         log.imu_frame is None

@@ -247,8 +247,11 @@ def test_help_and_list_robots(capsys: pytest.CaptureFixture[str]) -> None:
     assert rc == 0 and err == ""
     rows = {line.split()[0]: line for line in out.splitlines()}
     assert list(rows) == [
-        "anymal-c", "b1-z1", "g1", "go2", "icub", "romeo", "solo12", "talos"
+        "anymal-c", "b1-z1", "g1", "go2", "icub", "panda", "romeo", "solo12", "talos",
+        "ur10", "ur5",
     ]  # fmt: skip
+    for arm in ("panda", "ur10", "ur5"):
+        assert "fixed" in rows[arm], rows[arm]
     for quadruped in ("anymal-c", "b1-z1", "go2", "solo12"):
         assert "feet (point)" in rows[quadruped] and "no foot F/T" in rows[quadruped]
 

@@ -61,9 +61,10 @@ def test_dispatch(talos: cr.RobotModel) -> None:
     assert isinstance(fixed, KnownContacts) and not fixed.r_ext_observable
 
 
-def test_no_feet_is_a_clear_error(talos: cr.RobotModel) -> None:
-    with pytest.raises(ContactResidualsError, match="no F/T data"):
-        known_contacts(replace(talos, feet=()), ())
+def test_no_feet_and_bad_foot_kind(talos: cr.RobotModel) -> None:
+    none = known_contacts(replace(talos, feet=()), ())  # r_ext: the total, ground included
+    assert none.base == "floating" and not none.measured and not none.estimated
+    assert none.describe() == {"base": "floating", "measured": [], "estimated": []}
     with pytest.raises(ContactResidualsError, match="foot_kind"):
         known_contacts(replace(talos, foot_kind="hoof"), ())
 

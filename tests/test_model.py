@@ -86,9 +86,10 @@ def test_bad_input(tmp_path) -> None:  # type: ignore[no-untyped-def]
         "<axis xyz='0 0 1'/><limit lower='-1' upper='1' effort='1' velocity='1'/></joint></robot>"
     )
     with pytest.raises(cr.ContactResidualsError, match="floating-base robot is required"):
-        cr.RobotModel.from_urdf(fixed)
+        cr.RobotModel.from_urdf(fixed, floating=True)
     arm = cr.RobotModel.from_urdf(fixed, floating=False)
     assert arm.n == 1 and not arm.floating
+    assert not cr.RobotModel.from_urdf(fixed).floating  # fixed to the world: a fixed base
     planar = tmp_path / "planar.urdf"
     planar.write_text(fixed.read_text().replace("world", "base").replace("revolute", "planar"))
     with pytest.raises(cr.ContactResidualsError, match="unsupported type 'planar'"):

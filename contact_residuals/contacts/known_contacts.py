@@ -160,11 +160,12 @@ def known_contacts(robot: RobotModel, ft_frames: Sequence[str] = ()) -> KnownCon
 
     Returns:
         A fixed base: the mount only. A floating base with F/T frames: those, measured. A
-        floating base without: the robot's feet, estimated (an error when it names none).
+        floating base without: the robot's feet, estimated; none when it names no feet (a
+        hand, a wheeled base, a bare URDF): ``r_ext`` is then the total wrench of every
+        contact, ground reactions included (metadata ``known_contacts`` says so).
 
     Raises:
-        ContactResidualsError: a floating robot without F/T data and without feet, or a foot
-            kind other than ``"point"``/``"sole"``.
+        ContactResidualsError: a foot kind other than ``"point"``/``"sole"``.
     """
     frames = tuple(str(f) for f in ft_frames)
     if not robot.floating:
@@ -172,11 +173,8 @@ def known_contacts(robot: RobotModel, ft_frames: Sequence[str] = ()) -> KnownCon
     if frames:
         return KnownContacts("floating", measured=frames)
     feet = tuple(f for f in robot.feet if f)
-    if not feet:
-        raise ContactResidualsError(
-            f"robot {robot.name} has no F/T data in the log and no feet to estimate the ground "
-            "reactions at (name them in calibration.toml's [robot] feet)"
-        )
+    if not feet:  # a hand, a wheeled base, a URDF whose feet nobody named: r_ext is the total
+        return KnownContacts("floating")
     kind = robot.foot_kind
     if kind not in ("point", "sole"):
         raise ContactResidualsError(f"robot {robot.name}: foot_kind {kind!r} is not point|sole")

@@ -190,6 +190,14 @@ def _parse_urdf_xml(path: Path) -> ET.Element:
         raise ContactResidualsError(f"URDF {path} does not parse: {exc}") from None
 
 
+def _single_root(root: ET.Element) -> str | None:
+    """The URDF's root link, or None when it has not exactly one (validation says why)."""
+    links = [lk.get("name", "") for lk in root.findall("link")]
+    children = {c.get("link") for j in root.findall("joint") if (c := j.find("child")) is not None}
+    roots = [lk for lk in links if lk not in children]
+    return roots[0] if len(roots) == 1 else None
+
+
 def _urdf_root_link(root: ET.Element, path: Path) -> str:
     links = [lk.get("name", "") for lk in root.findall("link")]
     if root.tag != "robot" or not links:
@@ -304,9 +312,9 @@ class RobotModel:
         if not urdf.is_file():
             raise ContactResidualsError(f"URDF file not found: {urdf}")
         xml = _parse_urdf_xml(urdf)
-        if floating is None:
-            floating = _urdf_root_link(xml, urdf) != "world"
         problems = validate_urdf_xml(xml)
+        if floating is None:  # an invalid tree is reported below, with every problem
+            floating = _single_root(xml) != "world"
         pin = _pinocchio()
 
         def build() -> Any:

@@ -49,6 +49,17 @@ __all__ = [
     "warm_up",
 ]
 
+#: Dask settings of the in-process LocalCluster: its workers' sampling profiler (a stack walk
+#: every 10 ms under the GIL), the memory monitor at 10 Hz and the event-loop ticks at 50 Hz
+#: cost the workers ≈ 10 % of their CPU and the scheduler's process ≈ 4 % of a core on a
+#: machine whose cores all run tasks (``benchmarks/bench_batch.py``); every figure stays.
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.tick.interval": "1s",
+}
+
 #: ``--scheduler`` value of an in-process LocalCluster
 LOCAL = "local"
 
@@ -157,9 +168,14 @@ def open_client(
     # Dask's own messages (a worker lost, a task rescheduled) are not the command's output
     for name in ("distributed", "tornado"):
         logging.getLogger(name).setLevel(logging.ERROR)
+    import dask
+
     cluster = None
+    quiet = contextlib.ExitStack()
     if scheduler == LOCAL:
         n = workers or os.cpu_count() or 1
+        # the nannies hand the settings to the worker processes they start
+        quiet.enter_context(dask.config.set(LOCAL_CLUSTER_CONFIG))
         cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
             memory_limit=memory_limit if memory_limit is not None else "auto",
@@ -171,7 +187,6 @@ def open_client(
                 "--workers sets the size of a local cluster; a scheduler at an address has "
                 "the workers started for it"
             )
-        import dask
 
         try:  # Dask's connect timeout (DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT)
             client = Client(scheduler, timeout=dask.config.get("distributed.comm.timeouts.connect"))
@@ -187,6 +202,7 @@ def open_client(
         client.close()
         if cluster is not None:
             cluster.close()
+        quiet.close()
 
 
 class TaskFailure:
