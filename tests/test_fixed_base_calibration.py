@@ -160,3 +160,46 @@ def test_calibrated_directory_is_fixed_and_reads_back(tmp_path: Path) -> None:
     r_mem = run_on_log(cr.ClassicalResidualObserver(res.calibrated_robot(), held.dt, 20.0), held)
     r_dir = run_on_log(cr.ClassicalResidualObserver(back, held.dt, 20.0), held)
     np.testing.assert_allclose(r_dir, r_mem, atol=1e-6 * np.abs(r_mem).max() + 1e-9)
+
+
+def test_every_observer_has_the_drive_train() -> None:
+    """The first-order and Kalman observers of a fixed-base estimate (the shared observer
+    kernel) use the rotor inertia and torque bias as the classical residual does."""
+    robot = ur10()
+    lg = as_log(
+        synthetic_log(robot, duration=3.0, armature=ARM, viscous=VISC, coulomb=COUL, bias=BIAS)
+    )
+    cal = RobotCalibration(VISC, COUL, VSCALE, {}, armature=ARM, torque_bias=BIAS)
+    with_drive = replace(robot, calibration=cal)
+    without = replace(robot, calibration=RobotCalibration(VISC, COUL, VSCALE, {}))
+    r1 = run_on_log(cr.ResidualObserver(with_drive, lg.dt, 50.0, 50.0), lg)[:, : robot.n]
+    r0 = run_on_log(cr.ResidualObserver(without, lg.dt, 50.0, 50.0), lg)[:, : robot.n]
+    rc = run_on_log(cr.ClassicalResidualObserver(with_drive, lg.dt, 50.0), lg)
+    assert np.abs(r1[100:]).max() < 2e-3 * np.abs(r0[100:]).max()
+    np.testing.assert_allclose(r1, rc, atol=1e-6 * np.abs(r0).max())
+
+
+def test_residual_floor_reads_back_and_raises_the_detection_noise(tmp_path: Path) -> None:
+    """calibration.toml's fit report floor, in the estimator's channel order, is added in
+    quadrature to the detector's noise; an unknown channel is a one-line error."""
+    from contact_residuals.dynamics.calibrated import read_calibration
+    from contact_residuals.pipeline.estimation import detection_noise_std
+
+    robot = ur10()
+    kw = dict(armature=ARM, viscous=VISC, coulomb=COUL, bias=BIAS)
+    logs = [synthetic_log(robot, duration=6.0, dt=2e-3, seed=s, **kw) for s in (0, 1)]
+    res = calibrate(robot, logs, window=0.1, velocity_scale=VSCALE)
+    write_calibration(res, tmp_path / "cal", ["a.csv"])
+    back = load_robot(str(tmp_path / "cal"))
+    assert back.calibration is not None and back.calibration.residual_floor is not None
+    floor = back.calibration.residual_floor
+    n = robot.n
+    np.testing.assert_allclose(floor[:n], res.floor_after, rtol=1e-9)
+    np.testing.assert_array_equal(floor[n:], 0.0)
+    sigma = np.full(n + 6, 0.5)
+    np.testing.assert_allclose(detection_noise_std(back, sigma), np.hypot(sigma, floor))
+    np.testing.assert_array_equal(detection_noise_std(robot, sigma), sigma)  # uncalibrated
+    toml = tmp_path / "cal" / "calibration.toml"
+    toml.write_text(toml.read_text().replace('channels = ["shoulder_pan_joint"', 'channels = ["x"'))
+    with pytest.raises(cr.ContactResidualsError, match="unknown channel 'x'"):
+        read_calibration(toml, robot.joint_names)

@@ -180,6 +180,12 @@ def test_package_uri_search_order(tmp_path, monkeypatch: pytest.MonkeyPatch) -> 
     # 4. the entry is the package folder itself
     monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ros" / "src" / "my_robot"))
     assert resolve_package_uri(uri, away) == str(tmp_path / "ros/src/my_robot/meshes/box.stl")
+    # 4b. a package folder named otherwise: its package.xml names it (the UR10e data's URe/)
+    renamed = tmp_path / "data" / "URe"
+    _stl(renamed / "meshes" / "box.stl")
+    (renamed / "package.xml").write_text("<package><name> my_robot </name></package>")
+    (renamed / "urdf").mkdir()
+    assert resolve_package_uri(uri, renamed / "urdf" / "r.urdf") == str(renamed / "meshes/box.stl")
     # 5. ROS 2: AMENT_PREFIX_PATH/share
     monkeypatch.delenv("ROS_PACKAGE_PATH")
     _stl(tmp_path / "install" / "share" / "my_robot" / "meshes" / "box.stl")

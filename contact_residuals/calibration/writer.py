@@ -87,7 +87,10 @@ def calibrated_urdf(result: CalibrationResult) -> str:
     for mesh in root.iter("mesh"):
         fn = mesh.get("filename")
         if fn:
-            mesh.set("filename", resolve_package_uri(fn, src))
+            try:
+                mesh.set("filename", resolve_package_uri(fn, src))
+            except ContactResidualsError:  # absent here (a visual mesh not shipped): kept as
+                pass  # written, as the source URDF had it; the model does not need it
     ET.indent(root, space="  ")
     head = (
         '<?xml version="1.0"?>\n'

@@ -62,6 +62,10 @@ class RobotCalibration:
         torque_bias: (n,) constant bias of the measured torque (N·m, subtracted), or None.
         drive_gains: (n,) current → torque gains (N·m/A) the calibration logs were read
             with (a record: the log's mapping applies them), or None.
+        residual_floor: (n + 6,) what the calibrated model still leaves in contact-free
+            residuals, per channel in the estimator's order [r_int (n), r_ext moment (3),
+            force (3)] (N·m or N; the fit report's RMS window-mean residual, zero for a
+            channel it does not list), or None: detection adds it to the noise.
     """
 
     viscous: Array
@@ -72,10 +76,45 @@ class RobotCalibration:
     armature: Array | None = None
     torque_bias: Array | None = None
     drive_gains: Array | None = None
+    residual_floor: Array | None = None
+
+
+#: the fit report's names of the base channels, in the estimator's r_ext order
+BASE_CHANNELS = (
+    "base_moment_x", "base_moment_y", "base_moment_z", "base_force_x", "base_force_y",
+    "base_force_z",
+)  # fmt: skip
+
+
+def _residual_floor(doc: dict[str, Any], joint_names: tuple[str, ...], path: Path) -> Array | None:
+    """``[fit.residual_floor]`` ``after`` in the estimator's channel order (see
+    :class:`RobotCalibration`), or None when the file has none."""
+    fit = doc.get("fit", {})
+    table = fit.get("residual_floor") if isinstance(fit, dict) else None
+    if not isinstance(table, dict) or "after" not in table:
+        return None
+    names, after = table.get("channels", []), table["after"]
+    if not (isinstance(names, list) and isinstance(after, list) and len(names) == len(after)):
+        raise ContactResidualsError(f"{path}: fit.residual_floor needs as many channels as after")
+    n = len(joint_names)
+    floor = np.zeros(n + 6)
+    for name, v in zip(names, after, strict=True):
+        if name in joint_names:
+            i = joint_names.index(name)
+        elif name in BASE_CHANNELS:
+            i = n + BASE_CHANNELS.index(name)
+        else:
+            raise ContactResidualsError(f"{path}: fit.residual_floor has unknown channel {name!r}")
+        x = float(v)
+        if not (np.isfinite(x) and x >= 0):
+            raise ContactResidualsError(f"{path}: fit.residual_floor must be non-negative")
+        floor[i] = x
+    return floor
 
 
 def read_calibration(path: Path, joint_names: tuple[str, ...]) -> RobotCalibration:
-    """Parse the friction and F/T offsets of ``calibration.toml`` (the fit report is ignored)."""
+    """Parse the friction, F/T offsets and drive train of ``calibration.toml`` and, from the
+    fit report, the residual floor the calibrated model leaves."""
     doc = _read_toml(path)
 
     def vec(x: Any, size: int, where: str) -> Array:
@@ -118,7 +157,8 @@ def read_calibration(path: Path, joint_names: tuple[str, ...]) -> RobotCalibrati
     arm = extra["armature"]
     if arm is not None and np.any(arm < 0):
         raise ContactResidualsError(f"{path}: drive.armature must be non-negative")
-    return RobotCalibration(visc, coul, scale, offsets, str(path), **extra)
+    floor = _residual_floor(doc, tuple(joint_names), path)
+    return RobotCalibration(visc, coul, scale, offsets, str(path), **extra, residual_floor=floor)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ example-robot-data).
 from __future__ import annotations
 
 import os
+import re
 import sys
 import sysconfig
 from dataclasses import dataclass
@@ -204,7 +205,7 @@ def package_uri_candidates(uri: str, urdf_path: Path) -> list[Path]:
     out: list[Path] = []
 
     def inside(root: Path) -> None:
-        if root.name == pkg:
+        if root.name == pkg or _package_name(root) == pkg:  # ROS: package.xml names it
             out.append(root / rel)
         out.append(root / pkg / rel)
 
@@ -222,6 +223,17 @@ def package_uri_candidates(uri: str, urdf_path: Path) -> list[Path]:
     except ContactResidualsError:
         pass
     return list(dict.fromkeys(out))  # unique, in order
+
+
+def _package_name(folder: Path) -> str | None:
+    """The ``<name>`` of ``folder/package.xml`` (a ROS package whose folder is named
+    otherwise, e.g. ``URe/`` holding ``ur_e_description``), or None."""
+    try:
+        text = (folder / "package.xml").read_text(errors="replace")
+    except OSError:
+        return None
+    m = re.search(r"<name>\s*([^<\s]+)\s*</name>", text)
+    return m.group(1) if m else None
 
 
 def resolve_package_uri(uri: str, urdf_path: Path) -> str:

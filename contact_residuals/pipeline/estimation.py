@@ -290,6 +290,7 @@ def estimate_log(
                 "known_contacts": known.describe(),
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
+                "detection_residual_floor": _floor_list(robot),
                 "options": opts.to_dict(),
                 **(sm.metadata() if sm is not None else {"smoothed": False}),
             }
@@ -303,15 +304,16 @@ def estimate_log(
             "force_window": KALMAN_FORCE_WINDOW if kind.startswith("kalman") else None
         }
         R_det = R if feet is None else feet.unexplained  # what the stance feet leave
+        sigma_det = detection_noise_std(robot, sigma)
         if calibration == "noise":
             flags, detector = detect(
-                robot, log, R_det, sigma, cov, settle, velocity_bandwidth=tracker
+                robot, log, R_det, sigma_det, cov, settle, velocity_bandwidth=tracker
             )
         if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
             flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
         if feet is not None:  # the contact solved jointly with the explaining feet
             loc = _localize_with_feet(
-                robot, log, out, feet, flags, R_det, sigma, settle, feet_sigma
+                robot, log, out, feet, flags, R_det, sigma_det, settle, feet_sigma
             )
             out.update(loc)
             out.update(base_est)
@@ -367,6 +369,25 @@ def _with_payload(
     meta = json.loads(str(out["metadata"][()]))
     meta["payload"] = payload_metadata(robot, log, r, opts.classical_gain, str(opts.payload_frame))
     return meta
+
+
+def _floor_list(robot: RobotModel) -> list[float] | None:
+    cal = robot.calibration
+    return None if cal is None or cal.residual_floor is None else cal.residual_floor.tolist()
+
+
+def detection_noise_std(robot: RobotModel, sigma: ArrayLike) -> NDArray[np.float64]:
+    """The residual std the detector's thresholds use: the noise's (``sigma``, (n + 6,)), and
+    on a calibrated robot what its model still leaves in contact-free residuals (the
+    calibration's ``residual_floor``, added in quadrature): on the UR10e's held-out runs the
+    noise alone flags 96-98 % of the samples, with the floor 4-11 % (a real arm's model
+    error and stiction are not noise)."""
+    s = np.asarray(sigma, dtype=np.float64)
+    cal = robot.calibration
+    floor = None if cal is None else cal.residual_floor
+    if floor is None or floor.shape != s.shape:
+        return s
+    return np.hypot(s, floor)
 
 
 def mounted(robot: RobotModel, log: RobotLog) -> RobotLog:
