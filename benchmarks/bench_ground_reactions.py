@@ -11,7 +11,8 @@ then the same log without its ``base_*`` keys, ``--base-state imu``) and compare
 - stance: ``foot_stance`` against MuJoCo's contact, share right outside ± 20 ms of a
   touch-down or lift-off, and the largest delay of a touch-down;
 - the unknown contact: false detections on the quiet logs (detected intervals), the
-  detection delay of each push of ≥ 5 % of the weight on the pushed logs.
+  detection delay of each push of ≥ 5 % of the weight on the pushed logs;
+- with the estimated base state: its velocity error (F0, RMS of the norm) and tilt error.
 
 Usage: python benchmarks/bench_ground_reactions.py LOG_DIR [--robots go2 ...] [--json OUT]
 """
@@ -46,6 +47,17 @@ def intervals(flags: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
+def tilt_error_deg(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
+    """Angle between the estimated and the true base z axes in the world (roll/pitch), deg."""
+
+    def z_axis(q: np.ndarray) -> np.ndarray:
+        x, y, z, w = q.T
+        return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], 1)
+
+    c = np.clip(np.sum(z_axis(q_est) * z_axis(q_true), axis=1), -1.0, 1.0)
+    return np.degrees(np.arccos(c))
+
+
 def evaluate(raw: dict[str, Any], est: dict[str, Any], weight: float, settle: float) -> dict:
     t = raw["time"]
     dt = float(t[1] - t[0])
@@ -69,6 +81,12 @@ def evaluate(raw: dict[str, Any], est: dict[str, Any], weight: float, settle: fl
     right = (st_est == on_true)[~edge]
     det = est.get("contact_detected")
     out: dict[str, Any] = {"err": err, "stance_right": right, "touchdown_delays": delays}
+    if "base_linear_velocity" in est:  # the estimated base state against the truth (F0)
+        dv = est["base_linear_velocity"][k0:] - raw["truth_base_linear_velocity"][k0:]
+        out["velocity_err"] = dv
+        out["tilt_err_deg"] = tilt_error_deg(
+            est["base_quaternion"][k0:], raw["truth_base_quaternion"][k0:]
+        )
     if det is not None:
         det = np.asarray(det, bool)[k0:]
         forces = raw["truth_contact_forces_world"][k0:]
@@ -157,6 +175,10 @@ def main() -> int:
             if np.isfinite(pd).any()
             else None,
         }
+        if "velocity_err" in acc:
+            dv = np.concatenate(acc["velocity_err"])
+            row["base_velocity_rms_mm_s"] = float(np.sqrt(np.mean(np.sum(dv**2, axis=1))) * 1e3)
+            row["tilt_rms_deg"] = float(np.sqrt(np.mean(np.concatenate(acc["tilt_err_deg"]) ** 2)))
         summary[f"{robot}/{bs}"] = row
         print(f"  {robot:9s} base {bs:5s} {json.dumps(row)}")
     if args.json:

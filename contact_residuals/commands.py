@@ -311,6 +311,7 @@ def cmd_base_state(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.model import load_robot
     from contact_residuals.io.files import check_output_path, write_npz
     from contact_residuals.pipeline.estimate_file import read_source
+    from contact_residuals.pipeline.estimated_base import base_state_feet
 
     out = check_output_path(args.out, [args.log])
     robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
@@ -321,18 +322,21 @@ def cmd_base_state(args: argparse.Namespace) -> int:
         or log.imu_linear_acceleration is None
     ):
         raise ContactResidualsError(f"{args.log} has no IMU keys: cannot estimate the base state")
-    if not log.ft_frames:
-        raise ContactResidualsError(f"{args.log} has no foot F/T sensors (ft_frames)")
+    frames, force, moment, options = base_state_feet(robot, log)
+    if not frames:
+        raise ContactResidualsError(
+            f"{args.log} has no foot F/T sensors (ft_frames) and robot {robot.name!r} names no "
+            "feet whose loads its joint torques would give"
+        )
     quat = None
     if args.initial_yaw is not None:
         quat = np.array([0.0, 0.0, math.sin(args.initial_yaw / 2), math.cos(args.initial_yaw / 2)])
-    options: dict[str, Any] = {}
     if args.velocity_bandwidth is not None:
         options["velocity_bandwidth"] = args.velocity_bandwidth
     est = estimate_base_state(
         robot, log.time, log.q, log.dq, log.imu_frame, log.imu_angular_velocity,
-        log.imu_linear_acceleration, log.ft_frames, log.ft_force, initial_quaternion=quat,
-        initial_position=args.initial_position, ft_moment=log.ft_moment, **options,
+        log.imu_linear_acceleration, frames, force, initial_quaternion=quat,
+        initial_position=args.initial_position, ft_moment=moment, **options,
     )  # fmt: skip
     meta = {
         "robot": robot.name,
@@ -340,13 +344,15 @@ def cmd_base_state(args: argparse.Namespace) -> int:
         "initial_yaw": args.initial_yaw,
         "initial_position": args.initial_position,
         "base_state_tracker_hz": options.get("velocity_bandwidth", "default"),
+        # the feet's loads: the F/T sensors', or their legs' joint torques (no foot F/T)
+        "feet_loads": "ft" if log.k else "joint_torques",
     }
     write_npz(
         out,
         {
             "time": log.time,
             **{k: v for k, v in est.items() if k != "stance"},
-            "ft_frames": np.array(log.ft_frames, dtype=str),
+            "ft_frames": np.array(frames, dtype=str),
             "stance": est["stance"],
             "metadata": np.array(json.dumps(meta)),
         },

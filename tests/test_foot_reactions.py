@@ -244,3 +244,35 @@ def test_bad_foot_contact_shape_is_a_one_line_error(raw: dict[str, Any], tmp_pat
 def test_stance_settings_checked(g1: cr.RobotModel) -> None:
     with pytest.raises(ContactResidualsError):
         FootReactionSolver(g1, known_contacts(g1, ()).estimated, StanceSettings(force_off=9.0))
+
+
+def test_static_foot_wrenches_match_mujoco_soles(g1: cr.RobotModel, raw: dict[str, Any]) -> None:
+    """The feet's loads from their legs' joint torques (the base-state estimator's, before any
+    residual) against MuJoCo's sole wrenches, in the sole frames: force within 2 % of the
+    weight RMS, the centre of pressure within 1 cm on 99 % of the samples while the sole carries
+    ≥ 20 % (a step push's first milliseconds accelerate the legs: quasi-static no more)."""
+    from contact_residuals.contacts.foot_reactions import static_foot_wrenches
+
+    feet = known_contacts(g1, ()).estimated
+    assert [f.frame for f in feet] == list(raw["ft_frames"])
+    f, m = static_foot_wrenches(
+        g1, feet, raw["q"], raw["tau_motor"], str(raw["imu_frame"]),
+        raw["imu_linear_acceleration"],
+    )  # fmt: skip
+    weight = float(g1.mass.sum()) * 9.81
+    err = np.linalg.norm(f - raw["ft_force"], axis=2)
+    assert np.sqrt(np.mean(err**2)) < 0.02 * weight, np.sqrt(np.mean(err**2)) / weight
+    fz = raw["ft_force"][:, :, 2]
+    loaded = fz > 0.2 * weight
+    assert loaded.mean() > 0.5
+
+    def cop(force: np.ndarray, moment: np.ndarray) -> np.ndarray:  # sole plane z = 0
+        return np.stack([-moment[..., 1] / force[..., 2], moment[..., 0] / force[..., 2]], -1)
+
+    d = np.linalg.norm(cop(f, m) - cop(raw["ft_force"], raw["ft_moment"]), axis=-1)[loaded]
+    assert np.quantile(d, 0.99) < 0.01 and np.median(d) < 0.002, np.quantile(d, [0.5, 0.99])
+    with pytest.raises(ContactResidualsError, match="motor torques"):
+        static_foot_wrenches(
+            g1, feet, raw["q"], np.full_like(raw["tau_motor"], np.nan), str(raw["imu_frame"]),
+            raw["imu_linear_acceleration"],
+        )  # fmt: skip

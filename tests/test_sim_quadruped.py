@@ -334,3 +334,49 @@ def test_issue22_scenarios() -> None:
         assert f"g1-noft-{kind}" in names
         sc = load_scenario(f"g1-noft-{kind}", check_robot=False)
         assert sc.sim.foot_ft is False and sc.forces
+
+
+def test_base_state_without_ft_from_the_legs_torques(tmp_path: Path) -> None:
+    """Go2 swaying, no F/T and no base keys: the base state from the IMU, the encoders and the
+    feet's loads from their legs' joint torques (against MuJoCo's base), then the ground
+    reactions from the residuals on that base state (against MuJoCo's contacts); the
+    ``base-state`` command takes the same path."""
+    import warnings
+
+    from contact_residuals.cli import main
+    from contact_residuals.io.log import BASE_KEYS, log_from_dict, write_log
+    from contact_residuals.pipeline.estimation import estimate_log
+
+    rb = robot("go2")
+    raw = Simulator(load_scenario("go2-sway").with_(duration=3.0, seed=11), robot=rb).run()
+    data = {k: v for k, v in raw.items() if k not in (*BASE_KEYS, "base_position")}
+    assert not any(k.startswith("ft_") for k in data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est = estimate_log(rb, log_from_dict(data, rb), noise="standard", base_state="imu")
+    k0 = 500  # the estimator's first 0.5 s: converging from rest
+    dv = est["base_linear_velocity"][k0:] - raw["truth_base_linear_velocity"][k0:]
+    v_rms = float(np.sqrt(np.mean(np.sum(dv**2, axis=1))))
+    assert v_rms < 0.02, v_rms
+
+    def z_axis(q: np.ndarray) -> np.ndarray:  # the base's z axis in the world (x, y, z, w)
+        x, y, z, w = q.T
+        return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], 1)
+
+    cos = np.sum(z_axis(est["base_quaternion"][k0:]) * z_axis(raw["truth_base_quaternion"][k0:]), 1)
+    tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    # no sole lies flat on a point foot: the accelerometer's bias tilts the estimate (≈ 0.5°
+    # with the standard IMU profile); the plane of three stance feet would level it
+    assert tilt.max() < 1.0, tilt.max()
+    F_true = raw["truth_foot_forces_world"][k0:]
+    on = F_true[:, :, 2] > 0
+    err = (est["foot_forces_world"][k0:] - F_true)[on]
+    assert np.sqrt(np.mean(err**2, axis=0)).max() < 0.03 * weight("go2")
+    assert est["foot_stance"][k0:][on].mean() > 0.99
+    log = tmp_path / "go2.npz"
+    write_log(log, data)
+    out = tmp_path / "base.npz"
+    assert main(["base-state", str(log), "--robot", "go2", "--out", str(out)]) == 0
+    b = np.load(out)
+    assert list(b["ft_frames"]) == list(rb.feet) and b["stance"][k0:].mean() > 0.99
+    assert '"feet_loads": "joint_torques"' in str(b["metadata"][()])

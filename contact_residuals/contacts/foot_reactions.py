@@ -58,6 +58,7 @@ __all__ = [
     "foot_reactions_kernel",
     "sole_plane_height",
     "estimate_feet",
+    "static_foot_wrenches",
     "NOISE_FREE_STD",
 ]
 
@@ -606,3 +607,104 @@ class FootReactionSolver:
             raise ContactResidualsError("foot_contact has NaN or Inf values")
         scale = np.percentile(np.abs(h), 95, axis=0)
         return np.ascontiguousarray(h / np.where(scale > 0, scale, 1.0))
+
+
+def static_foot_wrenches(
+    robot: RobotModel,
+    feet: Sequence[Foot],
+    q: ArrayLike,
+    tau: ArrayLike,
+    imu_frame: str,
+    imu_linear_acceleration: ArrayLike,
+    level_point_feet: bool = False,
+) -> tuple[Array, Array]:
+    """Each foot's ground reaction from its leg's joint torques alone, quasi-statically: the
+    loads of feet without F/T for the base-state estimator, which must run before any residual
+    (the residuals need its base velocity).
+
+    Per sample, the joint rows of the equations of motion at rest, M q̈ + C q̇ ≈ 0:
+    ``S_Lᵀ X_f w_f = −(τ_L + τ_g,L)`` for the joints L that move foot f and no other foot,
+    with τ_g the generalized force of the apparent gravity ``−F0_R_imu a_imu`` (the
+    accelerometer's specific force: gravity and the base's linear acceleration) on each joint's
+    subtree, S the joint axes in F0 and X_f the foot's wrench map (``[p×; 1]`` for a point
+    foot, ``[[1, p×], [0, 1]]`` for a sole), solved by least squares (minimum norm when the
+    leg has fewer joints than the foot has unknowns). What it leaves out — the legs' own
+    accelerations, friction — is small beside a stance foot's load, which is all the
+    estimator's stance hysteresis needs.
+
+    Args:
+        robot: a floating-base robot.
+        feet: the feet (``KnownContacts.estimated``).
+        q, tau: (T, n) joint positions and motor torques (robot order).
+        imu_frame: the IMU's URDF frame; imu_linear_acceleration (T, 3) its specific force.
+        level_point_feet: a point foot's force in its level contact frame instead (z against
+            the apparent gravity, x the foot frame's x made horizontal): a point foot's frame
+            turns with its shank, so its z is not the ground normal the stance test of
+            :mod:`~contact_residuals.base_state.stance` reads (normal force, friction cone).
+
+    Returns:
+        ``force`` (T, n_feet, 3) and ``moment`` (T, n_feet, 3, about the foot frame origin;
+        zero for point feet): the ground's wrench on each foot in the foot's frame, as a foot
+        F/T sensor would give it.
+    """
+    from contact_residuals.contacts.raycast import pose_kernel
+
+    Q = np.ascontiguousarray(q, dtype=float)
+    Tau = np.asarray(tau, dtype=float)
+    acc = np.asarray(imu_linear_acceleration, dtype=float)
+    T, n = Q.shape[0], robot.n
+    nb, nf = n + 1, len(feet)
+    if Tau.shape != (T, n) or acc.shape != (T, 3):
+        raise ContactResidualsError("static foot wrenches need q, tau (T, n) and accel (T, 3)")
+    if not np.all(np.isfinite(Tau)):
+        raise ContactResidualsError(
+            "the log has no usable motor torques: the loads of feet without F/T come from them"
+        )
+    imu = robot.frame(imu_frame)
+    anc = robot.ancestors  # (nb, n): joint j moves body b
+    frames = [robot.frame(f.frame) for f in feet]
+    moves = np.array([anc[fr.body] for fr in frames])  # (nf, n)
+    legs = [np.flatnonzero(moves[i] & (moves.sum(axis=0) == 1)) for i in range(nf)]
+    # subtree[i, b]: body b is in the subtree of body i (b = i or joint i moves b)
+    subtree = np.eye(nb, dtype=bool)
+    subtree[1:, :] |= anc.T
+    D = subtree.astype(float)
+    ti, tf = robot.tree_int, robot.tree_float
+    mass, com, icom = robot.mass, robot.com, robot.inertia_com
+    R0, p0 = np.empty((nb, 3, 3)), np.empty((nb, 3))
+    S0, G = np.empty((6, n)), np.empty((n, 6))
+    force, moment = np.zeros((T, nf, 3)), np.zeros((T, nf, 3))
+    for k in range(T):
+        pose_kernel(ti, tf, Q[k], mass, com, icom, R0, p0, S0, G)
+        g0 = -(R0[imu.body] @ imu.body_R_frame) @ acc[k]  # apparent gravity in F0
+        c = np.einsum("bij,bj->bi", R0, com) + p0  # body CoMs in F0
+        m_sub = D @ mass
+        mc_sub = D @ (mass[:, None] * c)
+        # generalized force of gravity on joint j (moving body j + 1): S_jᵀ [mc × g; m g]
+        W = np.hstack([np.cross(mc_sub[1:], g0), m_sub[1:, None] * g0[None, :]])  # (n, 6)
+        tau_g = np.einsum("aj,ja->j", S0, W)
+        for i, (fr, foot, L) in enumerate(zip(frames, feet, legs, strict=True)):
+            if L.size == 0:
+                continue
+            R = R0[fr.body] @ fr.body_R_frame
+            p = R0[fr.body] @ fr.body_p_frame + p0[fr.body]
+            px = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+            if foot.unknowns == 3:
+                X = np.vstack([px, np.eye(3)])
+            else:
+                X = np.block([[np.eye(3), px], [np.zeros((3, 3)), np.eye(3)]])
+            A = S0[:, L].T @ X
+            w = np.linalg.lstsq(A, -(Tau[k, L] + tau_g[L]), rcond=None)[0]
+            if foot.unknowns == 3:
+                if level_point_feet:
+                    z = -g0 / max(float(np.linalg.norm(g0)), 1e-9)
+                    x = R[:, 0] - (R[:, 0] @ z) * z
+                    if np.linalg.norm(x) < 1e-6:
+                        x = R[:, 1] - (R[:, 1] @ z) * z
+                    x /= np.linalg.norm(x)
+                    R = np.column_stack([x, np.cross(z, x), z])
+                force[k, i] = R.T @ w
+            else:
+                moment[k, i] = R.T @ w[:3]
+                force[k, i] = R.T @ w[3:]
+    return force, moment

@@ -90,6 +90,43 @@ def tracker_bandwidth_for(observer: str) -> float:
     return TRACKER_BANDWIDTH_HZ if observer == "first-order" else 0.0
 
 
+def base_state_feet(
+    robot: RobotModel, log: RobotLog, samples: int | None = None
+) -> tuple[tuple[str, ...], NDArray[np.float64], NDArray[np.float64] | None, dict[str, Any]]:
+    """The feet the base-state estimator anchors on and their loads: the log's F/T sensors,
+    or on a robot without foot F/T (a log without ``ft_*`` keys) its feet with the loads
+    their legs' joint torques hold
+    (:func:`~contact_residuals.contacts.foot_reactions.static_foot_wrenches`, from the
+    encoders, motor torques and accelerometer: the residuals, which would give them better,
+    need the base state first).
+
+    Args:
+        robot, log: the robot and its log.
+        samples: the first ``samples`` samples only (None: all of them).
+
+    Returns:
+        (foot frames, force (T, k, 3), moment (T, k, 3) or None) in the feet's frames (a
+        point foot's force in its level contact frame, whose z is the ground normal), and
+        the estimator's options they need: point feet have no sole to lie flat, so the
+        level-ground constraint (a stance sole's normal is the world's z) is off for them.
+    """
+    T = len(log) if samples is None else min(len(log), samples)
+    if log.k or log.imu_frame is None or log.imu_linear_acceleration is None:
+        return tuple(log.ft_frames), log.ft_force[:T], log.ft_moment[:T], {}
+    from contact_residuals.contacts.foot_reactions import static_foot_wrenches
+    from contact_residuals.contacts.known_contacts import known_contacts
+
+    feet = known_contacts(robot, ()).estimated
+    if not feet:
+        return (), log.ft_force[:T], log.ft_moment[:T], {}
+    force, moment = static_foot_wrenches(
+        robot, feet, log.q[:T], log.tau_motor[:T], log.imu_frame, log.imu_linear_acceleration[:T],
+        level_point_feet=True,  # a point foot's normal: the ground's, not its shank's z
+    )  # fmt: skip
+    options = {"level_ground": False} if any(f.kind == "point" for f in feet) else {}
+    return tuple(f.frame for f in feet), force, moment, options
+
+
 def with_base_state(
     robot: RobotModel,
     log: RobotLog,
@@ -125,11 +162,12 @@ def with_base_state(
         raise ContactResidualsError("missing key 'imu_linear_acceleration'")
     init_q = log.base_quaternion[0] if log.base_given else None
     init_p = log.base_position[0] if log.base_given and log.base_position is not None else None
+    frames, force, moment, feet_options = base_state_feet(robot, log)
     est = estimate_base_state(
         robot, log.time, log.q, log.dq, log.imu_frame, log.imu_angular_velocity,
-        log.imu_linear_acceleration, log.ft_frames, log.ft_force,
-        initial_quaternion=init_q, initial_position=init_p, ft_moment=log.ft_moment,
-        velocity_bandwidth=velocity_bandwidth,
+        log.imu_linear_acceleration, frames, force,
+        initial_quaternion=init_q, initial_position=init_p, ft_moment=moment,
+        velocity_bandwidth=velocity_bandwidth, **feet_options,
     )  # fmt: skip
     est.pop("stance")
     new = dataclasses.replace(
@@ -238,8 +276,11 @@ def estimator_covariance(
         raise ContactResidualsError("the log has no IMU keys: no base-state covariance")
     assert log.imu_linear_acceleration is not None
     noise = noise_from_log(log.imu_angular_velocity, log.imu_linear_acceleration, log.dq)
-    est = BaseStateEstimator(robot, log.imu_frame, feet=list(log.ft_frames), dt=log.dt, noise=noise)
     T0 = max(1, min(len(log), int(round(horizon / log.dt))))
+    frames, feet_force, _, feet_options = base_state_feet(robot, log, T0)
+    est = BaseStateEstimator(
+        robot, log.imu_frame, feet=list(frames), dt=log.dt, noise=noise, **feet_options
+    )
     force = np.zeros((T0, 3))
     m = robot.total_mass
     base_R_imu = np.eye(3)
@@ -247,7 +288,7 @@ def estimator_covariance(
     for k in range(T0):
         est.update(
             log.q[k], log.dq[k], log.imu_angular_velocity[k], log.imu_linear_acceleration[k],
-            log.ft_force[k], t=float(log.time[k]),
+            feet_force[k], t=float(log.time[k]),
         )  # fmt: skip
         world_R_base = quaternion_to_rotation(log.base_quaternion[k])
         base_R_imu = world_R_base.T @ est.imu_state[0]
