@@ -97,3 +97,46 @@ def test_baseline_rules() -> None:
     assert np.all(b[t > 3.0] == 0.0)
     with pytest.raises(ContactResidualsError):
         stiction_baseline(t, dq, r, StictionConfig(static_friction=-1.0))
+
+
+def _window_floor(r: np.ndarray, time: np.ndarray, window: float = 0.1) -> np.ndarray:
+    """RMS of the residual's window means per joint: what ``calibrate`` reports as the
+    calibrated model's residual floor (``[fit.residual_floor]``)."""
+    m = max(1, int(round(window / float(np.median(np.diff(time))))))
+    w = r[: (len(r) // m) * m].reshape(-1, m, r.shape[1]).mean(axis=1)
+    return np.sqrt(np.mean(w**2, axis=0))
+
+
+def test_estimate_of_a_still_arm_pushed_push_after_push(pushed) -> None:  # type: ignore[no-untyped-def]
+    """``estimate_log`` of a calibrated fixed-base arm (its residual floor measured on another,
+    contact-free run, as ``calibrate`` reports it) runs its detection on r − b with static
+    friction BREAKAWAY_RATIO × the calibrated Coulomb level (metadata ``stiction``): one
+    detection per push, none before the first, each ending before the next."""
+    import json
+
+    from contact_residuals.pipeline.estimation import BREAKAWAY_RATIO, estimate_log
+
+    _, log, _ = pushed
+    lg_free = simulate_pushes(str(ur10_urdf()), (), 6.0, seed=1)  # no push, other noise
+    lg_free.joint_names = ur10().joint_names
+    free = as_log(lg_free)
+    r_free = run_on_log(
+        cr.ClassicalResidualObserver(
+            replace(ur10(), calibration=RobotCalibration(VISC, FC, 0.01, {})), free.dt, 20.0
+        ),
+        free,
+    )
+    floor = np.concatenate([_window_floor(r_free[100:], free.time[100:]), np.zeros(6)])
+    cal = RobotCalibration(VISC, FC, 0.01, {}, residual_floor=floor)
+    robot = replace(ur10(), calibration=cal)
+    est = estimate_log(robot, log, localize=True, gain_internal=20.0)
+    meta = json.loads(str(est["metadata"][()]))
+    np.testing.assert_allclose(meta["stiction"]["static_friction"], BREAKAWAY_RATIO * FC)
+    iv = contact_intervals(est["contact_detected"], log.time)
+    assert len(iv) == 3, iv
+    for (on, off), (t0, width, _, _) in zip(iv, PUSHES, strict=True):
+        assert t0 <= on < t0 + 0.3, (on, t0)
+        assert t0 + width < off < t0 + 3.5, (off, t0)
+    # without friction in the model there is no stiction baseline (and no metadata entry)
+    bare = estimate_log(replace(ur10(), calibration=None), log, localize=True)
+    assert "stiction" not in json.loads(str(bare["metadata"][()]))

@@ -13,8 +13,8 @@ The residual is therefore compared with a *stiction baseline* b (n,) (causal, pe
   steady (max − min of its ``smooth_s`` moving average over the last ``hold_s`` seconds
   below ``steady_band``) the baseline takes the residual's mean over that window on each
   joint whose |mean| ≤ F_s,j (a value stiction can hold; beyond it the torque is a contact,
-  whatever the motion); from the log's start, while the arm is still, the running mean (the
-  arm as found);
+  whatever the motion); during the log's first ``hold_s`` seconds, while the arm is still,
+  the smoothed residual itself (the arm as found, the observer still rising from r = 0);
 * while the arm moves, b = 0 (kinetic friction is in the model);
 
 and the detector (:class:`~contact_residuals.contacts.detection.ContactDetector`, its
@@ -110,7 +110,9 @@ def stiction_baseline(
             continue
         a = int(np.searchsorted(t, t[k] - config.hold_s, side="left"))
         if at_start and t[k] - t[0] < config.hold_s:
-            mean = (cum[k + 1] - cum[0]) / (k + 1)  # the still arm as found
+            # the still arm as found: its smoothed residual (not the mean since the log's
+            # start, which holds the observer's rise from r = 0)
+            mean = xs[k]
             take = np.abs(mean) <= fs
             cur[take] = mean[take]
         elif a >= start and t[k] - t[a] >= config.hold_s - 1e-9:

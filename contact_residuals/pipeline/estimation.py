@@ -24,12 +24,13 @@ from numpy.typing import ArrayLike, NDArray
 from contact_residuals.contacts.detection import DetectorConfig
 from contact_residuals.contacts.foot_reactions import NOISE_FREE_STD, FootReactions, estimate_feet
 from contact_residuals.contacts.known_contacts import known_contacts
+from contact_residuals.contacts.stiction import StictionConfig, stiction_baseline
 from contact_residuals.dynamics.model import RobotModel
 from contact_residuals.errors import ContactResidualsError
 from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.classical import ClassicalResidualObserver
-from contact_residuals.observers.friction import JointFriction
+from contact_residuals.observers.friction import JointFriction, default_friction
 from contact_residuals.observers.kalman import (
     KalmanResidualObserver,
     make_observer,
@@ -305,6 +306,17 @@ def estimate_log(
         }
         R_det = R if feet is None else feet.unexplained  # what the stance feet leave
         sigma_det = detection_noise_std(robot, sigma)
+        stiction = stiction_config(robot, friction) if fixed else None
+        if stiction is not None and calibration == "noise":  # a still arm's held friction
+            R_det = R_det.copy()
+            R_det[:, :n] -= stiction_baseline(log.time, log.dq, R[:, :n], stiction)
+            meta = json.loads(str(out["metadata"][()]))
+            meta["stiction"] = {
+                "static_friction": [float(x) for x in stiction.static_friction],  # type: ignore[union-attr]
+                "still_velocity": stiction.still_velocity,
+                "hold_s": stiction.hold_s,
+            }
+            out["metadata"] = np.array(json.dumps(meta))
         if calibration == "noise":
             flags, detector = detect(
                 robot, log, R_det, sigma_det, cov, settle, velocity_bandwidth=tracker
@@ -369,6 +381,25 @@ def _with_payload(
     meta = json.loads(str(out["metadata"][()]))
     meta["payload"] = payload_metadata(robot, log, r, opts.classical_gain, str(opts.payload_frame))
     return meta
+
+
+#: breakaway over Coulomb friction: the largest torque stiction holds on a still joint
+BREAKAWAY_RATIO = 1.5
+
+
+def stiction_config(robot: RobotModel, friction: JointFriction | None) -> StictionConfig | None:
+    """The stiction baseline of a fixed-base robot's detection
+    (:mod:`~contact_residuals.contacts.stiction`), with static friction
+    :data:`BREAKAWAY_RATIO` × the Coulomb friction of its model (``friction``, else the
+    calibrated robot's); None without Coulomb friction. On the UR10e (calibrated on unloaded
+    runs, with the residual floor), share of samples flagged: validation ptp_10_points (still
+    29 % of the time) 32 % → 16 %, held-out unloaded 14harm50sec 10.8 → 8.5 %, 15harm50sec
+    4.2 → 7.7 % (a still stretch whose residual drifts after the baseline took it), the loaded
+    run 91 → 87 %."""
+    fr = default_friction(robot, friction)
+    if fr is None or not np.any(np.asarray(fr.coulomb) > 0):
+        return None
+    return StictionConfig(tuple(float(x) for x in BREAKAWAY_RATIO * np.asarray(fr.coulomb)))
 
 
 def _floor_list(robot: RobotModel) -> list[float] | None:
