@@ -41,8 +41,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from contact_residuals.contacts.geometry import geometry_mesh
-from contact_residuals.contacts.known_contacts import Foot, KnownContacts
+from contact_residuals.contacts.known_contacts import Foot, KnownContacts, frame_body_vertices
 from contact_residuals.contacts.raycast import pose_into
 from contact_residuals.dynamics import kernels as K
 from contact_residuals.dynamics.floating_base import GRAVITY
@@ -149,34 +148,6 @@ def estimate_feet(
 
 # ---------------------------------------------------------------------------- kernels
 @njit(cache=True)
-def _chol(N, m, L):  # type: ignore[no-untyped-def]
-    """Cholesky factor of N[:m, :m] into L[:m, :m] (a tiny floor keeps it defined)."""
-    for a in range(m):
-        for c in range(a + 1):
-            acc = N[a, c]
-            for k in range(c):
-                acc -= L[a, k] * L[c, k]
-            if a == c:
-                L[a, a] = np.sqrt(max(acc, 1e-300))
-            else:
-                L[a, c] = acc / L[c, c]
-
-
-@njit(cache=True)
-def _chol_solve(L, m, b, x, z):  # type: ignore[no-untyped-def]
-    for a in range(m):
-        acc = b[a]
-        for k in range(a):
-            acc -= L[a, k] * z[k]
-        z[a] = acc / L[a, a]
-    for a in range(m - 1, -1, -1):
-        acc = z[a]
-        for k in range(a + 1, m):
-            acc -= L[k, a] * x[k]
-        x[a] = acc / L[a, a]
-
-
-@njit(cache=True)
 def _foot_columns(S0, G, R0, p0, body, anc, fR, fp, m_f, col0, A, Rf, pf):  # type: ignore[no-untyped-def]
     """Columns of one foot in A (n + 6, ·) from column ``col0``; its frame in F0 → Rf, pf."""
     n = S0.shape[1]
@@ -232,8 +203,8 @@ def _weighted_solve(A, y, w, cols, mcols, N, L, rhs, x, z):  # type: ignore[no-u
             N[a, b] = s
             N[b, a] = s
         N[a, a] += 1e-12 * (1.0 + N[a, a])  # keeps a near-singular set-up defined
-    _chol(N, mcols, L)
-    _chol_solve(L, mcols, rhs, x, z)
+    K.cholesky_factor(N, mcols, L)
+    K.cholesky_substitute(L, mcols, rhs, x, z)
 
 
 @njit(cache=True)
@@ -351,9 +322,9 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
     f_on, f_off, f_min, h_on, h_off = params[0], params[1], params[2], params[3], params[4]
     for k in range(T):
         pose_into(ti, tf, Q[k], mass, com, icom, R0, p0, S0, E9, r3, mb, mcb, Ib, c3, Fm, I0c)
-        _chol(I0c, 6, L6)  # G = Fᵀ I0c⁻¹ (I0c symmetric positive definite)
+        K.cholesky_factor(I0c, 6, L6)  # G = Fᵀ I0c⁻¹ (I0c symmetric positive definite)
         for j in range(n):
-            _chol_solve(L6, 6, Fm[:, j], g6, z6)
+            K.cholesky_substitute(L6, 6, Fm[:, j], g6, z6)
             for a in range(6):
                 G[j, a] = g6[a]
         K.quat_to_rot(quat[k], Rw9)
@@ -373,7 +344,7 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
             for a in range(3):
                 u[o + a] = Rw[2, a]  # world z of the force
             fz = Rw[2, 0] * x[o] + Rw[2, 1] * x[o + 1] + Rw[2, 2] * x[o + 2]
-            _chol_solve(L, M, u, s, z)
+            K.cholesky_substitute(L, M, u, s, z)
             var = 0.0
             for a in range(M):
                 var += u[a] * s[a]
@@ -459,18 +430,8 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
 # ---------------------------------------------------------------------------- solver
 def sole_plane_height(robot: RobotModel, frame: str) -> float:
     """Height of a sole's lowest collision vertex along its frame's z (0 without geometry)."""
-    fr = robot.frame(frame)
-    low = np.inf
-    for geom in robot.collision:
-        if geom.body != fr.body:
-            continue
-        try:
-            V, _ = geometry_mesh(geom)
-        except ContactResidualsError:
-            continue
-        body_V = V @ geom.body_R_geom.T + geom.body_p_geom
-        low = min(low, float(((body_V - fr.body_p_frame) @ fr.body_R_frame)[:, 2].min()))
-    return low if np.isfinite(low) else 0.0
+    P = frame_body_vertices(robot, frame)
+    return 0.0 if P is None else float(P[:, 2].min())
 
 
 class FootReactionSolver:

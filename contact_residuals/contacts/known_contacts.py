@@ -100,14 +100,9 @@ class KnownContacts:
         }
 
 
-def sole_support_polygon(robot: RobotModel, frame: str) -> Array | None:
-    """The convex support polygon of a flat sole, from its body's collision geometry.
-
-    The collision vertices of the sole frame's body within :data:`SOLE_SUPPORT_HEIGHT` of their
-    lowest point (along the sole frame's z) are projected on the sole frame's xy plane; their
-    convex hull, counter-clockwise, is returned (k, 2). None when the body has no usable
-    geometry (missing meshes) or the hull is degenerate.
-    """
+def frame_body_vertices(robot: RobotModel, frame: str) -> Array | None:
+    """The collision vertices of ``frame``'s body, in that frame (v, 3), or None when the body
+    has no usable geometry (missing meshes)."""
     fr = robot.frame(frame)
     points: list[Array] = []
     for geom in robot.collision:
@@ -117,11 +112,22 @@ def sole_support_polygon(robot: RobotModel, frame: str) -> Array | None:
             V, _ = geometry_mesh(geom)
         except ContactResidualsError:
             continue
-        body_V = V @ geom.body_R_geom.T + geom.body_p_geom
+        body_V = V @ geom.body_R_geom.T + geom.body_p_geom  # in the body frame
         points.append((body_V - fr.body_p_frame) @ fr.body_R_frame)  # in the sole frame
-    if not points:
+    return np.concatenate(points) if points else None
+
+
+def sole_support_polygon(robot: RobotModel, frame: str) -> Array | None:
+    """The convex support polygon of a flat sole, from its body's collision geometry.
+
+    The collision vertices of the sole frame's body within :data:`SOLE_SUPPORT_HEIGHT` of their
+    lowest point (along the sole frame's z) are projected on the sole frame's xy plane; their
+    convex hull, counter-clockwise, is returned (k, 2). None when the body has no usable
+    geometry (missing meshes) or the hull is degenerate.
+    """
+    P = frame_body_vertices(robot, frame)
+    if P is None:
         return None
-    P = np.concatenate(points)
     low = P[P[:, 2] <= P[:, 2].min() + SOLE_SUPPORT_HEIGHT, :2]
     hull = _convex_hull(low)
     return hull if len(hull) >= 3 else None

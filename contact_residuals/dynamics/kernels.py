@@ -43,7 +43,9 @@ __all__ = [
     "params_mul",
     "params_add",
     "params_matrix",
+    "cholesky_factor",
     "cholesky_solve",
+    "cholesky_substitute",
 ]
 
 # IEEE-safe fast-math subset: fused multiply-add and reassociation, but NaN/Inf stay
@@ -377,11 +379,9 @@ def params_matrix(P, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def cholesky_solve(N, rhs, x, ridge):  # type: ignore[no-untyped-def]
-    """x = (N + ridge·1)⁻¹ rhs for a small symmetric positive (semi-)definite N (m, m):
-    Cholesky factorization and two triangular solves, O(m³) scalar loops."""
-    m = N.shape[0]
-    L = np.zeros((m, m))
+def cholesky_factor(N, m, L, ridge=0.0):  # type: ignore[no-untyped-def]
+    """Cholesky factor of N[:m, :m] + ridge·1 into L[:m, :m] (lower; a tiny floor on the
+    diagonal keeps a semi-definite N defined), allocation-free."""
     for a in range(m):
         for c in range(a + 1):
             acc = N[a, c] + (ridge if a == c else 0.0)
@@ -391,9 +391,14 @@ def cholesky_solve(N, rhs, x, ridge):  # type: ignore[no-untyped-def]
                 L[a, a] = np.sqrt(max(acc, 1e-300))
             else:
                 L[a, c] = acc / L[c, c]
-    z = np.empty(m)
+
+
+@njit(cache=True)
+def cholesky_substitute(L, m, b, x, z):  # type: ignore[no-untyped-def]
+    """x = (L Lᵀ)⁻¹ b for the factor L[:m, :m] of :func:`cholesky_factor`: forward (into z)
+    and back substitution, allocation-free."""
     for a in range(m):
-        acc = rhs[a]
+        acc = b[a]
         for k in range(a):
             acc -= L[a, k] * z[k]
         z[a] = acc / L[a, a]
@@ -402,3 +407,13 @@ def cholesky_solve(N, rhs, x, ridge):  # type: ignore[no-untyped-def]
         for k in range(a + 1, m):
             acc -= L[k, a] * x[k]
         x[a] = acc / L[a, a]
+
+
+@njit(cache=True)
+def cholesky_solve(N, rhs, x, ridge):  # type: ignore[no-untyped-def]
+    """x = (N + ridge·1)⁻¹ rhs for a small symmetric positive (semi-)definite N (m, m):
+    Cholesky factorization and two triangular solves, O(m³) scalar loops."""
+    m = N.shape[0]
+    L = np.zeros((m, m))
+    cholesky_factor(N, m, L, ridge)
+    cholesky_substitute(L, m, rhs, x, np.empty(m))

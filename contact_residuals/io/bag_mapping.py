@@ -200,19 +200,27 @@ def parse_mapping(data: Mapping[str, Any], source: str = "mapping") -> BagMappin
     return m
 
 
+def read_mapping_toml(path: str | Path) -> dict[str, Any]:
+    """The tables of a mapping file (a bag's topics or a CSV's columns), unvalidated.
+
+    Raises:
+        ContactResidualsError: missing file, unreadable file or TOML syntax error.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ContactResidualsError(f"mapping file not found: {p}")
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ContactResidualsError(f"mapping {p}: invalid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ContactResidualsError(f"mapping {p}: cannot read: {exc}") from None
+
+
 def read_mapping(path: str | Path) -> BagMapping:
     """Read and validate a TOML mapping file.
 
     Raises:
         ContactResidualsError: missing file, TOML syntax error or invalid content.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise ContactResidualsError(f"mapping file not found: {p}")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ContactResidualsError(f"mapping {p}: invalid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ContactResidualsError(f"mapping {p}: cannot read: {exc}") from None
-    return parse_mapping(data, f"mapping {p.name}")
+    return parse_mapping(read_mapping_toml(path), f"mapping {Path(path).name}")

@@ -243,15 +243,10 @@ def read_column_mapping(path: PathLike) -> ColumnMapping:
     Raises:
         ContactResidualsError: missing file, TOML syntax error or invalid content.
     """
+    from contact_residuals.io.bag_mapping import read_mapping_toml
+
     p = Path(path)
-    if not p.is_file():
-        raise ContactResidualsError(f"mapping file not found: {p}")
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ContactResidualsError(f"mapping {p}: invalid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ContactResidualsError(f"mapping {p}: cannot read: {exc}") from None
+    data = read_mapping_toml(p)
     if "csv" not in data:
         raise ContactResidualsError(f"mapping {p}: no [csv] table (not a column mapping)")
     return parse_column_mapping(data, f"mapping {p.name}")
