@@ -58,6 +58,7 @@ __all__ = [
     "sole_plane_height",
     "estimate_feet",
     "static_foot_wrenches",
+    "static_wrenches_kernel",
     "NOISE_FREE_STD",
 ]
 
@@ -587,8 +588,10 @@ def static_foot_wrenches(
     ``S_Lᵀ X_f w_f = −(τ_L + τ_g,L)`` for the joints L that move foot f and no other foot,
     with τ_g the generalized force of the apparent gravity ``−F0_R_imu a_imu`` (the
     accelerometer's specific force: gravity and the base's linear acceleration) on each joint's
-    subtree, S the joint axes in F0 and X_f the foot's wrench map (``[p×; 1]`` for a point
-    foot, ``[[1, p×], [0, 1]]`` for a sole), solved by least squares (minimum norm when the
+    subtree, S the joint axes in F0 ([ω; v at F0's origin], the paper's [angular; linear]
+    order) and X_f the foot's wrench map onto the wrench about F0's origin
+    ([moment; force]: ``[p×; 1]`` for a point foot, ``[[1, p×], [0, 1]]`` for a sole with
+    w_f = [moment about the foot origin; force]), solved by least squares (minimum norm when the
     leg has fewer joints than the foot has unknowns). What it leaves out — the legs' own
     accelerations, friction — is small beside a stance foot's load, which is all the
     estimator's stance hysteresis needs.
@@ -608,8 +611,6 @@ def static_foot_wrenches(
         zero for point feet): the ground's wrench on each foot in the foot's frame, as a foot
         F/T sensor would give it.
     """
-    from contact_residuals.contacts.raycast import pose_kernel
-
     Q = np.ascontiguousarray(q, dtype=float)
     Tau = np.asarray(tau, dtype=float)
     acc = np.asarray(imu_linear_acceleration, dtype=float)
@@ -629,43 +630,177 @@ def static_foot_wrenches(
     # subtree[i, b]: body b is in the subtree of body i (b = i or joint i moves b)
     subtree = np.eye(nb, dtype=bool)
     subtree[1:, :] |= anc.T
-    D = subtree.astype(float)
-    ti, tf = robot.tree_int, robot.tree_float
-    mass, com, icom = robot.mass, robot.com, robot.inertia_com
-    R0, p0 = np.empty((nb, 3, 3)), np.empty((nb, 3))
-    S0, G = np.empty((6, n)), np.empty((n, 6))
+    legs_mask = np.zeros((nf, n), np.bool_)
+    for i, L in enumerate(legs):
+        legs_mask[i, L] = True
     force, moment = np.zeros((T, nf, 3)), np.zeros((T, nf, 3))
-    for k in range(T):
-        pose_kernel(ti, tf, Q[k], mass, com, icom, R0, p0, S0, G)
-        g0 = -(R0[imu.body] @ imu.body_R_frame) @ acc[k]  # apparent gravity in F0
-        c = np.einsum("bij,bj->bi", R0, com) + p0  # body CoMs in F0
-        m_sub = D @ mass
-        mc_sub = D @ (mass[:, None] * c)
-        # generalized force of gravity on joint j (moving body j + 1): S_jᵀ [mc × g; m g]
-        W = np.hstack([np.cross(mc_sub[1:], g0), m_sub[1:, None] * g0[None, :]])  # (n, 6)
-        tau_g = np.einsum("aj,ja->j", S0, W)
-        for i, (fr, foot, L) in enumerate(zip(frames, feet, legs, strict=True)):
-            if L.size == 0:
-                continue
-            R = R0[fr.body] @ fr.body_R_frame
-            p = R0[fr.body] @ fr.body_p_frame + p0[fr.body]
-            px = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
-            if foot.unknowns == 3:
-                X = np.vstack([px, np.eye(3)])
-            else:
-                X = np.block([[np.eye(3), px], [np.zeros((3, 3)), np.eye(3)]])
-            A = S0[:, L].T @ X
-            w = np.linalg.lstsq(A, -(Tau[k, L] + tau_g[L]), rcond=None)[0]
-            if foot.unknowns == 3:
-                if level_point_feet:
-                    z = -g0 / max(float(np.linalg.norm(g0)), 1e-9)
-                    x = R[:, 0] - (R[:, 0] @ z) * z
-                    if np.linalg.norm(x) < 1e-6:
-                        x = R[:, 1] - (R[:, 1] @ z) * z
-                    x /= np.linalg.norm(x)
-                    R = np.column_stack([x, np.cross(z, x), z])
-                force[k, i] = R.T @ w
-            else:
-                moment[k, i] = R.T @ w[:3]
-                force[k, i] = R.T @ w[3:]
+    static_wrenches_kernel(
+        np.ascontiguousarray(robot.tree_int), np.ascontiguousarray(robot.tree_float),
+        np.ascontiguousarray(robot.mass), np.ascontiguousarray(robot.com),
+        np.ascontiguousarray(robot.inertia_com), Q, np.ascontiguousarray(Tau),
+        np.ascontiguousarray(acc), imu.body, np.ascontiguousarray(imu.body_R_frame),
+        np.ascontiguousarray(subtree), np.array([fr.body for fr in frames], np.int64),
+        np.ascontiguousarray(np.array([fr.body_R_frame for fr in frames]).reshape(nf, 3, 3)),
+        np.ascontiguousarray(np.array([fr.body_p_frame for fr in frames]).reshape(nf, 3)),
+        np.array([f.unknowns for f in feet], np.int64), legs_mask, bool(level_point_feet),
+        force, moment,
+    )  # fmt: skip
     return force, moment
+
+
+@njit(cache=True)
+def static_wrenches_kernel(  # type: ignore[no-untyped-def]
+    ti,
+    tf,
+    mass,
+    com,
+    icom,
+    Q,
+    Tau,
+    acc,
+    imu_body,
+    imu_R,
+    subtree,
+    fbody,
+    fR,
+    fp,
+    fm,
+    legs,
+    level,
+    force,
+    moment,
+):
+    """:func:`static_foot_wrenches` per sample, on preallocated buffers (one compiled pass).
+
+    Spatial vectors in F0, [angular; linear]: the joint axes S0 (6, n) = [ω; v at F0's
+    origin], the subtree gravity wrench W = [Σ m c × g; Σ m g] about F0's origin, a foot's
+    wrench X_f w_f = [m + p × f; f]. The leg's normal equations (X_fᵀ S_L S_Lᵀ X_f + ε 1) w =
+    X_fᵀ S_L b with ε = 1e-9 of their trace: the least-squares wrench (near minimum-norm when
+    the leg has fewer joints than the foot has unknowns)."""
+    T, n = Q.shape[0], Q.shape[1]
+    nb, nf = n + 1, fbody.shape[0]
+    R0, p0, S0 = np.empty((nb, 3, 3)), np.empty((nb, 3)), np.empty((6, n))
+    E9, r3, c3 = np.empty(9), np.empty(3), np.empty(3)
+    mb, mcb, Ib = np.empty(nb), np.empty((nb, 3)), np.empty((nb, 3, 3))
+    Fm, I0c = np.empty((6, n)), np.empty((6, 6))
+    m_sub = np.zeros(nb)
+    for a in range(nb):
+        for b in range(nb):
+            if subtree[a, b]:
+                m_sub[a] += mass[b]
+    c = np.empty((nb, 3))
+    mc_sub = np.empty((nb, 3))
+    tau_g = np.empty(n)
+    X = np.empty((6, 6))
+    A = np.empty((n, 6))
+    N, L6 = np.empty((6, 6)), np.zeros((6, 6))
+    rhs, w, z = np.empty(6), np.empty(6), np.empty(6)
+    g0, Rf, pf = np.empty(3), np.empty((3, 3)), np.empty(3)
+    for k in range(T):
+        pose_into(ti, tf, Q[k], mass, com, icom, R0, p0, S0, E9, r3, mb, mcb, Ib, c3, Fm, I0c)
+        for a in range(3):  # apparent gravity in F0: −F0_R_imu a_imu
+            acc_a = 0.0
+            for b in range(3):
+                rb = 0.0
+                for d in range(3):
+                    rb += R0[imu_body, a, d] * imu_R[d, b]
+                acc_a += rb * acc[k, b]
+            g0[a] = -acc_a
+        for b in range(nb):
+            for a in range(3):
+                c[b, a] = (
+                    R0[b, a, 0] * com[b, 0] + R0[b, a, 1] * com[b, 1] + R0[b, a, 2] * com[b, 2]
+                    + p0[b, a]
+                )  # fmt: skip
+        for i in range(nb):
+            for a in range(3):
+                acc_a = 0.0
+                for b in range(nb):
+                    if subtree[i, b]:
+                        acc_a += mass[b] * c[b, a]
+                mc_sub[i, a] = acc_a
+        for j in range(n):  # S_jᵀ [mc × g; m g] of the subtree of body j + 1
+            h = mc_sub[j + 1]
+            n0 = h[1] * g0[2] - h[2] * g0[1]
+            n1 = h[2] * g0[0] - h[0] * g0[2]
+            n2 = h[0] * g0[1] - h[1] * g0[0]
+            ms = m_sub[j + 1]
+            tau_g[j] = (
+                S0[0, j] * n0 + S0[1, j] * n1 + S0[2, j] * n2
+                + ms * (S0[3, j] * g0[0] + S0[4, j] * g0[1] + S0[5, j] * g0[2])
+            )  # fmt: skip
+        for f in range(nf):
+            bf, mf = fbody[f], fm[f]
+            for a in range(3):
+                pf[a] = p0[bf, a]
+                for b in range(3):
+                    pf[a] += R0[bf, a, b] * fp[f, b]
+                    acc_a = 0.0
+                    for d in range(3):
+                        acc_a += R0[bf, a, d] * fR[f, d, b]
+                    Rf[a, b] = acc_a
+            # X (6, mf): point foot [p×; 1]; sole [[1, p×], [0, 1]]
+            for a in range(6):
+                for b in range(6):
+                    X[a, b] = 0.0
+            o = 0 if mf == 3 else 3
+            X[0, o + 1], X[0, o + 2] = -pf[2], pf[1]
+            X[1, o + 0], X[1, o + 2] = pf[2], -pf[0]
+            X[2, o + 0], X[2, o + 1] = -pf[1], pf[0]
+            for a in range(3):
+                X[3 + a, o + a] = 1.0
+                if mf == 6:
+                    X[a, a] = 1.0
+            nl = 0
+            for j in range(n):
+                if legs[f, j]:
+                    for b in range(mf):
+                        acc_a = 0.0
+                        for a in range(6):
+                            acc_a += S0[a, j] * X[a, b]
+                        A[nl, b] = acc_a
+                    nl += 1
+            if nl == 0:
+                continue
+            tr = 0.0
+            for a in range(mf):
+                for b in range(mf):
+                    acc_a = 0.0
+                    for r in range(nl):
+                        acc_a += A[r, a] * A[r, b]
+                    N[a, b] = acc_a
+                tr += N[a, a]
+                rhs[a] = 0.0
+            r = 0
+            for j in range(n):
+                if legs[f, j]:
+                    bj = -(Tau[k, j] + tau_g[j])
+                    for a in range(mf):
+                        rhs[a] += A[r, a] * bj
+                    r += 1
+            K.cholesky_factor(N, mf, L6, 1e-9 * tr + 1e-300)
+            K.cholesky_substitute(L6, mf, rhs, w, z)
+            if mf == 3:
+                if level:  # the level contact frame: z against the apparent gravity
+                    gn = np.sqrt(g0[0] * g0[0] + g0[1] * g0[1] + g0[2] * g0[2])
+                    gn = max(gn, 1e-9)
+                    z0, z1, z2 = -g0[0] / gn, -g0[1] / gn, -g0[2] / gn
+                    x0, x1, x2 = Rf[0, 0], Rf[1, 0], Rf[2, 0]
+                    d = x0 * z0 + x1 * z1 + x2 * z2
+                    x0, x1, x2 = x0 - d * z0, x1 - d * z1, x2 - d * z2
+                    if np.sqrt(x0 * x0 + x1 * x1 + x2 * x2) < 1e-6:
+                        x0, x1, x2 = Rf[0, 1], Rf[1, 1], Rf[2, 1]
+                        d = x0 * z0 + x1 * z1 + x2 * z2
+                        x0, x1, x2 = x0 - d * z0, x1 - d * z1, x2 - d * z2
+                    xn = np.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+                    x0, x1, x2 = x0 / xn, x1 / xn, x2 / xn
+                    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+                    Rf[0, 0], Rf[1, 0], Rf[2, 0] = x0, x1, x2
+                    Rf[0, 1], Rf[1, 1], Rf[2, 1] = y0, y1, y2
+                    Rf[0, 2], Rf[1, 2], Rf[2, 2] = z0, z1, z2
+                for a in range(3):
+                    force[k, f, a] = Rf[0, a] * w[0] + Rf[1, a] * w[1] + Rf[2, a] * w[2]
+            else:
+                for a in range(3):
+                    moment[k, f, a] = Rf[0, a] * w[0] + Rf[1, a] * w[1] + Rf[2, a] * w[2]
+                    force[k, f, a] = Rf[0, a] * w[3] + Rf[1, a] * w[4] + Rf[2, a] * w[5]
