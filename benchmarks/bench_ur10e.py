@@ -4,12 +4,14 @@ runs, held-out unloaded runs, contact-free residuals of the validation runs, tim
 Data: github.com/shamilmamedov/dynamic_calibration (Mamedov et al., Frontiers in Robotics
 and AI 2020), ``dataset_ur10e/`` and ``URe/urdf/ur10e.urdf``, extracted under DATA_DIR (see
 README "A worked example"); read as they are through ``contact_residuals/maps/ur10e.toml``
-(torque = drive gain × current, the gains of ``UR10E_parameters.txt``). The runs with the
-2.805 kg payload (``*Load*``, ``*-load*``) are never used for the calibration.
+(torque = drive gain × current, the gains of ``UR10E_parameters.txt``, replaced by those
+identified from the controller's target current and torque where determined). The runs
+with the 2.805 kg payload (``*Load*``, ``*-load*``) are never used for the calibration.
 
 Prints, per run, the payload mass ± its standard deviation and centre of mass at tool0
 (first-order residual, K = 20 s⁻¹, calibrated robot), per joint the residual RMS ratio
-calibrated / nominal URDF (whole run and moving samples only), the identified drive train,
+calibrated / nominal URDF on the same torques (whole run and moving samples only), the
+identified drive gains and drive train,
 a model-free reference for the loaded runs (loaded − unloaded torques on the same
 trajectory, time-aligned), and the time of ``estimate`` on a 50 s run (median of 5, with a
 Pinocchio RNEA pass over the same samples for scale).
@@ -39,6 +41,7 @@ from contact_residuals.calibration import calibrate, write_calibration
 from contact_residuals.calibration.payload import fit_payload, payload_regressor
 from contact_residuals.dynamics.model import load_robot
 from contact_residuals.io.csv_columns import read_column_mapping, read_columns_csv
+from contact_residuals.pipeline.drive import fit_drive_gains, rescaled_torques, with_drive_gains
 from contact_residuals.pipeline.estimate_file import estimate_file
 from contact_residuals.pipeline.estimation import run_on_log
 from contact_residuals.pipeline.options import EstimateOptions
@@ -75,7 +78,7 @@ def _read(data: Path, name: str, robot: cr.RobotModel) -> Any:
 
 
 def _model_free(
-    data: Path, robot: cr.RobotModel, unloaded: str, loaded: str
+    data: Path, robot: cr.RobotModel, unloaded: str, loaded: str, gains: np.ndarray | None = None
 ) -> tuple[float, float]:
     """Payload mass from τ_loaded − τ_unloaded on the same trajectory (no robot model): by
     the window regressor, and by Pinocchio's joint torque regressor of the last joint on
@@ -83,6 +86,8 @@ def _model_free(
     from scipy.signal import butter, filtfilt
 
     a, b = _read(data, unloaded, robot), _read(data, loaded, robot)
+    if gains is not None:
+        a, b = rescaled_torques(a, gains), rescaled_torques(b, gains)
 
     def grid(lg: Any) -> tuple[np.ndarray, ...]:
         t = lg.time - lg.time[0]
@@ -183,10 +188,23 @@ def main() -> None:
 
     t0 = time.perf_counter()
     logs = [_read(args.data, n, nominal) for n in CALIBRATION_RUNS]
+    fit = fit_drive_gains(logs)
+    assert fit is not None
+    logs = [rescaled_torques(lg, fit.gains) for lg in logs]
     res = calibrate(nominal, logs, window=0.1, velocity_scale=0.01)
+    res.extra["drive_gains"] = fit.gains
+    res.extra["drive_gain_fit"] = fit
     t_cal = time.perf_counter() - t0
     assert res.armature is not None and res.torque_bias is not None
     print(f"calibration on {len(logs)} unloaded runs ({res.samples} samples): {t_cal:.1f} s")
+    print("drive gains (N m/A) from the controller's target current and torque (unloaded runs)")
+    for j, name in enumerate(nominal.joint_names):
+        used = "identified" if fit.determined[j] else "kept (spread too large)"
+        print(
+            f"  {name:20s} read {fit.read_gains[j]:7.4f}  fitted {fit.fitted[j]:7.4f}  "
+            f"spread {100 * fit.spread[j]:5.1f} %  -> {fit.gains[j]:7.4f} {used}"
+        )
+    out["drive_gains"] = fit.to_dict()
     print("joint                 viscous  coulomb  rotor inertia  torque bias  floor before/after")
     for j, name in enumerate(nominal.joint_names):
         print(
@@ -200,7 +218,8 @@ def main() -> None:
     robot = res.calibrated_robot()
 
     def run(name: str) -> dict[str, Any]:
-        lg = _read(args.data, name, robot)
+        # the torques with the calibrated robot's gains, for both models (one measurement)
+        lg = with_drive_gains(robot, _read(args.data, name, robot))
         r = run_on_log(cr.ClassicalResidualObserver(robot, lg.dt, GAIN), lg)
         r0 = run_on_log(cr.ClassicalResidualObserver(nominal, lg.dt, GAIN), lg)
         row: dict[str, Any] = {"samples": len(lg), "duration": float(lg.time[-1] - lg.time[0])}
@@ -238,16 +257,20 @@ def main() -> None:
     for name in val:
         out[name] = run(name)
         show(name, out[name])
-    print("model-free reference (loaded − unloaded, same trajectory, published gains)")
-    for a, b in PAIRS:
-        m, m_pin = _model_free(args.data, nominal, a, b)
-        out[f"model_free_{b}"] = [m, m_pin]
-        print(
-            f"  {b:30s} m = {m:.3f} kg ({100 * (m / MASS - 1):+.1f} %); with Pinocchio's "
-            f"regressor {m_pin:.3f} kg"
-        )
+    for title, g in (("published", None), ("identified", fit.gains)):
+        print(f"model-free reference (loaded − unloaded, same trajectory, {title} gains)")
+        for a, b in PAIRS:
+            m, m_pin = _model_free(args.data, nominal, a, b, g)
+            out[f"model_free_{title}_{b}"] = [m, m_pin]
+            print(
+                f"  {b:30s} m = {m:.3f} kg ({100 * (m / MASS - 1):+.1f} %); with Pinocchio's "
+                f"regressor {m_pin:.3f} kg"
+            )
 
-    print("reference: Pinocchio RNEA of the nominal URDF + viscous/Coulomb, filtered accelerations")
+    print(
+        "reference: Pinocchio RNEA of the nominal URDF + viscous/Coulomb, filtered "
+        "accelerations, published gains"
+    )
     ref = _rnea_reference(args.data, urdf, nominal)
     out["rnea_reference"] = ref
     for name, m in ref.items():
@@ -266,7 +289,7 @@ def main() -> None:
                 s = time.perf_counter()
                 estimate_file(rb, src, Path(tmp) / "e.npz", opts, mapping=MAP)
                 times.append(time.perf_counter() - s)
-        lg = _read(args.data, "ur-20_02_19_14harm50secLoad", rb)
+        lg = _read(args.data, "ur-20_02_19_14harm50secLoad", rb)  # its length, for the line
         pm = pin.buildModelFromUrdf(str(urdf))
         data = pm.createData()
         s = time.perf_counter()

@@ -426,6 +426,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.01,
         help="Coulomb friction smoothing tanh(dq / s), rad/s (0.01)",
     )
+    p.add_argument(
+        "--drive-gains",
+        choices=("auto", "mapping"),
+        default="auto",
+        help="current -> torque gains: identified from the controller's target current and "
+        "torque where the logs hold them and they are determined (auto), or the mapping's",
+    )
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("benchmark", parents=[common], help="time the algorithms")

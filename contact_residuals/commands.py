@@ -430,6 +430,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.model import load_robot
     from contact_residuals.pipeline.estimate_file import read_source
+    from contact_residuals.pipeline.drive import fit_drive_gains, log_read_gains, rescaled_torques
     from contact_residuals.pipeline.estimated_base import with_base_state
     from contact_residuals.pipeline.estimation import torque_hold_of
 
@@ -446,13 +447,21 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     # without base state (IMU only) gets the estimated one, as estimate does
     mapping = getattr(args, "map", None)
     logs = [with_base_state(robot, read_source(lg, robot, mapping), "auto")[0] for lg in args.logs]
+    # drive gains from the controller's commanded current and torque, where the logs hold
+    # them; the torques are then read with them (calibration.drive_gains)
+    gain_fit = fit_drive_gains(logs) if getattr(args, "drive_gains", "auto") == "auto" else None
+    if gain_fit is not None:
+        logs = [rescaled_torques(lg, gain_fit.gains) for lg in logs]
     holds = [torque_hold_of(lg) for lg in logs]
     res = calibrate(
         robot, logs, torque_hold=holds, window=args.window, velocity_scale=args.velocity_scale
     )
-    gains = [lg.metadata.get("csv_columns", {}).get("tau", {}).get("scale") for lg in logs]
-    if gains[0] is not None and all(g == gains[0] for g in gains):  # the mapping's drive gains
-        res.extra["drive_gains"] = np.asarray(gains[0], dtype=float)
+    gains = [log_read_gains(lg) for lg in logs]
+    g0 = gains[0]
+    if g0 is not None and all(g is not None and np.array_equal(g, g0) for g in gains):
+        res.extra["drive_gains"] = g0  # the gains the torques were read with
+    if gain_fit is not None:
+        res.extra["drive_gain_fit"] = gain_fit
     write(res, out, [str(lg) for lg in args.logs])
     n, nb0 = robot.n, 6 if robot.floating else 0
     jb = float(np.sqrt(np.mean(res.floor_before[nb0:] ** 2))) if n else 0.0
@@ -468,6 +477,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         else ""
     )
     print(f"residual floor (window mean, RMS over joints) {jb:.4g} -> {ja:.4g} N m{base}")
+    if gain_fit is not None:
+        what = ", ".join(
+            f"{j} {g:.4g}" + ("" if d else " (kept)")
+            for j, g, d in zip(robot.joint_names, gain_fit.gains, gain_fit.determined, strict=True)
+        )
+        print(f"drive gains (N m/A) from the controller's target current and torque: {what}")
     for i, j in enumerate(robot.joint_names):
         drive = ""
         if res.armature is not None and res.torque_bias is not None:

@@ -169,6 +169,11 @@ class CalibrationResult:
             path="",
             armature=None if self.armature is None else self.armature.copy(),
             torque_bias=None if self.torque_bias is None else self.torque_bias.copy(),
+            drive_gains=(
+                None
+                if self.extra.get("drive_gains") is None
+                else np.asarray(self.extra["drive_gains"], dtype=float).copy()
+            ),
         )
 
     def calibrated_robot(self) -> RobotModel:

@@ -242,13 +242,16 @@ def fit_payload(
         Aw = (A * w[:, :, None]).reshape(-1, p)
         yw = ((y - y_rot) * w).reshape(-1)
         N = Aw.T @ Aw
-        if np.linalg.cond(N) > 1e12:
+        d = np.sqrt(np.maximum(np.diag(N), 1e-300))  # the condition of the scaled columns
+        if np.linalg.cond(N / d[:, None] / d[None, :]) > 1e12:
             raise ContactResidualsError(
                 f"payload fit: the motion does not excite a payload at {frame!r}"
             )
         theta = np.linalg.solve(N, Aw.T @ yw)
         e = (y - y_rot - A @ theta) / length[:, None]
         sigma = np.sqrt(np.mean(e**2, axis=0)) + 1e-12
+        # a row fitted almost exactly must not outweigh the others by more than 1000:1
+        sigma = np.maximum(sigma, 1e-3 * sigma.max())
         # only for a payload that is one: a positive mass within MAX_REACH of P (for m ≈ 0,
         # m c / m is noise and |h|² / m would run away)
         plausible = theta[0] > 0 and np.linalg.norm(theta[1:4]) <= MAX_REACH * theta[0]

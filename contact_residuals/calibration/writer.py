@@ -161,8 +161,20 @@ def calibration_toml(result: CalibrationResult, logs: Sequence[str] = ()) -> str
             f"torque_bias = {_toml_list(result.torque_bias)}  # N m",
         ]
         gains = result.extra.get("drive_gains")
+        fit = result.extra.get("drive_gain_fit")
         if gains is not None:
-            out.append(f"drive_gains = {_toml_list(gains)}  # N m / A, as the logs were read")
+            out.append(f"drive_gains = {_toml_list(gains)}  # N m / A, current -> torque")
+        if fit is not None:  # calibration.drive_gains.DriveGainFit
+            spread = [x if np.isfinite(x) else -1.0 for x in fit.spread]
+            out += [
+                f"read_gains = {_toml_list(fit.read_gains)}  # N m / A, the mapping's",
+                f"fitted_gains = {_toml_list(np.nan_to_num(fit.fitted, nan=-1.0))}"
+                "  # from target current and torque",
+                f"gain_spread = {_toml_list(spread)}  # relative, over 10 s chunks (-1: none)",
+                "gain_identified = ["
+                + ", ".join("true" if d else "false" for d in fit.determined)
+                + f"]  # spread <= {_fmt(fit.max_spread)}: fitted, else the mapping's",
+            ]
     fl_b, fl_a = result.floor_before, result.floor_after
     n = robot.n
     nb0 = 6 if robot.floating else 0

@@ -23,6 +23,10 @@ signal with a scale factor into SI units (e.g. torque = drive gain × motor curr
     columns = 13
     units = "A"                   # what the column holds (for people)
     scale = [10.0, 10.6956, ...]  # drive gains, N·m per unit: τ = gain × current
+    [target_current]              # optional: the controller's commanded current (A) and
+    columns = 19                  # the torque it commanded it for (N·m): the drive gains
+    [target_torque]               # are identified from them (calibration.drive_gains)
+    columns = 25
     [limits]                      # optional: |value| (SI, after scaling) beyond = corrupt row
     q = 50.0
     dq = 50.0
@@ -71,7 +75,11 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-SIGNALS = ("q", "dq", "tau")
+SIGNALS = ("q", "dq", "tau", "target_current", "target_torque")
+#: optional signals (a missing table: no such key in the log)
+OPTIONAL_SIGNALS = ("tau", "target_current", "target_torque")
+#: log key of each optional controller signal (io.log DRIVE_TARGET_KEYS)
+TARGET_KEYS = {"target_current": "drive_target_current", "target_torque": "drive_target_torque"}
 #: Rows named one by one in the warning; the rest are counted.
 _NAMED_ROWS = 5
 
@@ -83,7 +91,8 @@ class ColumnMapping:
     Attributes:
         joint_names: URDF joint names, in the order of the columns.
         time_column: index of the time column; time_scale: s per unit.
-        columns: signal ("q", "dq", "tau") → (n,) column indices.
+        columns: signal ("q", "dq", "tau", "target_current", "target_torque") → (n,) column
+            indices.
         scale: signal → (n,) factors into SI (rad, rad/s, N·m), e.g. drive gains for currents.
         units: signal → what the raw column holds (informative, e.g. "A").
         limits: signal or "time" → largest plausible |value| (SI); beyond = corrupt row.
@@ -189,7 +198,7 @@ def parse_column_mapping(data: Mapping[str, Any], source: str = "mapping") -> Co
     for s in SIGNALS:
         t = data.get(s)
         if t is None:
-            if s == "tau":
+            if s in OPTIONAL_SIGNALS:
                 continue
             raise ContactResidualsError(f"{source}: [{s}] columns are required")
         if not isinstance(t, Mapping) or set(t) - {"columns", "scale", "units"}:
@@ -230,7 +239,9 @@ def parse_column_mapping(data: Mapping[str, Any], source: str = "mapping") -> Co
     limits: dict[str, float] = {}
     for key, v in lim_t.items():
         if key not in (*SIGNALS, "time"):
-            raise ContactResidualsError(f"{source}: unknown limit {key!r} (q, dq, tau, time)")
+            raise ContactResidualsError(
+                f"{source}: unknown limit {key!r} ({', '.join(SIGNALS)}, time)"
+            )
         limits[key] = _number(v, f"{source}: limits.{key}", positive=True)
     return ColumnMapping(
         tuple(names), t_col, columns, scale, t_scale, units, limits, header, delimiter, source
@@ -270,7 +281,8 @@ def read_columns_csv(
         torques: False: a mapping without ``[tau]`` is accepted (``tau_motor`` NaN).
 
     Returns:
-        The log (base at rest, identity orientation; metadata ``csv_columns`` = the mapping,
+        The log (base at rest, identity orientation; ``drive_target_current`` /
+        ``drive_target_torque`` when mapped and the file has their columns; metadata ``csv_columns`` = the mapping,
         ``dropped_rows`` = the line numbers dropped, ``base`` = "fixed").
 
     Raises:
@@ -282,12 +294,15 @@ def read_columns_csv(
         raise ContactResidualsError(f"CSV file not found: {p}")
     if torques and "tau" not in mapping.columns:
         raise ContactResidualsError(f"{mapping.source}: [tau] columns are required here")
-    width = mapping.width
+    # the controller's columns are optional in the file (a logger version without them)
+    needed = {s: c for s, c in mapping.columns.items() if s not in TARGET_KEYS}
+    width = max([mapping.time_column, *(int(c.max()) for c in needed.values())]) + 1
     rows: list[list[float]] = []
     linenos: list[int] = []
     dropped: dict[str, list[int]] = {}
     expected: int | None = None
-    want = np.concatenate([[mapping.time_column], *mapping.columns.values()])
+    present: dict[str, NDArray[np.int64]] = dict(mapping.columns)
+    want = np.zeros(0, dtype=np.int64)
 
     def drop(reason: str, lineno: int) -> None:
         dropped.setdefault(reason, []).append(lineno)
@@ -310,6 +325,10 @@ def read_columns_csv(
                             f"CSV {p}: line {lineno} has {expected} values, the mapping uses "
                             f"{width} columns"
                         )
+                    present = {
+                        s: c for s, c in mapping.columns.items() if int(c.max()) < expected
+                    }
+                    want = np.concatenate([[mapping.time_column], *present.values()])
                 if len(cells) < expected:
                     drop(f"fewer than {expected} values (truncated)", lineno)
                     continue
@@ -323,11 +342,11 @@ def read_columns_csv(
     except UnicodeDecodeError:
         raise ContactResidualsError(f"CSV {p} is not UTF-8 text") from None
     n = len(mapping.joint_names)
-    table = np.array(rows, dtype=np.float64).reshape(len(rows), 1 + len(mapping.columns) * n)
+    table = np.array(rows, dtype=np.float64).reshape(len(rows), 1 + len(present) * n)
     lines = np.array(linenos, dtype=np.int64)
     time = table[:, 0] * mapping.time_scale
     signals: dict[str, Array] = {}
-    for i, s in enumerate(mapping.columns):
+    for i, s in enumerate(present):
         signals[s] = table[:, 1 + i * n : 1 + (i + 1) * n] * mapping.scale[s]
     ok = np.isfinite(table).all(axis=1)
     for r in np.flatnonzero(~ok):
@@ -377,6 +396,9 @@ def read_columns_csv(
     }
     if "tau" in signals:
         data["tau_motor"] = signals["tau"][sel]
+    for s, key in TARGET_KEYS.items():
+        if s in signals:
+            data[key] = signals[s][sel]
     try:
         return log_from_dict(data, robot, torques)
     except ContactResidualsError as exc:

@@ -42,7 +42,7 @@ Array = NDArray[np.float64]
 StrArray = NDArray[np.str_]
 PathLike = str | os.PathLike[str]
 
-__all__ = ["RobotLog", "read_log", "write_log", "log_from_dict", "LOG_KEYS"]
+__all__ = ["RobotLog", "read_log", "write_log", "log_from_dict", "LOG_KEYS", "DRIVE_TARGET_KEYS"]
 
 #: Required keys of a robot log.
 LOG_KEYS: tuple[str, ...] = (
@@ -62,6 +62,10 @@ LOG_KEYS: tuple[str, ...] = (
 BASE_KEYS: tuple[str, ...] = ("base_quaternion", "base_angular_velocity", "base_linear_velocity")
 #: The F/T keys: all or none (none: a robot without foot F/T, its feet's wrenches estimated).
 FT_KEYS: tuple[str, ...] = ("ft_frames", "ft_force", "ft_moment")
+#: Optional (T, n) joint arrays of the drive's controller (an arm's logger): the current it
+#: commanded and the torque it commanded it for; the drive gains are identified from them
+#: (``calibration.drive_gains``). Kept in ``RobotLog.extra``, in the robot's joint order.
+DRIVE_TARGET_KEYS: tuple[str, ...] = ("drive_target_current", "drive_target_torque")
 #: Optional IMU keys (all or none).
 IMU_KEYS: tuple[str, ...] = ("imu_frame", "imu_angular_velocity", "imu_linear_acceleration")
 # Ground-truth keys with a known shape (other ``truth_*`` keys are kept unchecked).
@@ -277,6 +281,9 @@ def log_from_dict(
     }
     if "base_position" in arr and base_given:
         shapes["base_position"] = ((T, 3), "(T, 3)")
+    for key in DRIVE_TARGET_KEYS:
+        if key in arr:
+            shapes[key] = ((T, n), "(T, n)")
     if imu_present:
         shapes["imu_angular_velocity"] = ((T, 3), "(T, 3)")
         shapes["imu_linear_acceleration"] = ((T, 3), "(T, 3)")
@@ -292,6 +299,9 @@ def log_from_dict(
         check_finite(key, num[key], joint_names)
     for key in ("ft_force", "ft_moment"):
         check_finite(key, num[key], ft_frames)
+    for key in DRIVE_TARGET_KEYS:
+        if key in num:
+            check_finite(key, num[key], joint_names)
     imu_frame = None
     if imu_present:
         for key in IMU_KEYS[1:]:
@@ -318,11 +328,17 @@ def log_from_dict(
 
     truth, extra = _split_truth_extra(arr, T, n)
     truth_links = truth.get("truth_contact_links")
+    for key in DRIVE_TARGET_KEYS:
+        if key in num:
+            extra[key] = num[key]
 
     if robot is not None:
         perm = joint_permutation(joint_names, robot, "log")
         for key in ("q", "dq", "tau_motor"):
             num[key] = np.ascontiguousarray(num[key][:, perm])
+        for key in DRIVE_TARGET_KEYS:
+            if key in extra:
+                extra[key] = np.ascontiguousarray(extra[key][:, perm])
         if "truth_tau_int" in truth:
             truth["truth_tau_int"] = np.ascontiguousarray(truth["truth_tau_int"][:, perm])
         joint_names = tuple(robot.joint_names)
@@ -361,7 +377,7 @@ def _split_truth_extra(
     arr: Mapping[str, NDArray[Any]], T: int, n: int
 ) -> tuple[dict[str, NDArray[Any]], dict[str, NDArray[Any]]]:
     """Validate the optional ``truth_*`` keys and keep the other unknown keys as-is."""
-    known = set(LOG_KEYS) | {"base_position"} | set(IMU_KEYS)
+    known = set(LOG_KEYS) | {"base_position"} | set(IMU_KEYS) | set(DRIVE_TARGET_KEYS)
     truth: dict[str, NDArray[Any]] = {}
     extra: dict[str, NDArray[Any]] = {}
     m: int | None = None

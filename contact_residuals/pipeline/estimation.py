@@ -44,6 +44,7 @@ from contact_residuals.observers.noise import (
     resolve_noise,
 )
 from contact_residuals.observers.residual import ResidualObserver
+from contact_residuals.pipeline.drive import with_drive_gains
 from contact_residuals.pipeline.estimated_base import (
     BASE_STATE_SETTLE_S,
     detect,
@@ -211,7 +212,7 @@ def estimate_log(
             f"robot {robot.name!r} is fixed-base: it has no base state to estimate "
             "(--base-state imu is for floating-base robots)"
         )
-    log = mounted(robot, log)
+    log = with_drive_gains(robot, mounted(robot, log))
     log, base_est = with_base_state(robot, log, base_state, velocity_bandwidth=tracker)
     settle = settle_s if settle_s is not None else (BASE_STATE_SETTLE_S if base_est else 0.0)
     hold = torque_hold or torque_hold_of(log)
@@ -292,6 +293,8 @@ def estimate_log(
                 "base_state_tracker_hz": tracker if base_est else None,
                 "detection_settle_s": settle,
                 "detection_residual_floor": _floor_list(robot),
+                # the calibrated drive gains the torques were rescaled to (pipeline.drive)
+                "drive_gains": log.metadata.get("drive_gains"),
                 "options": opts.to_dict(),
                 **(sm.metadata() if sm is not None else {"smoothed": False}),
             }
