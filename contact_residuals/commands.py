@@ -429,8 +429,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from contact_residuals.dynamics.model import load_robot
-    from contact_residuals.pipeline.estimate_file import read_source
     from contact_residuals.pipeline.drive import fit_drive_gains, log_read_gains, rescaled_torques
+    from contact_residuals.pipeline.estimate_file import read_source
     from contact_residuals.pipeline.estimated_base import with_base_state
     from contact_residuals.pipeline.estimation import torque_hold_of
 

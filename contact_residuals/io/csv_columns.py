@@ -282,8 +282,9 @@ def read_columns_csv(
 
     Returns:
         The log (base at rest, identity orientation; ``drive_target_current`` /
-        ``drive_target_torque`` when mapped and the file has their columns; metadata ``csv_columns`` = the mapping,
-        ``dropped_rows`` = the line numbers dropped, ``base`` = "fixed").
+        ``drive_target_torque`` when mapped and the file has their columns; metadata
+        ``csv_columns`` = the mapping, ``dropped_rows`` = the line numbers dropped, ``base`` =
+        "fixed").
 
     Raises:
         ContactResidualsError: missing file, no valid row, a mapping without torques, a joint
@@ -325,9 +326,7 @@ def read_columns_csv(
                             f"CSV {p}: line {lineno} has {expected} values, the mapping uses "
                             f"{width} columns"
                         )
-                    present = {
-                        s: c for s, c in mapping.columns.items() if int(c.max()) < expected
-                    }
+                    present = {s: c for s, c in mapping.columns.items() if int(c.max()) < expected}
                     want = np.concatenate([[mapping.time_column], *present.values()])
                 if len(cells) < expected:
                     drop(f"fewer than {expected} values (truncated)", lineno)
