@@ -222,6 +222,8 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
         xs[st + j] = 1.0 if now else 0.0
         if not now:
             xs[st + k + j] = 0.0  # anchor lost
+            xs[st + 6 * k + 12 + j] = 0.0  # a lift-off ends a slip's hold: the next
+            # touch-down is a new contact (a hold left running would skip its first 0.1 s)
         xs[st + 2 * k + j] = 0.0
     follow_contact_points(xs, kin, k, st + k, rs)
     rolling_update(xs, kin, gyro, k, dt, rp, rs, st)
@@ -248,6 +250,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
         # pass 1: innovation, χ² value and low-passed innovation of each anchored stance foot
         zk = work[1, 0 : 3 * k]  # innovations (3 per foot)
         m2k = work[1, 3 * k : 4 * k]  # their χ² values (-1: not a candidate this sample)
+        trk = work[1, 4 * k : 5 * k]  # the traces of their covariances
         al = 1.0 - np.exp(-dt / par[P_SLIP_TAU])  # exact first-order low-pass for any dt
         ref = -1  # the most loaded candidate: the reference of the relative slip tests
         ncand = 0
@@ -281,6 +284,7 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
                     )
                 C[4 * a] += sk
             m2k[j] = mahalanobis3(C, z0, z1, z2)
+            trk[j] = C[0] + C[4] + C[8]
             zf[0] += al * (z0 - zf[0])
             zf[1] += al * (z1 - zf[1])
             zf[2] += al * (z2 - zf[2])
@@ -315,12 +319,23 @@ def _step(ci, cf, q, dq, gyro, acc, ftf, ftm, t, xs, P, work, out):  # type: ign
                 zr = xs[st + 3 * k + 12 + 3 * ref : st + 3 * k + 15 + 3 * ref]
                 m2 = mahalanobis3(C, z0 - zk[3 * ref], z1 - zk[3 * ref + 1], z2 - zk[3 * ref + 2])
                 f0, f1, f2 = zf[0] - zr[0], zf[1] - zr[1], zf[2] - zr[2]
+                tr_kin = 6.0 * sk
+                tr = C[0] + C[4] + C[8] - tr_kin
             elif ncand >= 2:
-                m2, f0, f1, f2 = 0.0, 0.0, 0.0, 0.0  # the reference
+                m2, f0, f1, f2, tr, tr_kin = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # the reference
             else:
                 m2, f0, f1, f2 = m2k[j], zf[0], zf[1], zf[2]
-            drift = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-            if m2 > par[P_GATE] or drift > par[P_SLIP]:
+                tr_kin = 3.0 * sk
+                tr = trk[j] - tr_kin
+            # the drift limit: the slip threshold, or what the innovation's own covariance
+            # leaves in its low-pass, the same χ² level as the gate: the state's part (a
+            # slowly varying error, passed whole) and the encoders' (white: × α / (2 − α)).
+            # At 1 kHz the threshold governs; at 100 Hz the base's prediction error between
+            # samples alone moves a lone stance foot's innovation by more than 1.5 mm.
+            var = max(tr, 0.0) + tr_kin * al / (2.0 - al)
+            lim2 = max(par[P_SLIP] * par[P_SLIP], par[P_GATE] / 3.0 * var)
+            drift2 = f0 * f0 + f1 * f1 + f2 * f2
+            if m2 > par[P_GATE] or drift2 > lim2:
                 xs[st + k + j] = 0.0
                 xs[hold] = par[P_SLIP_HOLD]
                 continue
