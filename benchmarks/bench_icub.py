@@ -40,6 +40,7 @@ from icub_log import icub_log  # noqa: E402
 from contact_residuals.base_state import BaseStateNoise, estimate_base_state  # noqa: E402
 from contact_residuals.dynamics.model import RobotModel  # noqa: E402
 from contact_residuals.dynamics.spatial import quaternion_to_rotation  # noqa: E402
+from contact_residuals.io.clock import log_times  # noqa: E402
 
 Array = NDArray[np.float64]
 RECORDINGS = ("com-sinusoid", "walking")
@@ -134,9 +135,14 @@ def rms(x: Array) -> float:
     return float(np.sqrt(np.mean(x**2)))
 
 
-def evaluate(robot: RobotModel, name: str, data: Path, **options: Any) -> dict[str, float]:
+def evaluate(
+    robot: RobotModel, name: str, data: Path, clock_mode: str = "auto", **options: Any
+) -> dict[str, Any]:
     log = icub_log(data / f"{name}.mat", robot.joint_names)
-    t = log["time"]
+    # the rows' sample times from the clock model, as ``base-state`` / ``estimate`` read an
+    # npz log (``--clock auto``): com-sinusoid's logger stalls and delivers in bursts
+    t, clock = log_times(log["time"], clock_mode)
+    log["time"] = t
     R_true = rotations(log["truth_base_quaternion"])
     p_true = log["truth_base_position"]
     v_true = truth_velocity(t, p_true, R_true)
@@ -172,6 +178,7 @@ def evaluate(robot: RobotModel, name: str, data: Path, **options: Any) -> dict[s
         "stance": agree,
         "stance_n": nclear,
         "wall_s": wall,
+        "clock": f"{clock.mode} ({clock.reason})",
     }
 
 
@@ -187,6 +194,10 @@ def main() -> None:
         "velocity_bandwidth=0",
     )
     ap.add_argument("--recordings", nargs="+", default=list(RECORDINGS))
+    ap.add_argument(
+        "--clock", default="auto", choices=("auto", "regular", "stamps"),
+        help="the rows' sample times (io.clock; stamps: as recorded)",
+    )  # fmt: skip
     a = ap.parse_args()
     data = Path(a.data)
     options: dict[str, Any] = {}
@@ -199,19 +210,20 @@ def main() -> None:
     if noise:
         options["noise"] = BaseStateNoise(**noise)
     robot = RobotModel.from_urdf(data / "model.urdf")
-    rows = {name: evaluate(robot, name, data, **options) for name in a.recordings}
+    rows = {name: evaluate(robot, name, data, a.clock, **options) for name in a.recordings}
     print(
         "| recording | samples | non-finite | speed mm/s | v err mm/s est / leg odo "
-        "| tilt RMS (max) ° est / leg odo | end position cm est / leg odo | stance right |"
+        "| tilt RMS (max) ° est / leg odo | end position cm est / leg odo | stance right "
+        "| clock |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
         print(
             f"| {name} | {r['samples']} | {r['nonfinite']} | {1e3 * r['speed']:.0f} "
             f"| {1e3 * r['v_est']:.1f} / {1e3 * r['v_legodo']:.1f} "
             f"| {r['tilt_rms']:.2f} ({r['tilt_max']:.2f}) / {r['tilt_legodo']:.2f} "
             f"| {1e2 * r['pos_end']:.1f} / {1e2 * r['pos_end_legodo']:.1f} "
-            f"| {100 * r['stance']:.2f} % of {r['stance_n']} |"
+            f"| {100 * r['stance']:.2f} % of {r['stance_n']} | {r['clock']} |"
         )
 
 

@@ -36,6 +36,7 @@ from contact_residuals.commands import (
     cmd_view,
 )
 from contact_residuals.errors import ContactResidualsError
+from contact_residuals.io.clock import CLOCK_MODES
 
 __all__ = ["main", "build_parser"]
 
@@ -102,6 +103,13 @@ def _positive_int(text: str) -> int:
     if value == 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
+
+
+_CLOCK_HELP = (
+    "sample times of an npz or CSV log's rows: the clock model of its stamps (auto: a "
+    "regular clock when they scatter around a fixed rate or arrive late in bursts), the "
+    "model always (regular), or the stamps as they are (stamps); a bag: its mapping's"
+)
 
 
 def _add_estimate_options(p: argparse.ArgumentParser) -> None:
@@ -186,6 +194,9 @@ def _add_estimate_options(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="smooth with a fixed lag of S seconds instead (a bag then streams, memory bounded)",
     )
+    p.add_argument(
+        "--clock", choices=CLOCK_MODES, default=None, help=_CLOCK_HELP
+    )  # fmt: skip
 
 
 def _add_scheduler_options(p: argparse.ArgumentParser, default: str) -> None:
@@ -323,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", metavar="MAP.toml", default=None, help="topic mapping of a bag")
     p.add_argument("--robot", required=True, metavar="NAME|URDF|CAL_DIR", help="the robot")
     p.add_argument("--out", required=True, metavar="BASE.npz", help="output base state")
+    p.add_argument("--clock", choices=CLOCK_MODES, default="auto", help=_CLOCK_HELP)
     p.add_argument(
         "--initial-yaw", type=_finite_float, default=None, metavar="RAD",
         help="yaw of the base at the first sample (unobservable; default 0)",
@@ -426,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.01,
         help="Coulomb friction smoothing tanh(dq / s), rad/s (0.01)",
     )
+    p.add_argument("--clock", choices=CLOCK_MODES, default="auto", help=_CLOCK_HELP)
     p.add_argument(
         "--drive-gains",
         choices=("auto", "mapping"),

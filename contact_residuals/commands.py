@@ -315,7 +315,10 @@ def cmd_base_state(args: argparse.Namespace) -> int:
 
     out = check_output_path(args.out, [args.log])
     robot = load_robot(args.robot, allow_inconsistent=args.allow_inconsistent_inertia)
-    log = read_source(args.log, robot, getattr(args, "map", None), torques=False)
+    log = read_source(
+        args.log, robot, getattr(args, "map", None), torques=False,
+        clock=getattr(args, "clock", "auto"),
+    )  # fmt: skip
     if (
         log.imu_frame is None
         or log.imu_angular_velocity is None
@@ -346,6 +349,7 @@ def cmd_base_state(args: argparse.Namespace) -> int:
         "base_state_tracker_hz": options.get("velocity_bandwidth", "default"),
         # the feet's loads: the F/T sensors', or their legs' joint torques (no foot F/T)
         "feet_loads": "ft" if log.k else "joint_torques",
+        "clock": log.metadata.get("clock"),  # the rows' sample times (io.clock)
     }
     write_npz(
         out,
@@ -446,7 +450,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     # every format estimate reads (npz, CSV, header-less CSV or bag with --map); a log
     # without base state (IMU only) gets the estimated one, as estimate does
     mapping = getattr(args, "map", None)
-    logs = [with_base_state(robot, read_source(lg, robot, mapping), "auto")[0] for lg in args.logs]
+    clock = getattr(args, "clock", "auto")
+    logs = [
+        with_base_state(robot, read_source(lg, robot, mapping, clock=clock), "auto")[0]
+        for lg in args.logs
+    ]
     # drive gains from the controller's commanded current and torque, where the logs hold
     # them; the torques are then read with them (calibration.drive_gains)
     gain_fit = fit_drive_gains(logs) if getattr(args, "drive_gains", "auto") == "auto" else None

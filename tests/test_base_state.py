@@ -447,3 +447,42 @@ def test_base_state_command_on_a_log_without_torques(tmp_path: Path, capsys) -> 
     assert "no IMU" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "b2.npz").exists()
     assert main([*args, "--initial-yaw", "nan"]) == 2
+
+
+def test_a_lift_off_ends_a_slip_hold() -> None:
+    """A foot that slips (3 cm in 0.3 s: slip detections, each holding it out for 0.1 s) and
+    is lifted while it slips, for 0.25 s, is a new contact at its next touch-down: fused from
+    the sample after it is anchored (a hold that froze in the air used to skip its first
+    0.1 s)."""
+    log = sim_log("talos-imu-standing", 4.0)
+    robot = robot_named(_robot_of(log))
+    t = log["time"]
+    hip = robot.joint_index("leg_left_3_joint")
+    q = log["q"].copy()
+    q[:, hip] += 0.05 * np.clip((t - 2.0) / 0.3, 0.0, 1.0)  # slips, then stays where it is
+    ft = log["ft_force"].copy()
+    air = (t >= 2.25) & (t < 2.5)  # lifted while it slips
+    ft[air, 0] = 0.0
+    est = run_estimator({**log, "q": q, "dq": log["dq"] + np.gradient(q - log["q"], t, axis=0),
+                         "ft_force": ft})  # fmt: skip
+    assert not est["stance"][(t > 2.05) & (t < 2.25), 0].all()  # the slip was seen
+    assert not est["stance"][air, 0].any()
+    after = (t >= 2.5 + 2.5e-3) & (t < 2.7)
+    assert est["stance"][after, 0].all()
+
+
+def test_100_hz_single_support_is_fused() -> None:
+    """At 100 Hz a lone stance foot's innovation moves with the base's prediction error
+    between samples by more than the 1.5 mm slip threshold: the drift limit takes the
+    innovation's own covariance, so the foot stays fused (one foot's F/T read, the pushed
+    Talos resampled to 100 Hz)."""
+    log = sim_log("talos-imu-push", 9.5)
+    idx = np.arange(0, len(log["time"]), 10)
+    sub = {k: (v[idx] if isinstance(v, np.ndarray) and v.shape[:1] == log["time"].shape else v)
+           for k, v in log.items()}  # fmt: skip
+    sub["ft_force"] = sub["ft_force"].copy()
+    sub["ft_force"][:, 0] = 0.0  # the left sole reads nothing: the right one alone
+    est = run_estimator(sub)
+    assert est["stance"][:, 1].mean() > 0.99
+    e = errors(sub, est)
+    assert e["v"] < 8e-3 and e["tilt"] < 0.3, e

@@ -82,3 +82,71 @@ def test_short_streams_and_bad_modes() -> None:
         StreamClock("/js", "smooth")
     with pytest.raises(ContactResidualsError, match="time.clock must be one of"):
         parse_mapping({"topics": {"joint_states": "/js", "odometry": "/o"}, "time": {"clock": "x"}})
+
+
+def _late_stream(rng: np.random.Generator, n: int, period_ns: float) -> tuple[np.ndarray, ...]:
+    """(stamps, true instants) of a regular loop whose logger stalls for 6-17 periods every
+    0.5-1.5 s and then delivers what it buffered 0.3 ms apart; 0.3 ms of jitter otherwise."""
+    true = np.round(period_ns * np.arange(n)).astype(np.int64) + 1_600_000_000_000_000_000
+    arrive = true + np.round(rng.uniform(0.0, 3e5, n)).astype(np.int64)
+    k = 50
+    while k < n - 20:
+        stall = int(rng.integers(6, 18))
+        release = true[k + stall] + 1_000_000
+        for j in range(stall):  # buffered: delivered in a burst once the logger wakes up
+            arrive[k + j] = release + j * 300_000
+        arrive[k + stall :] = np.maximum(arrive[k + stall :], release + stall * 300_000)
+        k += stall + int(rng.integers(50, 150))
+    arrive = np.maximum.accumulate(arrive) + np.arange(n)  # strictly increasing
+    return arrive, true
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_late_deliveries_in_bursts_get_the_loop_instants(seed: int) -> None:
+    """Stalls and bursts (the iCub recordings): regular with late deliveries; the intervals
+    are the loop's within 0.2 periods, where the stamps' are off by up to 17 periods."""
+    rng = np.random.default_rng(seed)
+    s, true = _late_stream(rng, 3000, 1e7)
+    clock = StreamClock("/js")
+    t = clock.times(s, final=True)
+    assert clock.report is not None and clock.report.mode == "regular"
+    assert clock.report.reason.startswith("late deliveries"), clock.report
+    assert clock.report.rate_hz == pytest.approx(100.0, rel=2e-3)
+    assert np.abs(np.diff(s) - 1e7).max() > 5e7  # the stamps: stalls of 6+ periods
+    assert np.abs(np.diff(t) - np.diff(true)).max() < 0.2e7
+    np.testing.assert_array_equal(model_times(s), t)
+    clock, out, used, fed = StreamClock("/js"), [], 0, 0  # in chunks: the same times
+    while used < s.size:
+        fed = min(s.size, fed + 257)
+        part = clock.times(s[used:fed], final=fed == s.size)
+        clock.consume(part.size)
+        used += part.size
+        out.append(part)
+    np.testing.assert_array_equal(np.concatenate(out), t)
+
+
+def test_log_times_on_a_log_s_rows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``read_source`` of an npz log with late-delivered rows gives the loop's times and
+    metadata ``clock``; ``--clock stamps`` keeps the stamps; an exact log is untouched."""
+    from fixed_helpers import as_log, synthetic_log, ur10
+
+    from contact_residuals.io.log import write_log
+    from contact_residuals.pipeline.estimate_file import read_source
+
+    robot = ur10()
+    lg = as_log(synthetic_log(robot, duration=30.0, dt=1e-2, seed=1))
+    exact = tmp_path / "exact.npz"
+    write_log(exact, lg)
+    assert read_source(exact, robot).time is not None
+    np.testing.assert_array_equal(read_source(exact, robot).time, lg.time)
+    assert "clock" not in read_source(exact, robot).metadata
+    s, true = _late_stream(np.random.default_rng(4), len(lg), 1e7)
+    from dataclasses import replace
+
+    late = tmp_path / "late.npz"
+    write_log(late, replace(lg, time=(s - s[0]) * 1e-9))
+    got = read_source(late, robot)
+    assert got.metadata["clock"]["reason"].startswith("late deliveries")
+    np.testing.assert_allclose(np.diff(got.time), np.diff(true) * 1e-9, atol=2e-3)
+    kept = read_source(late, robot, clock="stamps")
+    np.testing.assert_array_equal(kept.time, (s - s[0]) * 1e-9)

@@ -23,6 +23,17 @@ message; its running median over ±:data:`MEDIAN_WINDOW` samples keeps the steps
 the scatter; the steps are counted against a slowly tracked level (so that the drift is not
 mistaken for a loss).
 
+Late deliveries: a logger that stalls and then delivers the samples it buffered in a burst
+(intervals of a fraction of a period after one of several) stamps them on arrival, always
+late: s_k = t_k + λ_k with λ_k ≥ 0, one-sided. Neither scatter test applies (the intervals
+of a stall and its burst are not anticorrelated at lag 1), and a mean or median of the
+phase would follow the stalls. A stream with bursts (≥ :data:`BURST_FRACTION` of its
+intervals under P / 4, which a loop at rate 1 / P cannot produce on time) is regular with
+late deliveries: the phase's lower envelope is the clock, its :data:`LATE_QUANTILE` th
+percentile (a low quantile, not the minimum, which would jump with the jitter of one sample)
+over the same windows in place of the median and the mean. (The iCub recordings of issue
+28: 10 ms samples, stalls of 60-170 ms each followed by a burst 0.3 ms apart.)
+
 :class:`StreamClock` does it in a stream, with a bounded look-ahead and memory, and gives the
 same times however the stream is cut into chunks.
 """
@@ -38,7 +49,7 @@ from contact_residuals.errors import ContactResidualsError
 
 Int = NDArray[np.int64]
 
-__all__ = ["CLOCK_MODES", "ClockReport", "StreamClock", "model_times"]
+__all__ = ["CLOCK_MODES", "ClockReport", "StreamClock", "log_times", "model_times"]
 
 CLOCK_MODES = ("auto", "regular", "stamps")
 
@@ -52,6 +63,11 @@ PHASE_WINDOW = 50
 AUTOCORR_REGULAR = -0.25
 #: ``auto``: intervals whose spread is below this fraction of the period need nothing
 NEGLIGIBLE_SPREAD = 1e-3
+#: ``auto``: a stream with at least this fraction of its intervals under P / 4 has bursts of
+#: late deliveries
+BURST_FRACTION = 0.01
+#: late deliveries: the percentile of the phase taken as the clock (its lower envelope)
+LATE_QUANTILE = 10.0
 #: level tracking gain of the loss counter per sample (it follows a drift of the phase of up
 #: to ≈ γ P / 4 per sample, far beyond any clock's; its own noise is ≈ √(γ/2) of the median's)
 LEVEL_GAIN = 0.05
@@ -95,20 +111,26 @@ class ClockReport:
 
 
 def _running_median(
-    x: NDArray[np.float64], base: int, lo: int, hi: int, total: int | None
+    x: NDArray[np.float64],
+    base: int,
+    lo: int,
+    hi: int,
+    total: int | None,
+    percentile: float = 50.0,
 ) -> NDArray[np.float64]:
-    """Median of x over the 2W + 1 samples centred on each absolute index k in [lo, hi), the
-    window slid inwards at the stream's start and, once it has ended (``total``), at its end
-    (a short stream: all of it). ``x`` starts at absolute index ``base``."""
+    """Median (or ``percentile``) of x over the 2W + 1 samples centred on each absolute index
+    k in [lo, hi), the window slid inwards at the stream's start and, once it has ended
+    (``total``), at its end (a short stream: all of it). ``x`` starts at absolute index
+    ``base``."""
     W = MEDIAN_WINDOW
     ks = np.arange(lo, hi)
     first = np.maximum(ks - W, 0)
     if total is not None:
-        if total < 2 * W + 1:
-            return np.full(hi - lo, float(np.median(x)))  # nothing was consumed: base is 0
+        if total < 2 * W + 1:  # nothing was consumed: base is 0
+            return np.full(hi - lo, float(np.percentile(x, percentile)))
         first = np.minimum(first, total - (2 * W + 1))
     win = np.lib.stride_tricks.sliding_window_view(x, 2 * W + 1)
-    return np.asarray(np.median(win[first - base], axis=1), dtype=np.float64)
+    return np.asarray(np.percentile(win[first - base], percentile, axis=1), dtype=np.float64)
 
 
 class StreamClock:
@@ -137,6 +159,7 @@ class StreamClock:
         self.psi = np.empty(0)  # phases from absolute index psi_base on
         self.psi_base = 0
         self.n = np.empty(0, dtype=np.int64)  # indices n_k from psi_base on
+        self.late = False  # late deliveries: the phase's lower envelope is the clock
 
     # ------------------------------------------------------------------ streaming
     def times(self, stamps: Int, final: bool) -> Int:
@@ -181,11 +204,24 @@ class StreamClock:
                 self.topic, "stamps", "too few samples", 0.0, 0.0, 0.0, 0, len(s)
             )
             return
+        # the period: the median interval, without the intervals of bursts (late deliveries
+        # 0.3 ms apart can be half of them), then refined on the indices
         P = float(np.median(d))
-        for _ in range(2):  # the period refined on the indices (least squares of s on n)
+        bursts = float(np.mean(d < 0.25 * P))
+        if bursts > 0.0:
+            P = float(np.median(d[d >= 0.25 * P]))
+            bursts = float(np.mean(d < 0.25 * P))
+        self.late = self.request != "stamps" and bursts >= BURST_FRACTION
+        for _ in range(3 if self.late else 2):  # refined on the indices (s on n, l. squares)
             nn = self._indices_of(s, P)
-            A = np.vstack([np.ones(nn.shape[0]), nn.astype(np.float64)]).T
-            P = float(np.linalg.lstsq(A, (s - s[0]).astype(np.float64), rcond=None)[0][1])
+            use = np.ones(nn.shape[0], dtype=bool)
+            if self.late:  # on the samples on time: at most P / 4 above the lower envelope
+                ph = (s - s[0]).astype(np.float64) - P * nn
+                env = _running_median(ph, 0, 0, ph.shape[0], ph.shape[0], LATE_QUANTILE)
+                use = ph - env <= 0.25 * P
+            A = np.vstack([np.ones(int(use.sum())), nn[use].astype(np.float64)]).T
+            y = (s[use] - s[0]).astype(np.float64)
+            P = float(np.linalg.lstsq(A, y, rcond=None)[0][1])
         nn = self._indices_of(s, P)
         psi = (s - s[0]).astype(np.float64) - P * nn
         dpsi = np.diff(psi)
@@ -201,11 +237,14 @@ class StreamClock:
             mode, reason = "stamps", "stamps regular already"
         elif rho < AUTOCORR_REGULAR:
             mode, reason = "regular", "stamps scatter around a fixed rate"
+        elif self.late:
+            mode, reason = "regular", "late deliveries: bursts after stalls"
         else:
             mode, reason = "stamps", "the stream samples unevenly"
         jitter = 0.0
         if mode == "regular":
-            jitter = float(np.sqrt(np.mean((s - model_times(s, P)).astype(np.float64) ** 2)))
+            dev = (s - model_times(s, P, self.late)).astype(np.float64)
+            jitter = float(np.sqrt(np.mean(dev**2)))
         self.report = ClockReport(
             self.topic,
             mode,
@@ -217,10 +256,10 @@ class StreamClock:
             len(s),
         )
 
-    @staticmethod
-    def _indices_of(s: Int, P: float) -> Int:
+    def _indices_of(self, s: Int, P: float) -> Int:
         c = StreamClock("", "regular")
         c.raw, c.s0, c.P, c.report = np.asarray(s, np.int64), int(s[0]), P, None
+        c.late = self.late
         c._advance(True)
         return c.n
 
@@ -237,7 +276,10 @@ class StreamClock:
                 - self.s0
                 - self.P * np.arange(self.raw_base, total, dtype=np.float64)
             )
-            med = _running_median(phi, self.raw_base, start, end_idx, total if final else None)
+            med = _running_median(
+                phi, self.raw_base, start, end_idx, total if final else None,
+                LATE_QUANTILE if self.late else 50.0,
+            )  # fmt: skip
             P, level, losses, gain = self.P, self.level, self.losses, LEVEL_GAIN
             if start == 0:
                 level = float(med[0])
@@ -275,39 +317,71 @@ class StreamClock:
         if hi <= lo:
             return np.empty(0, dtype=np.int64)
         total = self.psi_base + self.psi.shape[0] if final else None
-        psi_bar = _phase_mean(self.psi, self.psi_base, lo, hi, total)
+        psi_bar = _phase_mean(self.psi, self.psi_base, lo, hi, total, self.late)
         n = self.n[lo - self.psi_base : hi - self.psi_base].astype(np.float64)
         return np.round(self.s0 + self.P * n + psi_bar).astype(np.int64)
 
 
 def _phase_mean(
-    psi: NDArray[np.float64], base: int, lo: int, hi: int, total: int | None
+    psi: NDArray[np.float64], base: int, lo: int, hi: int, total: int | None, late: bool = False
 ) -> NDArray[np.float64]:
-    """Mean of ψ over the 2W + 1 samples centred on each absolute index a in [lo, hi), the
-    window slid inwards (not shrunk) at the stream's start and, once it has ended
-    (``total``), at its end, so that the first and last samples are averaged as well as the
-    others (a short stream: all of it). ``psi`` starts at absolute index ``base``. Each
-    window is summed on its own: the result does not depend on the buffer it was taken from
-    (chunk-independent to the last bit)."""
+    """Mean of ψ (``late``: its :data:`LATE_QUANTILE` th percentile, the lower envelope) over
+    the 2W + 1 samples centred on each absolute index a in [lo, hi), the window slid inwards
+    (not shrunk) at the stream's start and, once it has ended (``total``), at its end, so
+    that the first and last samples are averaged as well as the others (a short stream: all
+    of it). ``psi`` starts at absolute index ``base``. Each window is summed on its own: the
+    result does not depend on the buffer it was taken from (chunk-independent to the last
+    bit)."""
     W = PHASE_WINDOW
     a = np.arange(lo, hi)
     first = np.maximum(a - W, 0)
     if total is not None:
-        if total < 2 * W + 1:
-            return np.full(hi - lo, psi.mean())  # nothing was consumed: base is 0
+        if total < 2 * W + 1:  # nothing was consumed: base is 0
+            return np.full(hi - lo, np.percentile(psi, LATE_QUANTILE) if late else psi.mean())
         first = np.minimum(first, total - (2 * W + 1))
-    win = np.lib.stride_tricks.sliding_window_view(psi, 2 * W + 1)
-    return win[first - base].mean(axis=1)
+    win = np.lib.stride_tricks.sliding_window_view(psi, 2 * W + 1)[first - base]
+    return np.percentile(win, LATE_QUANTILE, axis=1) if late else win.mean(axis=1)
 
 
-def model_times(stamps: Int, period_ns: float | None = None) -> Int:
+def model_times(stamps: Int, period_ns: float | None = None, late: bool = False) -> Int:
     """The regular-clock times of a whole stream of stamps (int64 ns) in one call (the period:
-    the mean single interval when None). Equals :class:`StreamClock` in ``"regular"`` mode."""
+    fitted when None; ``late``: deliveries late, the phase's lower envelope). Equals
+    :class:`StreamClock` in ``"regular"`` mode."""
     s = np.asarray(stamps, dtype=np.int64)
     c = StreamClock("", "regular")
+    c.late = late
     if period_ns is not None:
         c.raw, c.s0, c.P = s, int(s[0]), float(period_ns)
         c.report = ClockReport("", "regular", "forced", 1e9 / c.P, 0.0, 0.0, 0, 0)
         c._advance(True)
         return c._model(0, s.shape[0], True)
     return c.times(s, True)
+
+
+def log_times(
+    time: NDArray[np.float64], mode: str = "auto", name: str = "log"
+) -> tuple[NDArray[np.float64], ClockReport]:
+    """The sample times of a log's rows (s) under the clock model (``mode`` as
+    :class:`StreamClock`'s): the rows of an npz or CSV log share their stamps, so the model
+    times every signal of a row.
+
+    Returns:
+        The times (s, the first stamp kept as the origin; the stamps themselves when the model
+        keeps them) and the clock's report.
+
+    Raises:
+        ContactResidualsError: an unknown mode, stamps that do not increase.
+    """
+    t = np.asarray(time, dtype=np.float64)
+    if t.ndim != 1 or (t.shape[0] > 1 and not np.all(np.diff(t) > 0)):
+        raise ContactResidualsError("clock: the times must be a strictly increasing (T,) array")
+    clock = StreamClock(name, mode)
+    ns = np.round((t - t[0]) * 1e9).astype(np.int64)
+    model = clock.times(ns, final=True)
+    assert clock.report is not None
+    if clock.report.mode == "stamps":
+        return t, clock.report
+    out = t[0] + (model - model[0]).astype(np.float64) * 1e-9
+    if not np.all(np.diff(out) > 0):  # pragma: no cover - the model's times increase
+        return t, clock.report
+    return out, clock.report

@@ -47,15 +47,44 @@ class EstimatedFile:
 
 
 def read_source(
-    path: PathLike, robot: RobotModel, mapping: PathLike | None = None, torques: bool = True
+    path: PathLike,
+    robot: RobotModel,
+    mapping: PathLike | None = None,
+    torques: bool = True,
+    clock: str = "auto",
 ) -> RobotLog:
     """The log of an npz log, a CSV file (with a column mapping when it has no header) or
     (with its topic mapping) a bag, in memory (``torques=False``: an npz or CSV log may lack
-    ``tau_motor``).
+    ``tau_motor``). An npz or CSV log's rows get the sample times of ``clock``
+    (:func:`with_clock`); a bag's clock is its mapping's.
 
     Raises:
         ContactResidualsError: a bag without mapping, or any reader's error.
     """
+    from contact_residuals.io.bag_mapping import is_bag
+
+    log = _read_source(path, robot, mapping, torques)
+    return log if is_bag(path) else with_clock(log, clock)
+
+
+def with_clock(log: RobotLog, mode: str = "auto") -> RobotLog:
+    """The log with its rows' sample times from the clock model of its stamps
+    (:func:`~contact_residuals.io.clock.log_times`; metadata ``clock`` = its report when it
+    changed them); the log itself when the model keeps the stamps."""
+    from dataclasses import replace
+
+    from contact_residuals.io.clock import log_times
+
+    t, report = log_times(log.time, mode, "rows")
+    if t is log.time:
+        return log
+    meta = {**log.metadata, "clock": report.as_dict()}
+    return replace(log, time=t, extra={**log.extra, "metadata": np.array(json.dumps(meta))})
+
+
+def _read_source(
+    path: PathLike, robot: RobotModel, mapping: PathLike | None, torques: bool
+) -> RobotLog:
     from contact_residuals.io.bag_mapping import is_bag, read_mapping
     from contact_residuals.io.bags import read_bag
     from contact_residuals.io.csv_log import is_csv, read_csv
@@ -119,12 +148,13 @@ def estimate_file(
         return EstimatedFile(dest, T, True)
     from contact_residuals.pipeline.estimation import estimate_log
 
-    log = read_source(source, robot, mapping)
+    log = read_source(source, robot, mapping, clock=options.clock)
     result = dict(estimate_log(robot, log, options=options, progress=progress))
-    if "time_origin_ns" in log.metadata:  # a bag's clock, for the exported stamps
+    if "time_origin_ns" in log.metadata or log.metadata.get("clock"):
         meta = json.loads(str(result["metadata"][()])) if "metadata" in result else {}
-        meta["time_origin_ns"] = log.metadata["time_origin_ns"]
-        if log.metadata.get("clock"):  # the joint states' clock model (io/clock.py)
+        if "time_origin_ns" in log.metadata:  # a bag's clock, for the exported stamps
+            meta["time_origin_ns"] = log.metadata["time_origin_ns"]
+        if log.metadata.get("clock"):  # the rows' or joint states' clock model (io/clock.py)
             meta["clock"] = log.metadata["clock"]
         result["metadata"] = np.array(json.dumps(meta))
     if on_estimate is not None:

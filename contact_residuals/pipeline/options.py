@@ -42,6 +42,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "base_state": ("auto", "given", "imu"),
     "torque_hold": ("previous", "trapezoid"),
     "wrench_hold": ("previous", "trapezoid"),
+    "clock": ("auto", "regular", "stamps"),  # io.clock.CLOCK_MODES
 }
 
 Gain = float | tuple[float, ...]
@@ -87,6 +88,9 @@ class EstimateOptions:
     smooth_lag: float | None = None
     #: fit the constant payload held at this URDF frame (metadata "payload"; fixed base)
     payload_frame: str | None = None
+    #: sample times of an npz / CSV log's rows: "auto" (the clock model decides, io.clock),
+    #: "regular" or "stamps"; a bag takes its mapping's
+    clock: str = "auto"
 
     def __post_init__(self) -> None:
         for name in ("gain_internal", "gain_external", "gain_classical"):
