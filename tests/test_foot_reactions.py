@@ -276,3 +276,43 @@ def test_static_foot_wrenches_match_mujoco_soles(g1: cr.RobotModel, raw: dict[st
             g1, feet, raw["q"], np.full_like(raw["tau_motor"], np.nan), str(raw["imu_frame"]),
             raw["imu_linear_acceleration"],
         )  # fmt: skip
+
+
+def test_regressor_filtered_as_the_residuals_on_a_swaying_quadruped() -> None:
+    """A Go2 swaying over its point feet (MuJoCo, noise-free, no push): the residuals are
+    filtered estimates, the foot Jacobians change with the posture. Fitted with the
+    unfiltered regressor, the feet leave 0.4-0.6 N of base force unexplained (∝ the base
+    velocity); with the regressor through the residuals' own filters (first-order K = 50,
+    and the default Kalman observer), at most half of that, and the ground reactions stay
+    within 0.6 % of the weight of MuJoCo's."""
+    from contact_residuals.observers import ResidualObserver
+    from contact_residuals.observers.kalman import observer_filter_gains
+    from contact_residuals.pipeline.estimation import run_on_log
+
+    pytest.importorskip("mujoco")
+    from contact_residuals.sim import load_scenario
+    from contact_residuals.sim.scenario import NoiseSpec
+
+    sc = load_scenario("go2-sway").with_(duration=4.5, seed=7, noise=NoiseSpec(), forces=())
+    raw = simulate(sc)
+    robot = cr.load_robot("go2")
+    log = log_from_dict({k: v for k, v in raw.items() if k not in FT_KEYS}, robot)
+    feet = known_contacts(robot, ()).estimated
+    solver = FootReactionSolver(robot, feet)
+    obs = ResidualObserver(robot, log.dt, 50.0, 50.0, torque_hold="previous")
+    R = run_on_log(obs, log)
+    fo = estimate_log(robot, log, noise="standard", observer="first-order", base_state="given")
+    sigma = fo["residual_noise_std"]  # the pipeline's weights (1 / σ²)
+    moving = log.time > 1.5
+    plain = solver.run(log.q, log.base_quaternion, R, sigma)
+    gains = observer_filter_gains(obs)
+    filt = solver.run(log.q, log.base_quaternion, R, sigma, None, gains, obs.dt)
+    rms = {k: np.sqrt(np.mean(v.unexplained[moving, -3:] ** 2)) for k, v in
+           (("plain", plain), ("filtered", filt))}  # fmt: skip
+    assert rms["plain"] > 0.25 and rms["filtered"] < 0.5 * rms["plain"], rms
+    weight = float(np.sum(robot.mass)) * 9.81
+    on = raw["truth_foot_forces_world"][moving, :, 2] > 0
+    err = (filt.forces_world[moving] - raw["truth_foot_forces_world"][moving])[on]
+    assert np.sqrt(np.mean(err**2, axis=0)).max() / weight < 0.006
+    est = estimate_log(robot, log, noise="standard", base_state="given", localize=True)
+    assert not est["contact_detected"][moving].any()

@@ -139,12 +139,17 @@ def estimate_feet(
     residuals: ArrayLike,
     noise_std: ArrayLike | None,
     settings: StanceSettings | None = None,
+    filter_gains: ArrayLike | None = None,
+    filter_dt: float = 0.0,
 ) -> FootReactions:
     """The feet of ``known`` on a log (the pipeline's call): ``log.q``, ``log.base_quaternion``
-    and the optional ``foot_contact`` hints of ``log.extra``."""
+    and the optional ``foot_contact`` hints of ``log.extra``; ``filter_gains``, ``filter_dt``:
+    the residuals' filters, through which the regressor goes (:meth:`FootReactionSolver.run`)."""
     solver = FootReactionSolver(robot, known.estimated, settings)
     hint = getattr(log, "extra", {}).get("foot_contact")
-    return solver.run(log.q, log.base_quaternion, residuals, noise_std, hint)
+    return solver.run(
+        log.q, log.base_quaternion, residuals, noise_std, hint, filter_gains, filter_dt
+    )
 
 
 # ---------------------------------------------------------------------------- kernels
@@ -247,6 +252,8 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
     Y,
     w,
     hint,
+    gains,
+    fdt,
     fbody,
     fanc,
     fR,
@@ -273,12 +280,26 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
         Q: (T, n) joint positions; quat: (T, 4) world_R_base (x, y, z, w).
         Y: (T, n + 6) residuals [r_int, r_ext]; w: (n + 6,) weights 1/σ².
         hint: (T, f) foot_contact hints (> 0.5: contact hinted; NaN: none).
+        gains: (n + 6, 3) each residual channel's filter gains on [p, d, ḋ]
+            (:func:`~contact_residuals.observers.kalman.observer_filter_gains`); fdt: its
+            sample period (s; 0: the regressor is not filtered). The regressor's rows go
+            through the residual's own filters, so that the fit stays consistent while the
+            posture changes (see below).
         fbody: (f,) foot bodies; fanc: (f, n) ancestor masks; fR, fp: (f, 3, 3), (f, 3) foot
             frames in their bodies; fm: (f,) unknowns 3 | 6; poly, npoly: (f, P, 2) support
             polygons and their vertex counts (0: none); sole_h: (f,) sole plane height in the
             foot frame.
         params: [force_on, force_off, min_force (N), height_on, height_off].
         stance, expl, forces, moments, fz_all, fz_sig, height, unexpl, clamped: outputs.
+
+    The residuals are filtered estimates, r = F[A x] with F the observer's response; the
+    foot Jacobians A change with the posture. Fitted with A itself, r = A x̂ leaves
+    F[A x] − A F[x] ≈ −τ Ȧ x (τ the filter's mean delay): on a swaying Go2 (noise-free
+    MuJoCo, first-order residual, K = 50) 0.4-0.6 N of base force the feet cannot explain,
+    ∝ the base velocity and 1/K, which the detector flagged. To first order in the filter's
+    moments, F[A x] = F[A] F[x]: the fit uses F[A] (each column of A, as a generalized force,
+    drives the channel's steady filter through the momentum it would integrate), and x̂ is the
+    feet's wrenches as filtered as every residual.
 
     The buffers are allocated once per call, not per sample.
     """
@@ -299,6 +320,9 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
     S0 = np.empty((6, n))
     G = np.empty((n, 6))
     A = np.empty((rows, M))
+    Af = np.empty((rows, M))  # A through each row's residual filter (the fit's regressor)
+    fs = np.zeros((4, rows, M))  # that filter's states: integrated momentum, p̂, d̂, ḋ̂
+    h2 = 0.5 * fdt * fdt
     N = np.empty((M, M))
     L = np.zeros((M, M))
     rhs = np.empty(M)
@@ -333,11 +357,26 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
             _foot_columns(S0, G, R0, p0, fbody[f], fanc[f], fR[f], fp[f], fm[f], col0[f], A,
                           Rf[f], pf[f])  # fmt: skip
             zf[f] = Rw[2, 0] * pf[f, 0] + Rw[2, 1] * pf[f, 1] + Rw[2, 2] * pf[f, 2]
+        for r in range(rows):  # p_k = p_k−1 + dt a_k; the steady filter on [p, d, ḋ]
+            for c_ in range(M):
+                a = A[r, c_]
+                if k == 0 or fdt <= 0.0:  # at rest: the filter's steady state for a
+                    fs[0, r, c_], fs[1, r, c_], fs[2, r, c_], fs[3, r, c_] = 0.0, 0.0, a, 0.0
+                    Af[r, c_] = a
+                    continue
+                fs[0, r, c_] += fdt * a
+                pp = fs[1, r, c_] + fdt * fs[2, r, c_] + h2 * fs[3, r, c_]
+                dp = fs[2, r, c_] + fdt * fs[3, r, c_]
+                e = fs[0, r, c_] - pp
+                fs[1, r, c_] = pp + gains[r, 0] * e
+                fs[2, r, c_] = dp + gains[r, 1] * e
+                fs[3, r, c_] = fs[3, r, c_] + gains[r, 2] * e
+                Af[r, c_] = fs[2, r, c_]
         y = Y[k]
         # 1. all feet
         for a in range(M):
             cols[a] = a
-        _weighted_solve(A, y, w, cols, M, N, L, rhs, x, z)
+        _weighted_solve(Af, y, w, cols, M, N, L, rhs, x, z)
         for f in range(nf):
             o = col0[f] + (3 if fm[f] == 6 else 0)  # force columns of the foot
             for a in range(M):
@@ -387,7 +426,7 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
             for a in range(M):
                 x[a] = 0.0
             if mc:
-                _weighted_solve(A, y, w, cols, mc, N, L, rhs, z, s)
+                _weighted_solve(Af, y, w, cols, mc, N, L, rhs, z, s)
                 for a in range(mc):
                     x[cols[a]] = z[a]
         for f in range(nf):
@@ -422,7 +461,7 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
         for r in range(rows):
             acc = y[r]
             for a in range(M):
-                acc -= A[r, a] * x[a]
+                acc -= Af[r, a] * x[a]
             unexpl[k, r] = acc
         for f in range(nf):
             prev[f] = stance[k, f]
@@ -501,6 +540,8 @@ class FootReactionSolver:
         residuals: ArrayLike,
         noise_std: ArrayLike | None = None,
         foot_contact: ArrayLike | None = None,
+        filter_gains: ArrayLike | None = None,
+        filter_dt: float = 0.0,
     ) -> FootReactions:
         """Steps 1-3 on a log.
 
@@ -511,6 +552,10 @@ class FootReactionSolver:
             noise_std: (n + 6,) residual noise std (None: unweighted).
             foot_contact: optional (T, n_feet) hints, any scale (each foot's column is scaled
                 by its 95th percentile; > 0.5 hints contact).
+            filter_gains: (n + 6, 3) the residual channels' filter gains
+                (:func:`~contact_residuals.observers.kalman.observer_filter_gains`), with
+                ``filter_dt`` their sample period: the regressor goes through the same
+                filters (:func:`foot_reactions_kernel`); None: not filtered.
 
         Returns:
             The per-sample :class:`FootReactions`.
@@ -527,6 +572,15 @@ class FootReactionSolver:
             )
         hint = self.hints(foot_contact, T)
         w = self.weights(noise_std)
+        if filter_gains is None:
+            gains, fdt = np.zeros((n + 6, 3)), 0.0
+        else:
+            gains = np.ascontiguousarray(filter_gains, dtype=float)
+            fdt = float(filter_dt)
+            if gains.shape != (n + 6, 3) or not np.all(np.isfinite(gains)) or not fdt > 0:
+                raise ContactResidualsError(
+                    f"foot reactions: filter gains must be ({n + 6}, 3) finite, dt > 0"
+                )
         st = self.settings
         params = np.array(
             [st.force_on, st.force_off, st.min_force * self.weight, st.height_on, st.height_off]
@@ -537,7 +591,8 @@ class FootReactionSolver:
         unexpl = np.zeros((T, n + 6))
         clamped = np.zeros((T, nf), np.bool_)
         foot_reactions_kernel(
-            *self._consts, Q, quat, Y, w, hint, self.body, self.anc, self.fR, self.fp,
+            *self._consts, Q, quat, Y, w, hint, gains, fdt, self.body, self.anc, self.fR,
+            self.fp,
             self.fm, self.poly, self.npoly, self.sole_h, params, out_b[0], out_b[1], forces,
             moments, fz_all, fz_sig, height, unexpl, clamped,
         )  # fmt: skip

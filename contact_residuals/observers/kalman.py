@@ -84,6 +84,7 @@ __all__ = [
     "residual_noise_std",
     "make_observer",
     "run_kalman_observer",
+    "observer_filter_gains",
     "observer_noise_std",
 ]
 
@@ -599,6 +600,25 @@ def make_observer(
             robot, dt, noise, state, ft_frames=ft_frames, model=model, **options
         )
     raise ContactResidualsError(f"observer must be one of {', '.join(OBSERVERS)}, got {kind!r}")
+
+
+def observer_filter_gains(observer: ResidualObserver | KalmanResidualObserver) -> Array:
+    """Steady-state gains (n + 6, 3) on [p, d, ḋ] of each residual channel's linear filter,
+    as :func:`observer_noise_std` propagates them (first-order: :func:`first_order_as_kalman`,
+    no ḋ; Kalman: its L1, L2, L3). Driven by a momentum that integrates a signal, this filter
+    gives that signal as the residual sees it (``contacts.foot_reactions`` filters its
+    regressor so)."""
+    m = observer.n + 6
+    if isinstance(observer, KalmanResidualObserver):
+        L1, L2, L3 = observer.L1, observer.L2, observer.L3
+    else:
+        K = np.concatenate([observer.gain_internal, observer.gain_external])
+        (L1, L2), L3 = first_order_as_kalman(K, observer.dt, m), None
+    L = np.zeros((m, 3))
+    L[:, 0], L[:, 1] = np.asarray(L1, dtype=float), np.asarray(L2, dtype=float)
+    if L3 is not None:
+        L[:, 2] = np.asarray(L3, dtype=float)
+    return L
 
 
 def observer_noise_std(

@@ -34,6 +34,7 @@ from contact_residuals.observers.friction import JointFriction, default_friction
 from contact_residuals.observers.kalman import (
     KalmanResidualObserver,
     make_observer,
+    observer_filter_gains,
     observer_noise_std,
     run_kalman_observer,
 )
@@ -272,7 +273,10 @@ def estimate_log(
         # the reactions weighted by the log's noise (none: unweighted, so that a noise-free
         # log leaves no channel of its unexplained part above the detector's floors), the
         # localization by its shape (:func:`_feet_weights_std`)
-        feet = estimate_feet(robot, known, log, R, out["residual_noise_std"])
+        feet = estimate_feet(
+            robot, known, log, R, out["residual_noise_std"],
+            filter_gains=observer_filter_gains(obs), filter_dt=obs.dt,
+        )  # fmt: skip
         feet_sigma = _feet_weights_std(robot, log, obs, out["residual_noise_std"])
         out.update(feet.estimate_keys())
     if sm is not None:  # the smoothed residuals' own noise; the causal ones' kept
