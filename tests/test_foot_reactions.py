@@ -215,6 +215,9 @@ def test_robot_with_ft_keeps_its_path(g1: cr.RobotModel, raw: dict[str, Any]) ->
     log = log_from_dict(raw, g1)
     out = estimate_log(g1, log, base_state="given")
     assert "foot_stance" not in out and "foot_forces_world" not in out
+    import json
+
+    assert json.loads(str(out["metadata"][()]))["observer_warm_start_s"] == 0.0  # r = 0 at t_0
 
 
 def test_half_the_ft_keys_is_an_error(g1: cr.RobotModel, raw: dict[str, Any]) -> None:
@@ -316,3 +319,41 @@ def test_regressor_filtered_as_the_residuals_on_a_swaying_quadruped() -> None:
     assert np.sqrt(np.mean(err**2, axis=0)).max() / weight < 0.006
     est = estimate_log(robot, log, noise="standard", base_state="given", localize=True)
     assert not est["contact_detected"][moving].any()
+
+
+def test_observers_start_at_rest_on_the_feet() -> None:
+    """Feet without F/T carry the weight from the first sample on: the observers are warm
+    started on a rest sample (the mean of the log's first 50 ms) held for their settling
+    time before t_0, so that r_ext already holds the weight at t_0 and the feet their
+    loads, instead of rising from r = 0 (a start-up transient the detector flagged on every
+    quiet ANYmal log at 0.24-0.63 s)."""
+    import json
+
+    from contact_residuals.observers import ResidualObserver
+    from contact_residuals.pipeline.estimation import observer_settle_time, warm_started
+    from contact_residuals.sim import load_scenario
+    from contact_residuals.sim.scenario import NoiseSpec
+
+    pytest.importorskip("mujoco")
+    sc = load_scenario("anymal-c-stand-push").with_(duration=1.0, seed=3, noise=NoiseSpec(),
+                                                    forces=())  # fmt: skip
+    raw = simulate(sc)
+    robot = cr.load_robot("anymal-c")
+    log = log_from_dict({k: v for k, v in raw.items() if k not in FT_KEYS}, robot)
+    obs = ResidualObserver(robot, log.dt, 50.0, 50.0)
+    settle = observer_settle_time(obs)
+    assert settle == pytest.approx(np.log(1e3) / 50.0, abs=3e-3)  # first-order: e^{−K t}
+    warm, W = warm_started(log, settle)
+    assert W == int(np.ceil(settle / log.dt)) and len(warm) == len(log) + W
+    np.testing.assert_allclose(np.diff(warm.time), log.dt, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(warm.q[W:], log.q)
+    np.testing.assert_allclose(warm.q[0], log.q[:50].mean(axis=0))
+    est = estimate_log(robot, log, observer="first-order", base_state="given", localize=True)
+    weight = float(np.sum(robot.mass)) * 9.81
+    meta = json.loads(str(est["metadata"][()]))
+    assert meta["observer_warm_start_s"] == pytest.approx(W * log.dt)
+    fz = est["r_ext_force"][:20, 2]  # the weight, in F0 (the base is level), from t_0 on
+    assert np.all(np.abs(fz / weight - 1.0) < 0.01), fz[:5] / weight
+    truth = raw["truth_foot_forces_world"][:20, :, 2]
+    assert np.abs(est["foot_forces_world"][:20, :, 2] - truth).max() < 0.02 * weight
+    assert not est["contact_detected"].any()

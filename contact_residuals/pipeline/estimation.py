@@ -238,12 +238,19 @@ def estimate_log(
         wrench_hold=wrench_hold or hold,
     )
     work = T * (2 if classical else 1)
+    warm_s = 0.0
     with _progress_bar(work, progress, "residuals") as bar:
         sm = None
         if two_sided:
             assert isinstance(obs, KalmanResidualObserver)
             sm = smooth_residuals(obs, log, smooth_lag, progress=bar.update)
             R = sm.R
+        elif known_contacts(robot, log.ft_frames).estimated:
+            # feet without F/T carry the weight from the first sample on: the observers
+            # start at rest on it instead of rising from r = 0 (warm_started)
+            warm, W = warm_started(log, observer_settle_time(obs))
+            R = run_on_log(obs, warm, chunk=CHUNK, progress=bar.update)[W:]
+            warm_s = W * dt
         else:
             R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update)
         out: dict[str, NDArray[Any]] = {
@@ -299,6 +306,8 @@ def estimate_log(
                 "detection_residual_floor": _floor_list(robot),
                 # the calibrated drive gains the torques were rescaled to (pipeline.drive)
                 "drive_gains": log.metadata.get("drive_gains"),
+                # s of rest at the first sample the observers started on (feet without F/T)
+                "observer_warm_start_s": warm_s,
                 "options": opts.to_dict(),
                 **(sm.metadata() if sm is not None else {"smoothed": False}),
             }
@@ -426,6 +435,80 @@ def detection_noise_std(robot: RobotModel, sigma: ArrayLike) -> NDArray[np.float
     if floor is None or floor.shape != s.shape:
         return s
     return np.hypot(s, floor)
+
+
+#: the longest warm start of the observers (s)
+WARM_START_MAX_S = 2.0
+
+
+def observer_settle_time(
+    observer: ResidualObserver | KalmanResidualObserver, tolerance: float = 1e-3
+) -> float:
+    """Seconds until every residual channel's steady filter has followed a step of the
+    external force to within ``tolerance`` (its linear part, :func:`observer_filter_gains`;
+    at most :data:`WARM_START_MAX_S`)."""
+    L = observer_filter_gains(observer)
+    dt = observer.dt
+    steps = int(WARM_START_MAX_S / dt)
+    x = np.zeros((L.shape[0], 3))
+    p = 0.0
+    last = 0
+    for k in range(1, steps + 1):  # the momentum integrates a unit step from sample 1 on
+        p += dt
+        pred = np.stack([x[:, 0] + dt * x[:, 1] + 0.5 * dt * dt * x[:, 2],
+                         x[:, 1] + dt * x[:, 2], x[:, 2]], axis=1)  # fmt: skip
+        x = pred + L * (p - pred[:, 0])[:, None]
+        if np.any(np.abs(x[:, 1] - 1.0) > tolerance):
+            last = k
+    return min((last + 1) * dt, WARM_START_MAX_S)
+
+
+#: the start of a log averaged into the warm start's rest sample (s)
+WARM_START_MEAN_S = 0.05
+
+
+def warm_started(log: RobotLog, seconds: float) -> tuple[RobotLog, int]:
+    """The log with W = ⌈seconds / dt⌉ copies of a rest sample before it (at t_0 − W dt …
+    t_0 − dt): the observers, warm started at the first copy, reach the external force that
+    holds that sample's momentum constant (at rest: the weight on the feet) by t_0 instead of
+    rising from 0 after it. The rest sample is the mean of the log's first
+    :data:`WARM_START_MEAN_S` (one noisy sample held would start the residuals at its noise,
+    a step once the real samples come). Only the observers' inputs are extended; returns the
+    log and W (drop the first W residuals)."""
+    W = int(np.ceil(seconds / log.dt)) if seconds > 0 else 0
+    if W == 0:
+        return log, 0
+    t0, dt = float(log.time[0]), log.dt
+    m = max(1, min(len(log), int(round(WARM_START_MEAN_S / dt))))
+
+    def ext(a: NDArray[Any] | None, unit: bool = False) -> NDArray[Any] | None:
+        if a is None:
+            return None
+        rest = a[:m].mean(axis=0, keepdims=True)
+        if unit:  # a quaternion: the mean of nearby ones, normalized
+            rest = rest / np.linalg.norm(rest)
+        return np.concatenate([np.repeat(rest, W, axis=0), a])
+
+    return (
+        replace(
+            log,
+            time=np.concatenate([t0 - dt * np.arange(W, 0, -1), log.time]),
+            q=ext(log.q),
+            dq=ext(log.dq),
+            tau_motor=ext(log.tau_motor),
+            base_quaternion=ext(log.base_quaternion, unit=True),
+            base_angular_velocity=ext(log.base_angular_velocity),
+            base_linear_velocity=ext(log.base_linear_velocity),
+            ft_force=ext(log.ft_force),
+            ft_moment=ext(log.ft_moment),
+            base_position=ext(log.base_position),
+            imu_angular_velocity=ext(log.imu_angular_velocity),
+            imu_linear_acceleration=ext(log.imu_linear_acceleration),
+            truth={},
+            extra={k: v for k, v in log.extra.items() if k == "metadata"},
+        ),
+        W,
+    )
 
 
 def mounted(robot: RobotModel, log: RobotLog) -> RobotLog:
