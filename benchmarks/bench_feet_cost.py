@@ -20,6 +20,7 @@ from contact_residuals.contacts.foot_reactions import FootReactionSolver
 from contact_residuals.contacts.known_contacts import known_contacts
 from contact_residuals.experiments.timing import interleaved_times
 from contact_residuals.observers.batch import run_observers
+from contact_residuals.observers.kalman import observer_filter_gains
 from contact_residuals.observers.residual import ResidualObserver
 
 robot = cr.load_robot(sys.argv[1] if len(sys.argv) > 1 else "g1")
@@ -45,6 +46,7 @@ obs_0 = ResidualObserver(robot, 1e-3, 50.0, 50.0)
 solver = FootReactionSolver(robot, known_contacts(robot, ()).estimated)
 Y = rng.normal(size=(T, n + 6))
 sigma = np.full(n + 6, 0.1)
+gains = observer_filter_gains(obs_0)  # the regressor through the residuals' filters
 
 
 def with_ft() -> None:
@@ -55,11 +57,11 @@ def with_ft() -> None:
 def with_feet() -> None:
     obs_0.reset()
     R = run_observers(obs_0, **arrays, **no_ft)
-    solver.run(arrays["q"], arrays["base_quaternion"], R, sigma)
+    solver.run(arrays["q"], arrays["base_quaternion"], R, sigma, None, gains, obs_0.dt)
 
 
 def feet_only() -> None:
-    solver.run(arrays["q"], arrays["base_quaternion"], Y, sigma)
+    solver.run(arrays["q"], arrays["base_quaternion"], Y, sigma, None, gains, obs_0.dt)
 
 
 import pinocchio as pin  # noqa: E402
