@@ -163,13 +163,23 @@ def evaluate(
     weight = robot.total_mass * 9.81
     agree, nclear = stance_agreement(log["ft_force"], est["stance"], weight)
     ev = np.linalg.norm(est["base_linear_velocity"] - v_true, axis=1)
+    eo = np.linalg.norm(lo["base_linear_velocity"] - v_true, axis=1)
+    # the Vicon's own glitches: a jump faster than 0.8 m/s between two samples (the walk:
+    # 18 of them, the pose frozen, then 5 cm in 40 ms); ± 0.1 s around each left out
+    step = np.r_[0.0, np.linalg.norm(np.diff(p_true, axis=0), axis=1) / np.diff(t)]
+    glitch = np.zeros(len(t), dtype=bool)
+    for k in np.flatnonzero(step > 0.8):
+        glitch[np.abs(t - t[k]) <= 0.1] = True
     tilt = tilt_deg(R_est, R_true)
     return {
         "samples": len(t),
         "nonfinite": int((~finite).sum()),
         "speed": rms(np.linalg.norm(v_true, axis=1)),
         "v_est": rms(ev[finite]) if finite.any() else np.nan,
-        "v_legodo": rms(np.linalg.norm(lo["base_linear_velocity"] - v_true, axis=1)),
+        "v_legodo": rms(eo),
+        "v_est_no_glitch": rms(ev[finite & ~glitch]) if (finite & ~glitch).any() else np.nan,
+        "v_legodo_no_glitch": rms(eo[~glitch]) if (~glitch).any() else np.nan,
+        "glitch_share": float(glitch.mean()),
         "tilt_rms": rms(tilt[finite]) if finite.any() else np.nan,
         "tilt_max": float(tilt[finite].max()) if finite.any() else np.nan,
         "tilt_legodo": rms(tilt_deg(lo["base_rotation"], R_true)),
@@ -214,16 +224,18 @@ def main() -> None:
     print(
         "| recording | samples | non-finite | speed mm/s | v err mm/s est / leg odo "
         "| tilt RMS (max) ° est / leg odo | end position cm est / leg odo | stance right "
-        "| clock |"
+        "| clock | v err without the Vicon's jumps (share left out) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
         print(
             f"| {name} | {r['samples']} | {r['nonfinite']} | {1e3 * r['speed']:.0f} "
             f"| {1e3 * r['v_est']:.1f} / {1e3 * r['v_legodo']:.1f} "
             f"| {r['tilt_rms']:.2f} ({r['tilt_max']:.2f}) / {r['tilt_legodo']:.2f} "
             f"| {1e2 * r['pos_end']:.1f} / {1e2 * r['pos_end_legodo']:.1f} "
-            f"| {100 * r['stance']:.2f} % of {r['stance_n']} | {r['clock']} |"
+            f"| {100 * r['stance']:.2f} % of {r['stance_n']} | {r['clock']} "
+            f"| {1e3 * r['v_est_no_glitch']:.1f} / {1e3 * r['v_legodo_no_glitch']:.1f} "
+            f"({100 * r['glitch_share']:.1f} %) |"
         )
 
 

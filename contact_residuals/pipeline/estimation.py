@@ -481,13 +481,14 @@ def warm_started(log: RobotLog, seconds: float) -> tuple[RobotLog, int]:
     t0, dt = float(log.time[0]), log.dt
     m = max(1, min(len(log), int(round(WARM_START_MEAN_S / dt))))
 
-    def ext(a: NDArray[Any] | None, unit: bool = False) -> NDArray[Any] | None:
-        if a is None:
-            return None
+    def ext(a: NDArray[np.float64], unit: bool = False) -> NDArray[np.float64]:
         rest = a[:m].mean(axis=0, keepdims=True)
         if unit:  # a quaternion: the mean of nearby ones, normalized
             rest = rest / np.linalg.norm(rest)
         return np.concatenate([np.repeat(rest, W, axis=0), a])
+
+    def ext_opt(a: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+        return None if a is None else ext(a)
 
     return (
         replace(
@@ -501,9 +502,9 @@ def warm_started(log: RobotLog, seconds: float) -> tuple[RobotLog, int]:
             base_linear_velocity=ext(log.base_linear_velocity),
             ft_force=ext(log.ft_force),
             ft_moment=ext(log.ft_moment),
-            base_position=ext(log.base_position),
-            imu_angular_velocity=ext(log.imu_angular_velocity),
-            imu_linear_acceleration=ext(log.imu_linear_acceleration),
+            base_position=ext_opt(log.base_position),
+            imu_angular_velocity=ext_opt(log.imu_angular_velocity),
+            imu_linear_acceleration=ext_opt(log.imu_linear_acceleration),
             truth={},
             extra={k: v for k, v in log.extra.items() if k == "metadata"},
         ),
