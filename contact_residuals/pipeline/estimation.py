@@ -445,22 +445,17 @@ def observer_settle_time(
     observer: ResidualObserver | KalmanResidualObserver, tolerance: float = 1e-3
 ) -> float:
     """Seconds until every residual channel's steady filter has followed a step of the
-    external force to within ``tolerance`` (its linear part, :func:`observer_filter_gains`;
-    at most :data:`WARM_START_MAX_S`)."""
-    L = observer_filter_gains(observer)
+    external force to within ``tolerance`` (its linear part, :func:`observer_filter_gains`,
+    the step response summed from :func:`~contact_residuals.observers.jump_filter.
+    residual_responses`; at most :data:`WARM_START_MAX_S`)."""
+    from contact_residuals.observers.jump_filter import residual_responses
+
     dt = observer.dt
-    steps = int(WARM_START_MAX_S / dt)
-    x = np.zeros((L.shape[0], 3))
-    p = 0.0
-    last = 0
-    for k in range(1, steps + 1):  # the momentum integrates a unit step from sample 1 on
-        p += dt
-        pred = np.stack([x[:, 0] + dt * x[:, 1] + 0.5 * dt * dt * x[:, 2],
-                         x[:, 1] + dt * x[:, 2], x[:, 2]], axis=1)  # fmt: skip
-        x = pred + L * (p - pred[:, 0])[:, None]
-        if np.any(np.abs(x[:, 1] - 1.0) > tolerance):
-            last = k
-    return min((last + 1) * dt, WARM_START_MAX_S)
+    _, hu = residual_responses(observer_filter_gains(observer), dt, int(WARM_START_MAX_S / dt))
+    step = np.cumsum(hu, axis=0)
+    final = np.where(step[-1] == 0.0, 1.0, step[-1])
+    late = np.flatnonzero(np.any(np.abs(step / final - 1.0) > tolerance, axis=1))
+    return min((int(late[-1]) + 2) * dt if late.size else dt, WARM_START_MAX_S)
 
 
 #: the start of a log averaged into the warm start's rest sample (s)
