@@ -26,7 +26,7 @@ from contact_residuals.errors import ContactResidualsError
 from contact_residuals.experiments import view
 from contact_residuals.experiments.view_scene import robot_body_meshes
 from contact_residuals.io.estimate import read_estimate, write_estimate
-from contact_residuals.io.log import read_log, write_log
+from contact_residuals.io.log import log_from_dict, read_log, write_log
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DURATION = 1.5  # s: 1 s contact-free (detector calibration), then the shoulder force
@@ -338,3 +338,36 @@ def test_view_shows_the_causal_residuals_of_a_smoothed_estimate() -> None:
     shown = with_residuals(est, "causal")
     for k in ("r_int", "r_ext_force", "r_ext_moment"):
         np.testing.assert_array_equal(shown[k], 2.0 * est[k])
+
+
+def test_view_of_a_log_whose_rows_the_clock_model_re_timed(tmp_path: Path) -> None:
+    """A log whose rows arrived late in bursts: ``estimate`` replaces the stamps with the
+    clock model's times (metadata ``clock``); ``view`` re-times the log the same way
+    instead of refusing the estimate as another log's, and still refuses a real mismatch."""
+    from dataclasses import replace
+
+    from test_io_clock import _late_stream
+
+    from contact_residuals.sim import load_scenario, simulate
+
+    talos = robot_named("talos")
+    sim = simulate(load_scenario("talos-imu-standing").with_(duration=4.0), robot=talos)
+    T = len(sim["time"])
+    sub = {
+        k: (v[::10] if isinstance(v, np.ndarray) and v.shape[:1] == (T,) else v)
+        for k, v in sim.items()
+    }  # fmt: skip  (100 Hz, as a real logger)
+    lg = log_from_dict(sub, talos)
+    s, _ = _late_stream(np.random.default_rng(2), len(lg), 1e7)
+    log_path, est_path = tmp_path / "late.npz", tmp_path / "est.npz"
+    write_log(log_path, replace(lg, time=(s - s[0]) * 1e-9))
+    assert main(["estimate", str(log_path), "--robot", "talos", "--out", str(est_path),
+                 "--no-classical", "--no-progress"]) == 0  # fmt: skip
+    log, est = read_log(log_path, talos), read_estimate(est_path, talos)
+    assert str(est["metadata"][()]).count("late deliveries") == 1
+    assert not np.allclose(est["time"], log.time)
+    summary = view.write_view(talos, log, est, tmp_path / "v.html", max_faces=2000)
+    assert summary.path.is_file()
+    est["time"] = est["time"] + 0.5
+    with pytest.raises(ContactResidualsError, match="not an estimate of this log"):
+        view.write_view(talos, log, est, tmp_path / "w.html", max_faces=2000)

@@ -117,6 +117,31 @@ class ViewSummary:
 
 
 # ---------------------------------------------------------------------------- inputs
+def on_estimate_clock(log: RobotLog, estimate: Mapping[str, NDArray[Any]]) -> RobotLog:
+    """The log with the sample times its estimate used: an estimate whose metadata says the
+    rows' stamps were replaced by the clock model's times (``clock`` mode ``regular``,
+    :func:`~contact_residuals.pipeline.estimate_file.with_clock`) gets the log re-timed the
+    same way (the model is deterministic); other logs as they are."""
+    from contact_residuals.pipeline.estimate_file import with_clock
+
+    meta_raw = estimate.get("metadata")
+    try:
+        meta = json.loads(str(np.asarray(meta_raw)[()])) if meta_raw is not None else {}
+    except (TypeError, ValueError):
+        return log
+    if not isinstance(meta, dict):
+        return log
+    clock = meta.get("clock")
+    if not isinstance(clock, dict) or (clock.get("mode"), clock.get("topic")) != (
+        "regular",
+        "rows",
+    ):
+        return log
+    options = meta.get("options")
+    asked = options.get("clock") if isinstance(options, dict) else None
+    return with_clock(log, asked if asked in ("auto", "regular") else "auto")
+
+
 def check_estimate_of_log(
     log: RobotLog, estimate: Mapping[str, NDArray[Any]], what: str = "estimate"
 ) -> None:
@@ -541,8 +566,8 @@ def view_html(
         raise ContactResidualsError(f"rate must be a positive number of frames/s, got {rate}")
     if max_faces is not None and max_faces < 100:
         raise ContactResidualsError(f"max_faces must be at least 100, got {max_faces}")
-    lg = _as_log(robot, log)
     est = _as_estimate(robot, estimate)
+    lg = on_estimate_clock(_as_log(robot, log), est)
     check_estimate_of_log(lg, est)
     lg = _with_estimated_base(lg, est)
     title = title or f"{robot.name}: contact estimate, 3-D view"
@@ -656,6 +681,7 @@ def view_files(
         est = with_residuals(est, residuals)
     except ContactResidualsError as exc:
         raise ContactResidualsError(f"estimate {estimate_path}: {one_line(exc)}") from None
+    log = on_estimate_clock(log, est)
     try:
         check_estimate_of_log(log, est, f"estimate {estimate_path}")
     except ContactResidualsError as exc:
