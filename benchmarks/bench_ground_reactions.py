@@ -9,7 +9,8 @@ then the same log without its ``base_*`` keys, ``--base-state imu``) and compare
   ``foot_forces_world`` against ``truth_foot_forces_world`` in % of the robot's weight, pooled
   per robot (after the estimator's settle time);
 - stance: ``foot_stance`` against MuJoCo's contact, share right outside ± 20 ms of a
-  touch-down or lift-off, and the largest delay of a touch-down;
+  touch-down or lift-off, and the largest delay of a touch-down, counted from MuJoCo's first
+  nonzero force and from the first sample the foot carries 2 % of the weight;
 - the unknown contact: false detections on the quiet logs (detected intervals), the
   detection delay of each push of ≥ 5 % of the weight on the pushed logs;
 - with the estimated base state: its velocity error (F0, RMS of the norm) and tilt error.
@@ -39,6 +40,7 @@ from contact_residuals.pipeline.estimated_base import BASE_STATE_SETTLE_S
 from contact_residuals.pipeline.estimation import estimate_log
 
 EDGE_S = 0.02  # ± window around a truth touch-down or lift-off left out of the stance score
+LOADED = 0.02  # a touch-down also counted from the first sample the foot carries 2 % of weight
 
 
 def intervals(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -69,7 +71,8 @@ def evaluate(raw: dict[str, Any], est: dict[str, Any], weight: float, settle: fl
     st_est = est["foot_stance"][k0:]
     edge = np.zeros_like(on_true)
     w = int(round(EDGE_S / dt))
-    delays = []
+    delays, loaded_delays = [], []
+    Fz_true = F_true[:, :, 2]
     for f in range(on_true.shape[1]):
         for a, b in intervals(on_true[:, f]):
             edge[max(a - w, 0) : a + w + 1, f] = True
@@ -78,9 +81,18 @@ def evaluate(raw: dict[str, Any], est: dict[str, Any], weight: float, settle: fl
                 # simulated floor's spring) inside the evaluated part: when stance sees it
                 seen = np.flatnonzero(st_est[a:b, f])
                 delays.append((seen[0] * dt) if seen.size else np.inf)
+                # the same from the first sample the foot carries LOADED of the weight (a
+                # foot put down slowly grazes the floor with ~0 N first); none: not counted
+                load = np.flatnonzero(Fz_true[a:b, f] >= LOADED * weight)
+                if load.size:
+                    seen = np.flatnonzero(st_est[a + load[0] : b, f])
+                    loaded_delays.append((seen[0] * dt) if seen.size else np.inf)
     right = (st_est == on_true)[~edge]
     det = est.get("contact_detected")
-    out: dict[str, Any] = {"err": err, "stance_right": right, "touchdown_delays": delays}
+    out: dict[str, Any] = {
+        "err": err, "stance_right": right, "touchdown_delays": delays,
+        "loaded_touchdown_delays": loaded_delays,
+    }  # fmt: skip
     if "base_linear_velocity" in est:  # the estimated base state against the truth (F0)
         dv = est["base_linear_velocity"][k0:] - raw["truth_base_linear_velocity"][k0:]
         out["velocity_err"] = dv
@@ -162,12 +174,15 @@ def main() -> int:
         rms = np.sqrt(np.mean(err**2, axis=0)) / weight * 100
         right = np.concatenate(acc["stance_right"])
         td = np.concatenate([np.asarray(d, float) for d in acc["touchdown_delays"]])
+        tl = np.concatenate([np.asarray(d, float) for d in acc["loaded_touchdown_delays"]])
         pd = np.concatenate([np.asarray(d, float) for d in acc.get("push_delays", [[]])])
         row = {
             "reaction_rms_pct_weight_xyz": rms.round(3).tolist(),
             "stance_right_pct": float(np.mean(right) * 100),
             "touchdowns": int(td.size),
             "touchdown_max_delay_ms": float(td.max() * 1e3) if td.size else None,
+            "loaded_touchdowns": int(tl.size),
+            "loaded_touchdown_max_delay_ms": float(tl.max() * 1e3) if tl.size else None,
             "false_intervals": int(sum(acc.get("false_intervals", [0]))),
             "pushes": int(pd.size),
             "push_detected_pct": float(np.isfinite(pd).mean() * 100) if pd.size else None,
