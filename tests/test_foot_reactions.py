@@ -313,6 +313,17 @@ def test_regressor_filtered_as_the_residuals_on_a_swaying_quadruped() -> None:
     rms = {k: np.sqrt(np.mean(v.unexplained[moving, -3:] ** 2)) for k, v in
            (("plain", plain), ("filtered", filt))}  # fmt: skip
     assert rms["plain"] > 0.25 and rms["filtered"] < 0.5 * rms["plain"], rms
+    # K_int ≠ K_ext: each row through its own filter removes the Ȧ x term only; the feet's
+    # own changes ẋ, delayed differently per channel, remain (0.45 → 0.29 N at 50 / 25 on a
+    # longer log, against 0.09 N with one K)
+    obs2 = ResidualObserver(robot, log.dt, 50.0, 25.0, torque_hold="previous")
+    R2 = run_on_log(obs2, log)
+    p2 = solver.run(log.q, log.base_quaternion, R2, sigma)
+    f2 = solver.run(
+        log.q, log.base_quaternion, R2, sigma, None, observer_filter_gains(obs2), obs2.dt
+    )
+    e2 = [np.sqrt(np.mean(v.unexplained[moving, -3:] ** 2)) for v in (p2, f2)]
+    assert e2[1] < 0.85 * e2[0], e2
     weight = float(np.sum(robot.mass)) * 9.81
     on = raw["truth_foot_forces_world"][moving, :, 2] > 0
     err = (filt.forces_world[moving] - raw["truth_foot_forces_world"][moving])[on]

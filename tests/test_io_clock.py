@@ -150,3 +150,15 @@ def test_log_times_on_a_log_s_rows(tmp_path) -> None:  # type: ignore[no-untyped
     np.testing.assert_allclose(np.diff(got.time), np.diff(true) * 1e-9, atol=2e-3)
     kept = read_source(late, robot, clock="stamps")
     np.testing.assert_array_equal(kept.time, (s - s[0]) * 1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_uneven_sampling_with_short_intervals_keeps_its_stamps(seed: int) -> None:
+    """A stream that truly samples unevenly, intervals 0.1-1.9 periods (1 in 9 under a
+    quarter period, as a burst's): its phase wanders, late deliveries catch up; it keeps its
+    stamps (it used to be re-timed as late deliveries)."""
+    d = np.round(1e7 * np.random.default_rng(seed).uniform(0.1, 1.9, 3000)).astype(np.int64)
+    s = np.cumsum(d)
+    clock = StreamClock("/js")
+    np.testing.assert_array_equal(clock.times(s, final=True), s)
+    assert clock.report is not None and clock.report.reason == "the stream samples unevenly"

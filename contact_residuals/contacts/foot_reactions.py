@@ -299,7 +299,11 @@ def foot_reactions_kernel(  # type: ignore[no-untyped-def]
     ∝ the base velocity and 1/K, which the detector flagged. To first order in the filter's
     moments, F[A x] = F[A] F[x]: the fit uses F[A] (each column of A, as a generalized force,
     drives the channel's steady filter through the momentum it would integrate), and x̂ is the
-    feet's wrenches as filtered as every residual.
+    feet's wrenches as filtered as every residual. This is exact to first order when every
+    channel has the same filter (the first-order observer with one K). Channels filtered
+    differently (K_int ≠ K_ext, the Kalman observer's per-channel gains) delay the feet's own
+    changes ẋ differently, which no single x̂ fits: only the Ȧ x part is removed (Go2 sway,
+    K = 50 / 25: 0.41 → 0.29 N, against 0.45 → 0.09 N with one K).
 
     The buffers are allocated once per call, not per sample.
     """

@@ -29,8 +29,9 @@ late: s_k = t_k + λ_k with λ_k ≥ 0, one-sided. Neither scatter test applies 
 of a stall and its burst are not anticorrelated at lag 1), and a mean or median of the
 phase would follow the stalls. A stream with bursts (≥ :data:`BURST_FRACTION` of its
 intervals under P / 4, which a loop at rate 1 / P cannot produce on time) is regular with
-late deliveries: the phase's lower envelope is the clock, its :data:`LATE_QUANTILE` th
-percentile (a low quantile, not the minimum, which would jump with the jitter of one sample)
+late deliveries when the phase's lower envelope stays within :data:`ENVELOPE_RANGE` periods
+(late deliveries catch up; a stream that truly samples unevenly wanders): the envelope is the
+clock, its :data:`LATE_QUANTILE` th percentile (a low quantile, not the minimum, which would jump with the jitter of one sample)
 over the same windows in place of the median and the mean. (The iCub recordings of issue
 28: 10 ms samples, stalls of 60-170 ms each followed by a burst 0.3 ms apart.)
 
@@ -68,6 +69,9 @@ NEGLIGIBLE_SPREAD = 1e-3
 BURST_FRACTION = 0.01
 #: late deliveries: the percentile of the phase taken as the clock (its lower envelope)
 LATE_QUANTILE = 10.0
+#: ``auto``, late deliveries: the envelope's range over the fitted samples, in periods, within
+#: which the loop is regular (the iCub logger's: 0.33)
+ENVELOPE_RANGE = 1.0
 #: level tracking gain of the loss counter per sample (it follows a drift of the phase of up
 #: to ≈ γ P / 4 per sample, far beyond any clock's; its own noise is ≈ √(γ/2) of the median's)
 LEVEL_GAIN = 0.05
@@ -224,6 +228,15 @@ class StreamClock:
             P = float(np.linalg.lstsq(A, y, rcond=None)[0][1])
         nn = self._indices_of(s, P)
         psi = (s - s[0]).astype(np.float64) - P * nn
+        if self.late and self.request == "auto":
+            # late deliveries catch up: the on-time samples' envelope stays within a period
+            # of its start over the fit. A stream that samples unevenly (its own bursts of
+            # short intervals, a phase that wanders as a random walk) does not: stamps.
+            env = _running_median(psi, 0, 0, psi.shape[0], psi.shape[0], LATE_QUANTILE)
+            if float(env.max() - env.min()) > ENVELOPE_RANGE * P:
+                self.late = False
+                nn = self._indices_of(s, P)
+                psi = (s - s[0]).astype(np.float64) - P * nn
         dpsi = np.diff(psi)
         a0 = dpsi - dpsi.mean()
         rho = float(np.sum(a0[1:] * a0[:-1]) / np.sum(a0 * a0)) if np.sum(a0 * a0) > 0 else 0.0
