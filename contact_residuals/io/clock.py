@@ -31,8 +31,9 @@ phase would follow the stalls. A stream with bursts (≥ :data:`BURST_FRACTION` 
 intervals under P / 4, which a loop at rate 1 / P cannot produce on time) is regular with
 late deliveries when the phase's lower envelope stays within :data:`ENVELOPE_RANGE` periods
 (late deliveries catch up; a stream that truly samples unevenly wanders): the envelope is the
-clock, its :data:`LATE_QUANTILE` th percentile (a low quantile, not the minimum, which would jump with the jitter of one sample)
-over the same windows in place of the median and the mean. (The iCub recordings of issue
+clock, its :data:`LATE_QUANTILE` th percentile (a low quantile, not the minimum, which
+would jump with the jitter of one sample) over the same windows in place of the median and
+the mean. (The iCub recordings of issue
 28: 10 ms samples, stalls of 60-170 ms each followed by a burst 0.3 ms apart.)
 
 :class:`StreamClock` does it in a stream, with a bounded look-ahead and memory, and gives the
