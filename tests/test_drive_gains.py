@@ -184,5 +184,14 @@ def test_cli_calibrate_identifies_the_gains_and_the_payload_follows(
             np.testing.assert_allclose(meta["drive_gains"]["read_with"], K_PUB, rtol=1e-6)
         else:
             assert "gain_identified" not in text and meta["drive_gains"] is None
+    # the same calibrated robot on a log whose mapping holds torques (scale 1): an error
+    torque_map = tmp_path / "torques.toml"
+    torque_map.write_text(mp.read_text().replace("scale = [", "scale = 1.0\n# [").replace(
+        'units = "A"', 'units = "N m"'))  # fmt: skip
+    code = main(["estimate", str(loaded), "--map", str(torque_map), "--robot",
+                 str(tmp_path / "cal_auto"), "--out", str(tmp_path / "bad.npz")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "another mapping" in err and "Traceback" not in err, err
+    assert not (tmp_path / "bad.npz").exists()
     assert abs(masses["auto"] / mass - 1) < 0.01, masses
     assert masses["mapping"] / mass < 0.96, masses

@@ -30,6 +30,10 @@ __all__ = ["log_read_gains", "fit_drive_gains", "rescaled_torques", "with_drive_
 
 Array = NDArray[np.float64]
 
+#: a calibrated gain more than this factor from the one a log was read with is not a
+#: correction of it (identified gains differ from published ones by 10-20 %)
+MAX_GAIN_RATIO = 2.0
+
 
 def _mapping_order(log: RobotLog) -> NDArray[np.int64] | None:
     """Index of each of the log's joints in its column mapping's joint list (metadata
@@ -118,4 +122,14 @@ def with_drive_gains(robot: RobotModel, log: RobotLog) -> RobotLog:
     cal = robot.calibration
     if cal is None or cal.drive_gains is None:
         return log
+    read = log_read_gains(log)
+    if read is not None:
+        ratio = np.asarray(cal.drive_gains, dtype=float) / read
+        if not np.all((ratio > 1.0 / MAX_GAIN_RATIO) & (ratio < MAX_GAIN_RATIO)):
+            j = int(np.argmax(np.abs(np.log(np.abs(ratio)))))
+            raise ContactResidualsError(
+                f"the log's torques were read with gain {read[j]:g} on {log.joint_names[j]}, "
+                f"the calibrated robot's drive gain is {cal.drive_gains[j]:g}: another "
+                "mapping (torques, not currents?) than the calibration's logs"
+            )
     return rescaled_torques(log, cal.drive_gains)
