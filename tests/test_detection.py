@@ -207,3 +207,55 @@ def test_transient_on_only_holds_a_detection_but_starts_none() -> None:
     assert det.run(x)[65:].all()  # ...which the fixed thresholds would flag
     with pytest.raises(ContactResidualsError, match="off_extra_sigma"):
         det.with_transient(extra, 2.0 * extra)
+
+
+def test_jump_evidence_raises_early_holds_and_needs_a_level() -> None:
+    """A significant GLR jump whose level leaves the on-band raises the flag before the
+    averaged residual does; one whose level stays inside the band raises nothing; the level
+    above the off-band holds the flag; streaming equals batch; evidence off without
+    with_jumps."""
+    cfg = DetectorConfig(smoothing=15, min_on=3, min_off=20, ignore_first=10)
+    det = ContactDetector.from_noise([0.1, 0.1], cfg)  # on 0.6, off 0.36
+    T = 300
+    x = np.zeros((T, 2))
+    x[150:, 0] = np.minimum(np.arange(T - 150) * 0.02, 1.0)  # the filtered residual rises
+    stat = np.zeros(T)
+    level = np.zeros((T, 2))
+    stat[155:185] = 80.0  # the GLR sees the step from sample 155 on
+    level[155:185, 0] = 1.0
+    plain = det.run(x)
+    fast = det.with_jumps(50.0)
+    flags = fast.run(x, stat, level)
+    k_plain, k_fast = int(np.argmax(plain)), int(np.argmax(flags))
+    assert k_fast == 155  # at once: the GLR is a window test itself
+    assert k_plain > 170 and flags[k_fast:].all()  # held until the residual takes over
+    # the same jump, its level inside the band (a model error below the floor): nothing new
+    low = level.copy()
+    low[155:185, 0] = 0.5
+    np.testing.assert_array_equal(fast.run(x, stat, low), plain)
+    # below the threshold: nothing new; without with_jumps the evidence is ignored
+    np.testing.assert_array_equal(fast.run(x, 0.5 * stat, level), plain)
+    np.testing.assert_array_equal(det.run(x, stat, level), plain)
+    # the level above the off-band holds a flag the residual alone would drop
+    y = np.zeros((T, 2))
+    y[100:130, 1] = 2.0
+    hold = np.zeros(T)
+    hold[100:200] = 80.0
+    lv = np.zeros((T, 2))
+    lv[100:200, 1] = 0.4
+    held = fast.run(y, hold, lv)
+    assert held[150:200].all() and not det.run(y)[170:].any()
+    # streaming equals batch
+    fast.reset()
+    stream = np.array([fast.update(x[k], stat[k], level[k]) for k in range(T)])
+    np.testing.assert_array_equal(stream, flags)
+    with pytest.raises(ContactResidualsError, match="jump evidence"):
+        fast.run(x, stat[:10], level)
+    with pytest.raises(ContactResidualsError, match="both"):
+        fast.run(x, stat, None)
+    with pytest.raises(ContactResidualsError, match="jump threshold"):
+        det.with_jumps(0.0)
+    # a transient detector keeps its evidence setting and the other way round
+    tr = fast.with_transient(np.zeros((5, 2)))
+    assert tr.jump_threshold == 50.0
+    assert det.with_transient(np.zeros((5, 2))).with_jumps(50.0).transient.shape == (5, 2)

@@ -202,3 +202,97 @@ def test_kalman_observer_kinds(talos) -> None:  # type: ignore[no-untyped-def]
     assert np.all(jump.L3 > 0) and np.all(steady.L3 == 0)
     with pytest.raises(ContactResidualsError, match="model must be"):
         KalmanResidualObserver.from_noise(talos, DT, noise, model="other")
+
+
+def test_glr_detection_threshold_is_the_union_bound_quantile() -> None:
+    """h = the χ²₁ quantile at false_alarm / (channels · window) (scipy), so that the
+    largest of channels × window χ²₁ statistics passes it with at most that probability:
+    Monte Carlo on independent ones (the bound is near-exact then)."""
+    from scipy.stats import chi2
+
+    from contact_residuals.observers.jump_filter import glr_detection_threshold
+
+    h = glr_detection_threshold(38, window=40, false_alarm=1e-7)
+    assert h == pytest.approx(chi2.isf(1e-7 / (38 * 40), 1), rel=1e-9)
+    rng = np.random.default_rng(5)
+    m, W, alpha = 6, 5, 3e-3
+    hm = glr_detection_threshold(m, window=W, false_alarm=alpha)
+    mx = rng.chisquare(1, (400_000, m * W)).max(axis=1)
+    p = float(np.mean(mx > hm))
+    assert 0.85 * alpha < p <= 1.1 * alpha, (p, alpha)
+    assert glr_detection_threshold(76) > h
+    assert glr_detection_threshold(38, window=80) > glr_detection_threshold(38)
+    with pytest.raises(ContactResidualsError, match="false_alarm"):
+        glr_detection_threshold(12, false_alarm=0.0)
+
+
+def test_glr_evidence_equals_reference_statistics() -> None:
+    """misc[9] is max over the channels and candidate onsets of l_c(θ) and J_N the level
+    d̂ + ε_d ν̂ (posterior) of the channels with l_c ≥ κ at that candidate, from the
+    reference GLR on the steady filter's innovations (shares no kernel code)."""
+    from contact_residuals.observers.jump_filter import J_N
+
+    m = 3
+    des = _design(m=m, threshold=1e12)  # never corrects: the filter stays steady
+    rng = np.random.default_rng(7)
+    T, theta = 400, 370
+    dtrue = np.zeros((T, m))
+    dtrue[theta - 1 :] = [3.0, -6.0, 0.0]
+    y = _momentum(dtrue) + rng.normal(0, 1, (T, m)) * des.sigma_p
+    jst, sig, ring, tot, misc = des.kernel_arrays()
+    A = np.array([[1.0, DT, DT * DT / 2], [0.0, 1.0, DT], [0.0, 0.0, 1.0]])
+    x = np.column_stack([y[0], np.zeros(m), np.zeros(m)])
+    e = np.zeros((T, m))
+    W, kappa = des.window, des.kappa
+    checked = 0
+    for k in range(T):
+        jump_filter_step(jst, sig, ring, tot, misc, y[k], np.zeros(m), DT, k == 0)
+        if k:
+            pred = x @ A.T
+            e[k] = y[k] - pred[:, 0]
+            x = pred + des.L * e[k][:, None]
+        np.testing.assert_allclose(jst[1], x[:, 1], rtol=1e-9, atol=1e-9)
+        if k < W + 2 or k % 7:
+            continue
+        nus = np.zeros((m, W))
+        ls = np.zeros((m, W))
+        for c in range(m):
+            nus[c], ls[c] = glr_statistics(e[k - W + 1 : k + 1, c], des.g[c], float(des.S[c]))
+        best = int(np.argmax(ls.max(axis=0)))
+        assert misc[9] == pytest.approx(ls[:, best].max(), rel=1e-7, abs=1e-9)
+        assert misc[10] == best
+        level = x[:, 1].copy()
+        b = np.cumsum(des.g**2, axis=1)[:, best] / des.S
+        post = nus[:, best] * b / (b + 1.0 / des.jump_variance)
+        on = ls[:, best] >= kappa
+        level[on] += des.eps[on, 1, best] * post[on]
+        np.testing.assert_allclose(jst[J_N], level, rtol=1e-7, atol=1e-9)
+        checked += 1
+    assert checked > 40
+    assert misc[9] > 100.0  # the step is seen
+
+
+def test_glr_detection_false_alarms_under_the_noise_model() -> None:
+    """White measurement and input noise as the design assumes: the statistic passes the
+    threshold of a per-sample rate α on fewer than α·T samples (union bound: conservative),
+    and passes a much looser one."""
+    from contact_residuals.observers.jump_filter import glr_detection_threshold
+
+    m = 4
+    des = _design(m=m, threshold=1e12)
+    rng = np.random.default_rng(11)
+    T, alpha = 60_000, 1e-3
+    u = rng.normal(0, 1, (T, m)) * des.sigma_u
+    p = np.zeros((T, m))
+    p[1:] = DT * np.cumsum(u[1:], axis=0)
+    u_meas = u + rng.normal(0, 1, (T, m)) * des.sigma_u
+    y = p + rng.normal(0, 1, (T, m)) * des.sigma_p
+    jst, sig, ring, tot, misc = des.kernel_arrays()
+    stat = np.zeros(T)
+    for k in range(T):
+        jump_filter_step(jst, sig, ring, tot, misc, y[k], u_meas[k], DT, k == 0)
+        stat[k] = misc[9]
+    h = glr_detection_threshold(m, des.window, alpha)
+    count = int(np.sum(stat[100:] > h))
+    assert count <= alpha * T, count
+    assert np.sum(stat[100:] > glr_detection_threshold(m, des.window, 0.5)) > 0

@@ -13,7 +13,15 @@ when any channel leaves its no-contact band:
 * hysteresis: the flag turns on when a channel exceeds ``on`` for ``min_on`` consecutive
   samples and turns off when every channel stays below ``off`` for ``min_off`` samples;
 * optionally (:meth:`ContactDetector.with_transient`) the thresholds are raised at the start
-  of a run by a known, decaying error of the inputs (an estimated base state converging).
+  of a run by a known, decaying error of the inputs (an estimated base state converging);
+* optionally (:meth:`ContactDetector.with_jumps`, the Kalman observer's GLR, Willsky & Jones
+  1976) a sample also counts as above when the observer's multichannel jump statistic
+  passes its threshold (a false-alarm rate from the noise model,
+  :func:`~contact_residuals.observers.jump_filter.glr_detection_threshold`) *and* the
+  residual with that jump applied leaves the on-band on some channel: a step is then seen
+  as soon as its innovations are significant (the flag rises at once: the GLR is itself a
+  test over its window), before the filtered and averaged residual has risen; the jumped
+  level above the off-band keeps a raised flag up.
 
 :class:`ContactDetector` works sample by sample (streaming) and on a (T, channels) batch with
 identical results; :func:`detection_delay` measures the delay against a truth onset.
@@ -134,7 +142,23 @@ class ContactDetector:
             raise ContactResidualsError("thresholds must satisfy 0 < off <= on per channel")
         self.transient = np.zeros((0, c))
         self._on_t = self._off_t = np.zeros((0, c))
+        self.jump_threshold = float("inf")
         self.reset()
+
+    def with_jumps(self, threshold: float) -> ContactDetector:
+        """This detector (a copy) with the GLR jump evidence of :meth:`run` / :meth:`update`
+        counted at ``threshold`` on the jump statistic (module docstring; inf: off)."""
+        if not threshold > 0:
+            raise ContactResidualsError("jump threshold must be > 0")
+        det = self._copy()
+        det.jump_threshold = float(threshold)
+        return det
+
+    def _copy(self) -> ContactDetector:
+        det = ContactDetector(self.bias, self.sigma, self.on, self.off, self.config)
+        det.transient, det._on_t, det._off_t = self.transient, self._on_t, self._off_t
+        det.jump_threshold = self.jump_threshold
+        return det
 
     def with_transient(
         self, extra_sigma: ArrayLike, off_extra_sigma: ArrayLike | None = None
@@ -153,7 +177,7 @@ class ContactDetector:
         y = x if off_extra_sigma is None else self._extra(off_extra_sigma)
         if y.shape != x.shape or np.any(y > x):
             raise ContactResidualsError("off_extra_sigma must be shaped as extra_sigma and <= it")
-        det = ContactDetector(self.bias, self.sigma, self.on, self.off, self.config)
+        det = self._copy()
         det.transient = x.copy()
         det._on_t = np.sqrt(self.on**2 + (self.config.n_sigma * x) ** 2)
         det._off_t = (self.off / self.on) * np.sqrt(self.on**2 + (self.config.n_sigma * y) ** 2)
@@ -269,8 +293,36 @@ class ContactDetector:
     def flag(self) -> bool:
         return self._flag
 
-    def update(self, x: ArrayLike) -> bool:
-        """Process one sample (channels,); returns the contact flag."""
+    def _jump_tests(
+        self, statistic: Array, level: Array, on: Array, off: Array
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """(above, held) of the GLR evidence: a significant jump whose level leaves the on-
+        (off-) band on some channel; statistic (T,), level (T, channels)."""
+        sig = statistic > self.jump_threshold
+        d = np.abs(level - self.bias)
+        return sig & np.any(d > on, axis=1), sig & np.any(d >= off, axis=1)
+
+    def _evidence(
+        self, statistic: ArrayLike | None, level: ArrayLike | None, T: int
+    ) -> tuple[Array, Array] | None:
+        if statistic is None and level is None:
+            return None
+        if statistic is None or level is None:
+            raise ContactResidualsError("the jump evidence needs both statistic and level")
+        st = np.asarray(statistic, dtype=float).reshape(-1)
+        lv = np.asarray(level, dtype=float)
+        if st.shape != (T,) or lv.shape != (T, self.channels):
+            raise ContactResidualsError(
+                f"jump evidence must be ({T},) and ({T}, {self.channels}), got "
+                f"{st.shape} and {lv.shape}"
+            )
+        return st, lv
+
+    def update(
+        self, x: ArrayLike, jump_statistic: float = 0.0, jump_level: ArrayLike | None = None
+    ) -> bool:
+        """Process one sample (channels,); returns the contact flag. ``jump_statistic`` and
+        ``jump_level`` (channels,): the GLR evidence of this sample (:meth:`with_jumps`)."""
         v = np.asarray(x, dtype=float).reshape(-1)
         if v.size != self.channels:
             raise ContactResidualsError(f"sample has {v.size} channels, expected {self.channels}")
@@ -286,11 +338,22 @@ class ContactDetector:
         if self._seen < self._on_t.shape[0]:
             on, off = self._on_t[self._seen], self._off_t[self._seen]
         self._seen += 1
-        above = self._seen > self.config.ignore_first and bool(np.any(d > on))
-        self._step(above, bool(np.all(d < off)))
+        late = self._seen > self.config.ignore_first
+        above = late and bool(np.any(d > on))
+        below = bool(np.all(d < off))
+        jump = False
+        if jump_level is not None and jump_statistic > self.jump_threshold:
+            up, held = self._jump_tests(
+                np.array([jump_statistic]),
+                np.asarray(jump_level, dtype=float).reshape(1, -1), on, off,
+            )  # fmt: skip
+            jump, below = late and bool(up[0]), below and not bool(held[0])
+        self._step(above, below, jump)
         return self._flag
 
-    def _step(self, above: bool, below: bool) -> None:
+    def _step(self, above: bool, below: bool, jump: bool = False) -> None:
+        """Hysteresis; ``jump``: GLR evidence, which raises the flag at once (the GLR is
+        itself a test over its window of candidate onsets)."""
         cfg = self.config
         if self._flag:
             self._below = self._below + 1 if below else 0
@@ -298,25 +361,39 @@ class ContactDetector:
                 self._flag, self._below, self._above = False, 0, 0
         else:
             self._above = self._above + 1 if above else 0
-            if self._above >= cfg.min_on:
+            if self._above >= cfg.min_on or jump:
                 self._flag, self._above, self._below = True, 0, 0
 
-    def run(self, signals: ArrayLike) -> NDArray[np.bool_]:
-        """Flags (T,) of a batch, from a reset detector (same result as :meth:`update`)."""
+    def run(
+        self,
+        signals: ArrayLike,
+        jump_statistic: ArrayLike | None = None,
+        jump_level: ArrayLike | None = None,
+    ) -> NDArray[np.bool_]:
+        """Flags (T,) of a batch, from a reset detector (same result as :meth:`update`);
+        ``jump_statistic`` (T,) and ``jump_level`` (T, channels): the GLR evidence
+        (:meth:`with_jumps`; e.g. ``run_kalman_observer(..., evidence=ev)``'s ``glr`` and
+        ``glr_level``)."""
         x = _signals(signals)
         if x.shape[1] != self.channels:
             raise ContactResidualsError(
                 f"signals have {x.shape[1]} channels, expected {self.channels}"
             )
+        ev = self._evidence(jump_statistic, jump_level, x.shape[0])
         self.reset()
         d = np.abs(moving_average(x, self.config.smoothing) - self.bias)
         on, off = self._thresholds(0, x.shape[0])
         above = np.any(d > on, axis=1)
         below = np.all(d < off, axis=1)
+        jump = np.zeros(x.shape[0], dtype=bool)
+        if ev is not None and np.isfinite(self.jump_threshold):
+            jump, held = self._jump_tests(ev[0], ev[1], on, off)
+            below &= ~held
         out = np.zeros(x.shape[0], dtype=bool)
         above[: self.config.ignore_first] = False
+        jump[: self.config.ignore_first] = False
         for k in range(x.shape[0]):
-            self._step(bool(above[k]), bool(below[k]))
+            self._step(bool(above[k]), bool(below[k]), bool(jump[k]))
             out[k] = self._flag
         # leave the streaming state consistent with the batch end
         m = self.config.smoothing

@@ -49,6 +49,7 @@ def localize_log(
     calibration: str = "noise",
     force_window: float | None = None,
     settle_time: float = 0.0,
+    jumps: tuple[ArrayLike, ArrayLike, float] | None = None,
 ) -> dict[str, NDArray[Any]]:
     """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
 
@@ -97,6 +98,10 @@ def localize_log(
         settle_time: seconds from the log's start in which the inputs are still settling (an
             estimated base state converging): not evaluated, no contact is reported there,
             and ``starts_in_contact`` is judged at its end.
+        jumps: the Kalman observer's GLR detection evidence ``(statistic (T,), jumped level
+            (T, n + 6), threshold)`` (``run_kalman_observer(..., evidence=ev)``: ``ev["glr"]``,
+            ``ev["glr_level"]``, ``observer.glr_threshold``), used when this call detects
+            (:meth:`ContactDetector.with_jumps`).
 
     Returns:
         ``contact_detected`` (T,) bool, ``contact_link`` (T,) str, ``contact_point_world``,
@@ -137,7 +142,11 @@ def localize_log(
         detector = _detector(X, time, detector_config, residual_noise, calibration)
     if contact_detected is None:
         assert detector is not None
-        flags = detector.run(X)
+        if jumps is None:
+            flags = detector.run(X)
+        else:
+            detector = detector.with_jumps(jumps[2])
+            flags = detector.run(X, jumps[0], jumps[1])
     else:
         flags = np.asarray(contact_detected, bool)
     if flags.shape != (T,):

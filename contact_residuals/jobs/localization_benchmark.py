@@ -179,10 +179,13 @@ def with_standard_noise(log: dict[str, Any], rng: np.random.Generator) -> dict[s
     return out
 
 
-def _residuals(robot: RobotModel, log: dict[str, Any], noisy: bool) -> tuple[Array, Array, Array]:
-    """r_int, r_ext and the propagated noise std of the smoothed residuals (detection):
-    the Kalman observer with the standard-noise model on noisy logs, the first-order one
-    (K = 50 s⁻¹, zero noise: thresholds at the model-error floor) on noise-free logs."""
+def _residuals(
+    robot: RobotModel, log: dict[str, Any], noisy: bool
+) -> tuple[Array, Array, Array, tuple[Array, Array, float] | None]:
+    """r_int, r_ext, the propagated noise std of the smoothed residuals (detection) and the
+    GLR detection evidence (None for the first-order one): the Kalman observer with the
+    standard-noise model on noisy logs, the first-order one (K = 50 s⁻¹, zero noise:
+    thresholds at the model-error floor) on noise-free logs."""
     from contact_residuals.contacts.detection import DetectorConfig
     from contact_residuals.io.log import log_from_dict
     from contact_residuals.observers.kalman import (
@@ -207,14 +210,17 @@ def _residuals(robot: RobotModel, log: dict[str, Any], noisy: bool) -> tuple[Arr
     keys2 = ("base_linear_velocity", "tau_motor", "ft_force", "ft_moment")
     arrays = [log[k] for k in (*keys, *keys2)]
     obs: ResidualObserver | KalmanResidualObserver
+    jumps = None
     if noisy:
         obs = KalmanResidualObserver.from_noise(robot, dt, mn, ft_frames=ft, torque_hold="previous")
-        R = run_kalman_observer(obs, *arrays)[0]  # type: ignore[misc]
+        ev: dict[str, Any] = {}
+        R = run_kalman_observer(obs, *arrays, evidence=ev)[0]  # type: ignore[misc]
+        jumps = (ev["glr"], ev["glr_level"], obs.glr_threshold)
     else:
         obs = ResidualObserver(robot, dt, 50.0, 50.0, ft_frames=ft, torque_hold="previous")
         R = run_observers(obs, *arrays)  # type: ignore[misc]
     sigma = observer_noise_std(obs, mn, DetectorConfig().smoothing)
-    return R[:, : robot.n], R[:, robot.n :], sigma
+    return R[:, : robot.n], R[:, robot.n :], sigma, jumps
 
 
 def _true_point_world(
@@ -253,7 +259,8 @@ def _evaluate_single(
         used, ri, re, sigma, flags0, det = estimated_residuals(robot, log, log is not clean)
         extra = {"contact_detected": flags0, "detector": det, "settle_time": BASE_STATE_SETTLE_S}
     else:
-        ri, re, sigma = _residuals(robot, log, log is not clean)
+        ri, re, sigma, jumps = _residuals(robot, log, log is not clean)
+        extra = {"jumps": jumps}
     ends = [int(round((t0 + hold) / dt)) - 1 for t0 in onsets]
     t_q0 = time.perf_counter()
     est = localize_log(
@@ -323,7 +330,7 @@ def _evaluate_pairs(
     if base_state == "imu":
         used, ri, re, sigma, _, det = estimated_residuals(robot, log, log is not clean)
     else:
-        ri, re, sigma = _residuals(robot, log, log is not clean)
+        ri, re, sigma, _ = _residuals(robot, log, log is not clean)
         det = ContactDetector.from_noise(sigma)
     q_used, quat_used, pos_used = base_arrays(used)
     X = np.hstack([ri, re])

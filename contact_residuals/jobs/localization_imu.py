@@ -65,9 +65,13 @@ def estimated_residuals(
     nz = noise_for_base_state(nz, est, cov, tracker)
     mn = momentum_noise(robot, lg.state(0), nz, ft, lg.ft_force[0], lg.ft_moment[0], dt=lg.dt)
     obs = make_observer(kind, robot, lg.dt, noise=mn, ft_frames=ft, torque_hold="previous")
-    R = run_on_log(obs, lg)
+    ev: dict[str, Any] = {}
+    R = run_on_log(obs, lg, evidence=ev)
     sigma = observer_noise_std(obs, mn, DetectorConfig().smoothing)
-    flags, det = detect(robot, lg, R, sigma, cov, BASE_STATE_SETTLE_S, velocity_bandwidth=tracker)
+    jumps = (ev["glr"], ev["glr_level"], obs.glr_threshold) if "glr" in ev else None  # type: ignore[union-attr]
+    flags, det = detect(
+        robot, lg, R, sigma, cov, BASE_STATE_SETTLE_S, velocity_bandwidth=tracker, jumps=jumps
+    )
     return lg, R[:, : robot.n], R[:, robot.n :], sigma, flags, det
 
 

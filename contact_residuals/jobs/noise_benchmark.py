@@ -204,16 +204,22 @@ def _detect_localize(
     cov: Any,
     samples: Array,
     sm: SmoothedResiduals | None = None,
+    evidence: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Detection and localization as ``estimate --localize`` does them
-    (:func:`~contact_residuals.pipeline.estimated_base.detect`; with ``sm``, on the smoothed
-    residuals Rk as ``estimate --smooth --localize``)."""
+    (:func:`~contact_residuals.pipeline.estimated_base.detect`, with the causal run's GLR
+    ``evidence``; with ``sm``, on the smoothed residuals Rk as ``estimate --smooth
+    --localize``)."""
     assert kal.noise is not None
     sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
     settle = BASE_STATE_SETTLE_S if cov is not None else 0.0
+    jumps = None
+    if evidence and sm is None:
+        jumps = (evidence["glr"], evidence["glr_level"], kal.glr_threshold)
     flags, det = detect(
-        robot, lg, Rk, sigma, cov, settle, velocity_bandwidth=tracker_bandwidth_for("kalman")
-    )
+        robot, lg, Rk, sigma, cov, settle, velocity_bandwidth=tracker_bandwidth_for("kalman"),
+        jumps=jumps,
+    )  # fmt: skip
     n = robot.n
     kw: dict[str, Any] = {"window": LOC_WINDOW, "force_window": FORCE_WINDOW}
     weights: Any = det
@@ -286,14 +292,15 @@ def _one_push(
             )
             a["fo"][K] += _sq(run_observers(obs, *_args(fo_lg)), truth, sel, n)
         kal = _kalman(robot, lg, noise)
-        sm = smooth_residuals(kal, lg)  # the causal run, then its two-sided smoothing
+        ev: dict[str, Any] = {}
+        sm = smooth_residuals(kal, lg, evidence=ev)  # the causal run, then its smoothing
         Rk = sm.causal
         a["best"] += _sq(Rk, truth, sel, n)
         a["smoothed"] += _sq(sm.R, truth, sel, n)
         est_s = _detect_localize(robot, loc, lg, sm.R, kal, cov, samples, sm)
         f_s = np.nan_to_num(est_s["contact_force_world"][samples], nan=0.0)
         a["loc_force_smoothed"] += [float(((f_s - f_true) ** 2).sum()), float((f_true**2).sum())]
-        est = _detect_localize(robot, loc, lg, Rk, kal, cov, samples)
+        est = _detect_localize(robot, loc, lg, Rk, kal, cov, samples, evidence=ev)
         flags = est["contact_detected"]
         f_est = np.nan_to_num(est["contact_force_world"][samples], nan=0.0)
         a["loc_force"] += [float(((f_est - f_true) ** 2).sum()), float((f_true**2).sum())]
@@ -326,8 +333,9 @@ def _quiet(
     log = with_standard_noise(clean, rng)
     for name, (_, lg, cov, noise) in _variants(robot, log).items():
         kal = _kalman(robot, lg, noise)
-        Rk, _ = run_kalman_observer(kal, *_args(lg))
-        est = _detect_localize(robot, loc, lg, Rk, kal, cov, np.zeros(0, int))
+        ev: dict[str, Any] = {}
+        Rk, _ = run_kalman_observer(kal, *_args(lg), evidence=ev)
+        est = _detect_localize(robot, loc, lg, Rk, kal, cov, np.zeros(0, int), evidence=ev)
         acc[name]["quiet_false"] += int(_rises(est["contact_detected"]).size)
         acc[name]["quiet_duration"] += duration
 

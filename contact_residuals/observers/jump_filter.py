@@ -31,6 +31,8 @@ nothing.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -55,6 +57,9 @@ __all__ = [
     "jump_filter_step",
     "reset_covariance",
     "J_PS",
+    "J_N",
+    "glr_detection_threshold",
+    "GLR_FALSE_ALARM",
     "JumpFilterDesign",
     "design_jump_filter",
     "GLR_WINDOW",
@@ -68,20 +73,26 @@ Array = NDArray[np.float64]
 # rows of jst (m columns): state [p, d, ḋ], covariance (P00, P01, P02, P11, P12, P22),
 # process noise (Q00, Q11, Q22), measurement noise R, steady a posteriori covariance (6 rows),
 # steady gains (3 rows), flag: 1 while the covariance is at its steady state (the update then
-# skips the Riccati step), jump prior variance V
-J_X, J_P, J_Q, J_R, J_PS, J_L, J_F, J_V = 0, 3, 9, 12, 13, 19, 22, 23
-JUMP_ROWS = 24
+# skips the Riccati step), jump prior variance V, the jumped level of d̂ (this sample's best
+# candidate onset applied, declared or not: the detection's evidence, see glr_decide)
+J_X, J_P, J_Q, J_R, J_PS, J_L, J_F, J_V, J_N = 0, 3, 9, 12, 13, 19, 22, 23, 24
+JUMP_ROWS = 25
 #: relative distance of P to its steady state below which the steady gains are used
 STEADY_TOL = 1e-6
 # glr misc vector: [number of active candidates, ring head, h, κ, jumps declared, last θ̂ age,
 # transient ratio γ (no candidates while some P_dd > γ × its steady value; 0: off),
-# κ_c (channels corrected at a declared jump: l_c > κ_c), start prior scale on V (0: none)]
-G_MISC = 9
+# κ_c (channels corrected at a declared jump: l_c > κ_c), start prior scale on V (0: none),
+# this sample's best statistic max_θ Σ_c max(l_c − κ, 0) before the decision (0: no
+# candidate), its candidate's age (−1: none)]
+G_MISC = 11
 
 #: GLR defaults: candidate onsets (samples), threshold on Σ_c max(l_c − κ, 0), κ
 GLR_WINDOW = 40
 GLR_THRESHOLD = 200.0
 GLR_KAPPA = 9.0
+#: per-sample false-alarm probability of the GLR contact detection under the noise model
+#: (:func:`glr_detection_threshold`, an upper bound; at 1 kHz, one per 2.8 hours)
+GLR_FALSE_ALARM = 1e-7
 #: no new candidates while a channel's d variance exceeds this multiple of its steady value
 GLR_TRANSIENT = 5.0
 #: reference sine push of the design: frequency (Hz) and hold (s)
@@ -168,6 +179,31 @@ def glr_statistics(e: Array, g: Array, S: float) -> tuple[Array, Array]:
     return nu, lr
 
 
+def glr_detection_threshold(
+    channels: int, window: int = GLR_WINDOW, false_alarm: float = GLR_FALSE_ALARM
+) -> float:
+    """Threshold h on the detection statistic ``max_c max_θ l_c(θ)`` (the largest
+    single-channel GLR over the candidate onsets) for a per-sample false-alarm probability
+    ``false_alarm`` under the noise model: each l_c(θ) is χ²₁ with no jump, and the union
+    bound over the ``channels × window`` tests, ``h = Q_χ²₁(1 − false_alarm / (channels ·
+    window))``, holds whatever their correlation (the channels' innovations are correlated:
+    the base velocity's and the F/T sensors' noise enter several; a sum over channels
+    assuming independence raised 64 against its 1e-9 threshold of 44 on 60 s of a standing
+    Talos)."""
+    if channels < 1 or window < 1 or not (0.0 < false_alarm < 1.0):
+        raise ContactResidualsError("GLR threshold: channels, window >= 1, 0 < false_alarm < 1")
+    p = false_alarm / (channels * window)
+    # χ²₁ survival: P(l > x) = erfc(√(x/2)); solve for x by bisection on the log
+    lo, hi = 0.0, 2000.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if math.erfc(math.sqrt(0.5 * mid)) > p:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
 def residual_responses(
     L: Array, dt: float, samples: int, smoothing: int = 1
 ) -> tuple[Array, Array]:
@@ -237,7 +273,8 @@ class JumpFilterDesign:
         """Fresh (jst, sig, ring, tot, misc): the filter state at its steady state, the
         signatures [g/S, b, ε_p, ε_d, ε_ḋ, V, 1/b] (7, m, 2W) (rows 1-5 by age in the first
         W columns, rows 0 and 6 by ring slot, see :func:`jump_filter_step`), the GLR ring
-        (m, W), a scratch (W,) and the GLR scalars (G_MISC,)."""
+        (m, W), a scratch (2W,: per slot Σ_c max(l_c − κ, 0), then max_c l_c) and the GLR
+        scalars (G_MISC,)."""
         m, W = self.L.shape[0], self.window
         jst = np.zeros((JUMP_ROWS, m))
         reset_covariance(jst, self.P, self.sigma_u, self.q_d, self.q_s, self.sigma_p, self.dt)
@@ -255,7 +292,7 @@ class JumpFilterDesign:
         misc[7] = self.kappa_correct
         misc[8] = self.start_prior
         jst[J_V] = self.jump_variance
-        return jst, sig, np.zeros((m, W)), np.zeros(W), misc
+        return jst, sig, np.zeros((m, W)), np.zeros(2 * W), misc
 
 
 def reset_covariance(
@@ -362,7 +399,10 @@ def jump_filter_step(jst, sig, ring, tot, misc, y, u, dt, warm):  # type: ignore
         for s in range(W):  # (indexing, not views: a view costs reference counting)
             a = ring[c, s] + sig[0, c, off + s] * e
             ring[c, s] = a
-            tot[s] += max(a * a * sig[6, c, off + s] - kappa, 0.0)
+            lc = a * a * sig[6, c, off + s]
+            tot[s] += max(lc - kappa, 0.0)
+            if lc > tot[W + s]:  # the detection's statistic: the largest single channel's
+                tot[W + s] = lc
     glr_decide(jst, sig, ring, tot, misc, m)
 
 
@@ -379,11 +419,31 @@ def glr_decide(jst, sig, ring, tot, misc, m):  # type: ignore[no-untyped-def]
                 nact = -1  # transient after a correction: the steady signatures do not apply
                 break
     best, sb = 0.0, -1
+    lmax, sl = 0.0, -1
     for s in range(W):
-        if (head - s) % W <= nact and tot[s] > best:
-            best, sb = tot[s], s
+        if (head - s) % W <= nact:
+            if tot[s] > best:
+                best, sb = tot[s], s
+            if tot[W + s] > lmax:
+                lmax, sl = tot[W + s], s
         tot[s] = 0.0
-    if sb >= 0 and best > misc[2]:
+        tot[W + s] = 0.0
+    # the detection's evidence: the largest single-channel statistic max_c,θ l_c(θ) and the
+    # level d̂ would take with the jump of its candidate applied (every channel with l_c >= κ,
+    # the jump's posterior as below)
+    misc[9] = lmax
+    misc[10] = (head - sl) % W if sl >= 0 else -1.0
+    for c in range(m):
+        jst[J_N, c] = jst[J_X + 1, c]
+    declare = sb >= 0 and best > misc[2]
+    if sl >= 0 and not declare:
+        jb = (head - sl) % W
+        for c in range(m):
+            a = ring[c, sl]
+            b = sig[1, c, jb]
+            if a * a / b >= misc[3]:
+                jst[J_N, c] += sig[3, c, jb] * a / (b + 1.0 / sig[5, c, 0])
+    if declare:
         s = sb
         jb = (head - sb) % W
         kappa = misc[7]
@@ -410,6 +470,8 @@ def glr_decide(jst, sig, ring, tot, misc, m):  # type: ignore[no-untyped-def]
         misc[0] = -1.0  # restart: the next sample's candidate is the only one
         misc[4] += 1.0
         misc[5] = jb
+        for c in range(m):
+            jst[J_N, c] = jst[J_X + 1, c]
     if nact < 0:
         misc[0] = -1.0
     misc[0] = min(misc[0] + 1.0, W - 1.0)

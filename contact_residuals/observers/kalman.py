@@ -50,10 +50,12 @@ from contact_residuals.errors import ContactResidualsError
 from contact_residuals.observers.friction import JointFriction
 from contact_residuals.observers.jump_filter import (
     G_MISC,
+    J_N,
     J_X,
     JumpFilterDesign,
     dare_filter,
     design_jump_filter,
+    glr_detection_threshold,
     jump_filter_step,
     residual_responses,
 )
@@ -316,12 +318,17 @@ def _run_kalman_batch(  # type: ignore[no-untyped-def]
     y_out,
     u_out,
     onset_out,
+    glr_out,
+    level_out,
 ):
     """Kalman (r_out) and first-order (r1_out) residuals of every sample from ``k_start``;
     −1 or bad sample. With rows in ``y_out``, ``u_out`` (T, m) and ``onset_out`` (T,) it also
     records the measured momenta, the input rates and the GLR onset of a jump declared at
-    the sample (−1 when none), the inputs of :mod:`~contact_residuals.observers.smoother`."""
+    the sample (−1 when none), the inputs of :mod:`~contact_residuals.observers.smoother`;
+    with rows in ``glr_out`` (T,) and ``level_out`` (T, m) the GLR detection evidence (the
+    best candidate's statistic and the jumped level of d̂, :func:`.jump_filter.glr_decide`)."""
     record = y_out.shape[0] > 0
+    evidence = glr_out.shape[0] > 0 and jst.shape[1] > 0
     for k in range(k_start, time.shape[0]):
         jumps = misc[4]
         status = kalman_step(
@@ -336,6 +343,9 @@ def _run_kalman_batch(  # type: ignore[no-untyped-def]
             y_out[k] = kst[K_Y]
             u_out[k] = kst[K_U]
             onset_out[k] = k - int(misc[5]) if misc[4] > jumps else -1
+        if evidence:
+            glr_out[k] = misc[9]
+            level_out[k] = jst[J_N]
     return -1
 
 
@@ -451,6 +461,28 @@ class KalmanResidualObserver:
         return (*self.first_order.kernel_arrays, self._kst, *self._jarrays)
 
     @property
+    def glr_statistic(self) -> float:
+        """The last update's GLR detection statistic ``max_c max_θ l_c(θ)`` over the channels
+        and candidate onsets (0 without the three-state filter or candidates), to compare
+        with :attr:`glr_threshold`."""
+        return float(self._jarrays[4][9]) if self.jumps is not None else 0.0
+
+    @property
+    def glr_level(self) -> Array:
+        """(n + 6,) the last update's residual with its best candidate jump applied (the
+        residual itself without the three-state filter); a view."""
+        return self._jarrays[0][J_N] if self.jumps is not None else self._kst[K_D]
+
+    @property
+    def glr_threshold(self) -> float:
+        """Detection threshold of :attr:`glr_statistic` for the per-sample false-alarm
+        probability :data:`~.jump_filter.GLR_FALSE_ALARM` under the noise model (inf without
+        the three-state filter)."""
+        if self.jumps is None:
+            return float("inf")
+        return glr_detection_threshold(self.n + 6, self.jumps.window)
+
+    @property
     def jumps_declared(self) -> int:
         """Number of GLR jump corrections since the last reset."""
         return int(self._jarrays[4][4])
@@ -462,7 +494,8 @@ class KalmanResidualObserver:
         _, _, ring, tot, misc = self._jarrays  # the warm start resets the filter state
         ring[...] = 0.0
         tot[...] = 0.0
-        misc[[0, 1, 4, 5]] = 0.0
+        misc[[0, 1, 4, 5, 9]] = 0.0
+        misc[10] = -1.0
 
     @property
     def r_int(self) -> Array:
@@ -519,6 +552,7 @@ def run_kalman_observer(
     progress: Callable[[int], object] | None = None,
     record: dict[str, Any] | None = None,
     resume: bool = False,
+    evidence: dict[str, Any] | None = None,
 ) -> tuple[Array, Array]:
     """Batch run (as :func:`~contact_residuals.observers.run_observers`): the Kalman and the
     first-order residuals, (T, n + 6) each ``[r_int | r_ext]``.
@@ -526,7 +560,10 @@ def run_kalman_observer(
     ``record`` (a dict) receives ``y``, ``u`` (T, n + 6: measured momenta, input rates) and
     ``onsets`` (the GLR onset samples of the declared jumps; ``declared``: the samples that
     declared them), the smoother's inputs
-    (:mod:`~contact_residuals.observers.smoother`). With ``resume`` the observer is not
+    (:mod:`~contact_residuals.observers.smoother`). ``evidence`` (a dict; the three-state
+    filter only) receives the GLR detection evidence per sample: ``glr`` (T,), the best
+    candidate onset's statistic, and ``glr_level`` (T, n + 6), the residual with that jump
+    applied (:attr:`KalmanResidualObserver.glr_statistic`). With ``resume`` the observer is not
     reset and sample 0 is the previous call's last sample (as ``run_observers``; its rows
     are zero and it declares no jump).
     """
@@ -559,9 +596,12 @@ def run_kalman_observer(
     rows = T if record is not None else 0
     y_out, u_out = np.zeros((rows, m)), np.zeros((rows, m))
     onset_out = np.full(rows, -1, dtype=np.int64)
+    ev_rows = T if evidence is not None and observer.jumps is not None else 0
+    glr_out, level_out = np.zeros(ev_rows), np.zeros((ev_rows, m))
     bad = _run_kalman_batch(
         ci, cf, c(time), c(q), c(dq), base, c(tau_motor), ftf, ftm, st, work, kst,
         jst, sig, ring, tot, misc, r_out, r1_out, 1 if resume else 0, y_out, u_out, onset_out,
+        glr_out, level_out,
     )  # fmt: skip
     if bad >= 0:
         raise ContactResidualsError(f"invalid input (NaN, size or time) at sample {bad // 8}")
@@ -570,6 +610,8 @@ def run_kalman_observer(
             y=y_out, u=u_out, onsets=onset_out[onset_out >= 0],
             declared=np.flatnonzero(onset_out >= 0),
         )  # fmt: skip
+    if evidence is not None and ev_rows:
+        evidence.update(glr=glr_out, glr_level=level_out)
     if progress is not None:
         progress(T)
     return r_out, r1_out

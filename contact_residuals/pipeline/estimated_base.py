@@ -415,6 +415,7 @@ def detect(
     settle: float = 0.0,
     config: DetectorConfig | None = None,
     velocity_bandwidth: float = TRACKER_BANDWIDTH_HZ,
+    jumps: tuple[ArrayLike, ArrayLike, float] | None = None,
 ) -> tuple[NDArray[np.bool_], ContactDetector]:
     """Contact flags of a log's residuals with noise thresholds (``estimate``'s detection).
 
@@ -442,6 +443,8 @@ def detect(
             --base-state imu``, Talos, seeds 1-2, 200 pushes each): false detections 1 / 8 →
             0 / 0, rises 0.06-0.25 s after a release 16 / 19 → 1 / 0, within 3 cm 96.0 / 96.0 %
             unchanged, detection delay max 31 / 26 → 36 / 27 ms.
+        jumps: the Kalman observer's GLR evidence ``(statistic (T,), jumped level (T, n + 6),
+            threshold)`` (:meth:`ContactDetector.with_jumps`), None: thresholds only.
 
     Returns:
         (flags (T,), the detector as used after ``settle``: thresholds, bias, config).
@@ -465,6 +468,12 @@ def detect(
         extra[:, n:] = np.hypot(conv[:, n:], (LAG_MARGIN / cfg.n_sigma) * lag)
         det = det.with_transient(extra[k0:], conv[k0:])
     flags = np.zeros(T, dtype=bool)
+    if jumps is not None:
+        det = det.with_jumps(jumps[2])
     if k0 < T:
-        flags[k0:] = det.run(R[k0:])
+        if jumps is None:
+            flags[k0:] = det.run(R[k0:])
+        else:
+            st, lv = np.asarray(jumps[0]), np.asarray(jumps[1])
+            flags[k0:] = det.run(R[k0:], st[k0:], lv[k0:])
     return flags, det

@@ -31,6 +31,7 @@ from contact_residuals.io.log import RobotLog
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.classical import ClassicalResidualObserver
 from contact_residuals.observers.friction import JointFriction, default_friction
+from contact_residuals.observers.jump_filter import GLR_FALSE_ALARM
 from contact_residuals.observers.kalman import (
     KalmanResidualObserver,
     make_observer,
@@ -98,9 +99,11 @@ def run_on_log(
     chunk: int = 0,
     progress: Any = None,
     resume: bool = False,
+    evidence: dict[str, Any] | None = None,
 ) -> NDArray[np.float64]:
     """:func:`~contact_residuals.observers.run_observers` on the arrays of a robot log
-    (:func:`~contact_residuals.observers.kalman.run_kalman_observer` for the Kalman one)."""
+    (:func:`~contact_residuals.observers.kalman.run_kalman_observer` for the Kalman one,
+    its GLR detection evidence into ``evidence``)."""
     if isinstance(observer, KalmanResidualObserver):
         return run_kalman_observer(
             observer,
@@ -114,6 +117,7 @@ def run_on_log(
             log.ft_force,
             log.ft_moment,
             progress=progress,
+            evidence=evidence,
         )[0]
     return run_observers(
         observer,
@@ -239,6 +243,7 @@ def estimate_log(
     )
     work = T * (2 if classical else 1)
     warm_s = 0.0
+    evidence: dict[str, Any] = {}  # the Kalman observer's GLR evidence (detection)
     with _progress_bar(work, progress, "residuals") as bar:
         sm = None
         if two_sided:
@@ -252,7 +257,7 @@ def estimate_log(
             R = run_on_log(obs, warm, chunk=CHUNK, progress=bar.update)[W:]
             warm_s = W * dt
         else:
-            R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update)
+            R = run_on_log(obs, log, chunk=CHUNK, progress=bar.update, evidence=evidence)
         out: dict[str, NDArray[Any]] = {
             "time": log.time.copy(),
             "joint_names": np.array(robot.joint_names),
@@ -334,9 +339,22 @@ def estimate_log(
             }
             out["metadata"] = np.array(json.dumps(meta))
         if calibration == "noise":
+            # the GLR evidence is of the residuals themselves, not of what the stance feet
+            # or a still arm's stiction leave of them (a touch-down is a jump too)
+            jumps = None
+            if "glr" in evidence and R_det is R and isinstance(obs, KalmanResidualObserver):
+                jumps = (evidence["glr"], evidence["glr_level"], obs.glr_threshold)
+                meta = json.loads(str(out["metadata"][()]))
+                meta["detection_glr"] = {
+                    "statistic": "max over channels and candidate onsets of l_c",
+                    "false_alarm_per_sample": GLR_FALSE_ALARM,
+                    "threshold": obs.glr_threshold,
+                }
+                out["metadata"] = np.array(json.dumps(meta))
             flags, detector = detect(
-                robot, log, R_det, sigma_det, cov, settle, velocity_bandwidth=tracker
-            )
+                robot, log, R_det, sigma_det, cov, settle, velocity_bandwidth=tracker,
+                jumps=jumps,
+            )  # fmt: skip
         if sm is not None:  # two-sided edges, the smoothed residuals' windows and weights
             flags, detector, loc_kw = sm.localization_inputs(log, flags, detector, settle, causal)
         if feet is not None:  # the contact solved jointly with the explaining feet

@@ -204,15 +204,17 @@ def smooth_residuals(
     log: RobotLog,
     lag: float | None = None,
     progress: Callable[[int], object] | None = None,
+    evidence: dict[str, Any] | None = None,
 ) -> SmoothedResiduals:
     """Run the causal Kalman observer over the log and smooth its states (module doc):
-    fixed-interval, or with ``lag`` s a fixed lag (the stream's result, in memory)."""
+    fixed-interval, or with ``lag`` s a fixed lag (the stream's result, in memory);
+    ``evidence``: the causal run's GLR detection evidence (``run_kalman_observer``)."""
     model = _model(obs)
     rec: dict[str, Any] = {}
     causal, _ = run_kalman_observer(
         obs, log.time, log.q, log.dq, log.base_quaternion, log.base_angular_velocity,
         log.base_linear_velocity, log.tau_motor, log.ft_force, log.ft_moment,
-        progress=progress, record=rec,
+        progress=progress, record=rec, evidence=evidence,
     )  # fmt: skip
     y, u, onsets = rec["y"], rec["u"], rec["onsets"]
     if lag is None:
