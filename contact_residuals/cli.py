@@ -468,6 +468,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="base state of the residuals: the simulator's (default) or estimated from the "
         "simulated IMU, encoders and feet (standard-noise figures only)",
     )
+    p.add_argument(
+        "--force-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+        help="push magnitudes, N (default: 8-20 on g1 and icub, else 10-50)",
+    )  # fmt: skip
+    p.add_argument(
+        "--chunk", type=_positive_int, default=10, help="pushes per simulation run (default 10)"
+    )
+    p.add_argument(
+        "--max-falls", type=_nonnegative_int, default=None,
+        help="fallen runs tolerated before giving up (default: 10 + 5 %% of the pushes)",
+    )  # fmt: skip
     p.add_argument("--json", default="", metavar="FILE", help="also write the results here")
     _add_scheduler_options(p, default="serial")
     p.set_defaults(func=cmd_benchmark_localization)

@@ -554,7 +554,8 @@ def cmd_benchmark_localization(args: argparse.Namespace) -> int:
     try:
         res = run(
             args.robot, args.contacts, args.pairs, args.seed, progress=bar.update,
-            base_state=args.base_state, **_scheduler(args),
+            base_state=args.base_state, chunk=args.chunk, max_falls=args.max_falls,
+            force_range=args.force_range, **_scheduler(args),
         )  # fmt: skip
     finally:
         bar.close()

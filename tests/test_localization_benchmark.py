@@ -69,3 +69,23 @@ def test_figures_equal_on_a_local_cluster() -> None:
 
     assert figures(dist) == figures(serial)
     assert serial["noise_free"]["n"] == 1 and serial["pairs_noise_free"]["n"] == 1
+
+
+def test_push_force_range_per_robot_and_option(capsys: pytest.CaptureFixture[str]) -> None:
+    """G1 and iCub are pushed with 8-20 N (issue 25), other robots with 10-50 N; the range is
+    an option, recorded in the results, and a bad one is a one-line error."""
+    from contact_residuals.jobs.localization_benchmark import push_forces
+
+    assert push_forces("g1") == push_forces("icub") == (8.0, 20.0)
+    assert push_forces("talos") == (10.0, 50.0)
+    res = run_localization_benchmark(
+        "talos", contacts=2, pairs=0, seed=4, chunk=2, timing=False, force_range=(12.0, 13.0)
+    )
+    assert res["force_range_n"] == [12.0, 13.0]
+    rows = res["noise_free"]
+    assert rows["n"] == 2 and rows["detected"] == 1.0 and rows["over_30ms_10N"] == 0
+    forces = [r["force_N"] for r in rows["slowest_detections"]]
+    assert len(forces) == 2 and all(12.0 <= f <= 13.0 for f in forces)
+    rc = main(["benchmark-localization", "--force-range", "5", "0", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.splitlines()) == 1 and "force range" in err, err

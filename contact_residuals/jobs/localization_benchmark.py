@@ -1,7 +1,8 @@
 """Monte-Carlo benchmark of contact detection and localization (paper §VI) in MuJoCo.
 
 Random single contacts on the standing robot (random link, random reachable point on its
-collision surface, force 10-50 N within 30° of the inward normal, held for ``hold`` s), each
+collision surface, force 10-50 N — 8-20 N on G1 and iCub, :data:`PUSH_FORCES` — within 30°
+of the inward normal, held for ``hold`` s), each
 separated by a quiet gap, simulated sequentially in long MuJoCo runs (chunks of
 ``chunk`` contacts, the robot re-standing at each chunk start, the first push at a random
 time in 0.2-1 s); residuals from the Kalman observer with the standard-noise model on the
@@ -80,6 +81,8 @@ __all__ = [
     "time_queries",
     "run_localization_benchmark",
     "slowest_detections",
+    "push_forces",
+    "PUSH_FORCES",
     "main",
 ]
 
@@ -92,6 +95,13 @@ BASE_STATES = ("given", "imu")
 IMU_FIRST_PUSH_S = 0.5
 #: the evaluations of a run with the given base state: the noise-free logs, the noisy ones
 EVALUATIONS = ("noise_free", "standard_noise")
+
+
+#: push magnitudes (N) per robot: the issue-25 ranges (10-50 N on Talos; 8-20 N on the
+#: 28-35 kg G1 and iCub: 20 N held 0.8 s at the shoulder leaves a PD-standing G1 upright,
+#: 44 N topples it); other robots: the default
+PUSH_FORCES: dict[str, tuple[float, float]] = {"g1": (8.0, 20.0), "icub": (8.0, 20.0)}
+DEFAULT_PUSH_FORCE = (10.0, 50.0)
 
 
 _INITIAL: dict[int, tuple[Array, Array, Array]] = {}
@@ -108,6 +118,7 @@ def _sim_chunk(
     calibration: float,
     bodies: list[int],
     imu_seed: int | None = None,
+    force_range: tuple[float, float] = DEFAULT_PUSH_FORCE,
 ) -> tuple[dict[str, Any], list[list[SampledContact]], list[float], list[bool]]:
     """One MuJoCo run with ``count`` sequential pushes (single or pairs); with ``imu_seed``
     the robot's IMU (its default frame) carries the standard IMU profile drawn from that
@@ -140,9 +151,11 @@ def _sim_chunk(
     specs = []
     t = calibration
     for _ in range(count):
-        cs = sample_surface_contacts(loc, posed, rng, 2 if pairs else 1, bodies=bodies)
+        cs = sample_surface_contacts(
+            loc, posed, rng, 2 if pairs else 1, bodies=bodies, force_range=force_range
+        )
         while pairs and cs[0].body == cs[1].body:
-            cs = sample_surface_contacts(loc, posed, rng, 2, bodies=bodies)
+            cs = sample_surface_contacts(loc, posed, rng, 2, bodies=bodies, force_range=force_range)
         for c in cs:
             f_world = posed.world_R_base @ c.force_base
             prof = ForceProfile("step", f_world, np.zeros(3), t0=t, stop=t + hold)
@@ -383,6 +396,14 @@ def _summary_single(rows: dict[str, list[Any]]) -> dict[str, Any]:
         "detected": float(np.mean(np.isfinite(delay))),
         "median_delay_s": float(np.nanmedian(delay)) if np.isfinite(delay).any() else np.nan,
         "max_delay_s": float(np.nanmax(delay)) if np.isfinite(delay).any() else np.nan,
+        "p95_delay_s": float(np.nanpercentile(delay, 95)) if np.isfinite(delay).any() else np.nan,
+        # the issue-25 goal: every push of >= 10 N detected within 30 ms (missed ones count)
+        "over_30ms_10N": int(
+            np.sum(
+                ~(np.nan_to_num(delay, nan=np.inf) <= 0.030)
+                & (np.array(rows["push_force"]) >= 10.0)
+            )
+        ),
         "false_detections": int(np.sum(rows["fd"])),
         "localize_log_time_per_push_ms": float(np.mean(rows["t_batch"]) * 1e3),
         "slowest_detections": slowest_detections(rows),
@@ -488,6 +509,12 @@ class PushRun:
     window: float
     base_state: str
     attempts: int
+    force_range: tuple[float, float] = (10.0, 50.0)
+
+
+def push_forces(robot: str) -> tuple[float, float]:
+    """The benchmark's push magnitude range (N) for a bundled robot (:data:`PUSH_FORCES`)."""
+    return PUSH_FORCES.get(robot, DEFAULT_PUSH_FORCE)
 
 
 _SETUP: dict[str, tuple[RobotModel, ContactLocalizer, list[int]]] = {}
@@ -531,7 +558,7 @@ def push_run(task: PushRun) -> dict[str, Any]:
         imu_seed = int(stream.spawn(1)[0].generate_state(1)[0]) if imu else None
         clean, events, onsets, ident = _sim_chunk(
             model, loc, rng, task.count, task.kind == "pairs", task.hold, task.gap,
-            calibration, bodies, imu_seed=imu_seed,
+            calibration, bodies, imu_seed=imu_seed, force_range=task.force_range,
         )  # fmt: skip
         fall = fell(clean)
         if fall is not None:
@@ -579,6 +606,7 @@ def run_localization_benchmark(
     max_falls: int | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
+    force_range: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """Simulate random contacts in MuJoCo and report localization figures.
 
@@ -612,6 +640,7 @@ def run_localization_benchmark(
             LocalCluster of ``workers`` processes) or a Dask scheduler address
             (:mod:`~contact_residuals.jobs.cluster`); the figures are the same.
         workers: worker processes of the LocalCluster.
+        force_range: push magnitudes (N); None: the robot's (:func:`push_forces`).
 
     Returns:
         ``{"noise_free": {...}, "standard_noise": {...}, "pairs_noise_free": {...},
@@ -627,6 +656,9 @@ def run_localization_benchmark(
     imu = base_state == "imu"
     names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
     model, loc, _ = _setup(robot)
+    forces = push_forces(model.name) if force_range is None else tuple(force_range)
+    if len(forces) != 2 or not 0 < forces[0] <= forces[1]:
+        raise ContactResidualsError(f"force range must be 0 < low <= high N, got {forces}")
     limit = 10 + (contacts + pairs) // 20 if max_falls is None else max_falls
     tasks = [
         PushRun(
@@ -640,6 +672,7 @@ def run_localization_benchmark(
             window,
             base_state,
             limit + 1,
+            (float(forces[0]), float(forces[1])),
         )  # fmt: skip
         for kind, total in (("single", contacts), ("pairs", pairs))
         for i, start in enumerate(range(0, total, chunk))
@@ -665,6 +698,7 @@ def run_localization_benchmark(
         "pairs": pairs,
         "seed": seed,
         "base_state": "estimated" if imu else "given",
+        "force_range_n": [float(forces[0]), float(forces[1])],
         "falls": falls,
     }
     for name in names:
@@ -718,6 +752,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-falls", type=int, default=None)
     ap.add_argument("--scheduler", default=None, help="local or a Dask scheduler address")
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--force-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     ap.add_argument("--json", default="")
     args = ap.parse_args(argv)
     from tqdm import tqdm
@@ -727,7 +762,7 @@ def main(argv: list[str] | None = None) -> int:
     res = run_localization_benchmark(
         args.robot, args.contacts, args.pairs, args.seed, chunk=args.chunk,
         progress=bar.update, base_state=args.base_state, max_falls=args.max_falls,
-        scheduler=args.scheduler, workers=args.workers,
+        scheduler=args.scheduler, workers=args.workers, force_range=args.force_range,
     )  # fmt: skip
     bar.close()
     res["wall_time_s"] = time.time() - t0
