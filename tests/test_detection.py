@@ -227,7 +227,7 @@ def test_jump_evidence_raises_early_holds_and_needs_a_level() -> None:
     fast = det.with_jumps(50.0)
     flags = fast.run(x, stat, level)
     k_plain, k_fast = int(np.argmax(plain)), int(np.argmax(flags))
-    assert k_fast == 155  # at once: the GLR is a window test itself
+    assert k_fast == 157  # min_on samples of evidence
     assert k_plain > 170 and flags[k_fast:].all()  # held until the residual takes over
     # the same jump, its level inside the band (a model error below the floor): nothing new
     low = level.copy()

@@ -187,3 +187,37 @@ def test_cli_estimate_observer_and_noise(tmp_path, capsys) -> None:  # type: ign
     assert main([*base, "--out", str(out), "--noise", str(noise_file)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: noise") and not out.exists()
+
+
+def test_glr_evidence_batch_equals_streaming_and_detects_early(talos) -> None:  # type: ignore[no-untyped-def]
+    """The GLR detection evidence of a batch run equals the streaming observer's
+    glr_statistic / glr_level; on a standard-noise push the detector with it flags no later
+    than without it, and nothing before the push."""
+    from contact_residuals.contacts.detection import ContactDetector, DetectorConfig
+
+    log = noisy(push_log("talos", t0=0.4, duration=0.8, force=(0.0, 0.0, 12.0)), seed=3)
+    kal = _kalman(talos, log)
+    ev: dict = {}  # type: ignore[type-arg]
+    Rk, _ = run_kalman_observer(kal, *observer_args(log), evidence=ev)
+    assert ev["glr"].shape == (len(log["time"]),) and ev["glr_level"].shape == Rk.shape
+    lg = log_from_dict(log, talos)
+    kal.reset()
+    for k in range(0, 450):
+        kal.update(lg.state(k), lg.tau_motor[k], (lg.ft_force[k], lg.ft_moment[k]), lg.time[k])
+        if k in (100, 420, 449):
+            assert kal.glr_statistic == pytest.approx(ev["glr"][k], rel=1e-9, abs=1e-12)
+            np.testing.assert_allclose(kal.glr_level, ev["glr_level"][k], rtol=1e-9, atol=1e-12)
+    assert 30.0 < kal.glr_threshold < 60.0
+    assert kal.noise is not None
+    sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
+    det = ContactDetector.from_noise(sigma)
+    plain = det.run(Rk)
+    fast = det.with_jumps(kal.glr_threshold).run(Rk, ev["glr"], ev["glr_level"])
+    t = log["time"]
+    assert not fast[t < 0.4].any() and not plain[t < 0.4].any()
+    assert fast.any() and int(np.argmax(fast)) <= int(np.argmax(plain))
+    # the first-order / steady observers have no evidence
+    steady = _kalman(talos, log, model="steady")
+    ev2: dict = {}  # type: ignore[type-arg]
+    run_kalman_observer(steady, *observer_args(log), evidence=ev2)
+    assert ev2 == {} and steady.glr_threshold == float("inf") and steady.glr_statistic == 0.0

@@ -18,10 +18,12 @@ when any channel leaves its no-contact band:
   1976) a sample also counts as above when the observer's multichannel jump statistic
   passes its threshold (a false-alarm rate from the noise model,
   :func:`~contact_residuals.observers.jump_filter.glr_detection_threshold`) *and* the
-  residual with that jump applied leaves the on-band on some channel: a step is then seen
-  as soon as its innovations are significant (the flag rises at once: the GLR is itself a
-  test over its window), before the filtered and averaged residual has risen; the jumped
-  level above the off-band keeps a raised flag up.
+  residual with that jump applied leaves the on-band on some channel, for ``min_on``
+  samples as the thresholds need (a single outlying innovation — an estimated base state's
+  step, a contact event of the simulator's feet — passes the GLR of the latest candidate
+  for one sample only): a step is then seen as soon as its innovations are significant,
+  before the filtered and averaged residual has risen; the jumped level above the
+  off-band keeps a raised flag up.
 
 :class:`ContactDetector` works sample by sample (streaming) and on a (T, channels) batch with
 identical results; :func:`detection_delay` measures the delay against a truth onset.
@@ -338,22 +340,18 @@ class ContactDetector:
         if self._seen < self._on_t.shape[0]:
             on, off = self._on_t[self._seen], self._off_t[self._seen]
         self._seen += 1
-        late = self._seen > self.config.ignore_first
-        above = late and bool(np.any(d > on))
+        above = bool(np.any(d > on))
         below = bool(np.all(d < off))
-        jump = False
         if jump_level is not None and jump_statistic > self.jump_threshold:
             up, held = self._jump_tests(
                 np.array([jump_statistic]),
                 np.asarray(jump_level, dtype=float).reshape(1, -1), on, off,
             )  # fmt: skip
-            jump, below = late and bool(up[0]), below and not bool(held[0])
-        self._step(above, below, jump)
+            above, below = above or bool(up[0]), below and not bool(held[0])
+        self._step(self._seen > self.config.ignore_first and above, below)
         return self._flag
 
-    def _step(self, above: bool, below: bool, jump: bool = False) -> None:
-        """Hysteresis; ``jump``: GLR evidence, which raises the flag at once (the GLR is
-        itself a test over its window of candidate onsets)."""
+    def _step(self, above: bool, below: bool) -> None:
         cfg = self.config
         if self._flag:
             self._below = self._below + 1 if below else 0
@@ -361,7 +359,7 @@ class ContactDetector:
                 self._flag, self._below, self._above = False, 0, 0
         else:
             self._above = self._above + 1 if above else 0
-            if self._above >= cfg.min_on or jump:
+            if self._above >= cfg.min_on:
                 self._flag, self._above, self._below = True, 0, 0
 
     def run(
@@ -385,15 +383,14 @@ class ContactDetector:
         on, off = self._thresholds(0, x.shape[0])
         above = np.any(d > on, axis=1)
         below = np.all(d < off, axis=1)
-        jump = np.zeros(x.shape[0], dtype=bool)
         if ev is not None and np.isfinite(self.jump_threshold):
-            jump, held = self._jump_tests(ev[0], ev[1], on, off)
+            up, held = self._jump_tests(ev[0], ev[1], on, off)
+            above |= up
             below &= ~held
         out = np.zeros(x.shape[0], dtype=bool)
         above[: self.config.ignore_first] = False
-        jump[: self.config.ignore_first] = False
         for k in range(x.shape[0]):
-            self._step(bool(above[k]), bool(below[k]), bool(jump[k]))
+            self._step(bool(above[k]), bool(below[k]))
             out[k] = self._flag
         # leave the streaming state consistent with the batch end
         m = self.config.smoothing
