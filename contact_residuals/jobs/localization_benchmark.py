@@ -43,6 +43,7 @@ import argparse
 import json
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -407,6 +408,10 @@ def _summary_single(rows: dict[str, list[Any]]) -> dict[str, Any]:
         "false_detections": int(np.sum(rows["fd"])),
         "localize_log_time_per_push_ms": float(np.mean(rows["t_batch"]) * 1e3),
         "slowest_detections": slowest_detections(rows),
+        # the pushed links of the pushes not localized within 3 cm, most missed first
+        "misses_3cm_by_link": dict(
+            Counter(str(rows["push_link"][i]) for i in np.flatnonzero(~(err < 0.03))).most_common()
+        ),
         **push_details(rows),
     }
 

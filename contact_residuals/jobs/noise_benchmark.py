@@ -143,7 +143,7 @@ def _simulate(sc: Any, robot: RobotModel, cache: str, key: str) -> dict[str, Any
     return log
 
 
-def _args(lg: RobotLog) -> tuple[Any, ...]:
+def _args(lg: RobotLog) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any]:
     return (
         lg.time, lg.q, lg.dq, lg.base_quaternion, lg.base_angular_velocity,
         lg.base_linear_velocity, lg.tau_motor, lg.ft_force, lg.ft_moment,
