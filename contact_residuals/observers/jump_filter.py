@@ -82,8 +82,8 @@ STEADY_TOL = 1e-6
 # glr misc vector: [number of active candidates, ring head, h, κ, jumps declared, last θ̂ age,
 # transient ratio γ (no candidates while some P_dd > γ × its steady value; 0: off),
 # κ_c (channels corrected at a declared jump: l_c > κ_c), start prior scale on V (0: none),
-# this sample's best statistic max_θ Σ_c max(l_c − κ, 0) before the decision (0: no
-# candidate), its candidate's age (−1: none)]
+# this sample's detection statistic max_c max_θ l_c(θ) (0: no candidate), its candidate's
+# age (−1: none)]
 G_MISC = 11
 
 #: GLR defaults: candidate onsets (samples), threshold on Σ_c max(l_c − κ, 0), κ
@@ -193,7 +193,7 @@ def glr_detection_threshold(
     if channels < 1 or window < 1 or not (0.0 < false_alarm < 1.0):
         raise ContactResidualsError("GLR threshold: channels, window >= 1, 0 < false_alarm < 1")
     p = false_alarm / (channels * window)
-    # χ²₁ survival: P(l > x) = erfc(√(x/2)); solve for x by bisection on the log
+    # χ²₁ survival: P(l > x) = erfc(√(x/2)), decreasing in x: bisection
     lo, hi = 0.0, 2000.0
     for _ in range(200):
         mid = 0.5 * (lo + hi)
