@@ -227,9 +227,10 @@ def test_glr_detection_threshold_is_the_union_bound_quantile() -> None:
 
 
 def test_glr_evidence_equals_reference_statistics() -> None:
-    """misc[9] is max over the channels and candidate onsets of l_c(θ) and J_N the level
-    d̂ + ε_d ν̂ (posterior) of the channels with l_c ≥ κ at that candidate, from the
-    reference GLR on the steady filter's innovations (shares no kernel code)."""
+    """misc[9] is max over the channels and candidate onsets of l_c(θ) (when it passes κ,
+    else 0) and J_N the level d̂ + ε_d ν̂ (posterior) of the channels with l_c ≥ κ at that
+    candidate, from the reference GLR on the steady filter's innovations (shares no kernel
+    code)."""
     from contact_residuals.observers.jump_filter import J_N
 
     m = 3
@@ -252,23 +253,27 @@ def test_glr_evidence_equals_reference_statistics() -> None:
             e[k] = y[k] - pred[:, 0]
             x = pred + des.L * e[k][:, None]
         np.testing.assert_allclose(jst[1], x[:, 1], rtol=1e-9, atol=1e-9)
-        if k < W + 2 or k % 7:
+        if k < W + 2 or (k % 7 and k < theta - 5):  # every sample around the step
             continue
         nus = np.zeros((m, W))
         ls = np.zeros((m, W))
         for c in range(m):
             nus[c], ls[c] = glr_statistics(e[k - W + 1 : k + 1, c], des.g[c], float(des.S[c]))
         best = int(np.argmax(ls.max(axis=0)))
+        level = x[:, 1].copy()
+        if ls[:, best].max() <= kappa:  # reported above κ only (no channel passes it)
+            assert misc[9] == 0.0 and misc[10] == -1
+            np.testing.assert_allclose(jst[J_N], level, rtol=1e-7, atol=1e-9)
+            continue
         assert misc[9] == pytest.approx(ls[:, best].max(), rel=1e-7, abs=1e-9)
         assert misc[10] == best
-        level = x[:, 1].copy()
         b = np.cumsum(des.g**2, axis=1)[:, best] / des.S
         post = nus[:, best] * b / (b + 1.0 / des.jump_variance)
         on = ls[:, best] >= kappa
         level[on] += des.eps[on, 1, best] * post[on]
         np.testing.assert_allclose(jst[J_N], level, rtol=1e-7, atol=1e-9)
         checked += 1
-    assert checked > 40
+    assert checked > 15, checked
     assert misc[9] > 100.0  # the step is seen
 
 

@@ -82,8 +82,8 @@ STEADY_TOL = 1e-6
 # glr misc vector: [number of active candidates, ring head, h, κ, jumps declared, last θ̂ age,
 # transient ratio γ (no candidates while some P_dd > γ × its steady value; 0: off),
 # κ_c (channels corrected at a declared jump: l_c > κ_c), start prior scale on V (0: none),
-# this sample's detection statistic max_c max_θ l_c(θ) (0: no candidate), its candidate's
-# age (−1: none)]
+# this sample's detection statistic max_c max_θ l_c(θ) (0 when no l_c passes κ: exact
+# above κ), its candidate's age (−1: none)]
 G_MISC = 11
 
 #: GLR defaults: candidate onsets (samples), threshold on Σ_c max(l_c − κ, 0), κ
@@ -192,6 +192,9 @@ def glr_detection_threshold(
     Talos)."""
     if channels < 1 or window < 1 or not (0.0 < false_alarm < 1.0):
         raise ContactResidualsError("GLR threshold: channels, window >= 1, 0 < false_alarm < 1")
+    # (the filter reports the statistic only where some l_c passes κ, 0 elsewhere: a
+    # threshold below κ = 9 acts as κ; it would be a rate near channels · window · 0.27 %
+    # per sample, of no use for detection)
     p = false_alarm / (channels * window)
     # χ²₁ survival: P(l > x) = erfc(√(x/2)), decreasing in x: bisection
     lo, hi = 0.0, 2000.0
@@ -273,8 +276,8 @@ class JumpFilterDesign:
         """Fresh (jst, sig, ring, tot, misc): the filter state at its steady state, the
         signatures [g/S, b, ε_p, ε_d, ε_ḋ, V, 1/b] (7, m, 2W) (rows 1-5 by age in the first
         W columns, rows 0 and 6 by ring slot, see :func:`jump_filter_step`), the GLR ring
-        (m, W), a scratch (2W,: per slot Σ_c max(l_c − κ, 0), then max_c l_c) and the GLR
-        scalars (G_MISC,)."""
+        (m, W), a scratch (W,: per slot Σ_c max(l_c − κ, 0)) and the GLR scalars
+        (G_MISC,)."""
         m, W = self.L.shape[0], self.window
         jst = np.zeros((JUMP_ROWS, m))
         reset_covariance(jst, self.P, self.sigma_u, self.q_d, self.q_s, self.sigma_p, self.dt)
@@ -292,7 +295,7 @@ class JumpFilterDesign:
         misc[7] = self.kappa_correct
         misc[8] = self.start_prior
         jst[J_V] = self.jump_variance
-        return jst, sig, np.zeros((m, W)), np.zeros(2 * W), misc
+        return jst, sig, np.zeros((m, W)), np.zeros(W), misc
 
 
 def reset_covariance(
@@ -399,10 +402,7 @@ def jump_filter_step(jst, sig, ring, tot, misc, y, u, dt, warm):  # type: ignore
         for s in range(W):  # (indexing, not views: a view costs reference counting)
             a = ring[c, s] + sig[0, c, off + s] * e
             ring[c, s] = a
-            lc = a * a * sig[6, c, off + s]
-            tot[s] += max(lc - kappa, 0.0)
-            if lc > tot[W + s]:  # the detection's statistic: the largest single channel's
-                tot[W + s] = lc
+            tot[s] += max(a * a * sig[6, c, off + s] - kappa, 0.0)
     glr_decide(jst, sig, ring, tot, misc, m)
 
 
@@ -420,14 +420,20 @@ def glr_decide(jst, sig, ring, tot, misc, m):  # type: ignore[no-untyped-def]
                 break
     best, sb = 0.0, -1
     lmax, sl = 0.0, -1
+    off = W - 1 - head
     for s in range(W):
         if (head - s) % W <= nact:
             if tot[s] > best:
                 best, sb = tot[s], s
-            if tot[W + s] > lmax:
-                lmax, sl = tot[W + s], s
+            if tot[s] > 0.0:
+                # some channel's l_c passes κ here: the largest (the slots with none are
+                # below κ, under any detection threshold; rare without a contact, so the
+                # hot loop above carries no max)
+                for c in range(m):
+                    lc = ring[c, s] * ring[c, s] * sig[6, c, off + s]
+                    if lc > lmax:
+                        lmax, sl = lc, s
         tot[s] = 0.0
-        tot[W + s] = 0.0
     # the detection's evidence: the largest single-channel statistic max_c,θ l_c(θ) and the
     # level d̂ would take with the jump of its candidate applied (every channel with l_c >= κ,
     # the jump's posterior as below)
