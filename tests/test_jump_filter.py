@@ -301,3 +301,49 @@ def test_glr_detection_false_alarms_under_the_noise_model() -> None:
     count = int(np.sum(stat[100:] > h))
     assert count <= alpha * T, count
     assert np.sum(stat[100:] > glr_detection_threshold(m, des.window, 0.5)) > 0
+
+
+def test_gaps_declare_no_jump_and_raise_no_evidence() -> None:
+    """Lost samples and stalls (steps of 2-30 periods) on a jump-free momentum: no jump
+    declared, the detection statistic within its noise-model rate, and a step after the gaps
+    still declared and tracked (the steady gains and signatures are the design period's; a
+    gap steps the covariance in time and restarts the candidates)."""
+    from contact_residuals.observers.jump_filter import glr_detection_threshold
+
+    m = 4
+    des = _design(m=m)
+    rng = np.random.default_rng(13)
+    T = 30_000
+    t = np.arange(T) * DT
+    keep = rng.random(T) > 0.02
+    for s in rng.integers(100, T - 100, 60):
+        keep[s : s + rng.integers(2, 31)] = False
+    keep[0] = True
+    dtrue = np.where((t >= 25.0)[:, None], np.array([5.0, -15.0, 10.0, 30.0]), 0.0)
+    u = rng.normal(0, 1, (T, m)) * des.sigma_u
+    p = np.zeros((T, m))
+    p[1:] = DT * np.cumsum(u[:-1] + dtrue[:-1], axis=0)
+    idx = np.flatnonzero(keep)
+    y = p[idx] + rng.normal(0, 1, (idx.size, m)) * des.sigma_p
+    # the input the filter integrates over a step: the mean over it (as a held input would be
+    # for a smooth signal), plus measurement noise
+    u_meas = np.zeros((idx.size, m))
+    for i in range(1, idx.size):
+        u_meas[i] = u[idx[i - 1] : idx[i]].mean(axis=0)
+    u_meas += rng.normal(0, 1, u_meas.shape) * des.sigma_u
+    jst, sig, ring, tot, misc = des.kernel_arrays()
+    stat, d = np.zeros(idx.size), np.zeros((idx.size, m))
+    jumps = []
+    for i in range(idx.size):
+        dt = DT if i == 0 else (idx[i] - idx[i - 1]) * DT
+        before = misc[4]
+        jump_filter_step(jst, sig, ring, tot, misc, y[i], u_meas[i], dt, i == 0)
+        if misc[4] > before:
+            jumps.append(float(t[idx[i]]))
+        stat[i], d[i] = misc[9], jst[1]
+    assert jumps and min(jumps) >= 25.0 and min(jumps) < 25.02, jumps[:3]
+    quiet = t[idx] < 25.0
+    h = glr_detection_threshold(m, des.window, 1e-3)
+    assert int(np.sum(stat[quiet][100:] > h)) <= 1e-3 * quiet.sum()
+    late = t[idx] > 25.5
+    np.testing.assert_allclose(d[late].mean(axis=0), [5.0, -15.0, 10.0, 30.0], atol=1.0)

@@ -83,8 +83,10 @@ STEADY_TOL = 1e-6
 # transient ratio γ (no candidates while some P_dd > γ × its steady value; 0: off),
 # κ_c (channels corrected at a declared jump: l_c > κ_c), start prior scale on V (0: none),
 # this sample's detection statistic max_c max_θ l_c(θ) (0 when no l_c passes κ: exact
-# above κ), its candidate's age (−1: none)]
-G_MISC = 11
+# above κ), its candidate's age (−1: none), the design's sample period (0: unknown)]
+G_MISC = 12
+#: a step longer than this multiple of the design's period is a gap (see jump_filter_step)
+GAP_RATIO = 1.5
 
 #: GLR defaults: candidate onsets (samples), threshold on Σ_c max(l_c − κ, 0), κ
 GLR_WINDOW = 40
@@ -294,6 +296,7 @@ class JumpFilterDesign:
         misc[2], misc[3], misc[6] = self.threshold, self.kappa, self.transient
         misc[7] = self.kappa_correct
         misc[8] = self.start_prior
+        misc[11] = self.dt
         jst[J_V] = self.jump_variance
         return jst, sig, np.zeros((m, W)), np.zeros(W), misc
 
@@ -348,6 +351,17 @@ def jump_filter_step(jst, sig, ring, tot, misc, y, u, dt, warm):  # type: ignore
         glr_decide(jst, sig, ring, tot, misc, m)
         return
     h = 0.5 * dt * dt
+    # a gap (lost samples, a stalled logger): the steady gains and the GLR signatures are the
+    # design period's. The step's process noise grows with its length (the walks' by r, the
+    # input's by r²), the covariance update is time-varying, and the candidate onsets restart
+    # (their innovations no longer follow the signatures); the GLR transient mode then holds
+    # new candidates until the covariance is back near its steady state.
+    r = dt / misc[11] if misc[11] > 0.0 else 1.0
+    gap = r > GAP_RATIO
+    if gap:
+        misc[0] = -1.0
+        for c in range(m):
+            jst[J_F, c] = 0.0
     W = ring.shape[1]
     head = int(misc[1])
     kappa = misc[3]
@@ -369,12 +383,13 @@ def jump_filter_step(jst, sig, ring, tot, misc, y, u, dt, warm):  # type: ignore
             p11, p12, p22 = jst[J_P + 3, c], jst[J_P + 4, c], jst[J_P + 5, c]
             r0 = (p00 + dt * p01 + h * p02, p01 + dt * p11 + h * p12, p02 + dt * p12 + h * p22)
             r1 = (p01 + dt * p02, p11 + dt * p12, p12 + dt * p22)
-            a00 = r0[0] + dt * r0[1] + h * r0[2] + jst[J_Q, c]
+            rq = r if gap else 1.0
+            a00 = r0[0] + dt * r0[1] + h * r0[2] + jst[J_Q, c] * rq * rq
             a01 = r0[1] + dt * r0[2]
             a02 = r0[2]
-            a11 = r1[1] + dt * r1[2] + jst[J_Q + 1, c]
+            a11 = r1[1] + dt * r1[2] + jst[J_Q + 1, c] * rq
             a12 = r1[2]
-            a22 = p22 + jst[J_Q + 2, c]
+            a22 = p22 + jst[J_Q + 2, c] * rq
             S = a00 + jst[J_R, c]
             k0, k1, k2 = a00 / S, a01 / S, a02 / S
             jst[J_X, c] = x0 + k0 * e
