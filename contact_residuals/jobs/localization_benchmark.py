@@ -204,6 +204,7 @@ def _residuals(
     from contact_residuals.io.log import log_from_dict
     from contact_residuals.observers.kalman import (
         KalmanResidualObserver,
+        glr_jumps,
         observer_noise_std,
         run_kalman_observer,
     )
@@ -229,7 +230,7 @@ def _residuals(
         obs = KalmanResidualObserver.from_noise(robot, dt, mn, ft_frames=ft, torque_hold="previous")
         ev: dict[str, Any] = {}
         R = run_kalman_observer(obs, *arrays, evidence=ev)[0]  # type: ignore[misc]
-        jumps = (ev["glr"], ev["glr_level"], obs.glr_threshold)
+        jumps = glr_jumps(obs, ev)
     else:
         obs = ResidualObserver(robot, dt, 50.0, 50.0, ft_frames=ft, torque_hold="previous")
         R = run_observers(obs, *arrays)  # type: ignore[misc]

@@ -38,7 +38,7 @@ def estimated_residuals(
     """
     from contact_residuals.contacts.detection import DetectorConfig
     from contact_residuals.io.log import log_from_dict
-    from contact_residuals.observers.kalman import make_observer, observer_noise_std
+    from contact_residuals.observers.kalman import glr_jumps, make_observer, observer_noise_std
     from contact_residuals.observers.noise import (
         momentum_noise,
         noise_from_mapping,
@@ -68,7 +68,7 @@ def estimated_residuals(
     ev: dict[str, Any] = {}
     R = run_on_log(obs, lg, evidence=ev)
     sigma = observer_noise_std(obs, mn, DetectorConfig().smoothing)
-    jumps = (ev["glr"], ev["glr_level"], obs.glr_threshold) if "glr" in ev else None  # type: ignore[union-attr]
+    jumps = glr_jumps(obs, ev)
     flags, det = detect(
         robot, lg, R, sigma, cov, BASE_STATE_SETTLE_S, velocity_bandwidth=tracker, jumps=jumps
     )

@@ -54,6 +54,7 @@ from contact_residuals.jobs.localization_benchmark import fell, with_standard_no
 from contact_residuals.observers.batch import run_observers
 from contact_residuals.observers.kalman import (
     KalmanResidualObserver,
+    glr_jumps,
     observer_noise_std,
     run_kalman_observer,
 )
@@ -213,9 +214,7 @@ def _detect_localize(
     assert kal.noise is not None
     sigma = observer_noise_std(kal, kal.noise, DetectorConfig().smoothing)
     settle = BASE_STATE_SETTLE_S if cov is not None else 0.0
-    jumps = None
-    if evidence and sm is None:
-        jumps = (evidence["glr"], evidence["glr_level"], kal.glr_threshold)
+    jumps = glr_jumps(kal, evidence) if evidence and sm is None else None
     flags, det = detect(
         robot, lg, Rk, sigma, cov, settle, velocity_bandwidth=tracker_bandwidth_for("kalman"),
         jumps=jumps,

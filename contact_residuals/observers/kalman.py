@@ -86,6 +86,7 @@ __all__ = [
     "residual_noise_std",
     "make_observer",
     "run_kalman_observer",
+    "glr_jumps",
     "observer_filter_gains",
     "observer_noise_std",
 ]
@@ -615,6 +616,16 @@ def run_kalman_observer(
     if progress is not None:
         progress(T)
     return r_out, r1_out
+
+
+def glr_jumps(observer: Any, evidence: dict[str, Any]) -> tuple[Array, Array, float] | None:
+    """``(statistic (T,), jumped level (T, n + 6), threshold)`` of a batch run's GLR
+    detection evidence (``run_kalman_observer(..., evidence=evidence)``), the ``jumps`` of
+    :func:`~contact_residuals.pipeline.estimated_base.detect` and ``localize_log``; None when
+    the run has none (first-order or steady observers)."""
+    if not isinstance(observer, KalmanResidualObserver) or "glr" not in evidence:
+        return None
+    return evidence["glr"], evidence["glr_level"], observer.glr_threshold
 
 
 def make_observer(

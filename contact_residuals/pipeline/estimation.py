@@ -34,6 +34,7 @@ from contact_residuals.observers.friction import JointFriction, default_friction
 from contact_residuals.observers.jump_filter import GLR_FALSE_ALARM
 from contact_residuals.observers.kalman import (
     KalmanResidualObserver,
+    glr_jumps,
     make_observer,
     observer_filter_gains,
     observer_noise_std,
@@ -341,14 +342,13 @@ def estimate_log(
         if calibration == "noise":
             # the GLR evidence is of the residuals themselves, not of what the stance feet
             # or a still arm's stiction leave of them (a touch-down is a jump too)
-            jumps = None
-            if "glr" in evidence and R_det is R and isinstance(obs, KalmanResidualObserver):
-                jumps = (evidence["glr"], evidence["glr_level"], obs.glr_threshold)
+            jumps = glr_jumps(obs, evidence) if R_det is R else None
+            if jumps is not None:
                 meta = json.loads(str(out["metadata"][()]))
                 meta["detection_glr"] = {
                     "statistic": "max over channels and candidate onsets of l_c",
                     "false_alarm_per_sample": GLR_FALSE_ALARM,
-                    "threshold": obs.glr_threshold,
+                    "threshold": jumps[2],
                 }
                 out["metadata"] = np.array(json.dumps(meta))
             flags, detector = detect(
