@@ -22,6 +22,7 @@ Array = NDArray[np.float64]
 
 __all__ = [
     "select_score_kernel",
+    "surface_fit_kernel",
     "fused_all_kernel",
     "effective_noise_kernel",
     "fused_search_kernel",
@@ -169,6 +170,72 @@ def effective_noise_kernel(noise_std, r_int, r_ext, rho, out):  # type: ignore[n
 
 
 @njit(cache=True)
+def surface_fit_kernel(  # type: ignore[no-untyped-def]
+    b, R0, p0, N, w, s_start, s_point, s_normal, cos_cone, out
+):
+    """The best point force on body ``b``'s surface samples when the body's fitted wrench
+    ``w`` (6,) has a line of action that misses the body (noise moves a grazing push's line
+    off a small link by millimetres): for each sample p (body frame, with its outward
+    normal), ``f_p = argmin (w − X_p f)ᵀ N (w − X_p f)``, ``X_p = [p×; 1]`` (6×3, w in F0 as
+    [moment; force]), which is the increase of the fit's squared cost over the free wrench
+    (``N`` (6, 6): the body's normal equations); samples where ``f_p`` is not inside the
+    friction cone about the inward normal are skipped.
+
+    Returns the least increase (inf when no sample pushes); ``out`` (6,) its point (F0) and
+    force (F0).
+    """
+    best = np.inf
+    M = np.empty((3, 3))
+    X = np.zeros((6, 3))
+    NX = np.empty((6, 3))
+    h = np.empty(3)
+    f = np.empty(3)
+    Nw = np.empty(6)
+    wNw = 0.0
+    for a in range(6):
+        acc = 0.0
+        for c in range(6):
+            acc += N[a, c] * w[c]
+        Nw[a] = acc
+        wNw += w[a] * acc
+    for s in range(s_start[b], s_start[b + 1]):
+        p = R0[b] @ s_point[s] + p0[b]
+        nrm = R0[b] @ s_normal[s]
+        # X = [p×; I]: the moment of a unit force along axis c about F0's origin
+        X[0, 0], X[0, 1], X[0, 2] = 0.0, -p[2], p[1]
+        X[1, 0], X[1, 1], X[1, 2] = p[2], 0.0, -p[0]
+        X[2, 0], X[2, 1], X[2, 2] = -p[1], p[0], 0.0
+        X[3, 0], X[4, 1], X[5, 2] = 1.0, 1.0, 1.0
+        for a in range(6):
+            for c in range(3):
+                acc = 0.0
+                for e in range(6):
+                    acc += N[a, e] * X[e, c]
+                NX[a, c] = acc
+        for a in range(3):
+            acc = 0.0
+            for e in range(6):
+                acc += X[e, a] * Nw[e]
+            h[a] = acc
+            for c in range(3):
+                acc = 0.0
+                for e in range(6):
+                    acc += X[e, a] * NX[e, c]
+                M[a, c] = acc
+        K.cholesky_solve(M, h, f, 0.0)
+        fn = np.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
+        if not fn > 0.0 or nrm[0] * f[0] + nrm[1] * f[1] + nrm[2] * f[2] > -cos_cone * fn:
+            continue
+        extra = wNw - (h[0] * f[0] + h[1] * f[1] + h[2] * f[2])
+        if extra < best:
+            best = extra
+            for a in range(3):
+                out[a] = p[a]
+                out[3 + a] = f[a]
+    return best
+
+
+@njit(cache=True)
 def fused_search_kernel(  # type: ignore[no-untyped-def]
     R0,
     p0,
@@ -197,11 +264,18 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
     out_scores,
     out_point,
     out_line,
+    s_start,
+    s_point,
+    s_normal,
 ):
     """Step 4 of the module docstring in one call: :func:`fused_all_kernel`, then bodies in
     order of ``½ cost²``, each one's line of action cast (first against the body alone, then
     against everything for reachability), scored ``½ cost² + penalty(entry)``; stops when
-    ``½ cost²`` of the next body exceeds the best score (branch and bound).
+    ``½ cost²`` of the next body exceeds the best score (branch and bound). A body whose
+    fitted line misses it is scored at its best surface sample instead
+    (:func:`surface_fit_kernel`, the line through that point along its force; ``s_start``
+    (nb + 1,) indexes each body's samples in ``s_point`` / ``s_normal`` (body frame); no
+    samples: skipped as before), and ``W[b]`` becomes that point force's wrench.
 
     ``params`` = (min_force, cos_cone, cos_push, clearance, mode, log density ref, tier-1
     penalty, tier-2 penalty, refine, model error); ``noise_std`` before the model-error
@@ -236,6 +310,7 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
     second = np.inf
     scored = 0
     pl, dl, fl = line_of_action_kernel(r_ext)
+    pf = np.empty(6)
     for k in range(m):
         b = ok_bodies[order[k]]
         J0 = 0.5 * cost[b] * cost[b]
@@ -243,6 +318,7 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
             if J0 < second:
                 second = J0  # a lower bound for the bodies not cast
             break
+        J_fit = J0
         if refine:
             p, d, fn = line_of_action_kernel(W[b])
             if not fn >= min_force:
@@ -259,7 +335,20 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
                 enters = True
                 break
         if not enters:
-            continue
+            # the line misses the body: its best point force on the surface instead
+            if s_start[b + 1] == s_start[b]:
+                continue
+            extra = surface_fit_kernel(
+                b, R0, p0, N[b], W[b], s_start, s_point, s_normal, cos_cone, pf
+            )
+            J_fit = J0 + 0.5 * extra
+            if not extra < np.inf or (best >= 0 and J_fit >= best_J):
+                continue
+            fn = np.sqrt(pf[3] ** 2 + pf[4] ** 2 + pf[5] ** 2)
+            if not fn >= min_force:
+                continue
+            p = pf[:3].copy()
+            d = pf[3:] / fn
         cnt = cast_kernel(R0, p0, p, d, body_ok, geom, hit_t, hit_g, hit_cos)
         cnt = min(cnt, hit_t.shape[0])
         h, tier, score = choose_entry_kernel(
@@ -278,7 +367,13 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
         )
         if h < 0:
             continue
-        J = J0 + (0.0 if tier == 0 else params[6] if tier == 1 else params[7])
+        if J_fit > J0:  # the surface point's force is the body's wrench from here on
+            fx, fy, fz = pf[3], pf[4], pf[5]
+            W[b, 0] = pf[1] * fz - pf[2] * fy
+            W[b, 1] = pf[2] * fx - pf[0] * fz
+            W[b, 2] = pf[0] * fy - pf[1] * fx
+            W[b, 3], W[b, 4], W[b, 5] = fx, fy, fz
+        J = J_fit + (0.0 if tier == 0 else params[6] if tier == 1 else params[7])
         if mode == 0:
             J += log_ref - np.log(score)
         out_bodies[scored] = b

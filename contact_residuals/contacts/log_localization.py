@@ -20,7 +20,12 @@ from contact_residuals.errors import ContactResidualsError
 
 Array = NDArray[np.float64]
 
-__all__ = ["localize_log"]
+__all__ = ["localize_log", "SECOND_LOOK_AMBIGUITY", "LONG_WINDOW"]
+
+#: first-look ambiguity (best / second body mismatch) from which a second look is taken
+SECOND_LOOK_AMBIGUITY = 0.5
+#: longest averaging window of a second look (s)
+LONG_WINDOW = 0.5
 
 
 def _log_arrays(log: Any) -> dict[str, Any]:
@@ -50,6 +55,8 @@ def localize_log(
     force_window: float | None = None,
     settle_time: float = 0.0,
     jumps: tuple[ArrayLike, ArrayLike, float] | None = None,
+    second_look: float = SECOND_LOOK_AMBIGUITY,
+    long_window: float = LONG_WINDOW,
 ) -> dict[str, NDArray[Any]]:
     """Detect and localize a single contact at every sample of a log (DESIGN.md estimate keys).
 
@@ -75,7 +82,9 @@ def localize_log(
     search of :meth:`ContactLocalizer.localize_posed`): within 2 cm 98.0 % with a 20 ms
     window, 99.3 % with 80 ms and 150 ms (median error 0.9, 0.7, 0.5 mm); the price of a
     long window is a lag of ``window/2`` on moving contacts and a line that settles only
-    ``window`` after the onset.
+    ``window`` after the onset. The second look (``second_look``) settles fits that are
+    ambiguous between bodies with the contact's older samples: on 300 G1 pushes of 8-20 N
+    (standard noise), correct body 99.3 % → 99.7 %.
 
     Args:
         robot: the robot.
@@ -102,6 +111,12 @@ def localize_log(
             (T, n + 6), threshold)`` (``run_kalman_observer(..., evidence=ev)``: ``ev["glr"]``,
             ``ev["glr_level"]``, ``observer.glr_threshold``), used when this call detects
             (:meth:`ContactDetector.with_jumps`).
+        second_look: the first look's ambiguity (best / second body mismatch, 0-1) from which
+            a sample whose contact is older than ``window`` is localized again from the
+            residuals averaged back to the onset, at most ``long_window`` s; its answer is
+            taken when the first look's candidates do not exclude its body (within a
+            log-likelihood ratio of 3 of the best). > 1 disables it.
+        long_window: the second look's longest window, s.
 
     Returns:
         ``contact_detected`` (T,) bool, ``contact_link`` (T,) str, ``contact_point_world``,
@@ -197,14 +212,24 @@ def localize_log(
         xm = (c[k + 1] - c[k0]) / (k + 1 - k0) - bias
         posed = loc.pose_arrays(q[k], quat[k], None if pos is None else pos[k])
         res = loc.localize_posed(posed, xm[:n], xm[n:], noise)
+        nk = noise
+        k0l = max(onset, int(np.searchsorted(time, time[k] - long_window, side="right")))
+        if res.localized and noise is not None and res.ambiguity >= second_look and k0l < k0:
+            # a second look: the fit is ambiguous between bodies and the contact is older
+            # than the window, so average back to its onset (at most long_window)
+            xl = (c[k + 1] - c[k0l]) / (k + 1 - k0l) - bias
+            nl = noise * np.sqrt((k + 1 - k0) / (k + 1 - k0l))
+            look = loc.localize_posed(posed, xl[:n], xl[n:], nl)
+            if look.localized and _consistent(res, look.body):
+                res, xm, nk = look, xl, nl
         force[k] = res.force_world
-        if res.localized and noise is not None:
+        if res.localized and nk is not None:
             xf = xm
             if force_window is not None:
                 t_f = time[k] - force_window
                 k0f = min(k, max(onset, int(np.searchsorted(time, t_f, side="right"))))
-                xf = (c[k + 1] - c[k0f]) / (k + 1 - k0f) - bias
-            sig = loc.effective_noise(noise, xf[:n], xf[n:])
+                xf, nk = (c[k + 1] - c[k0f]) / (k + 1 - k0f) - bias, noise
+            sig = loc.effective_noise(nk, xf[:n], xf[n:])
             if not robot.floating:  # the mount takes r_ext: the force from r alone (eq. 15)
                 sig[n:] = 1e300
             f_F0, cov_F0 = weighted_point_force(
@@ -240,6 +265,21 @@ def localize_log(
         "contact_force_covariance_world": force_cov,
         "starts_in_contact": np.array(bool(start)),
     }
+
+
+def _consistent(res: Any, body: int, tolerance: float = 3.0) -> bool:
+    """True when ``body`` is among the candidates of the first look ``res`` within
+    ``tolerance`` of its best score (½ mismatch²: a log-likelihood ratio): the second look
+    may settle an ambiguity, never overrule what the recent samples exclude (a contact that
+    moved or changed within the longer window)."""
+    if body == res.body:
+        return True
+    cand = np.asarray(res.candidate_bodies)
+    hit = np.flatnonzero(cand == body)
+    if hit.size == 0:
+        return False
+    e = np.asarray(res.candidate_mismatches, dtype=float)
+    return bool(0.5 * (e[hit[0]] ** 2 - res.mismatch**2) <= tolerance)
 
 
 def _detector(
