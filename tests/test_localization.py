@@ -393,3 +393,66 @@ def test_benchmark_fall_check() -> None:
     a = np.radians(12.0) / 2  # 12° about y from sample 30
     log["base_quaternion"][30:] = [0.0, np.sin(a), 0.0, np.cos(a)]
     assert fell(log) == pytest.approx(0.030)
+
+
+def test_a_line_that_misses_its_small_body_is_scored_on_its_surface(
+    boxes: cr.RobotModel,
+) -> None:
+    """A downward push 1 mm inside the edge of link2's top face (|y| ≤ 25 mm): r_ext's line
+    shifted 3 mm sideways (within its noise) misses link2, and no joint measures the moment
+    about x that the shift changes. The fused fit of link2 keeps the shifted line; it is
+    scored at link2's nearest edge point (force kept). With no radius for that (the
+    behaviour before) link2 is skipped and the base wins with a fit 200 σ off."""
+    state = rest_state(boxes)
+    f = np.array([0.0, 0.0, -20.0])
+    p_link2 = np.array([0.15, 0.024, 0.025])  # link2 frame; x = 0.65 in F0
+    r_int, r_ext, _ = pin_point_residuals(boxes, state, [("link2", p_link2, f)])
+    shifted = r_ext.copy()
+    shifted[:3] = np.cross([0.65, 0.027, 0.025], f)  # the line at y = 27 mm
+    noise = np.concatenate([np.full(boxes.n, 0.01), np.full(3, 0.05), np.full(3, 0.5)])
+    loc = ContactLocalizer(boxes)
+    posed = loc.pose(state)
+    assert loc.entry_on_body(posed, np.array([0.65, 0.027, 0.0]), f, 2) is None
+    res = loc.localize_posed(posed, r_int, shifted, noise)
+    assert res.localized and res.link == "link2", res.reason
+    np.testing.assert_allclose(res.point_base, [0.65, 0.025, 0.025], atol=1e-3)
+    np.testing.assert_allclose(res.force_base, f, atol=0.5)
+    old = ContactLocalizer(boxes)
+    old.fused_params[10] = 0.0
+    before = old.localize_posed(posed, r_int, shifted, noise)
+    assert before.link != "link2" and before.mismatch > 100 > res.mismatch
+
+
+def test_second_look_never_overrules_the_recent_samples(boxes: cr.RobotModel) -> None:
+    """0.4 s of a push on link2, then (flagged throughout) 0.12 s of one on link1: at the end
+    a second look (forced, ``second_look=0``) over 0.5 s averages both contacts; the first
+    look's candidates exclude its answer, so the recent contact is reported. Taken
+    unchecked, the long window's fit names link2."""
+    state = rest_state(boxes)
+    T = 600
+    k_switch = 480
+    f = np.array([0.0, 0.0, -20.0])
+    ri2, re2, _ = pin_point_residuals(boxes, state, [("link2", np.array([0.2, 0, 0.025]), f)])
+    ri1, re1, _ = pin_point_residuals(boxes, state, [("link1", np.array([0.1, 0, 0.025]), f)])
+    rng = np.random.default_rng(3)
+    first = (np.arange(T) < k_switch)[:, None]
+    r_int = np.where(first, ri2, ri1) + rng.normal(0, 0.01, (T, boxes.n))
+    r_ext = np.where(first, re2, re1) + rng.normal(0, 0.05, (T, 6))
+    r_int[:80], r_ext[:80] = rng.normal(0, 0.01, (80, boxes.n)), rng.normal(0, 0.05, (80, 6))
+    log = {
+        "time": np.arange(T) * 1e-3,
+        "q": np.zeros((T, boxes.n)),
+        "base_quaternion": np.tile([0, 0, 0, 1.0], (T, 1)),
+        "base_position": np.zeros((T, 3)),
+    }
+    flags = np.arange(T) >= 80
+    sigma = np.concatenate([np.full(boxes.n, 0.01), np.full(6, 0.05)]) / np.sqrt(15)
+    kw = {"contact_detected": flags, "window": 0.1, "residual_noise": sigma, "samples": [T - 1]}
+    out = localize_log(boxes, log, r_int, r_ext, second_look=0.0, **kw)
+    assert out["contact_link"][-1] == "link1"
+    np.testing.assert_allclose(out["contact_point_world"][-1], [0.3, 0, 0.025], atol=0.01)
+    # what the unchecked long window says: the old contact dominates the average
+    loc = ContactLocalizer(boxes)
+    xl = np.hstack([r_int, r_ext])[T - 500 :].mean(axis=0)
+    long = loc.localize_posed(loc.pose(state), xl[: boxes.n], xl[boxes.n :], np.full(8, 0.01))
+    assert long.link == "link2"

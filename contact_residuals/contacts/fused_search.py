@@ -11,6 +11,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from contact_residuals.contacts.raycast import (
+    _slab,
     cast_kernel,
     choose_entry_kernel,
     line_of_action_kernel,
@@ -171,19 +172,23 @@ def effective_noise_kernel(noise_std, r_int, r_ext, rho, out):  # type: ignore[n
 
 @njit(cache=True)
 def surface_fit_kernel(  # type: ignore[no-untyped-def]
-    b, R0, p0, N, w, s_start, s_point, s_normal, cos_cone, out
+    b, R0, p0, N, w, line_p, line_d, geom, cos_cone, radius, out
 ):
-    """The best point force on body ``b``'s surface samples when the body's fitted wrench
-    ``w`` (6,) has a line of action that misses the body (noise moves a grazing push's line
-    off a small link by millimetres): for each sample p (body frame, with its outward
-    normal), ``f_p = argmin (w − X_p f)ᵀ N (w − X_p f)``, ``X_p = [p×; 1]`` (6×3, w in F0 as
-    [moment; force]), which is the increase of the fit's squared cost over the free wrench
-    (``N`` (6, 6): the body's normal equations); samples where ``f_p`` is not inside the
-    friction cone about the inward normal are skipped.
+    """The best point force on body ``b``'s surface near a line of action that misses it
+    (noise moves a grazing push's line off a small link by millimetres).
 
-    Returns the least increase (inf when no sample pushes); ``out`` (6,) its point (F0) and
-    force (F0).
+    Candidates: on every triangle edge of ``b`` within ``radius`` of the line (``line_p`` +
+    t ``line_d``, F0, unit direction), the edge's point closest to it; where a line misses a
+    body, that is where the body comes closest. At each, with the triangle's outward normal,
+    the force ``f_p = argmin (w − X_p f)ᵀ N (w − X_p f)``, ``X_p = [p×; 1]`` (6×3; ``w`` (6,)
+    the body's fitted wrench in F0 as [moment; force], ``N`` (6, 6) its normal equations),
+    which is the increase of the fit's squared cost over the free wrench; points where
+    ``f_p`` leaves the friction cone about the inward normal are skipped.
+
+    Returns the least increase (inf when no candidate pushes); ``out`` (6,) its point and
+    force in F0. ``geom`` is :attr:`RobotGeometry.packed`.
     """
+    geom_body, amin, amax, geom_cluster, cluster_start, cmin, cmax, v0, e1, e2, normal = geom
     best = np.inf
     M = np.empty((3, 3))
     X = np.zeros((6, 3))
@@ -191,6 +196,13 @@ def surface_fit_kernel(  # type: ignore[no-untyped-def]
     h = np.empty(3)
     f = np.empty(3)
     Nw = np.empty(6)
+    o = np.empty(3)
+    d = np.empty(3)
+    lo = np.empty(3)
+    hi = np.empty(3)
+    q = np.empty(3)
+    ev = np.empty(3)
+    cp = np.empty(3)
     wNw = 0.0
     for a in range(6):
         acc = 0.0
@@ -198,41 +210,108 @@ def surface_fit_kernel(  # type: ignore[no-untyped-def]
             acc += N[a, c] * w[c]
         Nw[a] = acc
         wNw += w[a] * acc
-    for s in range(s_start[b], s_start[b + 1]):
-        p = R0[b] @ s_point[s] + p0[b]
-        nrm = R0[b] @ s_normal[s]
-        # X = [p×; I]: the moment of a unit force along axis c about F0's origin
-        X[0, 0], X[0, 1], X[0, 2] = 0.0, -p[2], p[1]
-        X[1, 0], X[1, 1], X[1, 2] = p[2], 0.0, -p[0]
-        X[2, 0], X[2, 1], X[2, 2] = -p[1], p[0], 0.0
-        X[3, 0], X[4, 1], X[5, 2] = 1.0, 1.0, 1.0
-        for a in range(6):
-            for c in range(3):
-                acc = 0.0
-                for e in range(6):
-                    acc += N[a, e] * X[e, c]
-                NX[a, c] = acc
+    for a in range(3):  # the line in b's frame
+        so = 0.0
+        sd = 0.0
+        for c in range(3):
+            so += R0[b, c, a] * (line_p[c] - p0[b, c])
+            sd += R0[b, c, a] * line_d[c]
+        o[a] = so
+        d[a] = sd
+    for g in range(geom_body.shape[0]):
+        if geom_body[g] != b:
+            continue
         for a in range(3):
+            lo[a] = amin[g, a] - radius
+            hi[a] = amax[g, a] + radius
+        if not _slab(o, d, lo, hi):
+            continue
+        for cl in range(geom_cluster[g], geom_cluster[g + 1]):
+            for a in range(3):
+                lo[a] = cmin[cl, a] - radius
+                hi[a] = cmax[cl, a] + radius
+            if not _slab(o, d, lo, hi):
+                continue
+            for k in range(cluster_start[cl], cluster_start[cl + 1]):
+                for edge in range(3):
+                    # the edge: start q, vector e
+                    for a in range(3):
+                        if edge == 0:
+                            q[a] = v0[k, a]
+                            ev[a] = e1[k, a]
+                        elif edge == 1:
+                            q[a] = v0[k, a] + e1[k, a]
+                            ev[a] = e2[k, a] - e1[k, a]
+                        else:
+                            q[a] = v0[k, a] + e2[k, a]
+                            ev[a] = -e2[k, a]
+                    # its point closest to the line: u minimizing |P (q − o + u e)|, P ⊥ d
+                    w0d = 0.0
+                    ed = 0.0
+                    for a in range(3):
+                        w0d += (q[a] - o[a]) * d[a]
+                        ed += ev[a] * d[a]
+                    ee = 0.0
+                    we = 0.0
+                    for a in range(3):
+                        pe = ev[a] - ed * d[a]
+                        ee += pe * pe
+                        we += (q[a] - o[a] - w0d * d[a]) * pe
+                    u = 0.0 if ee < 1e-18 else min(1.0, max(0.0, -we / ee))
+                    dist2 = 0.0
+                    for a in range(3):
+                        pa = q[a] - o[a] - w0d * d[a] + u * (ev[a] - ed * d[a])
+                        dist2 += pa * pa
+                    if dist2 > radius * radius:
+                        continue
+                    for a in range(3):
+                        # 1 % towards the centroid: inside the triangle, so that the line
+                        # cast through it hits it (a line through an edge may miss both)
+                        cen = v0[k, a] + (e1[k, a] + e2[k, a]) / 3.0
+                        cp[a] = q[a] + u * ev[a]
+                        cp[a] += 0.01 * (cen - cp[a])
+                    pw = R0[b] @ cp + p0[b]
+                    _point_force_fit(pw, N, Nw, X, NX, M, h, f)
+                    nrm = R0[b] @ normal[k]
+                    fn = np.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
+                    if not fn > 0.0:
+                        continue
+                    if nrm[0] * f[0] + nrm[1] * f[1] + nrm[2] * f[2] > -cos_cone * fn:
+                        continue
+                    extra = wNw - (h[0] * f[0] + h[1] * f[1] + h[2] * f[2])
+                    if extra < best:
+                        best = extra
+                        for a in range(3):
+                            out[a] = pw[a]
+                            out[3 + a] = f[a]
+    return best
+
+
+@njit(cache=True, inline="always")
+def _point_force_fit(p, N, Nw, X, NX, M, h, f):  # type: ignore[no-untyped-def]
+    """``f`` = the point force at ``p`` (F0) closest to the wrench in the metric ``N``:
+    ``(X_pᵀ N X_p) f = X_pᵀ N w`` with ``Nw`` = N w; ``h`` gets ``X_pᵀ N w``."""
+    X[0, 0], X[0, 1], X[0, 2] = 0.0, -p[2], p[1]
+    X[1, 0], X[1, 1], X[1, 2] = p[2], 0.0, -p[0]
+    X[2, 0], X[2, 1], X[2, 2] = -p[1], p[0], 0.0
+    X[3, 0], X[4, 1], X[5, 2] = 1.0, 1.0, 1.0
+    for a in range(6):
+        for c in range(3):
             acc = 0.0
             for e in range(6):
-                acc += X[e, a] * Nw[e]
-            h[a] = acc
-            for c in range(3):
-                acc = 0.0
-                for e in range(6):
-                    acc += X[e, a] * NX[e, c]
-                M[a, c] = acc
-        K.cholesky_solve(M, h, f, 0.0)
-        fn = np.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
-        if not fn > 0.0 or nrm[0] * f[0] + nrm[1] * f[1] + nrm[2] * f[2] > -cos_cone * fn:
-            continue
-        extra = wNw - (h[0] * f[0] + h[1] * f[1] + h[2] * f[2])
-        if extra < best:
-            best = extra
-            for a in range(3):
-                out[a] = p[a]
-                out[3 + a] = f[a]
-    return best
+                acc += N[a, e] * X[e, c]
+            NX[a, c] = acc
+    for a in range(3):
+        acc = 0.0
+        for e in range(6):
+            acc += X[e, a] * Nw[e]
+        h[a] = acc
+        for c in range(3):
+            acc = 0.0
+            for e in range(6):
+                acc += X[e, a] * NX[e, c]
+            M[a, c] = acc
+    K.cholesky_solve(M, h, f, 0.0)
 
 
 @njit(cache=True)
@@ -264,22 +343,18 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
     out_scores,
     out_point,
     out_line,
-    s_start,
-    s_point,
-    s_normal,
 ):
     """Step 4 of the module docstring in one call: :func:`fused_all_kernel`, then bodies in
     order of ``½ cost²``, each one's line of action cast (first against the body alone, then
     against everything for reachability), scored ``½ cost² + penalty(entry)``; stops when
     ``½ cost²`` of the next body exceeds the best score (branch and bound). A body whose
-    fitted line misses it is scored at its best surface sample instead
-    (:func:`surface_fit_kernel`, the line through that point along its force; ``s_start``
-    (nb + 1,) indexes each body's samples in ``s_point`` / ``s_normal`` (body frame); no
-    samples: skipped as before), and ``W[b]`` becomes that point force's wrench.
+    fitted line misses it is scored at its best point near that line
+    (:func:`surface_fit_kernel`, within ``params[10]`` m of it; the line through that
+    point along its force is cast), and ``W[b]`` becomes that point force's wrench.
 
     ``params`` = (min_force, cos_cone, cos_push, clearance, mode, log density ref, tier-1
-    penalty, tier-2 penalty, refine, model error); ``noise_std`` before the model-error
-    floor. Returns ``(best body or -1, geometry, best score, second score or lower bound,
+    penalty, tier-2 penalty, refine, model error, surface radius); ``noise_std`` before the
+    model-error floor. Returns ``(best body or -1, geometry, best score, second score or lower bound,
     number of bodies scored)``; ``out_point`` (3,) the point,
     ``out_line`` (6,) line point and direction, ``W[best]`` the wrench, ``out_bodies`` /
     ``out_scores`` the scored bodies in the order tried.
@@ -336,11 +411,9 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
                 break
         if not enters:
             # the line misses the body: its best point force on the surface instead
-            if s_start[b + 1] == s_start[b]:
+            if not params[10] > 0.0:
                 continue
-            extra = surface_fit_kernel(
-                b, R0, p0, N[b], W[b], s_start, s_point, s_normal, cos_cone, pf
-            )
+            extra = surface_fit_kernel(b, R0, p0, N[b], W[b], p, d, geom, cos_cone, params[10], pf)
             J_fit = J0 + 0.5 * extra
             if not extra < np.inf or (best >= 0 and J_fit >= best_J):
                 continue

@@ -178,8 +178,7 @@ class SingleContactLocalizer:
         self._cand_a = np.zeros(nb)
         self._parent = np.ascontiguousarray(robot.tree_int[:, 0], dtype=np.int64)
         self.ok_bodies = np.flatnonzero(self.body_ok).astype(np.int64)
-        self._samples: SurfaceSamples | None = None  # surface candidates, on first use
-        self._surface: tuple[NDArray[np.int64], Array, Array] | None = None
+        self._samples: SurfaceSamples | None = None  # a fixed base's candidates, on first use
         self._N = np.zeros((nb, 6, 6))
         self._rhs = np.zeros((nb, 6))
         self._cost = np.zeros(nb)
@@ -200,6 +199,7 @@ class SingleContactLocalizer:
                 self.TIER_PENALTY[2],
                 1.0 if self.refine else 0.0,
                 self.model_error,
+                self.SURFACE_RADIUS,
             ]
         )
 
@@ -414,6 +414,10 @@ class SingleContactLocalizer:
             candidate_mismatches=e.copy(),
         )
 
+    #: how far (m) from a body a fitted line that misses it may pass and still be scored at
+    #: the body's nearest surface point (a grazing push on a small link under noise)
+    SURFACE_RADIUS = 0.03
+
     #: −log prior of an entry outside the contact model: reachable but outside the push cone
     #: (tier 1), not reachable (tier 2: inside a closed surface or no clearance).
     TIER_PENALTY = (0.0, 8.0, 16.0)
@@ -461,7 +465,6 @@ class SingleContactLocalizer:
             self._cand_e,
             self._point,
             self._line,
-            *self._surface_arrays(),
         )
         if b < 0:
             return self._fail(
@@ -496,23 +499,6 @@ class SingleContactLocalizer:
             candidate_bodies=self._cand[:scored][srt].copy(),
             candidate_mismatches=np.sqrt(2.0 * self._cand_e[:scored][srt]),
         )
-
-    def _surface_arrays(self) -> tuple[NDArray[np.int64], Array, Array]:
-        """Surface samples of the localizable bodies packed for :func:`fused_search_kernel`
-        (``start`` (nb + 1,), points and outward normals in the body frames), built once."""
-        if self._surface is None:
-            if self._samples is None:
-                self._samples = surface_samples(self.geometry, bodies=self.body_ok)
-            smp = self._samples
-            nb = self.robot.n + 1
-            order = np.argsort(smp.body, kind="stable")
-            start = np.searchsorted(smp.body[order], np.arange(nb + 1)).astype(np.int64)
-            self._surface = (
-                start,
-                np.ascontiguousarray(smp.point[order]),
-                np.ascontiguousarray(smp.normal[order]),
-            )
-        return self._surface
 
     def _localize_fixed_base(
         self, posed: PosedRobot, r: Array, noise_std: Array | None
