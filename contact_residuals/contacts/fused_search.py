@@ -354,8 +354,8 @@ def fused_search_kernel(  # type: ignore[no-untyped-def]
 
     ``params`` = (min_force, cos_cone, cos_push, clearance, mode, log density ref, tier-1
     penalty, tier-2 penalty, refine, model error, surface radius); ``noise_std`` before the
-    model-error floor. Returns ``(best body or -1, geometry, best score, second score or lower bound,
-    number of bodies scored)``; ``out_point`` (3,) the point,
+    model-error floor. Returns ``(best body or -1, geometry, best score, second score or
+    lower bound, number of bodies scored)``; ``out_point`` (3,) the point,
     ``out_line`` (6,) line point and direction, ``W[best]`` the wrench, ``out_bodies`` /
     ``out_scores`` the scored bodies in the order tried.
     """
