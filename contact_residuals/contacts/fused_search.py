@@ -11,9 +11,9 @@ from numba import njit
 from numpy.typing import NDArray
 
 from contact_residuals.contacts.raycast import (
-    _slab,
     cast_kernel,
     choose_entry_kernel,
+    line_crosses_box,
     line_of_action_kernel,
 )
 from contact_residuals.dynamics import kernels as K
@@ -224,13 +224,13 @@ def surface_fit_kernel(  # type: ignore[no-untyped-def]
         for a in range(3):
             lo[a] = amin[g, a] - radius
             hi[a] = amax[g, a] + radius
-        if not _slab(o, d, lo, hi):
+        if not line_crosses_box(o, d, lo, hi):
             continue
         for cl in range(geom_cluster[g], geom_cluster[g + 1]):
             for a in range(3):
                 lo[a] = cmin[cl, a] - radius
                 hi[a] = cmax[cl, a] + radius
-            if not _slab(o, d, lo, hi):
+            if not line_crosses_box(o, d, lo, hi):
                 continue
             for k in range(cluster_start[cl], cluster_start[cl + 1]):
                 for edge in range(3):

@@ -133,7 +133,7 @@ def pose_kernel(ti, tf, q, mass, com, icom, R0, p0, S0, G):  # type: ignore[no-u
 
 
 @njit(cache=True, inline="always")
-def _slab(o, d, bmin, bmax):  # type: ignore[no-untyped-def]
+def line_crosses_box(o, d, bmin, bmax):  # type: ignore[no-untyped-def]
     """True when the infinite line ``o + t d`` crosses the box [bmin, bmax]."""
     tmin = -1e30
     tmax = 1e30
@@ -185,10 +185,10 @@ def cast_kernel(R0, p0, point, direction, body_ok, geom, out_t, out_g, out_cos):
                 o[a] = so
                 d[a] = sd
             last_body = b
-        if not _slab(o, d, amin[g], amax[g]):
+        if not line_crosses_box(o, d, amin[g], amax[g]):
             continue
         for cl in range(geom_cluster[g], geom_cluster[g + 1]):
-            if not _slab(o, d, cmin[cl], cmax[cl]):
+            if not line_crosses_box(o, d, cmin[cl], cmax[cl]):
                 continue
             for k in range(cluster_start[cl], cluster_start[cl + 1]):
                 # Möller-Trumbore
