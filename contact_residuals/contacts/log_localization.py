@@ -228,7 +228,8 @@ def localize_log(
             if force_window is not None:
                 t_f = time[k] - force_window
                 k0f = min(k, max(onset, int(np.searchsorted(time, t_f, side="right"))))
-                xf, nk = (c[k + 1] - c[k0f]) / (k + 1 - k0f) - bias, noise
+                xf = (c[k + 1] - c[k0f]) / (k + 1 - k0f) - bias
+                nk = noise if noise is not None else nk
             sig = loc.effective_noise(nk, xf[:n], xf[n:])
             if not robot.floating:  # the mount takes r_ext: the force from r alone (eq. 15)
                 sig[n:] = 1e300
