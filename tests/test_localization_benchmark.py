@@ -52,6 +52,10 @@ def test_bad_base_state_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) 
     assert "--base-state" in err and "Traceback" not in err
     with pytest.raises(ContactResidualsError, match="base state must be one of given, imu"):
         run_localization_benchmark("talos", contacts=1, pairs=0, base_state="estimated")
+    # a robot without foot F/T: one line naming it (was an internal KeyError 'ft_force')
+    rc = main(["benchmark-localization", "--robot", "go2", "--contacts", "2", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.splitlines()) == 1 and "go2 has none" in err, err
 
 
 def test_figures_equal_on_a_local_cluster() -> None:

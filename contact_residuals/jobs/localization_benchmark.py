@@ -662,6 +662,11 @@ def run_localization_benchmark(
     imu = base_state == "imu"
     names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
     model, loc, _ = _setup(robot)
+    if not (model.foot_ft or model.foot_kind == "sole"):
+        raise ContactResidualsError(
+            f"benchmark-localization needs foot force/torque sensors; {model.name} has none "
+            "(its pushes are measured by benchmarks/bench_ground_reactions.py)"
+        )
     forces = push_forces(model.name) if force_range is None else tuple(force_range)
     if len(forces) != 2 or not 0 < forces[0] <= forces[1]:
         raise ContactResidualsError(f"force range must be 0 < low <= high N, got {forces}")
