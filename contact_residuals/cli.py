@@ -470,7 +470,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--force-range", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
-        help="push magnitudes, N (default: 8-20 on g1 and icub, else 10-50)",
+        help="push magnitudes, N (default: 8-20 on g1 and icub, 5-20 %% of the weight on robots "
+        "without foot F/T, else 10-50)",
     )  # fmt: skip
     p.add_argument(
         "--chunk", type=_positive_int, default=10, help="pushes per simulation run (default 10)"

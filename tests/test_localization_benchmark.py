@@ -52,10 +52,30 @@ def test_bad_base_state_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) 
     assert "--base-state" in err and "Traceback" not in err
     with pytest.raises(ContactResidualsError, match="base state must be one of given, imu"):
         run_localization_benchmark("talos", contacts=1, pairs=0, base_state="estimated")
-    # a robot without foot F/T: one line naming it (was an internal KeyError 'ft_force')
+    # a robot without foot F/T: pairs and the IMU path are refused in one line naming it
     rc = main(["benchmark-localization", "--robot", "go2", "--contacts", "2", "--no-progress"])
     err = capsys.readouterr().err
-    assert rc == 2 and len(err.splitlines()) == 1 and "go2 has none" in err, err
+    assert rc == 2 and len(err.splitlines()) == 1 and "go2 has no foot force" in err, err
+
+
+def test_a_robot_without_foot_ft_is_benchmarked_through_the_estimate() -> None:
+    """Go2 (point feet, no F/T keys in its logs): the pushes are 5-20 % of its weight and
+    are evaluated on ``estimate --noise standard --localize`` (the feet's reactions
+    estimated), standard noise only."""
+    from contact_residuals.jobs.cluster import cached_robot
+    from contact_residuals.jobs.localization_benchmark import push_forces
+
+    go2 = cached_robot("go2")
+    low, high = push_forces(go2)
+    weight = go2.total_mass * 9.81
+    assert low == pytest.approx(0.05 * weight, abs=0.05) and high == pytest.approx(
+        0.2 * weight, abs=0.05
+    )
+    res = run_localization_benchmark("go2", contacts=2, pairs=0, seed=9, chunk=2, timing=False)
+    assert "noise_free" not in res and res["force_range_n"] == [low, high]
+    rows = res["standard_noise"]
+    assert rows["n"] == 2 and rows["detected"] == 1.0 and rows["false_detections"] == 0
+    assert rows["median_delay_s"] < 0.03 and rows["median_force_error_N"] < 0.5 * low
 
 
 def test_figures_equal_on_a_local_cluster() -> None:

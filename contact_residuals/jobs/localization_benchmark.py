@@ -189,7 +189,8 @@ def with_standard_noise(log: dict[str, Any], rng: np.random.Generator) -> dict[s
 
     out = dict(log)
     for key, sigma in STANDARD_NOISE.items():
-        out[key] = log[key] + rng.normal(0.0, sigma, size=np.shape(log[key]))
+        if key in log:  # a robot without foot F/T logs no ft_* keys
+            out[key] = log[key] + rng.normal(0.0, sigma, size=np.shape(log[key]))
     return out
 
 
@@ -273,15 +274,18 @@ def _evaluate_single(
 
         used, ri, re, sigma, flags0, det = estimated_residuals(robot, log, log is not clean)
         extra = {"contact_detected": flags0, "detector": det, "settle_time": BASE_STATE_SETTLE_S}
-    else:
+    elif has_foot_ft(robot):
         ri, re, sigma, jumps = _residuals(robot, log, log is not clean)
         extra = {"jumps": jumps}
     ends = [int(round((t0 + hold) / dt)) - 1 for t0 in onsets]
     t_q0 = time.perf_counter()
-    est = localize_log(
-        robot, used, ri, re, window=window, samples=ends, localizer=loc, residual_noise=sigma,
-        **extra,
-    )  # fmt: skip
+    if has_foot_ft(robot) or base_state == "imu":
+        est = localize_log(
+            robot, used, ri, re, window=window, samples=ends, localizer=loc,
+            residual_noise=sigma, **extra,
+        )  # fmt: skip
+    else:  # the whole estimate, the feet's reactions estimated (timed with its residuals)
+        est = _estimate_feet(robot, log)
     t_total = time.perf_counter() - t_q0
     flags = est["contact_detected"]
     keys = ("err", "link", "body", "ferr", "delay", "fd", "push_link", "push_force")
@@ -518,9 +522,42 @@ class PushRun:
     force_range: tuple[float, float] = (10.0, 50.0)
 
 
-def push_forces(robot: str) -> tuple[float, float]:
-    """The benchmark's push magnitude range (N) for a bundled robot (:data:`PUSH_FORCES`)."""
-    return PUSH_FORCES.get(robot, DEFAULT_PUSH_FORCE)
+def push_forces(robot: str | RobotModel) -> tuple[float, float]:
+    """The benchmark's push magnitude range (N) for a robot: :data:`PUSH_FORCES`; a robot
+    without foot F/T (the quadrupeds of issue 22) 5-20 % of its weight (more tips a standing
+    Go1 over); else the default."""
+    name = robot.name if isinstance(robot, RobotModel) else robot
+    if name in PUSH_FORCES:
+        return PUSH_FORCES[name]
+    if isinstance(robot, RobotModel) and not has_foot_ft(robot):
+        weight = robot.total_mass * 9.81
+        return (round(0.05 * weight, 1), round(0.2 * weight, 1))
+    return DEFAULT_PUSH_FORCE
+
+
+def has_foot_ft(robot: RobotModel) -> bool:
+    """Whether the robot's simulated logs carry foot F/T keys (as :class:`Simulator` decides)."""
+    return bool(robot.foot_ft or robot.foot_kind == "sole")
+
+
+def _evaluations(robot: RobotModel, imu: bool) -> tuple[str, ...]:
+    """The evaluations of a run: with the IMU the given and estimated base state (standard
+    noise); else noise-free and standard noise; a robot without foot F/T the standard noise
+    only (its feet's reactions are estimated from the noise model, :func:`_estimate_feet`)."""
+    if imu:
+        return ("standard_noise_given_base", "standard_noise")
+    return EVALUATIONS if has_foot_ft(robot) else ("standard_noise",)
+
+
+def _estimate_feet(robot: RobotModel, log: dict[str, Any]) -> dict[str, Any]:
+    """``estimate --noise standard --localize`` on a robot without foot F/T (the feet known
+    contacts with unknown wrenches, issue 22): its estimate keys."""
+    from contact_residuals.io.log import log_from_dict
+    from contact_residuals.pipeline.estimation import estimate_log
+
+    return estimate_log(
+        robot, log_from_dict(log, robot), noise="standard", localize=True, base_state="given"
+    )
 
 
 _SETUP: dict[str, tuple[RobotModel, ContactLocalizer, list[int]]] = {}
@@ -550,7 +587,7 @@ def push_run(task: PushRun) -> dict[str, Any]:
     """
     model, loc, bodies = _setup(task.robot)
     imu = task.base_state == "imu"
-    names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
+    names = _evaluations(model, imu)
     kind_index = KINDS.index(task.kind)
     falls: list[dict[str, Any]] = []
     for attempt in range(task.attempts):
@@ -660,14 +697,14 @@ def run_localization_benchmark(
     if base_state not in BASE_STATES:
         raise ContactResidualsError(f"base state must be one of {', '.join(BASE_STATES)}")
     imu = base_state == "imu"
-    names = ("standard_noise_given_base", "standard_noise") if imu else EVALUATIONS
     model, loc, _ = _setup(robot)
-    if not (model.foot_ft or model.foot_kind == "sole"):
+    names = _evaluations(model, imu)
+    if not has_foot_ft(model) and (imu or pairs):
         raise ContactResidualsError(
-            f"benchmark-localization needs foot force/torque sensors; {model.name} has none "
-            "(its pushes are measured by benchmarks/bench_ground_reactions.py)"
+            f"{model.name} has no foot force/torque sensors: benchmark-localization runs single "
+            "pushes with the given base state on it (--pairs 0, --base-state given)"
         )
-    forces = push_forces(model.name) if force_range is None else tuple(force_range)
+    forces = push_forces(model) if force_range is None else tuple(force_range)
     if len(forces) != 2 or not 0 < forces[0] <= forces[1]:
         raise ContactResidualsError(f"force range must be 0 < low <= high N, got {forces}")
     limit = 10 + (contacts + pairs) // 20 if max_falls is None else max_falls
