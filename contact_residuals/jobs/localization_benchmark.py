@@ -33,6 +33,11 @@ frame and, ``*_base_frame``, in the base frame; ``standard_noise_given_base``: t
 base state on the same logs), with the estimate's base pose error and the pushes missed by
 3 cm.
 
+A robot without foot F/T (Go2, ANYmal C, Solo12, B1-Z1: its logs have no ``ft_*`` keys) is
+pushed with 5-20 % of its weight and evaluated on the whole ``estimate --noise standard
+--localize`` (the feet known contacts with estimated reactions, issue 22), with the standard
+noise and the given base state only.
+
 Usage: ``python benchmarks/bench_localization.py [--contacts 1000] [--pairs 200] [--seed 0]
 [--base-state given|imu]`` or ``contact-residuals benchmark-localization``.
 """
