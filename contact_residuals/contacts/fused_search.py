@@ -203,6 +203,8 @@ def surface_fit_kernel(  # type: ignore[no-untyped-def]
     q = np.empty(3)
     ev = np.empty(3)
     cp = np.empty(3)
+    pw = np.empty(3)
+    nrm = np.empty(3)
     wNw = 0.0
     for a in range(6):
         acc = 0.0
@@ -270,9 +272,13 @@ def surface_fit_kernel(  # type: ignore[no-untyped-def]
                         cen = v0[k, a] + (e1[k, a] + e2[k, a]) / 3.0
                         cp[a] = q[a] + u * ev[a]
                         cp[a] += 0.01 * (cen - cp[a])
-                    pw = R0[b] @ cp + p0[b]
+                    for a in range(3):  # to F0, without temporaries
+                        pw[a] = p0[b, a]
+                        nrm[a] = 0.0
+                        for c in range(3):
+                            pw[a] += R0[b, a, c] * cp[c]
+                            nrm[a] += R0[b, a, c] * normal[k, c]
                     _point_force_fit(pw, N, Nw, X, NX, M, h, f)
-                    nrm = R0[b] @ normal[k]
                     fn = np.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
                     if not fn > 0.0:
                         continue
