@@ -13,7 +13,8 @@ from numpy.typing import NDArray
 from contact_residuals.contacts.raycast import (
     cast_kernel,
     choose_entry_kernel,
-    line_crosses_box,
+    line_into_body,
+    line_near_box,
     line_of_action_kernel,
 )
 from contact_residuals.dynamics import kernels as K
@@ -212,27 +213,12 @@ def surface_fit_kernel(  # type: ignore[no-untyped-def]
             acc += N[a, c] * w[c]
         Nw[a] = acc
         wNw += w[a] * acc
-    for a in range(3):  # the line in b's frame
-        so = 0.0
-        sd = 0.0
-        for c in range(3):
-            so += R0[b, c, a] * (line_p[c] - p0[b, c])
-            sd += R0[b, c, a] * line_d[c]
-        o[a] = so
-        d[a] = sd
+    line_into_body(R0, p0, b, line_p, line_d, o, d)
     for g in range(geom_body.shape[0]):
-        if geom_body[g] != b:
-            continue
-        for a in range(3):
-            lo[a] = amin[g, a] - radius
-            hi[a] = amax[g, a] + radius
-        if not line_crosses_box(o, d, lo, hi):
+        if geom_body[g] != b or not line_near_box(o, d, amin[g], amax[g], radius, lo, hi):
             continue
         for cl in range(geom_cluster[g], geom_cluster[g + 1]):
-            for a in range(3):
-                lo[a] = cmin[cl, a] - radius
-                hi[a] = cmax[cl, a] + radius
-            if not line_crosses_box(o, d, lo, hi):
+            if not line_near_box(o, d, cmin[cl], cmax[cl], radius, lo, hi):
                 continue
             for k in range(cluster_start[cl], cluster_start[cl + 1]):
                 for edge in range(3):

@@ -153,6 +153,30 @@ def line_crosses_box(o, d, bmin, bmax):  # type: ignore[no-untyped-def]
     return tmin <= tmax
 
 
+@njit(cache=True, inline="always")
+def line_into_body(R0, p0, b, point, direction, o, d):  # type: ignore[no-untyped-def]
+    """The line ``point + t direction`` (F0) in body b's frame: ``o = R0[b]ᵀ (point − p0[b])``,
+    ``d = R0[b]ᵀ direction`` (R0[b] = 0_R_b, p0[b] the body origin in F0)."""
+    for a in range(3):
+        so = 0.0
+        sd = 0.0
+        for c in range(3):
+            so += R0[b, c, a] * (point[c] - p0[b, c])
+            sd += R0[b, c, a] * direction[c]
+        o[a] = so
+        d[a] = sd
+
+
+@njit(cache=True, inline="always")
+def line_near_box(o, d, bmin, bmax, radius, lo, hi):  # type: ignore[no-untyped-def]
+    """True when the line ``o + t d`` passes within ``radius`` of the box [bmin, bmax] (its
+    box grown by ``radius``; ``lo``, ``hi`` (3,) scratch)."""
+    for a in range(3):
+        lo[a] = bmin[a] - radius
+        hi[a] = bmax[a] + radius
+    return line_crosses_box(o, d, lo, hi)
+
+
 @njit(cache=True)
 def cast_kernel(R0, p0, point, direction, body_ok, geom, out_t, out_g, out_cos):  # type: ignore[no-untyped-def]
     """All intersections of the line ``point + t·direction`` (F0, |direction| = 1) with the
@@ -176,14 +200,7 @@ def cast_kernel(R0, p0, point, direction, body_ok, geom, out_t, out_g, out_cos):
         if not body_ok[b]:
             continue
         if b != last_body:
-            for a in range(3):
-                so = 0.0
-                sd = 0.0
-                for c in range(3):
-                    so += R0[b, c, a] * (point[c] - p0[b, c])
-                    sd += R0[b, c, a] * direction[c]
-                o[a] = so
-                d[a] = sd
+            line_into_body(R0, p0, b, point, direction, o, d)
             last_body = b
         if not line_crosses_box(o, d, amin[g], amax[g]):
             continue
