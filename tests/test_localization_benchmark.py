@@ -56,6 +56,10 @@ def test_bad_base_state_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) 
     rc = main(["benchmark-localization", "--robot", "go2", "--contacts", "2", "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2 and len(err.splitlines()) == 1 and "go2 has no foot force" in err, err
+    # a fixed-base arm: one line (was an internal KeyError 'base_quaternion')
+    rc = main(["benchmark-localization", "--robot", "panda", "--contacts", "2", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.splitlines()) == 1 and "panda is fixed-base" in err, err
 
 
 def test_a_robot_without_foot_ft_is_benchmarked_through_the_estimate() -> None:

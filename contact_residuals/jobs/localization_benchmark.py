@@ -704,6 +704,11 @@ def run_localization_benchmark(
     imu = base_state == "imu"
     model, loc, _ = _setup(robot)
     names = _evaluations(model, imu)
+    if not model.floating:
+        raise ContactResidualsError(
+            f"{model.name} is fixed-base: benchmark-localization pushes a standing floating-base "
+            "robot (fixed-base arms: benchmarks/bench_fixed_base.py)"
+        )
     if not has_foot_ft(model) and (imu or pairs):
         raise ContactResidualsError(
             f"{model.name} has no foot force/torque sensors: benchmark-localization runs single "
